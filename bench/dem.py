@@ -1,0 +1,99 @@
+"""DEM throughput: particle-steps/s of the bonded law on a compressed hexagonal packing.
+
+    python bench/dem.py                      # 400, 10k, 100k spheres on cpu (and cuda:0 if present)
+    python bench/dem.py --device cuda:0 --n 1000000 --precision float32 --json
+
+The packing is a bonded hexagonal lattice with radii uniform in +-20 % (coordination ~6,
+like the dense paper specimens), squeezed between the plates at 1/s. Timed: whole chunks of
+captured steps including neighbour rebuilds and error checks, after a warm-up chunk.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from dempore_warp import wp_runtime  # noqa: E402
+from dempore_warp.dem.build import DemParams, build_dem  # noqa: E402
+from dempore_warp.dem.step import DemRunner  # noqa: E402
+
+
+def hex_packing(n, r_mean=2.5e-4, seed=0):
+    rng = np.random.default_rng(seed)
+    a = 2.0 * r_mean * 0.97
+    cols = int(np.ceil(np.sqrt(n * 2 / np.sqrt(3))))
+    rows = int(np.ceil(n / cols))
+    jj, ii = np.divmod(np.arange(rows * cols), cols)
+    x = (ii + 0.5 * (jj % 2)) * a + r_mean
+    y = jj * a * np.sqrt(3) / 2 + r_mean
+    x, y = x[:n], y[:n]
+    r = r_mean * rng.uniform(0.9, 1.1, n)
+    return x, y, r, float(x.max() + r_mean), float(y.max() + r_mean)
+
+
+def bench(device, n, precision, steps_target=None, chunk=50):
+    wp = wp_runtime.init_warp()
+    x, y, r, w, h = hex_packing(n)
+    t0 = time.perf_counter()
+    m, d = build_dem(x, y, r, np.full(n, -1), w, h, DemParams(bond_range=1.05, max_contacts_per_sphere=12),
+                     device=device, precision=precision)
+    setup = time.perf_counter() - t0
+    d.plate_v.assign(np.array([0.0, -1.0 * h], dtype=m.precision.np_dtype))
+    run = DemRunner(m, d, chunk=chunk, capture=True)
+    run.advance(1)  # compile, capture, warm up
+    wp.synchronize_device(device)
+    if steps_target is None:
+        steps_target = int(max(200, min(20000, 4e7 / n)))
+    n_chunks = max(1, steps_target // chunk)
+    t0 = time.perf_counter()
+    run.advance(n_chunks)
+    wp.synchronize_device(device)
+    wall = time.perf_counter() - t0
+    steps = n_chunks * chunk
+    if str(device).startswith("cuda"):
+        peak_mb = wp.get_mempool_used_mem_high(device) / 2**20
+    else:
+        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    return {
+        "device": str(device), "n": n, "precision": precision, "bonds": d.counters["bonds_initial"],
+        "steps": steps, "wall_s": round(wall, 4), "setup_s": round(setup, 2),
+        "particle_steps_per_s": n * steps / wall, "peak_memory_mb": round(peak_mb, 1),
+        "rebuilds": d.counters.get("rebuilds", 0),
+    }
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", action="append", help="cpu, cuda:0 (repeatable); default cpu + cuda:0 if present")
+    ap.add_argument("--n", type=int, action="append", help="sphere counts (repeatable); default 400 10000 100000")
+    ap.add_argument("--precision", action="append", choices=["float32", "float64"], help="default float64")
+    ap.add_argument("--steps", type=int, default=None, help="timed steps (default: scaled to n)")
+    ap.add_argument("--json", action="store_true", help="one JSON object a line")
+    args = ap.parse_args()
+    wp = wp_runtime.init_warp()
+    devices = args.device or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
+    sizes = args.n or [400, 10_000, 100_000]
+    precs = args.precision or ["float64"]
+    if not args.json:
+        print(f"{'device':8} {'n':>8} {'precision':9} {'steps':>7} {'wall s':>8} {'particle-steps/s':>17} {'peak MB':>8}")
+    for dev in devices:
+        for prec in precs:
+            for n in sizes:
+                res = bench(dev, n, prec, args.steps)
+                if args.json:
+                    print(json.dumps(res), flush=True)
+                else:
+                    print(f"{res['device']:8} {n:>8} {prec:9} {res['steps']:>7} {res['wall_s']:>8.3f} "
+                          f"{res['particle_steps_per_s']:>17.3e} {res['peak_memory_mb']:>8.1f}", flush=True)
+
+
+if __name__ == "__main__":
+    main()

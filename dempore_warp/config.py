@@ -1,0 +1,389 @@
+"""Run configuration: one typed schema, loaded from YAML, checked before any work starts.
+
+The schema is a tree of dataclasses. Each field carries its doc, SI unit and validation rules in
+``field(metadata=...)`` (built by :func:`opt`), so one generic checker validates every value and
+:func:`describe` can list every key for help text. A bad value stops the run with a
+:class:`ConfigError` that names the dotted key, the value given and what is allowed::
+
+    config key 'dem.damping': got -0.1, allowed: a number in [0, 1)
+
+All quantities are SI (Pa, m, s, kg/m^3); strings with units such as ``"4 MPa"`` are refused.
+"""
+
+import copy
+import dataclasses
+import difflib
+import math
+import operator
+import re
+import types
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import yaml
+
+TESTS = ("uniaxial",)
+SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
+PRECISIONS = ("float32", "float64")
+MOVING_PLATES = ("top", "both")
+
+_RULES = {"gt", "ge", "lt", "le", "choices", "pattern", "allowed", "exists"}
+_BOUNDS = {"gt": operator.gt, "ge": operator.ge, "lt": operator.lt, "le": operator.le}
+
+
+class ConfigError(ValueError):
+    """A bad configuration: says which key, what was given and what is allowed."""
+
+
+def opt(default, doc, unit="", **rules):
+    """A schema field. Rules: bounds ``gt ge lt le``; ``choices`` (a tuple); ``pattern`` (a regex
+    the whole string must match) with ``allowed`` (its description); ``exists`` (a file path)."""
+    unknown = set(rules) - _RULES
+    if unknown:
+        raise TypeError(f"unknown schema rule(s) {sorted(unknown)}; known: {sorted(_RULES)}")
+    return field(default=default, metadata={"doc": doc, "unit": unit, **rules})
+
+
+def section(cls, doc):
+    """A nested section of the schema, defaulting to all of its own defaults."""
+    return field(default_factory=cls, metadata={"doc": doc, "unit": ""})
+
+
+@dataclass
+class SpecimenConfig:
+    """The specimen: generated packing (or one read from a CSV file) and its geometry."""
+
+    kind: str = opt("mortar", "specimen type", choices=SPECIMEN_KINDS)
+    file: str | None = opt(None, "CSV packing (x,y,r,phase,clump) used instead of generating one",
+                           exists=True)
+    seed: int = opt(1, "random seed of the packing generator", ge=0)
+    width: float = opt(0.01, "specimen width", "m", gt=0)
+    height: float = opt(0.01, "specimen height", "m", gt=0)
+    n_spheres: int = opt(400, "number of spheres to generate", ge=4)
+    d_min: float = opt(0.25e-3, "smallest sphere diameter", "m", gt=0)
+    d_max: float = opt(0.75e-3, "largest sphere diameter", "m", gt=0)
+    porosity: float = opt(0.05, "target porosity of the packing", "1", gt=0, lt=1)
+    aggregate_spheres: int = opt(12, "spheres per aggregate clump", ge=1)
+    aggregate_size: float = opt(3.0e-3, "aggregate size", "m", gt=0)
+    itz_layers: int = opt(3, "sphere layers in the interfacial transition zone", ge=1)
+    itz_d: float = opt(0.25e-3, "sphere diameter in the ITZ", "m", gt=0)
+    itz_porosity: float = opt(0.20, "porosity of the ITZ", "1", gt=0, lt=1)
+
+    def cross_check(self, where):
+        if self.d_min >= self.d_max:
+            raise _error(f"{where}.d_min", self.d_min, f"a number < {where}.d_max = {self.d_max!r}")
+
+
+@dataclass
+class DemConfig:
+    """Bonded-particle contact law and time integration."""
+
+    young_modulus: float = opt(16.8e9, "contact Young's modulus E_c", "Pa", gt=0)
+    stiffness_ratio: float = opt(0.20, "nu_c = K_s/K_n, shear to normal stiffness", "1", ge=0)
+    cohesion: float = opt(180e6, "bond shear cohesion C_c", "Pa", ge=0)
+    tensile_strength: float = opt(28e6, "bond tensile strength T_c", "Pa", ge=0)
+    friction_angle_deg: float = opt(18.0, "contact friction angle", "deg", ge=0, lt=90)
+    density: float = opt(2600.0, "sphere density", "kg/m^3", gt=0)
+    damping: float = opt(0.20, "alpha_d, local non-viscous damping", "1", ge=0, lt=1)
+    dt: float | None = opt(5e-8, "time step; null = dt_safety*sqrt(m_min/K_max)", "s", gt=0)
+    dt_safety: float = opt(0.3, "safety factor on the critical time step (also the check limit)",
+                           "1", gt=0, le=1)
+    depth: float | None = opt(None, "out-of-plane thickness t_z; null = mean sphere diameter",
+                              "m", gt=0)
+    bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
+                            "1", ge=1)
+    contact_moments: bool = opt(False, "rolling resistance at contacts")
+    rolling_stiffness_ratio: float = opt(0.0, "rolling stiffness ratio", "1", ge=0)
+    rolling_strength_ratio: float = opt(0.0, "rolling strength ratio", "1", ge=0)
+    rest_overlap_memory: bool = opt(True, "a broken bond keeps its rest overlap (MODEL.md §2)")
+    skin: float = opt(0.1, "neighbour-list skin as a fraction of the mean radius", "1", gt=0)
+    max_contacts_per_sphere: int = opt(16, "contact slots per sphere", ge=4)
+
+
+@dataclass
+class UniaxialConfig:
+    """Uniaxial compression between two plates at constant strain rate."""
+
+    strain_rate: float = opt(1.0, "plate strain rate", "1/s", gt=0)
+    max_strain: float = opt(0.02, "stop at this axial strain", "1", gt=0, lt=0.5)
+    stop_post_peak: float = opt(0.5, "after the peak, stop when stress < stop_post_peak*peak",
+                                "1", gt=0, le=1)
+    record_every: int = opt(200, "steps between stress-strain samples", ge=1)
+    snapshots: int = opt(8, "number of state snapshots stored", ge=1)
+    moving_plate: str = opt("top", "which plate moves", choices=MOVING_PLATES)
+    settle_steps: int = opt(0, "relaxation steps before loading", ge=0)
+
+
+@dataclass
+class OutputConfig:
+    """What is written and where."""
+
+    dir: str | None = opt(None, "output folder; null = runs/<name>")
+    figures: bool = opt(True, "write figures")
+    vtk: bool = opt(False, "write VTK snapshots")
+
+
+@dataclass
+class Config:
+    """A whole run."""
+
+    name: str = opt("run", "run name: output goes to runs/<name>/", pattern=r"[\w.-]+",
+                    allowed="a folder name of letters, digits, '_', '.' or '-'")
+    test: str = opt("uniaxial", "which test to simulate", choices=TESTS)
+    device: str = opt("cpu", "Warp device", pattern=r"cpu|cuda(:\d+)?",
+                      allowed="'cpu', 'cuda' or 'cuda:N'")
+    precision: str = opt("float64", "floating-point precision of the simulation",
+                         choices=PRECISIONS)
+    specimen: SpecimenConfig = section(SpecimenConfig, "specimen geometry and packing")
+    dem: DemConfig = section(DemConfig, "DEM contact law and integration")
+    uniaxial: UniaxialConfig = section(UniaxialConfig, "uniaxial compression test")
+    output: OutputConfig = section(OutputConfig, "output files")
+
+    def run_dir(self) -> Path:
+        """Folder the run writes to: ``output.dir`` or ``runs/<name>``."""
+        return Path(self.output.dir) if self.output.dir else Path("runs") / self.name
+
+
+SECTIONS = {f.name: f.type for f in dataclasses.fields(Config) if dataclasses.is_dataclass(f.type)}
+
+
+_TYPE_WORDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
+_PREFIXES = {"G": 1e9, "M": 1e6, "k": 1e3, "c": 1e-2, "m": 1e-3, "u": 1e-6, "µ": 1e-6, "n": 1e-9}
+_UNITS = {"Pa": 1.0, "m": 1.0, "s": 1.0, "N": 1.0, "kg/m^3": 1.0, "kg/m3": 1.0, "1/s": 1.0,
+          "/s": 1.0, "%": 0.01}
+_NUMBER_WITH_UNIT = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S.*?)\s*")
+
+
+def _error(key, value, allowed, hint=""):
+    return ConfigError(f"config key '{key}': got {value!r}, allowed: {allowed}"
+                       + (f" ({hint})" if hint else ""))
+
+
+def _unknown(where, key, fields):
+    dotted = f"{where}.{key}" if where else str(key)
+    close = difflib.get_close_matches(str(key), list(fields), n=1)
+    maybe = f" (did you mean '{close[0]}'?)" if close else ""
+    level = f"in section '{where}'" if where else "at the top level"
+    return ConfigError(f"config key '{dotted}': unknown key{maybe}; "
+                       f"allowed keys {level}: {', '.join(fields)}")
+
+
+def _unwrap_optional(tp):
+    """(base type, whether None is allowed) of a field annotation such as ``float | None``."""
+    args = typing.get_args(tp)
+    if typing.get_origin(tp) in (typing.Union, types.UnionType) and type(None) in args:
+        return next(a for a in args if a is not type(None)), True
+    return tp, False
+
+
+def _fmt(x):
+    return repr(x) if isinstance(x, str) else f"{x:g}"
+
+
+def _short(x):
+    """A number as a user would type it: 4000000.0 -> '4.0e6', 0.05 -> '0.05'."""
+    if 1e-3 <= abs(x) < 1e3:
+        return f"{x:g}"
+    mantissa, exponent = f"{x:.6e}".split("e")
+    mantissa = mantissa.rstrip("0")
+    return f"{mantissa}{'0' if mantissa.endswith('.') else ''}e{int(exponent)}"
+
+
+def _allowed(f):
+    """What a field accepts, in words: 'a number in [0, 1)', 'one of 'top', 'both''..."""
+    base, optional = _unwrap_optional(f.type)
+    m = f.metadata
+    if "allowed" in m:
+        text = m["allowed"]
+    elif "choices" in m:
+        text = "one of " + ", ".join(_fmt(c) for c in m["choices"])
+    elif m.get("exists"):
+        text = "the path of an existing file"
+    else:
+        text = _TYPE_WORDS.get(base, getattr(base, "__name__", str(base)))
+        lo = next(((k, m[k]) for k in ("gt", "ge") if k in m), None)
+        hi = next(((k, m[k]) for k in ("lt", "le") if k in m), None)
+        if lo and hi:
+            text += (f" in {'(' if lo[0] == 'gt' else '['}{_fmt(lo[1])}, "
+                     f"{_fmt(hi[1])}{')' if hi[0] == 'lt' else ']'}")
+        elif lo or hi:
+            k, v = lo or hi
+            text += f" {dict(gt='>', ge='>=', lt='<', le='<=')[k]} {_fmt(v)}"
+    return text + (" or null" if optional else "")
+
+
+def _parse_number(value, want_int):
+    """int/float from a number or numeric string (PyYAML reads '5e-8' as a string); else None."""
+    if isinstance(value, bool):
+        return None
+    if isinstance(value, str):
+        try:
+            value = float(value.strip())
+        except ValueError:
+            return None
+    if not isinstance(value, (int, float)):
+        return None
+    if want_int:
+        return int(value) if isinstance(value, int) or value.is_integer() else None
+    return float(value) if math.isfinite(value) else None
+
+
+def _unit_hint(text):
+    """For '4 MPa' the hint 'SI units only: write 4.0e6'; '' when text is not number + unit."""
+    match = _NUMBER_WITH_UNIT.fullmatch(text)
+    if not match:
+        return ""
+    number, unit = float(match[1]), match[2]
+    scale = _UNITS.get(unit)
+    if scale is None and unit[1:] in _UNITS and unit[0] in _PREFIXES:
+        scale = _PREFIXES[unit[0]] * _UNITS[unit[1:]]
+    if scale is None:
+        return "SI units only: write a plain number in SI units"
+    return f"SI units only: write {_short(number * scale)}"
+
+
+def _resolve_file(value, key, base_dir):
+    """Absolute path of an existing file: relative paths try the YAML's folder, then the cwd."""
+    path = Path(value).expanduser()
+    if path.is_absolute():
+        tried = [path]
+    else:
+        tried = ([Path(base_dir) / path] if base_dir is not None else []) + [Path.cwd() / path]
+    for candidate in tried:
+        if candidate.is_file():
+            return str(candidate.resolve())
+    raise _error(key, value, "the path of an existing file",
+                 "tried: " + ", ".join(str(p) for p in tried))
+
+
+def _check_value(f, given, key, base_dir):
+    """The validated (and converted) value of one field, or a ConfigError."""
+    base, optional = _unwrap_optional(f.type)
+    m = f.metadata
+    if given is None:
+        if optional:
+            return None
+        raise _error(key, given, _allowed(f))
+    value = given
+    if base in (int, float):
+        value = _parse_number(given, base is int)
+        if value is None:
+            hint = _unit_hint(given) if isinstance(given, str) else ""
+            raise _error(key, given, _allowed(f), hint)
+    elif base in (bool, str) and not isinstance(given, base):
+        scalar = isinstance(given, (int, float))
+        hint = "quote it to make it a string" if base is str and scalar else ""
+        raise _error(key, given, _allowed(f), hint)
+    obeys = (all(op(value, m[k]) for k, op in _BOUNDS.items() if k in m)
+             and value in m.get("choices", (value,))
+             and ("pattern" not in m or re.fullmatch(m["pattern"], value)))
+    if not obeys:
+        raise _error(key, given, _allowed(f))
+    if m.get("exists"):
+        value = _resolve_file(value, key, base_dir)
+    return value
+
+
+def _build(cls, data, where, base_dir):
+    """An instance of schema class ``cls`` from a mapping, every key and value checked."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise _error(where or "<top level>", data,
+                     "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(cls)))
+    fields = {f.name: f for f in dataclasses.fields(cls)}
+    for name in data:
+        if name not in fields:
+            raise _unknown(where, name, fields)
+    values = {}
+    for name, f in fields.items():
+        key = f"{where}.{name}" if where else name
+        if dataclasses.is_dataclass(f.type):
+            values[name] = _build(f.type, data.get(name), key, base_dir)
+        elif name in data:
+            values[name] = _check_value(f, data[name], key, base_dir)
+    obj = cls(**values)
+    if hasattr(obj, "cross_check"):
+        obj.cross_check(where)
+    return obj
+
+
+def apply_override(d, item):
+    """Set ``"a.b.c=value"`` in the raw config dict ``d``; value is read as a YAML scalar/list."""
+    path, sep, text = item.partition("=")
+    path = path.strip()
+    if not sep or not path:
+        raise ConfigError(f"override {item!r}: expected KEY=VALUE, e.g. specimen.seed=7")
+    try:
+        value = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"override {item!r}: the value is not valid YAML ({exc})") from None
+    names = path.split(".")
+    cls, node = Config, d
+    for i, name in enumerate(names):
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        if name not in fields:
+            raise _unknown(".".join(names[:i]), name, fields)
+        if i == len(names) - 1:
+            node[name] = value
+            return
+        cls = fields[name].type
+        if not dataclasses.is_dataclass(cls):
+            raise ConfigError(f"override {item!r}: config key '{'.'.join(names[:i + 1])}' "
+                              f"is a value, not a section, so it has no key '{names[i + 1]}'")
+        if not isinstance(node.get(name), dict):
+            node[name] = {}
+        node = node[name]
+
+
+def config_from_dict(d, overrides=(), base_dir=None):
+    """A validated :class:`Config` from a raw dict plus ``KEY=VALUE`` overrides.
+
+    ``base_dir`` is where relative file paths are looked for first (the YAML file's folder).
+    """
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    data = copy.deepcopy(d) if d is not None else {}
+    if not isinstance(data, dict):
+        raise _error("<top level>", data, "a mapping of config keys")
+    for item in overrides:
+        apply_override(data, item)
+    return _build(Config, data, "", base_dir)
+
+
+def load_config(path, overrides=()):
+    """A validated :class:`Config` from a YAML file plus ``KEY=VALUE`` overrides."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config file '{path}': cannot be read ({exc.strerror})") from None
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file '{path}': invalid YAML ({exc})") from None
+    if data is not None and not isinstance(data, dict):
+        raise ConfigError(f"config file '{path}': the top level must be a mapping of keys, "
+                          f"got {type(data).__name__}")
+    return config_from_dict(data, overrides, base_dir=path.parent)
+
+
+def config_to_dict(cfg):
+    """The full resolved config as plain Python types (YAML/JSON-serialisable)."""
+    return dataclasses.asdict(cfg)
+
+
+def describe(cls=Config, prefix=""):
+    """Every key of a schema class: dicts of key, type, default, unit, doc and allowed values."""
+    rows = []
+    for f in dataclasses.fields(cls):
+        key = f"{prefix}{f.name}"
+        if dataclasses.is_dataclass(f.type):
+            rows += describe(f.type, key + ".")
+            continue
+        base, optional = _unwrap_optional(f.type)
+        rows.append({"key": key, "type": base.__name__ + (" | None" if optional else ""),
+                     "default": f.default, "unit": f.metadata.get("unit", ""),
+                     "doc": f.metadata["doc"], "allowed": _allowed(f)})
+    return rows

@@ -1,0 +1,155 @@
+"""Contact detection: rebuild the per-sphere contact table from a ``wp.HashGrid`` query.
+
+The table is persistent: a rebuild finds every partner ``j > i`` within ``r_i + r_j + skin``
+(or an intact bond, which is kept at any distance) and carries each pair's history (state, rest
+overlap, shear force) over from the previous table. Bonds are created only by the initial build
+(``initial = 1``): pairs closer than ``bond_range * (r_i + r_j)`` get a bond whose rest overlap is
+the overlap at t = 0, so the specimen starts stress-free. Later contacts are never cohesive.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from .types import CONTACT_BONDED, CONTACT_FRICTIONAL, ERR_LOST_BOND, ERR_TABLE_OVERFLOW
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.kernel
+def copy_to_grid_points(
+    # Data in:
+    x: wp.array(dtype=Any),
+    # Data out:
+    points: wp.array(dtype=Any),
+    x_at_build: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    p = x[i]
+    points[i] = type(points[i])(p[0], p[1], type(p[0])(0.0))
+    x_at_build[i] = p
+
+
+@wp.kernel
+def rebuild_contact_table(
+    # Model:
+    grid: wp.uint64,
+    radius: wp.array(dtype=Any),
+    clump_of: wp.array(dtype=wp.int32),
+    max_contacts: int,
+    skin: Any,
+    bond_range: Any,
+    query_radius: Any,
+    initial: int,
+    # Data in:
+    x: wp.array(dtype=Any),
+    points: wp.array(dtype=Any),
+    old_j: wp.array(dtype=wp.int32),
+    old_state: wp.array(dtype=wp.int32),
+    old_rest: wp.array(dtype=Any),
+    old_fs: wp.array(dtype=Any),
+    # Data out:
+    new_j: wp.array(dtype=wp.int32),
+    new_state: wp.array(dtype=wp.int32),
+    new_rest: wp.array(dtype=Any),
+    new_fs: wp.array(dtype=Any),
+    errors: wp.array(dtype=wp.int32),
+):
+    i = wp.tid()
+    row = i * max_contacts
+    ri = radius[i]
+    zero = ri * type(ri)(0.0)
+    count = int(0)
+    kept_bonds = int(0)
+    for j in wp.hash_grid_query(grid, points[i], query_radius):
+        if j > i and not (clump_of[i] >= 0 and clump_of[i] == clump_of[j]):
+            d = wp.length(x[j] - x[i])
+            reach = ri + radius[j]
+            # history of this pair in the old table
+            old_slot = int(-1)
+            if initial == 0:
+                for k in range(max_contacts):
+                    if old_j[row + k] == j:
+                        old_slot = row + k
+            bonded_before = False
+            if old_slot >= 0:
+                bonded_before = old_state[old_slot] == CONTACT_BONDED
+            make_bond = initial == 1 and d < bond_range * reach
+            if d < reach + skin or bonded_before or make_bond:
+                if count < max_contacts:
+                    s = row + count
+                    new_j[s] = j
+                    if make_bond:
+                        new_state[s] = CONTACT_BONDED
+                        new_rest[s] = reach - d
+                        new_fs[s] = zero
+                    elif old_slot >= 0:
+                        new_state[s] = old_state[old_slot]
+                        new_rest[s] = old_rest[old_slot]
+                        new_fs[s] = old_fs[old_slot]
+                    else:
+                        new_state[s] = CONTACT_FRICTIONAL
+                        new_rest[s] = zero
+                        new_fs[s] = zero
+                    if new_state[s] == CONTACT_BONDED:
+                        kept_bonds += 1
+                else:
+                    wp.atomic_max(errors, ERR_TABLE_OVERFLOW, 1)
+                count += 1
+    for k in range(count, max_contacts):
+        new_j[row + k] = -1
+        new_state[row + k] = CONTACT_FRICTIONAL
+        new_rest[row + k] = zero
+        new_fs[row + k] = zero
+    if initial == 0:
+        had_bonds = int(0)
+        for k in range(max_contacts):
+            if old_j[row + k] >= 0 and old_state[row + k] == CONTACT_BONDED:
+                had_bonds += 1
+        if had_bonds > kept_bonds:
+            wp.atomic_max(errors, ERR_LOST_BOND, 1)
+
+
+@wp.kernel
+def max_displacement(
+    # Data in:
+    x: wp.array(dtype=Any),
+    x_at_build: wp.array(dtype=Any),
+    # Data out:
+    max_disp: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    wp.atomic_max(max_disp, 0, wp.length(x[i] - x_at_build[i]))
+
+
+def build_contacts(m, d, initial: bool = False):
+    """Rebuild the contact table of ``d`` (history kept); the initial build creates the bonds."""
+    p = m.precision
+    wp.launch(copy_to_grid_points, m.n, inputs=[d.x], outputs=[d.grid_points, d.x_at_build], device=m.device)
+    d.grid.build(d.grid_points, m.query_radius)
+    wp.launch(
+        rebuild_contact_table,
+        m.n,
+        inputs=[
+            wp.uint64(d.grid.id), m.radius, m.clump_of, m.max_contacts, p.s(m.skin), p.s(m.bond_range),
+            p.s(m.query_radius), int(initial), d.x, d.grid_points,
+            d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
+        ],
+        outputs=[d.next_j, d.next_state, d.next_rest, d.next_fs, d.errors],
+        device=m.device,
+    )
+    # copy (not swap) so that captured graphs keep pointing at the live arrays
+    wp.copy(d.contact_j, d.next_j)
+    wp.copy(d.contact_state, d.next_state)
+    wp.copy(d.contact_rest, d.next_rest)
+    wp.copy(d.contact_fs, d.next_fs)
+    d.counters["rebuilds"] = d.counters.get("rebuilds", 0) + 1
+
+
+def needs_rebuild(m, d) -> bool:
+    """True when a sphere moved further than half the skin since the last build (host sync)."""
+    d.max_disp.zero_()
+    wp.launch(max_displacement, m.n, inputs=[d.x, d.x_at_build], outputs=[d.max_disp], device=m.device)
+    return float(d.max_disp.numpy()[0]) > 0.5 * m.skin

@@ -1,0 +1,160 @@
+"""Contact laws: the cohesive-frictional brittle bond (YADE CohFrictMat semantics, MODEL.md §2)
+and smooth rigid plates. Forces are scattered to both spheres with atomics.
+
+Sign conventions: ``n`` points from sphere i to sphere j, ``t = z x n``; the normal force ``fn``
+is positive in compression (it pushes j along +n), the shear force ``fs`` acts on j along +t.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from .types import CONTACT_BONDED, CONTACT_BROKEN
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def cross2(a: Any, b: Any):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+@wp.kernel
+def zero_forces(
+    # Data out:
+    force: wp.array(dtype=Any),
+    torque: wp.array(dtype=Any),
+    plate_force: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    force[i] = force[i] * type(torque[i])(0.0)
+    torque[i] = type(torque[i])(0.0)
+    if i < 2:
+        plate_force[i] = type(torque[i])(0.0)
+
+
+@wp.kernel
+def contact_forces(
+    # Model:
+    radius: wp.array(dtype=Any),
+    young: wp.array(dtype=Any),
+    tensile: wp.array(dtype=Any),
+    cohesion: wp.array(dtype=Any),
+    max_contacts: int,
+    stiffness_ratio: Any,
+    tan_friction: Any,
+    rest_overlap_memory: int,
+    dt: Any,
+    # Data in:
+    x: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    omega: wp.array(dtype=Any),
+    contact_j: wp.array(dtype=wp.int32),
+    # Data in/out (contact history):
+    contact_state: wp.array(dtype=wp.int32),
+    contact_rest: wp.array(dtype=Any),
+    contact_fs: wp.array(dtype=Any),
+    # Data out:
+    contact_fn: wp.array(dtype=Any),
+    force: wp.array(dtype=Any),
+    torque: wp.array(dtype=Any),
+):
+    s = wp.tid()
+    j = contact_j[s]
+    if j < 0:
+        return
+    i = s / max_contacts
+    ri = radius[i]
+    rj = radius[j]
+    zero = type(ri)(0.0)
+    dx = x[j] - x[i]
+    dist = wp.length(dx)
+    n = dx / dist
+    t = type(dx)(-n[1], n[0])
+    un = ri + rj - dist  # geometric overlap, > 0 in compression
+    li = ri - type(ri)(0.5) * un  # lever arms to the contact point
+    lj = rj - type(ri)(0.5) * un
+    kn = type(ri)(2.0) * young[i] * ri * young[j] * rj / (young[i] * ri + young[j] * rj)
+    ks = stiffness_ratio * kn
+    state = contact_state[s]
+    u_rest = contact_rest[s]
+    vt = wp.dot(v[j] - v[i], t) - omega[i] * li - omega[j] * lj
+    fn = kn * (un - u_rest)
+    fs = contact_fs[s] - ks * vt * dt
+    if state == CONTACT_BONDED:
+        r_min = wp.min(ri, rj)
+        t_lim = wp.min(tensile[i], tensile[j]) * r_min * r_min
+        c_lim = wp.min(cohesion[i], cohesion[j]) * r_min * r_min
+        if -fn > t_lim or wp.abs(fs) > c_lim + fn * tan_friction:
+            state = CONTACT_BROKEN
+            contact_state[s] = CONTACT_BROKEN
+            if rest_overlap_memory == 0:
+                u_rest = zero
+                contact_rest[s] = zero
+                fn = kn * un
+    if state != CONTACT_BONDED:
+        if fn <= zero:
+            fn = zero
+            fs = zero
+        else:
+            f_max = fn * tan_friction
+            if wp.abs(fs) > f_max:
+                fs = wp.sign(fs) * f_max
+    contact_fs[s] = fs
+    contact_fn[s] = fn
+    f = n * fn + t * fs  # on j
+    wp.atomic_add(force, j, f)
+    wp.atomic_sub(force, i, f)
+    wp.atomic_add(torque, i, -li * fs)
+    wp.atomic_add(torque, j, -lj * fs)
+
+
+@wp.kernel
+def plate_forces(
+    # Model:
+    radius: wp.array(dtype=Any),
+    young: wp.array(dtype=Any),
+    # Data in:
+    x: wp.array(dtype=Any),
+    plate_y: wp.array(dtype=Any),
+    # Data out:
+    force: wp.array(dtype=Any),
+    plate_force: wp.array(dtype=Any),
+):
+    """Smooth rigid plates: normal force only, stiffness 2 E r (a sphere on a rigid wall)."""
+    i = wp.tid()
+    r = radius[i]
+    k = type(r)(2.0) * young[i] * r
+    y = x[i][1]
+    f = force[i] * type(r)(0.0)
+    under = r - (y - plate_y[0])
+    if under > type(r)(0.0):
+        f = type(f)(type(r)(0.0), k * under)
+        wp.atomic_add(plate_force, 0, k * under)
+    over = y + r - plate_y[1]
+    if over > type(r)(0.0):
+        f = f + type(f)(type(r)(0.0), -k * over)
+        wp.atomic_add(plate_force, 1, k * over)
+    wp.atomic_add(force, i, f)
+
+
+def compute_forces(m, d):
+    p = m.precision
+    wp.launch(zero_forces, m.n, outputs=[d.force, d.torque, d.plate_force], device=m.device)
+    wp.launch(
+        contact_forces,
+        m.n * m.max_contacts,
+        inputs=[
+            m.radius, m.young, m.tensile, m.cohesion, m.max_contacts, p.s(m.stiffness_ratio),
+            p.s(m.tan_friction), m.rest_overlap_memory, p.s(m.dt), d.x, d.v, d.omega, d.contact_j,
+            d.contact_state, d.contact_rest, d.contact_fs,
+        ],
+        outputs=[d.contact_fn, d.force, d.torque],
+        device=m.device,
+    )
+    wp.launch(
+        plate_forces, m.n, inputs=[m.radius, m.young, d.x, d.plate_y], outputs=[d.force, d.plate_force],
+        device=m.device,
+    )

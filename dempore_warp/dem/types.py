@@ -1,0 +1,103 @@
+"""State of the bonded-sphere DEM as plain dataclasses of Warp arrays.
+
+``DemModel`` holds what does not change during a run (per-sphere properties, constants, clump
+layout, sizes); ``DemState`` holds what evolves (kinematics, forces, the contact table with its
+history, plates). Arrays are 1D; the contact table has ``n * max_contacts`` slots, row ``i`` lists
+the partners ``j > i`` of sphere ``i``.
+
+Contact slot states (``contact_state``):
+  CONTACT_FRICTIONAL  a frictional contact made after t = 0 (rest overlap 0), or an empty slot
+  CONTACT_BONDED      an intact cohesive bond created at t = 0 (rest overlap recorded)
+  CONTACT_BROKEN      a bond that broke: frictional only, keeps its rest overlap
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+CONTACT_FRICTIONAL = 0
+CONTACT_BONDED = 1
+CONTACT_BROKEN = 2
+
+# error flag slots in DemState.errors
+ERR_TABLE_OVERFLOW = 0  # a sphere had more partners than max_contacts
+ERR_LOST_BOND = 1  # an intact bond left the neighbour range without breaking
+N_ERRORS = 2
+
+
+@dataclass
+class DemModel:
+    """Static description of a DEM run (SI units)."""
+
+    device: str
+    precision: object  # wp_runtime.Precision
+    n: int  # spheres
+    max_contacts: int  # slots per sphere row
+    dt: float  # s
+    depth: float  # t_z, m: turns plate force into stress
+    width: float  # specimen box, m
+    height: float
+    # per sphere
+    radius: object  # (n,) m
+    mass: object  # (n,) kg, 3D sphere mass
+    inv_mass: object  # (n,) 1/kg, 0 for clump members (moved by their clump)
+    inv_inertia: object  # (n,) 1/(kg m^2), 0 for clump members
+    young: object  # (n,) Pa, E of the contact law
+    tensile: object  # (n,) Pa, T_c
+    cohesion: object  # (n,) Pa, C_c
+    clump_of: object  # (n,) int32, -1 = free sphere
+    # contact law constants
+    stiffness_ratio: float  # K_s / K_n
+    tan_friction: float
+    damping: float  # local non-viscous alpha_d
+    rest_overlap_memory: int  # 1: a broken bond keeps u_rest
+    skin: float  # m, neighbour-list margin
+    bond_range: float  # >= 1, bonding distance factor at t = 0
+    query_radius: float  # m, hash-grid query radius (covers any partner within range)
+    r_max: float
+    # clumps (rigid aggregates)
+    n_clumps: int
+    clump_start: object  # (n_clumps + 1,) int32 offsets into clump_members
+    clump_members: object  # (m,) int32 sphere ids
+    clump_offset: object  # (m,) vec2, member centre in the clump's body frame, m
+    clump_mass: object  # (n_clumps,) kg
+    clump_inertia: object  # (n_clumps,) kg m^2 about z
+
+
+@dataclass
+class DemState:
+    """Evolving DEM state. Velocities are leap-frog mid-step values."""
+
+    x: object  # (n,) vec2 position, m
+    v: object  # (n,) vec2 velocity, m/s
+    theta: object  # (n,) rotation about z, rad
+    omega: object  # (n,) angular velocity, rad/s
+    force: object  # (n,) vec2, N (reset each step)
+    torque: object  # (n,) N m
+    x_at_build: object  # (n,) vec2 positions when the neighbour table was built
+    grid_points: object  # (n,) vec3, HashGrid input
+    # contact table (n * max_contacts slots) and its double buffer for rebuilds
+    contact_j: object
+    contact_state: object
+    contact_rest: object  # rest overlap u_rest, m
+    contact_fs: object  # shear force along the contact tangent, N
+    contact_fn: object  # normal force of the last step (+ compression), N
+    next_j: object
+    next_state: object
+    next_rest: object
+    next_fs: object
+    # clumps
+    clump_x: object  # (n_clumps,) vec2 centre of mass
+    clump_v: object
+    clump_theta: object
+    clump_omega: object
+    # plates: index 0 bottom, 1 top; position of the plate face, velocity, force on the plate
+    plate_y: object  # (2,) m
+    plate_v: object  # (2,) m/s
+    plate_force: object  # (2,) N, compressive force the spheres exert on each plate (>= 0)
+    errors: object  # (N_ERRORS,) int32 flags
+    max_disp: object  # (1,) scalar: max displacement since the last build, m
+    grid: object = None  # wp.HashGrid
+    step: int = 0
+    time: float = 0.0
+    counters: dict = field(default_factory=dict)

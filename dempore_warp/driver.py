@@ -1,0 +1,63 @@
+"""The YAML-configured driver: make the specimen, run the case's test, write every output."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from . import __version__
+from .config import config_to_dict
+from .output import write_hdf5, write_json
+from .specimen import generate_specimen, load_csv, measure_porosity
+
+
+def make_packing(sc):
+    """The specimen of a ``specimen`` config section: loaded from ``file`` or generated."""
+    if sc.file:
+        return load_csv(sc.file, width=sc.width, height=sc.height)
+    return generate_specimen(
+        sc.kind, seed=sc.seed, width=sc.width, height=sc.height, n_spheres=sc.n_spheres, d_min=sc.d_min,
+        d_max=sc.d_max, porosity=sc.porosity, aggregate_spheres=sc.aggregate_spheres,
+        aggregate_size=sc.aggregate_size, itz_layers=sc.itz_layers, itz_d=sc.itz_d, itz_porosity=sc.itz_porosity,
+    )
+
+
+def run_case(cfg, log=print) -> dict:
+    from .wp_runtime import resolve_device
+
+    cfg.device = resolve_device(cfg.device)
+    out = Path(cfg.run_dir())
+    out.mkdir(parents=True, exist_ok=True)
+    packing = make_packing(cfg.specimen)
+    porosity = measure_porosity(packing)
+    log(f"{cfg.name}: specimen {cfg.specimen.kind}, {packing.n} spheres, porosity {porosity:.4f} -> {out}")
+    resolved = config_to_dict(cfg)
+    specimen_arrays = {"x": packing.x, "y": packing.y, "r": packing.r, "phase": packing.phase, "clump": packing.clump}
+
+    if cfg.test == "uniaxial":
+        from .experiments.uniaxial import run_uniaxial
+
+        summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
+        summary = {**summary, "porosity": porosity, "dempore_warp_version": __version__}
+        groups = {"specimen": specimen_arrays, "curve": curve,
+                  "snapshots": {f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}}
+        write_hdf5(out / "results.h5", resolved, groups, attrs={"summary": _json(summary)})
+        if cfg.output.figures:
+            from .plots import plot_cracks, plot_specimen, plot_stress_strain
+
+            plot_specimen(out / "specimen.png", packing, f"{cfg.name}: specimen ({packing.n} spheres, p = {porosity:.3f})")
+            plot_stress_strain(out / "stress_strain.png", curve, f"{cfg.name}: uniaxial compression")
+            plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
+                        f"{cfg.name}: broken bonds at the end")
+        write_json(out / "summary.json", summary)
+        log(f"peak {summary['peak_stress_Pa'] / 1e6:.2f} MPa at strain {summary['strain_at_peak']:.4%}, "
+            f"E {summary['youngs_modulus_Pa'] / 1e9:.2f} GPa, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
+        return summary
+    raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")
+
+
+def _json(d):
+    import json
+
+    from .output import _jsonable
+
+    return json.dumps(_jsonable(d))

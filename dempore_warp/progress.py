@@ -1,0 +1,21 @@
+"""Progress lines for long runs: steps, simulated time, rate and ETA, at most every few seconds."""
+
+from __future__ import annotations
+
+import time
+
+
+class Progress:
+    def __init__(self, total_steps: int, log=print, every_s: float = 5.0):
+        self.total, self.log, self.every = total_steps, log, every_s
+        self.t0 = self.last = time.perf_counter()
+
+    def update(self, step: int, text: str = ""):
+        now = time.perf_counter()
+        if now - self.last < self.every:
+            return
+        self.last = now
+        rate = step / max(now - self.t0, 1e-9)
+        eta = (self.total - step) / rate if rate > 0 else float("inf")
+        self.log(f"  step {step}/{self.total} ({step / max(self.total, 1):.0%}), {rate:.0f} steps/s, "
+                 f"ETA <= {eta:.0f} s  {text}")

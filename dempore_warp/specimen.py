@@ -1,0 +1,472 @@
+"""Seeded, deterministic 2D specimens of mortar / mortar + aggregate / + ITZ (numpy + scipy only).
+
+All lengths are in metres; porosities are 2D area fractions (area of a region not covered by
+the union of the discs, divided by the area of the region).
+
+Method (MODEL.md section 1: "random placement + growth / compaction")
+---------------------------------------------------------------------
+1. Aggregate (kinds "aggregate", "itz"): `aggregate_spheres` overlapping discs in a seeded,
+   slightly irregular, elongated arrangement (an inner ring and an outer ring, stretched and
+   rotated), scaled so that its circumscribed diameter is `aggregate_size`, centred in the box.
+   It is one rigid clump (phase 1, clump 0) and stays fixed during the relaxation.
+2. Random placement of the free discs: mortar (phase 0) diameters uniform in [d_min, d_max],
+   centres outside the aggregate (and outside the ITZ annulus); ITZ discs (phase 2, d = itz_d)
+   with centres inside the annulus of width itz_layers * itz_d around the aggregate outline.
+3. Overlap relaxation: minimise the harmonic overlap energy
+       E = sum_pairs k_ij delta_ij^2 / 2,   k_ij = 2 R_i R_j / (R_i + R_j)  (DEM K_n for equal E)
+   with L-BFGS-B; neighbours from scipy.spatial.cKDTree at each evaluation. The box walls are
+   exact bound constraints on the centres (R <= x <= W - R, same in y), so no disc sticks out
+   of the box and the discs pressed against a wall touch it exactly (flat loading faces).
+   For "itz" the annulus' outer edge is a soft virtual wall (stiffness 2 R, like a wall
+   contact): mortar discs are pushed out of the annulus, ITZ discs into it; both penetrate it
+   a little, so ITZ and mortar discs still touch across it.
+4. Porosity: all mortar radii are multiplied by one common growth factor g, found by a
+   bracketed secant (Illinois) search; each trial g is relaxed again (warm start) and its
+   porosity estimated on the generator's own 500 x 500 raster of the mortar region (the box
+   minus aggregate and ITZ annulus). ITZ discs keep d = itz_d exactly; the ITZ porosity is set
+   by the number of ITZ discs (integer secant search). Overlaps above jamming are allowed, as
+   in the soft-particle model; 5 % porosity needs g ~ 1.2 with 400 discs.
+`measure_porosity` (1000 x 1000 raster of cell centres) is the independent check.
+"""
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from scipy.optimize import Bounds, minimize
+from scipy.spatial import cKDTree
+
+PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
+KINDS = ("mortar", "aggregate", "itz")
+_COLUMNS = ("x", "y", "r", "phase", "clump")
+
+
+@dataclass
+class Packing:
+    """Discs in the box [0, width] x [0, height] (metres); phase 0/1/2, clump -1 = free disc."""
+
+    x: np.ndarray
+    y: np.ndarray
+    r: np.ndarray
+    phase: np.ndarray
+    clump: np.ndarray
+    width: float
+    height: float
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n(self) -> int:
+        return int(self.x.shape[0])
+
+
+# ----------------------------------------------------------------------------- raster
+def _grid(width, height, cells):
+    """Cell-centre coordinates (1D) of a cells x cells raster of the box."""
+    return ((np.arange(cells) + 0.5) * (width / cells), (np.arange(cells) + 0.5) * (height / cells))
+
+
+def _covered(x, y, r, width, height, cells):
+    """Boolean (cells, cells) raster [iy, ix]: cell centre inside the union of the discs."""
+    gx, gy = _grid(width, height, cells)
+    dx, dy = width / cells, height / cells
+    cov = np.zeros((cells, cells), dtype=bool)
+    for xi, yi, ri in zip(x, y, r):
+        i0, i1 = max(int((xi - ri) / dx - 0.5), 0), min(int((xi + ri) / dx + 0.5) + 1, cells)
+        j0, j1 = max(int((yi - ri) / dy - 0.5), 0), min(int((yi + ri) / dy + 0.5) + 1, cells)
+        if i0 >= i1 or j0 >= j1:
+            continue
+        ddx = (gx[i0:i1] - xi) ** 2
+        ddy = (gy[j0:j1] - yi) ** 2
+        cov[j0:j1, i0:i1] |= ddy[:, None] + ddx[None, :] <= ri * ri
+    return cov
+
+
+def measure_porosity(p: Packing, cells: int = 1000, region_mask=None) -> float:
+    """2D void fraction on a cells x cells raster of cell centres (independent of the generator).
+
+    region_mask: optional callable (X, Y) -> bool array (X, Y in metres, shape (cells, cells));
+    the porosity is then the void fraction of the cells inside that region.
+    """
+    cov = _covered(p.x, p.y, p.r, p.width, p.height, cells)
+    if region_mask is None:
+        return float(1.0 - cov.mean())
+    gx, gy = _grid(p.width, p.height, cells)
+    X, Y = np.meshgrid(gx, gy)
+    m = np.asarray(region_mask(X, Y), dtype=bool)
+    if not m.any():
+        raise ValueError("measure_porosity: region_mask selects no cell")
+    return float(1.0 - cov[m].mean())
+
+
+def _outline_distance(X, Y, ax, ay, ar):
+    """Signed distance (m) from points to the outline of the union of discs (ax, ay, ar); <0 inside."""
+    d = np.full(np.shape(X), np.inf)
+    for cx, cy, cr in zip(ax, ay, ar):
+        d = np.minimum(d, np.hypot(X - cx, Y - cy) - cr)
+    return d
+
+
+def _aggregate_of(p: Packing):
+    info = p.info or {}
+    if "aggregate_x" in info:
+        return (np.asarray(info["aggregate_x"]), np.asarray(info["aggregate_y"]),
+                np.asarray(info["aggregate_r"]))
+    m = p.phase == PHASE_AGGREGATE
+    return (p.x[m], p.y[m], p.r[m]) if m.any() else None
+
+
+def _itz_width(p: Packing):
+    if "itz_width" in (p.info or {}):
+        return float(p.info["itz_width"])
+    m = p.phase == PHASE_ITZ          # loaded from CSV: assume 3 layers of the ITZ diameter
+    return 3.0 * 2.0 * float(np.mean(p.r[m])) if m.any() else 0.0
+
+
+def itz_region(p: Packing):
+    """Mask callable (X, Y) -> bool of the ITZ annulus (0 < distance to aggregate <= ITZ width)."""
+    agg, w = _aggregate_of(p), _itz_width(p)
+    if agg is None or w <= 0.0:
+        return None
+    return lambda X, Y: (lambda d: (d > 0.0) & (d <= w))(_outline_distance(X, Y, *agg))
+
+
+def mortar_region(p: Packing):
+    """Mask callable of the mortar region (box minus aggregate and ITZ annulus); None for mortar."""
+    agg = _aggregate_of(p)
+    if agg is None:
+        return None
+    w = _itz_width(p)
+    return lambda X, Y: _outline_distance(X, Y, *agg) > w
+
+
+# ----------------------------------------------------------------------------- relaxation
+def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
+    """Minimise the harmonic overlap energy (scaled units); returns (centres, iterations).
+
+    xy (m, 2) free centres, r (m,) radii; agg = (centres (k, 2), radii (k,)) of fixed discs or
+    None; lo/hi (m,) limits (may be +-inf) on each centre's distance to the aggregate outline
+    (soft virtual walls, stiffness 2 R). Box walls are exact bounds R <= x <= W - R.
+    Neighbours: Verlet lists (cKDTree) with a skin, rebuilt inside the energy whenever a centre
+    moved more than skin / 2 since the last build, so every evaluation is exact."""
+    m = len(r)
+    skin = 0.5 * float(r.min())
+    ak = np.zeros((0, 2)) if agg is None else agg[0]
+    ar = np.zeros(0) if agg is None else agg[1]
+    nb = {}
+
+    def build(P0):
+        pr = cKDTree(P0).query_pairs(2.0 * float(r.max()) + skin, output_type="ndarray")
+        i, j = (pr[:, 0], pr[:, 1]) if len(pr) else (np.zeros(0, int), np.zeros(0, int))
+        keep = np.hypot(*(P0[i] - P0[j]).T) < r[i] + r[j] + skin
+        i, j = i[keep], j[keep]
+        D0 = np.hypot(P0[:, None, 0] - ak[None, :, 0], P0[:, None, 1] - ak[None, :, 1])
+        ia, ka = np.nonzero(D0 < r[:, None] + ar[None, :] + skin)
+        da0 = (D0 - ar[None, :]).min(axis=1) if len(ar) else np.zeros(m)
+        ib = np.nonzero((da0 < lo + skin) | (da0 > hi - skin))[0]
+        nb.update(P0=P0.copy(), i=i, j=j, kij=2.0 * r[i] * r[j] / (r[i] + r[j]), ia=ia, ka=ka,
+                  kak=2.0 * r[ia] * ar[ka] / (r[ia] + ar[ka]), ib=ib, idx=np.concatenate([i, j, ia]))
+
+    def fun(z):
+        P = z.reshape(m, 2)
+        if not nb or np.max(np.sum((P - nb["P0"]) ** 2, axis=1)) > (0.5 * skin) ** 2:
+            build(P)
+        i, j, ia, ka, ib = nb["i"], nb["j"], nb["ia"], nb["ka"], nb["ib"]
+        d = P[i] - P[j]
+        dist = np.maximum(np.hypot(d[:, 0], d[:, 1]), 1e-12)
+        dl = np.maximum(r[i] + r[j] - dist, 0.0)
+        da = P[ia] - ak[ka]
+        dista = np.maximum(np.hypot(da[:, 0], da[:, 1]), 1e-12)
+        dla = np.maximum(r[ia] + ar[ka] - dista, 0.0)
+        e = 0.5 * (np.dot(nb["kij"], dl * dl) + np.dot(nb["kak"], dla * dla))
+        f = (nb["kij"] * dl / dist)[:, None] * d
+        fa = (nb["kak"] * dla / dista)[:, None] * da
+        w = np.vstack([-f, f, -fa])
+        g = np.column_stack([np.bincount(nb["idx"], w[:, c], m) for c in (0, 1)])
+        if len(ib):                                     # virtual walls around the aggregate
+            Db = P[ib, None, :] - ak[None, :, :]
+            dist_b = np.maximum(np.hypot(Db[..., 0], Db[..., 1]), 1e-12)
+            a = np.argmin(dist_b - ar[None, :], axis=1)
+            rows = np.arange(len(ib))
+            db = dist_b[rows, a] - ar[a]
+            u = Db[rows, a] / dist_b[rows, a][:, None]
+            under = np.maximum(lo[ib] - db, 0.0)
+            over = np.maximum(db - hi[ib], 0.0)
+            e += np.dot(r[ib], under ** 2 + over ** 2)  # 1/2 k x^2 with k = 2 R
+            g[ib] += (2.0 * r[ib] * (over - under))[:, None] * u
+        return e, g.ravel()
+
+    lb = np.column_stack([r, r]).ravel()
+    ub = np.column_stack([W - r, H - r]).ravel()
+    res = minimize(fun, np.clip(xy.ravel(), lb, ub), jac=True, method="L-BFGS-B",
+                   bounds=Bounds(lb, ub),
+                   options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-15, "maxcor": 20})
+    return res.x.reshape(m, 2), int(res.nit)
+
+
+def _secant(f, x0, x1, tol, maxit, integer=False):
+    """Root of a decreasing f: bracket, then Illinois regula falsi. Returns (best x, evals)."""
+    hist = {}
+
+    def ev(x):
+        hist[x] = f(x)
+        return hist[x]
+
+    a, b = min(x0, x1), max(x0, x1)
+    fa, fb = ev(a), ev(b)
+    while fa * fb > 0 and len(hist) < maxit:            # extend until the root is bracketed
+        step = max(1, int(round(1.6 * (b - a)))) if integer else 1.6 * (b - a)
+        if fb > 0:
+            a, fa, b = b, fb, b + step
+            fb = ev(b)
+        else:
+            b, fb, a = a, fa, a - step
+            fa = ev(a)
+    side = 0
+    while fa * fb < 0 and len(hist) < maxit and min(map(abs, hist.values())) > tol:
+        c = (a * fb - b * fa) / (fb - fa)
+        if integer:
+            c = min(max(int(round(c)), a + 1), b - 1)
+            if c <= a or c in hist:
+                break
+        fc = ev(c)
+        if fc > 0:
+            a, fa = c, fc
+            fb, side = (fb * 0.5 if side == 1 else fb), 1
+        else:
+            b, fb = c, fc
+            fa, side = (fa * 0.5 if side == -1 else fa), -1
+    return min(hist, key=lambda x: abs(hist[x])), len(hist)
+
+
+# ----------------------------------------------------------------------------- generator
+def _make_aggregate(rng, n_agg, size, W, H):
+    """Irregular elongated blob of n_agg overlapping discs (inner + outer ring, stretched,
+    rotated); largest width (Feret diameter) = size; disc-area centroid at the box centre."""
+    n_in = n_agg // 3 if n_agg >= 4 else min(n_agg, 1)
+    pts, rad = [], []
+    for n, dist, rr, jit in ((n_in, 0.25, 0.50, 0.3), (n_agg - n_in, 0.62, 0.36, 0.15)):
+        if n == 0:
+            continue
+        th = 2 * np.pi * (np.arange(n) + rng.uniform(-jit, jit, n)) / n + rng.uniform(0, 2 * np.pi)
+        dd = (dist if n > 1 else 0.0) * rng.uniform(0.9, 1.1, n)
+        pts.append(np.column_stack([dd * np.cos(th), dd * np.sin(th)]))
+        rad.append(rr * rng.uniform(0.88, 1.12, n))
+    c, rad = np.vstack(pts), np.concatenate(rad)
+    a, phi = rng.uniform(1.1, 1.25), rng.uniform(0, np.pi)
+    c = (c * [a, 1.0 / a]) @ np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])
+    c -= np.average(c, axis=0, weights=rad ** 2)
+    u = np.linspace(0, np.pi, 181)[:-1]
+    proj = c @ np.array([np.cos(u), np.sin(u)])           # (n_agg, 180) projections
+    feret = np.max(np.max(proj + rad[:, None], 0) - np.min(proj - rad[:, None], 0))
+    s = size / feret
+    return c * s + [0.5 * W, 0.5 * H], rad * s
+
+
+def _contact_stats(x, y, r, clump):
+    """Over pairs with overlap > 0 (not within a clump): coordination 2 N_c / N, mean overlap /
+    mean pair radius; and the coordination counting near-contacts (gap < 1 % of that radius)."""
+    P = np.column_stack([x, y])
+    pr = cKDTree(P).query_pairs(2.0 * r.max(), output_type="ndarray")
+    i, j = pr[:, 0], pr[:, 1]
+    rel = (r[i] + r[j] - np.hypot(*(P[i] - P[j]).T)) / (0.5 * (r[i] + r[j]))
+    other = ~((clump[i] >= 0) & (clump[i] == clump[j]))
+    s = (rel > 0) & other
+    return (2.0 * s.sum() / len(r), float(rel[s].mean()) if s.any() else 0.0,
+            2.0 * np.sum((rel > -0.01) & other) / len(r))
+
+
+def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_spheres=400,
+                      d_min=0.25e-3, d_max=0.75e-3, porosity=0.05,
+                      aggregate_spheres=12, aggregate_size=3.0e-3,
+                      itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20) -> Packing:
+    """Generate a specimen (see module docstring). kind in {"mortar", "aggregate", "itz"};
+    lengths in metres; porosity / itz_porosity are 2D void fractions of the mortar / ITZ region."""
+    if kind not in KINDS:
+        raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    for name, v in (("width", width), ("height", height), ("d_min", d_min), ("d_max", d_max),
+                    ("aggregate_size", aggregate_size), ("itz_d", itz_d)):
+        if not (np.isfinite(v) and v > 0):
+            raise ValueError(f"{name} must be a positive number, got {v!r}")
+    if d_max < d_min:
+        raise ValueError(f"d_max ({d_max}) must be >= d_min ({d_min})")
+    for name, v in (("porosity", porosity), ("itz_porosity", itz_porosity)):
+        if not 0.0 < v < 1.0:
+            raise ValueError(f"{name} must be in (0, 1), got {v!r}")
+    if int(n_spheres) < 1 or int(aggregate_spheres) < 1 or int(itz_layers) < 1:
+        raise ValueError("n_spheres, aggregate_spheres and itz_layers must be >= 1")
+    rng = np.random.default_rng(seed)
+    L = 0.25 * (d_min + d_max)                       # length scale: mean radius
+    W, H = width / L, height / L                     # scaled box
+    cells = 500
+    gx, gy = _grid(W, H, cells)
+    X, Y = np.meshgrid(gx, gy)
+    info = {"kind": kind, "seed": seed, "length_scale_m": L, "generator_cells": cells}
+
+    agg, agg_c, agg_r, w = None, np.zeros((0, 2)), np.zeros(0), 0.0
+    mort_mask = np.ones_like(X, dtype=bool)
+    if kind != "mortar":
+        agg_c, agg_r = _make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
+        agg = (agg_c, agg_r)
+        w = itz_layers * itz_d / L if kind == "itz" else 0.0
+        dist_grid = _outline_distance(X, Y, agg_c[:, 0], agg_c[:, 1], agg_r)
+        mort_mask = dist_grid > w
+    n_m = int(round(n_spheres * mort_mask.mean())) if kind != "mortar" else int(n_spheres)
+    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)      # nominal mortar radii (scaled)
+
+    def sample(n, ok):                               # rejection sampling of centres
+        out = np.empty((0, 2))
+        while len(out) < n:
+            c = rng.uniform([0, 0], [W, H], (4 * n + 16, 2))
+            out = np.vstack([out, c[ok(c)]])
+        return out[:n]
+
+    def da_of(c):
+        return _outline_distance(c[:, 0], c[:, 1], agg_c[:, 0], agg_c[:, 1], agg_r)
+
+    # --- ITZ discs (d = itz_d): first guess of the count from an ITZ-only relaxation
+    ri = 0.5 * itz_d / L
+    pool, n_i = np.zeros((0, 2)), 0
+    if kind == "itz":
+        itz_mask = (dist_grid > 0) & (dist_grid <= w)
+        a_disc = np.pi * ri * ri / (itz_mask.mean() * W * H)   # annulus fraction of one disc
+        n_est = int(round((1 - itz_porosity) / a_disc))
+        pool = sample(3 * n_est + 50, lambda c: (da_of(c) > 0.5 * ri) & (da_of(c) < w - 0.5 * ri))
+
+        def itz_alone(n):
+            xy, _ = _relax(pool[:n], np.full(n, ri), W, H, agg, np.full(n, -np.inf),
+                           np.full(n, w - ri), gtol=1e-6)
+            cov = _covered(xy[:, 0], xy[:, 1], np.full(n, ri), W, H, cells)
+            return (1.0 - cov[itz_mask].mean()) - itz_porosity
+
+        n_i, _ = _secant(itz_alone, n_est, n_est + 8, 1e-3, 6, integer=True)
+
+    # --- mortar discs; joint relaxation of mortar + ITZ at growth factor g and ITZ count n
+    xy_m = sample(n_m, (lambda c: da_of(c) > w + 0.5 * r0.max()) if agg is not None
+                  else (lambda c: np.ones(len(c), bool)))
+    state = {"xy": np.vstack([xy_m, pool[:n_i]]), "g": 1.0, "n": n_i, "iters": 0, "evals": 0}
+
+    def joint(g, n):
+        """Relax at (g, n) warm-started from the last state; returns (mortar, ITZ) porosity errors."""
+        key = (g, n)
+        if key not in state:
+            xy = state["xy"][: n_m + n]
+            if n > len(xy) - n_m:                       # more ITZ discs: take them from the pool
+                xy = np.vstack([xy, pool[len(xy) - n_m: n]])
+            rr = np.concatenate([g * r0, np.full(n, ri)])
+            lo = np.concatenate([w + g * r0 if kind == "itz" else np.full(n_m, -np.inf),
+                                 np.full(n, -np.inf)])
+            hi = np.concatenate([np.full(n_m, np.inf), np.full(n, w - ri)])
+            xy, it = _relax(xy, rr, W, H, agg, lo, hi)
+            cov = _covered(xy[:, 0], xy[:, 1], rr, W, H, cells)
+            e_m = (1.0 - cov[mort_mask].mean()) - porosity
+            e_i = (1.0 - cov[itz_mask].mean()) - itz_porosity if kind == "itz" else 0.0
+            state[key] = (xy, e_m, e_i)
+            state["iters"] += it
+            state["evals"] += 1
+        state.update(xy=state[key][0], g=g, n=n)
+        return state[key][1:]
+
+    phi_sum = np.pi * np.sum(r0 ** 2) / (mort_mask.mean() * W * H)
+    g = math.sqrt((1.0 - porosity) / phi_sum)         # no-overlap estimate
+    g1 = g * (1.12 if porosity < 0.15 else 1.04)
+    for _ in range(3 if kind == "itz" else 1):      # alternate: g for mortar, n for ITZ
+        g, _ = _secant(lambda t: joint(t, n_i)[0], g, g1, 5e-4, 12)
+        e_m, e_i = joint(g, n_i)
+        if abs(e_i) <= 1.5e-3:
+            break
+        n1 = n_i + int(np.sign(e_i)) * max(1, int(round(abs(e_i) / (0.8 * a_disc))))
+        n_i, _ = _secant(lambda k: joint(g, k)[1], n_i, n1, 1.5e-3, 6, integer=True)
+        e_m, e_i = joint(g, n_i)
+        if abs(e_m) <= 5e-4:
+            break
+        g1 = g * (1.0 + (0.02 if e_m > 0 else -0.02))
+    xy = state[(g, n_i)][0]
+    r_i = np.full(n_i, ri)
+
+    # --- assemble (metres)
+    n_a = len(agg_r)
+    x = np.concatenate([xy[:, 0], agg_c[:, 0]]) * L
+    y = np.concatenate([xy[:, 1], agg_c[:, 1]]) * L
+    r = np.concatenate([g * r0, r_i, agg_r]) * L
+    phase = np.concatenate([np.full(n_m, PHASE_MORTAR), np.full(n_i, PHASE_ITZ),
+                            np.full(n_a, PHASE_AGGREGATE)]).astype(np.int32)
+    clump = np.concatenate([np.full(n_m + n_i, -1), np.zeros(n_a)]).astype(np.int32)
+    z, ov, zn = _contact_stats(x, y, r, clump)
+    zm, ovm, _ = _contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
+    e_m, e_i = joint(g, n_i)
+    info.update(growth_factor=float(g), growth_factor_itz=1.0, relaxations=state["evals"],
+                relax_iterations=state["iters"], n_mortar=n_m, n_itz=n_i, n_aggregate=n_a,
+                coordination=z, coordination_near=zn, mean_overlap_over_R=ov,
+                coordination_mortar=zm, mean_overlap_over_R_mortar=ovm,
+                d_min=d_min, d_max=d_max, d_mortar_min=float(2 * r[:n_m].min()),
+                d_mortar_max=float(2 * r[:n_m].max()), porosity_target=porosity,
+                porosity_estimate=porosity + e_m)
+    if agg is not None:
+        info.update(aggregate_x=(agg_c[:, 0] * L).tolist(), aggregate_y=(agg_c[:, 1] * L).tolist(),
+                    aggregate_r=(agg_r * L).tolist(), aggregate_size=aggregate_size,
+                    itz_width=w * L)
+    if kind == "itz":
+        info.update(itz_porosity_target=itz_porosity, itz_d=itz_d, itz_layers=int(itz_layers),
+                    itz_porosity_estimate=itz_porosity + e_i)
+    return Packing(x, y, r, phase, clump, float(width), float(height), info)
+
+
+# ----------------------------------------------------------------------------- CSV IO
+def save_csv(p: Packing, path) -> None:
+    """Write header "x,y,r,phase,clump" and one row per disc (metres, %.17g: exact round trip)."""
+    with open(path, "w", newline="") as fh:
+        fh.write(",".join(_COLUMNS) + "\n")
+        for row in zip(p.x, p.y, p.r, p.phase, p.clump):
+            fh.write("%.17g,%.17g,%.17g,%d,%d\n" % tuple(row))
+
+
+def load_csv(path, width=None, height=None) -> Packing:
+    """Read a CSV written by save_csv (columns in any order). Box defaults to the bounding box
+    of the discs rounded out to 0.1 mm, from the origin. Bad data raises ValueError naming the
+    file, the line (1 = header) and the column."""
+    path = Path(path)
+    with open(path, newline="") as fh:
+        rows = list(csv.reader(fh))
+    if not rows:
+        raise ValueError(f"{path}: line 1: empty file, expected header {','.join(_COLUMNS)}")
+    head = [h.strip() for h in rows[0]]
+    for c in _COLUMNS:
+        if c not in head:
+            raise ValueError(f"{path}: line 1: missing column {c!r} (header {rows[0]})")
+    idx = {c: head.index(c) for c in _COLUMNS}
+    data = {c: [] for c in _COLUMNS}
+    for ln, row in enumerate(rows[1:], start=2):
+        if not row or all(not s.strip() for s in row):
+            continue
+        for c in _COLUMNS:
+            if idx[c] >= len(row):
+                raise ValueError(f"{path}: line {ln}: column {c!r} missing (row has {len(row)} fields)")
+            s = row[idx[c]].strip()
+            try:
+                v = float(s)
+            except ValueError:
+                raise ValueError(f"{path}: line {ln}: column {c!r}: not a number: {s!r}") from None
+            if not math.isfinite(v):
+                raise ValueError(f"{path}: line {ln}: column {c!r}: not finite: {s!r}")
+            if c == "r" and v <= 0:
+                raise ValueError(f"{path}: line {ln}: column 'r': radius must be > 0, got {s!r}")
+            if c in ("phase", "clump") and v != int(v):
+                raise ValueError(f"{path}: line {ln}: column {c!r}: not an integer: {s!r}")
+            if c == "phase" and int(v) not in (PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ):
+                raise ValueError(f"{path}: line {ln}: column 'phase': must be 0, 1 or 2, got {s!r}")
+            data[c].append(v)
+    if not data["x"]:
+        raise ValueError(f"{path}: line 2: no data rows")
+    x, y, r = (np.array(data[c], dtype=np.float64) for c in ("x", "y", "r"))
+
+    def round_out(v):                                   # up to the next 0.1 mm (1e-9 m slack)
+        return math.ceil((v - 1e-9) / 1e-4) / 1e4
+
+    return Packing(x, y, r, np.array(data["phase"], dtype=np.int32),
+                   np.array(data["clump"], dtype=np.int32),
+                   float(width) if width is not None else round_out(float(np.max(x + r))),
+                   float(height) if height is not None else round_out(float(np.max(y + r))),
+                   {"source": str(path)})

@@ -1,0 +1,67 @@
+"""Warp start-up and precision handling shared by every kernel module.
+
+Kernels are written once with ``typing.Any`` argument types; Warp builds one overload per
+precision at first launch. This module maps the run's ``precision`` to the scalar and vector
+types used to allocate arrays, and initialises Warp quietly and once.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+_initialised = False
+
+
+def init_warp():
+    """Import and initialise Warp once (quiet, no backward kernels); return the module."""
+    global _initialised
+    import warp as wp
+
+    if not _initialised:
+        wp.config.log_level = wp.LOG_WARNING
+        if os.environ.get("DEMPORE_WARP_DEBUG"):
+            wp.config.mode = "debug"
+        wp.init()
+        _initialised = True
+    return wp
+
+
+@dataclass(frozen=True)
+class Precision:
+    """Types that arrays of one run are allocated with."""
+
+    name: str
+    np_dtype: type
+    scalar: type  # wp.float32 or wp.float64
+    vec2: type  # wp.vec2f or wp.vec2d
+    vec3: type  # for wp.HashGrid points
+
+    def s(self, value: float):
+        """A typed Warp scalar for a kernel argument declared ``Any``."""
+        return self.scalar(value)
+
+
+def precision(name: str) -> Precision:
+    wp = init_warp()
+    if name == "float64":
+        return Precision("float64", np.float64, wp.float64, wp.vec2d, wp.vec3d)
+    if name == "float32":
+        return Precision("float32", np.float32, wp.float32, wp.vec2f, wp.vec3f)
+    raise ValueError(f"precision must be 'float32' or 'float64', got {name!r}")
+
+
+def resolve_device(name: str) -> str:
+    """Check that the requested Warp device exists; raise a clear error otherwise."""
+    wp = init_warp()
+    names = [str(d) for d in wp.get_devices()]
+    if name == "cuda":
+        name = "cuda:0"
+    if name not in names:
+        raise RuntimeError(
+            f"config key 'device': {name!r} is not available on this machine "
+            f"(Warp sees {names}); use --set device=cpu"
+        )
+    return name

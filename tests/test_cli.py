@@ -1,0 +1,85 @@
+"""End to end, as a user runs it: the CLI on a small specimen, its files, determinism, errors."""
+
+import json
+
+import h5py
+import numpy as np
+import pytest
+import yaml
+
+from dempore_warp.cli import main
+
+SMALL = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0",
+         "uniaxial.record_every=100"]
+KEYS = ["case", "test", "device", "precision", "seed", "n_spheres", "porosity", "peak_stress_Pa", "strain_at_peak",
+        "youngs_modulus_Pa", "broken_bonds_at_peak", "broken_bonds_end", "steps", "wall_time_s",
+        "particle_steps_per_s", "dempore_warp_version"]
+
+
+def _run(tmp_path, name, extra=()):
+    out = tmp_path / name
+    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out)]
+    for s in SMALL + list(extra):
+        args += ["--set", s]
+    assert main(args) == 0
+    return out
+
+
+@pytest.fixture(scope="module")
+def small_run(tmp_path_factory):
+    return _run(tmp_path_factory.mktemp("cli"), "a")
+
+
+def test_run_writes_summary_hdf5_and_figures(small_run):
+    summary = json.loads((small_run / "summary.json").read_text())
+    assert set(KEYS) <= set(summary)
+    assert summary["test"] == "uniaxial" and summary["n_spheres"] == 64 and summary["device"] == "cpu"
+    assert summary["peak_stress_Pa"] > 1e6 and 0 < summary["strain_at_peak"] < 0.02
+    assert summary["broken_bonds_end"] >= summary["broken_bonds_at_peak"] > 0
+    assert abs(summary["porosity"] - 0.05) < 0.005
+    with h5py.File(small_run / "results.h5") as f:
+        cfg = yaml.safe_load(f.attrs["config"])
+        assert cfg["specimen"]["n_spheres"] == 64 and cfg["dem"]["young_modulus"] == 16.8e9
+        assert f.attrs["dempore_warp_version"] == summary["dempore_warp_version"]
+        stress = f["curve/stress"][()]
+        assert stress.max() == pytest.approx(summary["peak_stress_Pa"])
+        snaps = list(f["snapshots"])
+        assert len(snaps) >= 3 and "contact_state" in f["snapshots"][snaps[-1]]
+        assert np.all(np.isfinite(f["snapshots"][snaps[-1]]["x"][()]))
+    for png in ("specimen.png", "stress_strain.png", "cracks.png"):
+        assert (small_run / png).stat().st_size > 10_000
+    assert not list(small_run.glob(".*.tmp")), "no temporary files left behind"
+
+
+def test_same_seed_identical_result(small_run, tmp_path):
+    again = _run(tmp_path, "b")
+    with h5py.File(small_run / "results.h5") as a, h5py.File(again / "results.h5") as b:
+        np.testing.assert_array_equal(a["curve/stress"][()], b["curve/stress"][()])
+        np.testing.assert_array_equal(a["curve/broken_bonds"][()], b["curve/broken_bonds"][()])
+
+
+def test_specimen_csv_round_trip_runs_the_same(small_run, tmp_path):
+    csv = tmp_path / "packing.csv"
+    assert main(["specimen", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(csv)]
+                + sum((["--set", s] for s in SMALL), [])) == 0
+    assert csv.read_text().splitlines()[0] == "x,y,r,phase,clump"
+    from_file = _run(tmp_path, "c", [f"specimen.file={csv}"])
+    a = json.loads((small_run / "summary.json").read_text())
+    b = json.loads((from_file / "summary.json").read_text())
+    assert a["peak_stress_Pa"] == b["peak_stress_Pa"] and a["steps"] == b["steps"]
+
+
+@pytest.mark.parametrize("bad, words", [
+    ("dem.youngs_modulus=1e9", ["dem.youngs_modulus", "did you mean"]),
+    ("specimen.d_min=-1", ["specimen.d_min", "-1"]),
+    ("specimen.porosity=1.5", ["specimen.porosity", "1.5", "(0, 1)"]),
+    ("specimen.file=/nonexistent/packing.csv", ["specimen.file", "/nonexistent/packing.csv"]),
+    ("dem.dt=abc", ["dem.dt", "abc"]),
+])
+def test_bad_config_stops_before_any_work(tmp_path, capsys, bad, words):
+    out = tmp_path / "never"
+    assert main(["run", "configs/uniaxial_mortar.yaml", "--out", str(out), "--set", bad]) == 2
+    err = capsys.readouterr().err
+    for w in words:
+        assert w in err
+    assert not out.exists()

@@ -1,0 +1,114 @@
+"""Two-sphere oracles for the contact law (MODEL.md §2): stiffness, damping, bond strength."""
+
+import math
+
+import numpy as np
+import pytest
+
+from dem_helpers import first_contact, kn_pair, mass, period, scene, set_velocity
+
+E = 16.8e9
+R1, R2 = 2.0e-4, 1.5e-4
+
+
+def test_bond_oscillation_period_matches_kn_and_mass():
+    """A bonded pair (damping off) oscillates with T = 2 pi sqrt(m_red / K_n)."""
+    gap = R1 + R2 - 1e-6  # slightly overlapped: a bond with a rest overlap, no initial force
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], damping=0.0, dt=4e-9)
+    set_velocity(d, [[-0.01, 0.0], [0.01, 0.0]])
+    xs = []
+    for _ in range(2000):
+        run.advance()
+        x = d.x.numpy()
+        xs.append(x[1, 0] - x[0, 0] - gap)
+    xs = np.asarray(xs)
+    t = (np.arange(len(xs)) + 1) * m.dt
+    up = np.flatnonzero((xs[:-1] < 0) & (xs[1:] >= 0))
+    # linear interpolation of upward zero crossings
+    tc = t[up] - xs[up] * (t[up + 1] - t[up]) / (xs[up + 1] - xs[up])
+    measured = np.mean(np.diff(tc))
+    expected = period(kn_pair(E, R1, R2), mass(R1), mass(R2))
+    assert len(tc) >= 3
+    assert measured == pytest.approx(expected, rel=2e-3)
+    assert first_contact(m, d)["state"] == 1  # the bond never broke (tiny amplitude)
+
+
+@pytest.mark.parametrize("alpha", [0.0, 0.2, 0.5])
+def test_restitution_with_local_damping(alpha):
+    """A sphere bouncing off a plate leaves with e = sqrt((1 - alpha) / (1 + alpha))."""
+    r = 2.0e-4
+    m, d, run = scene([0.0], [r], [r], plates=(0.0, 1.0), damping=alpha, dt=2e-9)
+    v0 = -0.05
+    set_velocity(d, [[0.0, v0]])
+    for _ in range(2000):
+        run.advance()
+        if d.x.numpy()[0, 1] > r:  # out of contact: no force acts any more
+            break
+    v1 = d.v.numpy()[0, 1]
+    assert v1 / -v0 == pytest.approx(math.sqrt((1 - alpha) / (1 + alpha)), rel=5e-3)
+
+
+def _pull_apart(speed, steps, **kw):
+    gap = R1 + R2 - 2e-6
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, **kw)
+    set_velocity(d, [[-speed, 0.0], [speed, 0.0]])  # huge masses: near-kinematic motion
+    hist = []
+    for _ in range(steps):
+        run.advance()
+        c = first_contact(m, d)
+        hist.append((c["state"], c["fn"], c["fs"]))
+    return m, d, run, hist
+
+
+def test_bond_breaks_in_tension_at_tc_rmin2_and_never_rebonds():
+    speed = 1e-2
+    m, d, run, hist = _pull_apart(speed, 400, damping=0.0)
+    states = np.array([h[0] for h in hist])
+    fn = np.array([h[1] for h in hist])
+    k_break = int(np.argmax(states == 2))
+    assert states[0] == 1 and k_break > 0, "the bond must break during the pull"
+    limit = 28e6 * min(R1, R2) ** 2
+    step_increment = kn_pair(E, R1, R2) * 2 * speed * m.dt
+    # last intact step carried at most the limit; the breaking step exceeded it by one increment at most
+    assert -fn[k_break - 1] <= limit
+    assert -fn[k_break - 1] >= limit - 1.01 * step_increment
+    assert np.all(fn[k_break:] >= 0.0), "a broken bond carries no tension"
+    # push back together: contact is frictional (compression only) and stays broken
+    set_velocity(d, [[speed, 0.0], [-speed, 0.0]])
+    for _ in range(600):
+        run.advance()
+        c = first_contact(m, d)
+        assert c["state"] == 2 and c["fn"] >= 0.0
+    assert c["fn"] > 0.0, "the pair is back in compression"
+    set_velocity(d, [[-speed, 0.0], [speed, 0.0]])
+    for _ in range(200):
+        run.advance()
+        assert first_contact(m, d)["fn"] >= 0.0
+
+
+def test_shear_failure_at_cohesion_plus_friction_then_sliding_bound():
+    """Shear + slow compression: the bond breaks at |F_s| = C_c R^2 + F_n tan(mu); then |F_s| = F_n tan(mu)."""
+    gap = R1 + R2 - 2e-6
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, damping=0.0)
+    set_velocity(d, [[2e-3, -2e-2], [-2e-3, 2e-2]])
+    hist = []
+    for _ in range(6000):
+        run.advance()
+        c = first_contact(m, d)
+        hist.append((c["state"], c["fn"], c["fs"]))
+        if c["state"] == 2 and len(hist) > 20 and hist[-20][0] == 2:
+            break
+    st = np.array([h[0] for h in hist])
+    fn = np.array([h[1] for h in hist])
+    fs = np.array([h[2] for h in hist])
+    k = int(np.argmax(st == 2))
+    assert k > 0
+    tan_mu = math.tan(math.radians(18.0))
+    limit_prev = 180e6 * min(R1, R2) ** 2 + fn[k - 1] * tan_mu
+    assert fn[k - 1] > 0
+    assert abs(fs[k - 1]) <= limit_prev
+    ks = 0.2 * kn_pair(E, R1, R2)
+    increment = ks * 2 * 2e-2 * m.dt * 1.01 + abs(fn[k] - fn[k - 1]) * tan_mu
+    assert abs(fs[k - 1]) >= limit_prev - increment
+    # after the break: Coulomb sliding at the friction bound
+    np.testing.assert_allclose(np.abs(fs[k + 1 :]), fn[k + 1 :] * tan_mu, rtol=1e-12)
