@@ -93,9 +93,11 @@ class DemConfig:
                               "m", gt=0)
     bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
                             "1", ge=1)
-    contact_moments: bool = opt(False, "rolling resistance at contacts")
-    rolling_stiffness_ratio: float = opt(0.0, "rolling stiffness ratio", "1", ge=0)
-    rolling_strength_ratio: float = opt(0.0, "rolling strength ratio", "1", ge=0)
+    contact_moments: bool = opt(False, "bending moments at intact bonds (YADE's cohesive moment law)")
+    rolling_stiffness_ratio: float = opt(2.0, "alpha_r: rolling stiffness k_r = alpha_r K_s R_min^2 (YADE alphaKr)",
+                                         "1", ge=0)
+    rolling_strength_ratio: float = opt(0.0, "eta: a bond also breaks when |M| > eta R_min T_c R_min^2; 0 = no limit",
+                                        "1", ge=0)
     rest_overlap_memory: bool = opt(True, "a broken bond keeps its rest overlap (MODEL.md §2)")
     skin: float = opt(0.1, "neighbour-list skin as a fraction of the mean radius", "1", gt=0)
     max_contacts_per_sphere: int = opt(16, "contact slots per sphere", ge=4)

@@ -33,6 +33,9 @@ class DemParams:
     depth: float | None = None
     bond_range: float = 1.0
     rest_overlap_memory: bool = True
+    contact_moments: bool = False
+    rolling_stiffness_ratio: float = 2.0
+    rolling_strength_ratio: float = 0.0
     skin: float = 0.1
     max_contacts_per_sphere: int = 16
 
@@ -140,7 +143,9 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
         young=full(params.young_modulus), tensile=full(params.tensile_strength), cohesion=full(params.cohesion),
         clump_of=i32(clump), stiffness_ratio=params.stiffness_ratio,
         tan_friction=math.tan(math.radians(params.friction_angle_deg)), damping=params.damping,
-        rest_overlap_memory=int(bool(params.rest_overlap_memory)), skin=skin, bond_range=params.bond_range,
+        rest_overlap_memory=int(bool(params.rest_overlap_memory)),
+        rolling_stiffness=params.rolling_stiffness_ratio if params.contact_moments else 0.0,
+        rolling_strength=params.rolling_strength_ratio, skin=skin, bond_range=params.bond_range,
         query_radius=query_radius, r_max=float(r.max()), n_clumps=len(clump_ids), clump_start=i32(start),
         clump_members=i32(members), clump_offset=v2(offset), clump_mass=sc(c_mass), clump_inertia=sc(c_inertia),
     )
@@ -152,8 +157,8 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
         omega=zeros_s(n), force=wp.zeros(n, dtype=prec.vec2, device=device), torque=zeros_s(n),
         x_at_build=wp.zeros(n, dtype=prec.vec2, device=device), grid_points=wp.zeros(n, dtype=prec.vec3, device=device),
         contact_j=i32(np.full(slots, -1)), contact_state=zeros_i(), contact_rest=zeros_s(slots),
-        contact_fs=zeros_s(slots), contact_fn=zeros_s(slots), next_j=zeros_i(), next_state=zeros_i(),
-        next_rest=zeros_s(slots), next_fs=zeros_s(slots),
+        contact_fs=zeros_s(slots), contact_fn=zeros_s(slots), contact_moment=zeros_s(slots), next_j=zeros_i(),
+        next_state=zeros_i(), next_rest=zeros_s(slots), next_fs=zeros_s(slots), next_moment=zeros_s(slots),
         clump_x=v2(c_x), clump_v=wp.zeros(len(clump_ids), dtype=prec.vec2, device=device),
         clump_theta=zeros_s(len(clump_ids)), clump_omega=zeros_s(len(clump_ids)),
         plate_y=sc([float(np.min(y - r)), float(np.max(y + r))]), plate_v=zeros_s(2), plate_force=zeros_s(2),

@@ -50,11 +50,13 @@ def rebuild_contact_table(
     old_state: wp.array(dtype=wp.int32),
     old_rest: wp.array(dtype=Any),
     old_fs: wp.array(dtype=Any),
+    old_moment: wp.array(dtype=Any),
     # Data out:
     new_j: wp.array(dtype=wp.int32),
     new_state: wp.array(dtype=wp.int32),
     new_rest: wp.array(dtype=Any),
     new_fs: wp.array(dtype=Any),
+    new_moment: wp.array(dtype=Any),
     errors: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
@@ -85,14 +87,17 @@ def rebuild_contact_table(
                         new_state[s] = CONTACT_BONDED
                         new_rest[s] = reach - d
                         new_fs[s] = zero
+                        new_moment[s] = zero
                     elif old_slot >= 0:
                         new_state[s] = old_state[old_slot]
                         new_rest[s] = old_rest[old_slot]
                         new_fs[s] = old_fs[old_slot]
+                        new_moment[s] = old_moment[old_slot]
                     else:
                         new_state[s] = CONTACT_FRICTIONAL
                         new_rest[s] = zero
                         new_fs[s] = zero
+                        new_moment[s] = zero
                     if new_state[s] == CONTACT_BONDED:
                         kept_bonds += 1
                 else:
@@ -103,6 +108,7 @@ def rebuild_contact_table(
         new_state[row + k] = CONTACT_FRICTIONAL
         new_rest[row + k] = zero
         new_fs[row + k] = zero
+        new_moment[row + k] = zero
     if initial == 0:
         had_bonds = int(0)
         for k in range(max_contacts):
@@ -135,9 +141,9 @@ def build_contacts(m, d, initial: bool = False):
         inputs=[
             wp.uint64(d.grid.id), m.radius, m.clump_of, m.max_contacts, p.s(m.skin), p.s(m.bond_range),
             p.s(m.query_radius), int(initial), d.x, d.grid_points,
-            d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
+            d.contact_j, d.contact_state, d.contact_rest, d.contact_fs, d.contact_moment,
         ],
-        outputs=[d.next_j, d.next_state, d.next_rest, d.next_fs, d.errors],
+        outputs=[d.next_j, d.next_state, d.next_rest, d.next_fs, d.next_moment, d.errors],
         device=m.device,
     )
     # copy (not swap) so that captured graphs keep pointing at the live arrays
@@ -145,6 +151,7 @@ def build_contacts(m, d, initial: bool = False):
     wp.copy(d.contact_state, d.next_state)
     wp.copy(d.contact_rest, d.next_rest)
     wp.copy(d.contact_fs, d.next_fs)
+    wp.copy(d.contact_moment, d.next_moment)
     d.counters["rebuilds"] = d.counters.get("rebuilds", 0) + 1
 
 

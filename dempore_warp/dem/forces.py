@@ -46,6 +46,8 @@ def contact_forces(
     stiffness_ratio: Any,
     tan_friction: Any,
     rest_overlap_memory: int,
+    rolling_stiffness: Any,
+    rolling_strength: Any,
     dt: Any,
     # Data in:
     x: wp.array(dtype=Any),
@@ -56,6 +58,7 @@ def contact_forces(
     contact_state: wp.array(dtype=wp.int32),
     contact_rest: wp.array(dtype=Any),
     contact_fs: wp.array(dtype=Any),
+    contact_moment: wp.array(dtype=Any),
     # Data out:
     contact_fn: wp.array(dtype=Any),
     force: wp.array(dtype=Any),
@@ -83,11 +86,15 @@ def contact_forces(
     vt = wp.dot(v[j] - v[i], t) - omega[i] * li - omega[j] * lj
     fn = kn * (un - u_rest)
     fs = contact_fs[s] - ks * vt * dt
+    r_min = wp.min(ri, rj)
+    moment = zero
+    if state == CONTACT_BONDED and rolling_stiffness > zero:
+        moment = contact_moment[s] - rolling_stiffness * ks * r_min * r_min * (omega[j] - omega[i]) * dt
     if state == CONTACT_BONDED:
-        r_min = wp.min(ri, rj)
         t_lim = wp.min(tensile[i], tensile[j]) * r_min * r_min
         c_lim = wp.min(cohesion[i], cohesion[j]) * r_min * r_min
-        if -fn > t_lim or wp.abs(fs) > c_lim + fn * tan_friction:
+        bent = rolling_strength > zero and wp.abs(moment) > rolling_strength * r_min * t_lim
+        if -fn > t_lim or wp.abs(fs) > c_lim + fn * tan_friction or bent:
             state = CONTACT_BROKEN
             contact_state[s] = CONTACT_BROKEN
             if rest_overlap_memory == 0:
@@ -95,6 +102,7 @@ def contact_forces(
                 contact_rest[s] = zero
                 fn = kn * un
     if state != CONTACT_BONDED:
+        moment = zero  # YADE's default: no moment once the cohesion is gone
         if fn <= zero:
             fn = zero
             fs = zero
@@ -104,11 +112,12 @@ def contact_forces(
                 fs = wp.sign(fs) * f_max
     contact_fs[s] = fs
     contact_fn[s] = fn
+    contact_moment[s] = moment
     f = n * fn + t * fs  # on j
     wp.atomic_add(force, j, f)
     wp.atomic_sub(force, i, f)
-    wp.atomic_add(torque, i, -li * fs)
-    wp.atomic_add(torque, j, -lj * fs)
+    wp.atomic_add(torque, i, -li * fs - moment)
+    wp.atomic_add(torque, j, -lj * fs + moment)
 
 
 @wp.kernel
@@ -148,8 +157,9 @@ def compute_forces(m, d):
         m.n * m.max_contacts,
         inputs=[
             m.radius, m.young, m.tensile, m.cohesion, m.max_contacts, p.s(m.stiffness_ratio),
-            p.s(m.tan_friction), m.rest_overlap_memory, p.s(m.dt), d.x, d.v, d.omega, d.contact_j,
-            d.contact_state, d.contact_rest, d.contact_fs,
+            p.s(m.tan_friction), m.rest_overlap_memory, p.s(m.rolling_stiffness), p.s(m.rolling_strength),
+            p.s(m.dt), d.x, d.v, d.omega, d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
+            d.contact_moment,
         ],
         outputs=[d.contact_fn, d.force, d.torque],
         device=m.device,

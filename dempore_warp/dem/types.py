@@ -51,6 +51,8 @@ class DemModel:
     tan_friction: float
     damping: float  # local non-viscous alpha_d
     rest_overlap_memory: int  # 1: a broken bond keeps u_rest
+    rolling_stiffness: float  # k_r = rolling_stiffness * K_s * R_min^2 (0: no contact moments)
+    rolling_strength: float  # bond breaks when |M| > rolling_strength * R_min * T_c R_min^2 (0: no limit)
     skin: float  # m, neighbour-list margin
     bond_range: float  # >= 1, bonding distance factor at t = 0
     query_radius: float  # m, hash-grid query radius (covers any partner within range)
@@ -82,10 +84,12 @@ class DemState:
     contact_rest: object  # rest overlap u_rest, m
     contact_fs: object  # shear force along the contact tangent, N
     contact_fn: object  # normal force of the last step (+ compression), N
+    contact_moment: object  # rolling (bending) moment on j, N m (contact moments option)
     next_j: object
     next_state: object
     next_rest: object
     next_fs: object
+    next_moment: object
     # clumps
     clump_x: object  # (n_clumps,) vec2 centre of mass
     clump_v: object
