@@ -89,7 +89,7 @@ class DemConfig:
     dt: float | None = opt(5e-8, "time step; null = dt_safety*sqrt(m_min/K_max)", "s", gt=0)
     dt_safety: float = opt(0.3, "safety factor on the critical time step (also the check limit)",
                            "1", gt=0, le=1)
-    depth: float | None = opt(None, "out-of-plane thickness t_z; null = mean sphere diameter",
+    depth: float | None = opt(None, "out-of-plane thickness t_z (stress depth); null = mean diameter of the mortar spheres",
                               "m", gt=0)
     bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
                             "1", ge=1)

@@ -1,31 +1,30 @@
-"""Seeded, deterministic 2D specimens of mortar / mortar + aggregate / + ITZ (numpy + scipy only).
+"""Seeded, deterministic 2D specimens: mortar, mortar + aggregate, + ITZ (numpy + scipy only).
 
-All lengths are in metres; porosities are 2D area fractions (area of a region not covered by
-the union of the discs, divided by the area of the region).
+Units: metres. Porosity = 2D void fraction: area of a region not covered by the union of
+the discs / area of the region (MODEL.md section 1).
 
-Method (MODEL.md section 1: "random placement + growth / compaction")
----------------------------------------------------------------------
-1. Aggregate (kinds "aggregate", "itz"): `aggregate_spheres` overlapping discs in a seeded,
-   slightly irregular, elongated arrangement (an inner ring and an outer ring, stretched and
-   rotated), scaled so that its circumscribed diameter is `aggregate_size`, centred in the box.
-   It is one rigid clump (phase 1, clump 0) and stays fixed during the relaxation.
-2. Random placement of the free discs: mortar (phase 0) diameters uniform in [d_min, d_max],
-   centres outside the aggregate (and outside the ITZ annulus); ITZ discs (phase 2, d = itz_d)
-   with centres inside the annulus of width itz_layers * itz_d around the aggregate outline.
-3. Overlap relaxation: minimise the harmonic overlap energy
-       E = sum_pairs k_ij delta_ij^2 / 2,   k_ij = 2 R_i R_j / (R_i + R_j)  (DEM K_n for equal E)
-   with L-BFGS-B; neighbours from scipy.spatial.cKDTree at each evaluation. The box walls are
-   exact bound constraints on the centres (R <= x <= W - R, same in y), so no disc sticks out
-   of the box and the discs pressed against a wall touch it exactly (flat loading faces).
-   For "itz" the annulus' outer edge is a soft virtual wall (stiffness 2 R, like a wall
-   contact): mortar discs are pushed out of the annulus, ITZ discs into it; both penetrate it
-   a little, so ITZ and mortar discs still touch across it.
-4. Porosity: all mortar radii are multiplied by one common growth factor g, found by a
-   bracketed secant (Illinois) search; each trial g is relaxed again (warm start) and its
-   porosity estimated on the generator's own 500 x 500 raster of the mortar region (the box
-   minus aggregate and ITZ annulus). ITZ discs keep d = itz_d exactly; the ITZ porosity is set
-   by the number of ITZ discs (integer secant search). Overlaps above jamming are allowed, as
-   in the soft-particle model; 5 % porosity needs g ~ 1.2 with 400 discs.
+Method ("random placement -> overlap relaxation -> common radius growth")
+1. Aggregate ("aggregate", "itz"): `aggregate_spheres` overlapping discs, an inner and an outer
+   ring with seeded jitter, stretched 1.1-1.25x and rotated; scaled so that its largest width
+   (Feret diameter) is `aggregate_size`; disc-area centroid at the box centre. One rigid clump
+   (phase 1, clump 0), held fixed while the free discs relax.
+2. Random placement: mortar discs (phase 0, d uniform in [d_min, d_max]) with centres outside
+   the aggregate / ITZ annulus; ITZ discs (phase 2, d = itz_d) inside the annulus of width
+   w = itz_layers * itz_d around the aggregate outline (distance to the union of its discs).
+3. Relaxation: L-BFGS-B on the harmonic overlap energy sum k_ij delta_ij^2 / 2 with
+   k_ij = 2 R_i R_j / (R_i + R_j) (the DEM K_n for equal moduli), Verlet neighbour lists from
+   scipy.spatial.cKDTree. Box walls are exact bounds R <= x <= W - R (same in y): no disc sticks
+   out, and the discs pressed on a wall touch it exactly (flat faces for the loading plates).
+   "itz": the annulus edge (distance w + shift) is a soft virtual wall (stiffness 2 R, like a
+   wall contact, on a smoothed outline distance) pushing mortar discs out and ITZ discs in;
+   both penetrate it a little, so mortar and ITZ discs touch across it.
+4. Porosity: all mortar radii times one growth factor g, found by a bracketed secant (Illinois)
+   search, relaxing again (warm start) at each trial g; the porosity of the mortar region (box
+   minus aggregate and annulus) is estimated on the generator's own 800 x 800 raster. ITZ
+   discs keep d = itz_d: the ITZ porosity is set by their number (integer search, ~0.6 % per
+   disc) and then by a micrometre shift of the ITZ / mortar interface (continuous). With 400
+   discs, 5 % porosity needs g ~ 1.06-1.14 (mean overlap ~0.16 R, coordination ~5.2); 20 % is
+   below jamming (g ~ 0.97): discs touch (gaps < 1e-3 R) but barely overlap.
 `measure_porosity` (1000 x 1000 raster of cell centres) is the independent check.
 """
 from __future__ import annotations
@@ -42,6 +41,7 @@ from scipy.spatial import cKDTree
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
 KINDS = ("mortar", "aggregate", "itz")
 _COLUMNS = ("x", "y", "r", "phase", "clump")
+_TAU = 0.1      # smoothing length of the aggregate outline distance in the relaxation (x mean R)
 
 
 @dataclass
@@ -56,6 +56,10 @@ class Packing:
     width: float
     height: float
     info: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        self.x, self.y, self.r = (np.asarray(v, dtype=np.float64) for v in (self.x, self.y, self.r))
+        self.phase, self.clump = (np.asarray(v, dtype=np.int32) for v in (self.phase, self.clump))
 
     @property
     def n(self) -> int:
@@ -102,32 +106,29 @@ def measure_porosity(p: Packing, cells: int = 1000, region_mask=None) -> float:
 
 
 def _outline_distance(X, Y, ax, ay, ar):
-    """Signed distance (m) from points to the outline of the union of discs (ax, ay, ar); <0 inside."""
+    """min_k(|p - c_k| - r_k): distance from points to the union of discs (exact outside it,
+    negative inside). Same unit as the inputs."""
     d = np.full(np.shape(X), np.inf)
     for cx, cy, cr in zip(ax, ay, ar):
         d = np.minimum(d, np.hypot(X - cx, Y - cy) - cr)
     return d
 
 
-def _aggregate_of(p: Packing):
-    info = p.info or {}
-    if "aggregate_x" in info:
-        return (np.asarray(info["aggregate_x"]), np.asarray(info["aggregate_y"]),
-                np.asarray(info["aggregate_r"]))
-    m = p.phase == PHASE_AGGREGATE
-    return (p.x[m], p.y[m], p.r[m]) if m.any() else None
-
-
-def _itz_width(p: Packing):
-    if "itz_width" in (p.info or {}):
-        return float(p.info["itz_width"])
-    m = p.phase == PHASE_ITZ          # loaded from CSV: assume 3 layers of the ITZ diameter
-    return 3.0 * 2.0 * float(np.mean(p.r[m])) if m.any() else 0.0
+def _regions(p: Packing):
+    """(aggregate discs (x, y, r) or None, ITZ width) from info, else from the phases (a CSV
+    specimen: aggregate = phase-1 discs, ITZ width = 3 x the mean ITZ diameter)."""
+    i, m = p.info or {}, p.phase == PHASE_AGGREGATE
+    agg = (tuple(np.asarray(i[k]) for k in ("aggregate_x", "aggregate_y", "aggregate_r"))
+           if "aggregate_x" in i else ((p.x[m], p.y[m], p.r[m]) if m.any() else None))
+    mi = p.phase == PHASE_ITZ
+    w = float(i["itz_width"]) if "itz_width" in i else (6.0 * p.r[mi].mean() if mi.any() else 0.0)
+    return agg, w
 
 
 def itz_region(p: Packing):
-    """Mask callable (X, Y) -> bool of the ITZ annulus (0 < distance to aggregate <= ITZ width)."""
-    agg, w = _aggregate_of(p), _itz_width(p)
+    """Mask callable (X, Y) -> bool of the ITZ annulus: 0 < distance to the aggregate outline
+    <= ITZ width (metres); None without an ITZ."""
+    agg, w = _regions(p)
     if agg is None or w <= 0.0:
         return None
     return lambda X, Y: (lambda d: (d > 0.0) & (d <= w))(_outline_distance(X, Y, *agg))
@@ -135,15 +136,12 @@ def itz_region(p: Packing):
 
 def mortar_region(p: Packing):
     """Mask callable of the mortar region (box minus aggregate and ITZ annulus); None for mortar."""
-    agg = _aggregate_of(p)
-    if agg is None:
-        return None
-    w = _itz_width(p)
-    return lambda X, Y: _outline_distance(X, Y, *agg) > w
+    agg, w = _regions(p)
+    return None if agg is None else (lambda X, Y: _outline_distance(X, Y, *agg) > w)
 
 
 # ----------------------------------------------------------------------------- relaxation
-def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
+def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-5, maxiter=4000):
     """Minimise the harmonic overlap energy (scaled units); returns (centres, iterations).
 
     xy (m, 2) free centres, r (m,) radii; agg = (centres (k, 2), radii (k,)) of fixed discs or
@@ -165,9 +163,11 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
         D0 = np.hypot(P0[:, None, 0] - ak[None, :, 0], P0[:, None, 1] - ak[None, :, 1])
         ia, ka = np.nonzero(D0 < r[:, None] + ar[None, :] + skin)
         da0 = (D0 - ar[None, :]).min(axis=1) if len(ar) else np.zeros(m)
-        ib = np.nonzero((da0 < lo + skin) | (da0 > hi - skin))[0]
+        soft = _TAU * np.log(len(ar) + 1.0)             # soft-min lies below the min by < this
+        ib = np.nonzero((da0 < lo + skin + soft) | (da0 > hi - skin))[0]
         nb.update(P0=P0.copy(), i=i, j=j, kij=2.0 * r[i] * r[j] / (r[i] + r[j]), ia=ia, ka=ka,
-                  kak=2.0 * r[ia] * ar[ka] / (r[ia] + ar[ka]), ib=ib, idx=np.concatenate([i, j, ia]))
+                  kak=2.0 * r[ia] * ar[ka] / (r[ia] + ar[ka]), ib=ib,
+                  idx=np.concatenate([i, j, ia]))
 
     def fun(z):
         P = z.reshape(m, 2)
@@ -180,7 +180,8 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
         da = P[ia] - ak[ka]
         dista = np.maximum(np.hypot(da[:, 0], da[:, 1]), 1e-12)
         dla = np.maximum(r[ia] + ar[ka] - dista, 0.0)
-        e = 0.5 * (np.dot(nb["kij"], dl * dl) + np.dot(nb["kak"], dla * dla))
+        # np.sum, not np.dot (BLAS): the result must not depend on the number of threads
+        e = 0.5 * (np.sum(nb["kij"] * dl * dl) + np.sum(nb["kak"] * dla * dla))
         f = (nb["kij"] * dl / dist)[:, None] * d
         fa = (nb["kak"] * dla / dista)[:, None] * da
         w = np.vstack([-f, f, -fa])
@@ -188,13 +189,14 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
         if len(ib):                                     # virtual walls around the aggregate
             Db = P[ib, None, :] - ak[None, :, :]
             dist_b = np.maximum(np.hypot(Db[..., 0], Db[..., 1]), 1e-12)
-            a = np.argmin(dist_b - ar[None, :], axis=1)
-            rows = np.arange(len(ib))
-            db = dist_b[rows, a] - ar[a]
-            u = Db[rows, a] / dist_b[rows, a][:, None]
+            s = dist_b - ar[None, :]                    # soft-min (length TAU) of the
+            s0 = s.min(axis=1)                          # distances: smooth in the cusps
+            ex = np.exp(-(s - s0[:, None]) / _TAU)
+            db = s0 - _TAU * np.log(ex.sum(axis=1))
+            u = np.sum((ex / ex.sum(axis=1)[:, None] / dist_b)[..., None] * Db, axis=1)
             under = np.maximum(lo[ib] - db, 0.0)
             over = np.maximum(db - hi[ib], 0.0)
-            e += np.dot(r[ib], under ** 2 + over ** 2)  # 1/2 k x^2 with k = 2 R
+            e += np.sum(r[ib] * (under ** 2 + over ** 2))  # 1/2 k x^2 with k = 2 R
             g[ib] += (2.0 * r[ib] * (over - under))[:, None] * u
         return e, g.ravel()
 
@@ -209,11 +211,7 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-7, maxiter=4000):
 def _secant(f, x0, x1, tol, maxit, integer=False):
     """Root of a decreasing f: bracket, then Illinois regula falsi. Returns (best x, evals)."""
     hist = {}
-
-    def ev(x):
-        hist[x] = f(x)
-        return hist[x]
-
+    ev = lambda x: hist.setdefault(x, f(x))  # noqa: E731
     a, b = min(x0, x1), max(x0, x1)
     fa, fb = ev(a), ev(b)
     while fa * fb > 0 and len(hist) < maxit:            # extend until the root is bracketed
@@ -227,17 +225,13 @@ def _secant(f, x0, x1, tol, maxit, integer=False):
     side = 0
     while fa * fb < 0 and len(hist) < maxit and min(map(abs, hist.values())) > tol:
         c = (a * fb - b * fa) / (fb - fa)
-        if integer:
-            c = min(max(int(round(c)), a + 1), b - 1)
-            if c <= a or c in hist:
-                break
+        if integer and ((c := min(max(int(round(c)), a + 1), b - 1)) <= a or c in hist):
+            break
         fc = ev(c)
         if fc > 0:
-            a, fa = c, fc
-            fb, side = (fb * 0.5 if side == 1 else fb), 1
+            a, fa, fb, side = c, fc, (fb * 0.5 if side == 1 else fb), 1
         else:
-            b, fb = c, fc
-            fa, side = (fa * 0.5 if side == -1 else fa), -1
+            b, fb, fa, side = c, fc, (fa * 0.5 if side == -1 else fa), -1
     return min(hist, key=lambda x: abs(hist[x])), len(hist)
 
 
@@ -256,10 +250,11 @@ def _make_aggregate(rng, n_agg, size, W, H):
         rad.append(rr * rng.uniform(0.88, 1.12, n))
     c, rad = np.vstack(pts), np.concatenate(rad)
     a, phi = rng.uniform(1.1, 1.25), rng.uniform(0, np.pi)
-    c = (c * [a, 1.0 / a]) @ np.array([[np.cos(phi), np.sin(phi)], [-np.sin(phi), np.cos(phi)]])
+    cx, cy = c[:, 0] * a, c[:, 1] / a
+    c = np.column_stack([cx * np.cos(phi) - cy * np.sin(phi), cx * np.sin(phi) + cy * np.cos(phi)])
     c -= np.average(c, axis=0, weights=rad ** 2)
     u = np.linspace(0, np.pi, 181)[:-1]
-    proj = c @ np.array([np.cos(u), np.sin(u)])           # (n_agg, 180) projections
+    proj = c[:, :1] * np.cos(u) + c[:, 1:] * np.sin(u)   # (n_agg, 180) projections
     feret = np.max(np.max(proj + rad[:, None], 0) - np.min(proj - rad[:, None], 0))
     s = size / feret
     return c * s + [0.5 * W, 0.5 * H], rad * s
@@ -282,41 +277,34 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
                       d_min=0.25e-3, d_max=0.75e-3, porosity=0.05,
                       aggregate_spheres=12, aggregate_size=3.0e-3,
                       itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20) -> Packing:
-    """Generate a specimen (see module docstring). kind in {"mortar", "aggregate", "itz"};
-    lengths in metres; porosity / itz_porosity are 2D void fractions of the mortar / ITZ region."""
+    """Generate a specimen (method: module docstring). kind: "mortar", "aggregate" or "itz";
+    lengths in metres; porosity / itz_porosity: 2D void fractions of the mortar region / ITZ
+    annulus. Mortar count: n_spheres x (mortar-region area / box area)."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
-    for name, v in (("width", width), ("height", height), ("d_min", d_min), ("d_max", d_max),
-                    ("aggregate_size", aggregate_size), ("itz_d", itz_d)):
-        if not (np.isfinite(v) and v > 0):
-            raise ValueError(f"{name} must be a positive number, got {v!r}")
-    if d_max < d_min:
-        raise ValueError(f"d_max ({d_max}) must be >= d_min ({d_min})")
-    for name, v in (("porosity", porosity), ("itz_porosity", itz_porosity)):
-        if not 0.0 < v < 1.0:
-            raise ValueError(f"{name} must be in (0, 1), got {v!r}")
-    if int(n_spheres) < 1 or int(aggregate_spheres) < 1 or int(itz_layers) < 1:
-        raise ValueError("n_spheres, aggregate_spheres and itz_layers must be >= 1")
+    args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,
+                aggregate_spheres=aggregate_spheres, aggregate_size=aggregate_size,
+                itz_layers=itz_layers, itz_d=itz_d, porosity=porosity, itz_porosity=itz_porosity)
+    for name, v in args.items():
+        if not (np.isfinite(v) and v > 0 and (v < 1 or "porosity" not in name)) or \
+                (name == "d_max" and v < d_min):
+            raise ValueError(f"{name} = {v!r} out of range (lengths and counts > 0, "
+                             "0 < porosity < 1, d_max >= d_min)")
     rng = np.random.default_rng(seed)
-    L = 0.25 * (d_min + d_max)                       # length scale: mean radius
-    W, H = width / L, height / L                     # scaled box
-    cells = 500
-    gx, gy = _grid(W, H, cells)
-    X, Y = np.meshgrid(gx, gy)
-    info = {"kind": kind, "seed": seed, "length_scale_m": L, "generator_cells": cells}
-
+    L = 0.25 * (d_min + d_max)                         # internal length unit: mean radius
+    W, H, cells = width / L, height / L, 800
+    X, Y = np.meshgrid(*_grid(W, H, cells))
     agg, agg_c, agg_r, w = None, np.zeros((0, 2)), np.zeros(0), 0.0
-    mort_mask = np.ones_like(X, dtype=bool)
+    mort_mask = np.ones(X.shape, bool)
     if kind != "mortar":
         agg_c, agg_r = _make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
-        agg = (agg_c, agg_r)
-        w = itz_layers * itz_d / L if kind == "itz" else 0.0
+        agg, w = (agg_c, agg_r), (itz_layers * itz_d / L if kind == "itz" else 0.0)
         dist_grid = _outline_distance(X, Y, agg_c[:, 0], agg_c[:, 1], agg_r)
         mort_mask = dist_grid > w
-    n_m = int(round(n_spheres * mort_mask.mean())) if kind != "mortar" else int(n_spheres)
-    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)      # nominal mortar radii (scaled)
+    n_m = int(round(n_spheres * mort_mask.mean()))
+    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)     # nominal mortar radii
 
-    def sample(n, ok):                               # rejection sampling of centres
+    def sample(n, ok):                                 # rejection sampling of centres
         out = np.empty((0, 2))
         while len(out) < n:
             c = rng.uniform([0, 0], [W, H], (4 * n + 16, 2))
@@ -326,91 +314,86 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     def da_of(c):
         return _outline_distance(c[:, 0], c[:, 1], agg_c[:, 0], agg_c[:, 1], agg_r)
 
-    # --- ITZ discs (d = itz_d): first guess of the count from an ITZ-only relaxation
-    ri = 0.5 * itz_d / L
-    pool, n_i = np.zeros((0, 2)), 0
+    # ITZ discs: first guess of their number from an ITZ-only relaxation
+    ri, pool, n_i = 0.5 * itz_d / L, np.zeros((0, 2)), 0
     if kind == "itz":
         itz_mask = (dist_grid > 0) & (dist_grid <= w)
-        a_disc = np.pi * ri * ri / (itz_mask.mean() * W * H)   # annulus fraction of one disc
+        a_disc = np.pi * ri * ri / (itz_mask.mean() * W * H)   # one disc / annulus area
         n_est = int(round((1 - itz_porosity) / a_disc))
         pool = sample(3 * n_est + 50, lambda c: (da_of(c) > 0.5 * ri) & (da_of(c) < w - 0.5 * ri))
 
         def itz_alone(n):
             xy, _ = _relax(pool[:n], np.full(n, ri), W, H, agg, np.full(n, -np.inf),
-                           np.full(n, w - ri), gtol=1e-6)
+                           np.full(n, w - ri), gtol=1e-4)
             cov = _covered(xy[:, 0], xy[:, 1], np.full(n, ri), W, H, cells)
             return (1.0 - cov[itz_mask].mean()) - itz_porosity
 
         n_i, _ = _secant(itz_alone, n_est, n_est + 8, 1e-3, 6, integer=True)
 
-    # --- mortar discs; joint relaxation of mortar + ITZ at growth factor g and ITZ count n
     xy_m = sample(n_m, (lambda c: da_of(c) > w + 0.5 * r0.max()) if agg is not None
                   else (lambda c: np.ones(len(c), bool)))
-    state = {"xy": np.vstack([xy_m, pool[:n_i]]), "g": 1.0, "n": n_i, "iters": 0, "evals": 0}
+    state = {"xy": np.vstack([xy_m, pool[:n_i]]), "iters": 0, "evals": 0}
 
-    def joint(g, n):
-        """Relax at (g, n) warm-started from the last state; returns (mortar, ITZ) porosity errors."""
-        key = (g, n)
-        if key not in state:
+    def joint(g, n, sh):
+        """Relax mortar (radii g r0) + n ITZ discs, ITZ/mortar interface at distance w + sh,
+        warm start; returns the (mortar, ITZ) porosity errors on the generator's raster."""
+        if (g, n, sh) not in state:
             xy = state["xy"][: n_m + n]
-            if n > len(xy) - n_m:                       # more ITZ discs: take them from the pool
+            if n > len(xy) - n_m:                         # more ITZ discs: from the pool
                 xy = np.vstack([xy, pool[len(xy) - n_m: n]])
             rr = np.concatenate([g * r0, np.full(n, ri)])
-            lo = np.concatenate([w + g * r0 if kind == "itz" else np.full(n_m, -np.inf),
+            lo = np.concatenate([w + sh + g * r0 if kind == "itz" else np.full(n_m, -np.inf),
                                  np.full(n, -np.inf)])
-            hi = np.concatenate([np.full(n_m, np.inf), np.full(n, w - ri)])
+            hi = np.concatenate([np.full(n_m, np.inf), np.full(n, w + sh - ri)])
             xy, it = _relax(xy, rr, W, H, agg, lo, hi)
             cov = _covered(xy[:, 0], xy[:, 1], rr, W, H, cells)
-            e_m = (1.0 - cov[mort_mask].mean()) - porosity
             e_i = (1.0 - cov[itz_mask].mean()) - itz_porosity if kind == "itz" else 0.0
-            state[key] = (xy, e_m, e_i)
+            state[(g, n, sh)] = (xy, (1.0 - cov[mort_mask].mean()) - porosity, e_i)
             state["iters"] += it
             state["evals"] += 1
-        state.update(xy=state[key][0], g=g, n=n)
-        return state[key][1:]
+        state["xy"] = state[(g, n, sh)][0]
+        return state[(g, n, sh)][1:]
 
     phi_sum = np.pi * np.sum(r0 ** 2) / (mort_mask.mean() * W * H)
-    g = math.sqrt((1.0 - porosity) / phi_sum)         # no-overlap estimate
-    g1 = g * (1.12 if porosity < 0.15 else 1.04)
-    for _ in range(3 if kind == "itz" else 1):      # alternate: g for mortar, n for ITZ
-        g, _ = _secant(lambda t: joint(t, n_i)[0], g, g1, 5e-4, 12)
-        e_m, e_i = joint(g, n_i)
-        if abs(e_i) <= 1.5e-3:
-            break
-        n1 = n_i + int(np.sign(e_i)) * max(1, int(round(abs(e_i) / (0.8 * a_disc))))
-        n_i, _ = _secant(lambda k: joint(g, k)[1], n_i, n1, 1.5e-3, 6, integer=True)
-        e_m, e_i = joint(g, n_i)
+    g = math.sqrt((1.0 - porosity) / phi_sum)           # no-overlap estimate
+    g1, sh = g * (1.12 if porosity < 0.15 else 1.04), 0.0
+    for _ in range(3 if kind == "itz" else 1):        # alternate: g (mortar); n, shift (ITZ)
+        g, _ = _secant(lambda t: joint(t, n_i, sh)[0], g, g1, 5e-4, 12)
+        e_m, e_i = joint(g, n_i, sh)
+        if abs(e_i) > 1.5e-3:                          # ITZ count: coarse, ~0.6 % per disc
+            n1 = n_i + int(np.sign(e_i)) * max(1, int(round(abs(e_i) / (0.8 * a_disc))))
+            n_i, _ = _secant(lambda k: joint(g, k, sh)[1], n_i, n1, 1.5e-3, 6, integer=True)
+            e_m, e_i = joint(g, n_i, sh)
+        if abs(e_i) > 5e-4:                            # interface shift: fine, ~0.1 % per um
+            sh, _ = _secant(lambda t: -joint(g, n_i, t)[1], sh, sh - 4.0 * e_i, 5e-4, 5)
+            e_m, e_i = joint(g, n_i, sh)
         if abs(e_m) <= 5e-4:
             break
-        g1 = g * (1.0 + (0.02 if e_m > 0 else -0.02))
-    xy = state[(g, n_i)][0]
-    r_i = np.full(n_i, ri)
+        g1 = g * (1.01 if e_m > 0 else 0.99)
+    xy = state[(g, n_i, sh)][0]
+    e_m, e_i = joint(g, n_i, sh)
 
-    # --- assemble (metres)
     n_a = len(agg_r)
-    x = np.concatenate([xy[:, 0], agg_c[:, 0]]) * L
-    y = np.concatenate([xy[:, 1], agg_c[:, 1]]) * L
-    r = np.concatenate([g * r0, r_i, agg_r]) * L
-    phase = np.concatenate([np.full(n_m, PHASE_MORTAR), np.full(n_i, PHASE_ITZ),
-                            np.full(n_a, PHASE_AGGREGATE)]).astype(np.int32)
-    clump = np.concatenate([np.full(n_m + n_i, -1), np.zeros(n_a)]).astype(np.int32)
+    x, y = (np.concatenate([xy[:, k], agg_c[:, k]]) * L for k in (0, 1))
+    r = np.concatenate([g * r0, np.full(n_i, ri), agg_r]) * L
+    phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, n_a])
+    clump = np.repeat(np.int32([-1, 0]), [n_m + n_i, n_a])
     z, ov, zn = _contact_stats(x, y, r, clump)
     zm, ovm, _ = _contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    e_m, e_i = joint(g, n_i)
-    info.update(growth_factor=float(g), growth_factor_itz=1.0, relaxations=state["evals"],
-                relax_iterations=state["iters"], n_mortar=n_m, n_itz=n_i, n_aggregate=n_a,
-                coordination=z, coordination_near=zn, mean_overlap_over_R=ov,
-                coordination_mortar=zm, mean_overlap_over_R_mortar=ovm,
+    info = dict(kind=kind, seed=seed, generator_cells=cells, growth_factor=float(g),
+                growth_factor_itz=1.0, relaxations=state["evals"], relax_iterations=state["iters"],
+                n_mortar=n_m, n_itz=n_i, n_aggregate=n_a, coordination=z, coordination_near=zn,
+                mean_overlap_over_R=ov, coordination_mortar=zm, mean_overlap_over_R_mortar=ovm,
                 d_min=d_min, d_max=d_max, d_mortar_min=float(2 * r[:n_m].min()),
                 d_mortar_max=float(2 * r[:n_m].max()), porosity_target=porosity,
-                porosity_estimate=porosity + e_m)
+                porosity_estimate=float(porosity + e_m))
     if agg is not None:
         info.update(aggregate_x=(agg_c[:, 0] * L).tolist(), aggregate_y=(agg_c[:, 1] * L).tolist(),
                     aggregate_r=(agg_r * L).tolist(), aggregate_size=aggregate_size,
                     itz_width=w * L)
     if kind == "itz":
-        info.update(itz_porosity_target=itz_porosity, itz_d=itz_d, itz_layers=int(itz_layers),
-                    itz_porosity_estimate=itz_porosity + e_i)
+        info.update(itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity,
+                    itz_porosity_estimate=float(itz_porosity + e_i), itz_interface_shift_m=sh * L)
     return Packing(x, y, r, phase, clump, float(width), float(height), info)
 
 
@@ -424,49 +407,43 @@ def save_csv(p: Packing, path) -> None:
 
 
 def load_csv(path, width=None, height=None) -> Packing:
-    """Read a CSV written by save_csv (columns in any order). Box defaults to the bounding box
-    of the discs rounded out to 0.1 mm, from the origin. Bad data raises ValueError naming the
+    """Read a CSV as written by save_csv (columns in any order). The box defaults to [0, bbox]
+    with the discs' bounding box rounded out to 0.1 mm. Bad data raise ValueError naming the
     file, the line (1 = header) and the column."""
     path = Path(path)
     with open(path, newline="") as fh:
         rows = list(csv.reader(fh))
-    if not rows:
-        raise ValueError(f"{path}: line 1: empty file, expected header {','.join(_COLUMNS)}")
-    head = [h.strip() for h in rows[0]]
+    head = [h.strip() for h in rows[0]] if rows else []
     for c in _COLUMNS:
         if c not in head:
-            raise ValueError(f"{path}: line 1: missing column {c!r} (header {rows[0]})")
-    idx = {c: head.index(c) for c in _COLUMNS}
-    data = {c: [] for c in _COLUMNS}
+            raise ValueError(f"{path}: line 1: missing column {c!r} (header {head})")
+    cols = {c: [] for c in _COLUMNS}
     for ln, row in enumerate(rows[1:], start=2):
-        if not row or all(not s.strip() for s in row):
+        if not any(t.strip() for t in row):
             continue
         for c in _COLUMNS:
-            if idx[c] >= len(row):
-                raise ValueError(f"{path}: line {ln}: column {c!r} missing (row has {len(row)} fields)")
-            s = row[idx[c]].strip()
+            k = head.index(c)
+            t = row[k].strip() if k < len(row) else ""
             try:
-                v = float(s)
+                v = float(t)
             except ValueError:
-                raise ValueError(f"{path}: line {ln}: column {c!r}: not a number: {s!r}") from None
-            if not math.isfinite(v):
-                raise ValueError(f"{path}: line {ln}: column {c!r}: not finite: {s!r}")
-            if c == "r" and v <= 0:
-                raise ValueError(f"{path}: line {ln}: column 'r': radius must be > 0, got {s!r}")
-            if c in ("phase", "clump") and v != int(v):
-                raise ValueError(f"{path}: line {ln}: column {c!r}: not an integer: {s!r}")
-            if c == "phase" and int(v) not in (PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ):
-                raise ValueError(f"{path}: line {ln}: column 'phase': must be 0, 1 or 2, got {s!r}")
-            data[c].append(v)
-    if not data["x"]:
+                v = None
+            bad = ("missing" if not t else "not a number" if v is None
+                   else "not finite" if not math.isfinite(v)
+                   else "radius must be > 0" if c == "r" and v <= 0
+                   else "not an integer" if c in ("phase", "clump") and v != int(v)
+                   else "phase must be 0, 1 or 2" if c == "phase" and v not in (0, 1, 2) else "")
+            if bad:
+                raise ValueError(f"{path}: line {ln}: column {c!r}: {bad}: {t!r}")
+            cols[c].append(v)
+    if not cols["x"]:
         raise ValueError(f"{path}: line 2: no data rows")
-    x, y, r = (np.array(data[c], dtype=np.float64) for c in ("x", "y", "r"))
+    x, y, r = (np.array(cols[c], dtype=np.float64) for c in ("x", "y", "r"))
 
     def round_out(v):                                   # up to the next 0.1 mm (1e-9 m slack)
         return math.ceil((v - 1e-9) / 1e-4) / 1e4
 
-    return Packing(x, y, r, np.array(data["phase"], dtype=np.int32),
-                   np.array(data["clump"], dtype=np.int32),
+    return Packing(x, y, r, cols["phase"], cols["clump"],
                    float(width) if width is not None else round_out(float(np.max(x + r))),
                    float(height) if height is not None else round_out(float(np.max(y + r))),
                    {"source": str(path)})

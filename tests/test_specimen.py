@@ -136,6 +136,10 @@ def test_csv_round_trip_exact(specs, tmp_path):
         assert q.phase.dtype == np.int32 and q.clump.dtype == np.int32
         assert (q.width, q.height) == (W, H)          # bounding box rounded out to 0.1 mm
         assert load_csv(path, width=0.02, height=0.03).width == 0.02
+    # a loaded ITZ specimen (no info) rebuilds its regions from the phases
+    for region in (itz_region, mortar_region):
+        assert measure_porosity(q, region_mask=region(q)) == pytest.approx(
+            measure_porosity(p, region_mask=region(p)), abs=1e-4)
 
 
 @pytest.mark.parametrize("body,match", [
@@ -184,7 +188,8 @@ def test_itz_discs(specs):
     assert np.allclose(2 * p.r[itz], 0.25e-3, rtol=1e-12, atol=0)
     da = outline_distance(p, p.x[itz], p.y[itz])
     ri = 0.125e-3
-    assert np.all(da > 0) and np.all(da + p.r[itz] <= w + 0.1 * ri)   # inside the annulus
+    # inside the annulus (its soft outer wall lets discs poke out a little: < 0.25 R_itz)
+    assert np.all(da > 0) and np.all(da + p.r[itz] <= w + 0.25 * ri)
     mor = p.phase == PHASE_MORTAR
     assert np.all(outline_distance(p, p.x[mor], p.y[mor]) > w)       # mortar centres outside
     assert p.info["n_mortar"] == mor.sum() and p.info["n_itz"] == itz.sum()

@@ -59,7 +59,16 @@ def critical_dt(r, mass, pairs, young):
     return float(np.min(2.0 * np.sqrt(mass / k_sum)))
 
 
-def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", precision="float64"):
+def default_depth(r, phase=None):
+    """t_z when ``dem.depth`` is null: the mean diameter of the mortar (phase 0) spheres, so that the
+    three specimens share one stress depth whatever their aggregate or ITZ spheres are."""
+    r = np.asarray(r, float)
+    if phase is not None and np.any(np.asarray(phase) == 0):
+        r = r[np.asarray(phase) == 0]
+    return float(np.mean(2.0 * r))
+
+
+def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", precision="float64", phase=None):
     """Allocate the model and state on ``device`` and create the bonds (t = 0, stress-free)."""
     wp_runtime.init_warp()
     prec = wp_runtime.precision(precision)
@@ -102,7 +111,7 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     inv_mass[members] = 0.0
     inv_inertia[members] = 0.0
 
-    depth = params.depth if params.depth is not None else float(np.mean(2.0 * r))
+    depth = params.depth if params.depth is not None else default_depth(r, phase)
     r_mean = float(np.mean(r))
     skin = params.skin * r_mean
     query_radius = 2.0 * r.max() * params.bond_range + skin

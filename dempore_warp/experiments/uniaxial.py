@@ -33,7 +33,7 @@ def run_uniaxial(cfg, packing, log=print):
     params = DemParams.from_config(cfg.dem)
     t_start = time.perf_counter()
     m, d = build_dem(packing.x, packing.y, packing.r, packing.clump, packing.width, packing.height, params,
-                     device=cfg.device, precision=cfg.precision)
+                     device=cfg.device, precision=cfg.precision, phase=packing.phase)
     y_bot, y_top = d.plate_y.numpy().astype(float)
     h0 = y_top - y_bot
     speed = uc.strain_rate * h0
