@@ -15,7 +15,8 @@ dem:
   friction_angle_deg: 18.0
   density: 2600.0
   damping: 0.20
-  dt: 5.0e-8
+  dt: null          # auto: 0.5 x the worst-case stability bound (the paper used 5e-8; it goes unstable when a crushed specimen packs small spheres)
+  dt_safety: 0.5
 uniaxial:
   strain_rate: 1.0
   max_strain: 0.02

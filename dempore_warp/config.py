@@ -27,6 +27,7 @@ TESTS = ("uniaxial",)
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
+DEPTH_RULES = ("mean_diameter", "mean_radius")
 
 _RULES = {"gt", "ge", "lt", "le", "choices", "pattern", "allowed", "exists"}
 _BOUNDS = {"gt": operator.gt, "ge": operator.ge, "lt": operator.lt, "le": operator.le}
@@ -86,11 +87,15 @@ class DemConfig:
     friction_angle_deg: float = opt(18.0, "contact friction angle", "deg", ge=0, lt=90)
     density: float = opt(2600.0, "sphere density", "kg/m^3", gt=0)
     damping: float = opt(0.20, "alpha_d, local non-viscous damping", "1", ge=0, lt=1)
-    dt: float | None = opt(5e-8, "time step; null = dt_safety*sqrt(m_min/K_max)", "s", gt=0)
-    dt_safety: float = opt(0.3, "safety factor on the critical time step (also the check limit)",
+    dt: float | None = opt(5e-8, "time step; null = dt_safety x the worst-case stability bound", "s", gt=0)
+    dt_safety: float = opt(0.5, "safety factor on the worst-case critical time step when dt is null",
                            "1", gt=0, le=1)
-    depth: float | None = opt(None, "out-of-plane thickness t_z (stress depth); null = mean diameter of the mortar spheres",
+    max_speed: float = opt(100.0, "a sphere faster than this means the run diverged: stop with a message",
+                           "m/s", gt=0)
+    depth: float | None = opt(None, "out-of-plane thickness t_z (stress depth); null = from depth_rule",
                               "m", gt=0)
+    depth_rule: str = opt("mean_diameter", "t_z when depth is null, from the mortar (phase 0) spheres",
+                          choices=DEPTH_RULES)
     bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
                             "1", ge=1)
     contact_moments: bool = opt(False, "bending moments at intact bonds (YADE's cohesive moment law)")
@@ -115,6 +120,8 @@ class UniaxialConfig:
     snapshots: int = opt(8, "number of state snapshots stored", ge=1)
     moving_plate: str = opt("top", "which plate moves", choices=MOVING_PLATES)
     settle_steps: int = opt(0, "relaxation steps before loading", ge=0)
+    balance_tolerance: float = opt(0.1, "a record counts for the peak only if |F_top - F_bottom| <= this x mean",
+                                   "1", gt=0)
 
 
 @dataclass

@@ -48,6 +48,10 @@ def run_case(cfg, log=print) -> dict:
             plot_stress_strain(out / "stress_strain.png", curve, f"{cfg.name}: uniaxial compression")
             plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
                         f"{cfg.name}: broken bonds at the end")
+        if cfg.output.vtk:
+            from .vtk_out import write_sphere_series
+
+            write_sphere_series(out / "vtk", packing, snapshots)
         write_json(out / "summary.json", summary)
         log(f"peak {summary['peak_stress_Pa'] / 1e6:.2f} MPa at strain {summary['strain_at_peak']:.4%}, "
             f"E {summary['youngs_modulus_Pa'] / 1e9:.2f} GPa, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")

@@ -43,7 +43,9 @@ def plot_specimen(path, packing, title=""):
 def plot_stress_strain(path, curve, title=""):
     fig, ax = plt.subplots(figsize=(5, 4))
     ax.plot(np.asarray(curve["strain"]) * 100, np.asarray(curve["stress"]) / 1e6, "k-", lw=1.2)
-    i = int(np.argmax(curve["stress"]))
+    stress = np.asarray(curve["stress"])
+    ok = np.asarray(curve.get("balanced", np.ones(len(stress), bool)), bool)
+    i = int(np.argmax(np.where(ok, stress, -np.inf)))
     ax.plot(curve["strain"][i] * 100, curve["stress"][i] / 1e6, "ro", ms=4,
             label=f"peak {curve['stress'][i] / 1e6:.1f} MPa")
     ax.set_xlabel("axial strain (%)")

@@ -27,7 +27,7 @@ def _run(tmp_path, name, extra=()):
 
 @pytest.fixture(scope="module")
 def small_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("cli"), "a")
+    return _run(tmp_path_factory.mktemp("cli"), "a", ["output.vtk=true"])
 
 
 def test_run_writes_summary_hdf5_and_figures(small_run):
@@ -41,14 +41,25 @@ def test_run_writes_summary_hdf5_and_figures(small_run):
         cfg = yaml.safe_load(f.attrs["config"])
         assert cfg["specimen"]["n_spheres"] == 64 and cfg["dem"]["young_modulus"] == 16.8e9
         assert f.attrs["dempore_warp_version"] == summary["dempore_warp_version"]
-        stress = f["curve/stress"][()]
-        assert stress.max() == pytest.approx(summary["peak_stress_Pa"])
+        stress, balanced = f["curve/stress"][()], f["curve/balanced"][()]
+        assert stress[balanced].max() == pytest.approx(summary["peak_stress_Pa"])
+        i_peak = int(np.argmax(np.where(balanced, stress, -np.inf)))
+        loaded = stress[:i_peak] > 0.1 * stress[i_peak]
+        assert balanced[:i_peak][loaded].all(), "loading is quasi-static up to the peak"
         snaps = list(f["snapshots"])
         assert len(snaps) >= 3 and "contact_state" in f["snapshots"][snaps[-1]]
         assert np.all(np.isfinite(f["snapshots"][snaps[-1]]["x"][()]))
     for png in ("specimen.png", "stress_strain.png", "cracks.png"):
         assert (small_run / png).stat().st_size > 10_000
     assert not list(small_run.glob(".*.tmp")), "no temporary files left behind"
+    pvd = (small_run / "vtk" / "spheres.pvd").read_text()
+    import pyvista as pv
+
+    first = pv.read(small_run / "vtk" / "spheres_000.vtp")
+    assert first.n_points == 64 and pvd.count("<DataSet") == len(snaps)
+    with h5py.File(small_run / "results.h5") as f:
+        np.testing.assert_array_equal(first["radius"], f["specimen/r"][()])
+        np.testing.assert_allclose(first.points[:, 0], f["snapshots"][snaps[0]]["x"][()])
 
 
 def test_same_seed_identical_result(small_run, tmp_path):

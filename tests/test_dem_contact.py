@@ -11,16 +11,17 @@ E = 16.8e9
 R1, R2 = 2.0e-4, 1.5e-4
 
 
-def test_bond_oscillation_period_matches_kn_and_mass():
+@pytest.mark.parametrize("precision", ["float64", "float32"])
+def test_bond_oscillation_period_matches_kn_and_mass(precision):
     """A bonded pair (damping off) oscillates with T = 2 pi sqrt(m_red / K_n)."""
     gap = R1 + R2 - 1e-6  # slightly overlapped: a bond with a rest overlap, no initial force
-    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], damping=0.0, dt=4e-9)
-    set_velocity(d, [[-0.01, 0.0], [0.01, 0.0]])
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], damping=0.0, dt=4e-9, precision=precision)
+    set_velocity(d, [[-0.5, 0.0], [0.5, 0.0]])  # amplitude ~5e-8 m: many float32 ulps, bond stays intact
     xs = []
     for _ in range(2000):
         run.advance()
         x = d.x.numpy()
-        xs.append(x[1, 0] - x[0, 0] - gap)
+        xs.append(float(x[1, 0]) - float(x[0, 0]) - gap)
     xs = np.asarray(xs)
     t = (np.arange(len(xs)) + 1) * m.dt
     up = np.flatnonzero((xs[:-1] < 0) & (xs[1:] >= 0))

@@ -71,3 +71,18 @@ def test_time_step_above_stability_limit_is_refused():
     x, y, r = _cluster(1, n=9)
     with pytest.raises(ValueError, match="dem.dt"):
         scene(x, y, r, dt=1e-6, bond_range=1.1)
+
+
+def test_divergence_stops_with_step_and_sphere():
+    x, y, r = _cluster(2, n=9)
+    m, d, run = scene(x, y, r, dt=1e-8, bond_range=1.1, max_speed=5.0)
+    v = np.zeros((9, 2))
+    v[4] = [30.0, 0.0]
+    d.v.assign(v)
+    with pytest.raises(FloatingPointError, match=r"step 1: the DEM diverged: sphere 4 .*dem.max_speed"):
+        run.advance()
+    m, d, run = scene(x, y, r, dt=1e-8, bond_range=1.1)
+    v[4] = [np.nan, 0.0]
+    d.v.assign(v)
+    with pytest.raises(FloatingPointError, match=r"sphere 4 has a non-finite"):
+        run.advance()

@@ -31,6 +31,7 @@ class DemParams:
     dt: float | None = 5e-8
     dt_safety: float = 0.3
     depth: float | None = None
+    depth_rule: str = "mean_diameter"
     bond_range: float = 1.0
     rest_overlap_memory: bool = True
     contact_moments: bool = False
@@ -38,11 +39,15 @@ class DemParams:
     rolling_strength_ratio: float = 0.0
     skin: float = 0.1
     max_contacts_per_sphere: int = 16
+    max_speed: float = 100.0
 
     @classmethod
     def from_config(cls, dem_cfg) -> "DemParams":
         names = cls.__dataclass_fields__
         return cls(**{k: getattr(dem_cfg, k) for k in names if hasattr(dem_cfg, k)})
+
+
+MAX_CLOSE_PARTNERS = 6  # discs touching one disc in 2D (hexagonal ring)
 
 
 def sphere_mass(r, density):
@@ -59,13 +64,24 @@ def critical_dt(r, mass, pairs, young):
     return float(np.min(2.0 * np.sqrt(mass / k_sum)))
 
 
-def default_depth(r, phase=None):
-    """t_z when ``dem.depth`` is null: the mean diameter of the mortar (phase 0) spheres, so that the
-    three specimens share one stress depth whatever their aggregate or ITZ spheres are."""
+def default_depth(r, phase=None, rule="mean_diameter"):
+    """t_z when ``dem.depth`` is null: the mean diameter (or radius) of the mortar (phase 0)
+    spheres, so that the three specimens share one stress depth whatever their aggregate or ITZ
+    spheres are."""
     r = np.asarray(r, float)
     if phase is not None and np.any(np.asarray(phase) == 0):
         r = r[np.asarray(phase) == 0]
-    return float(np.mean(2.0 * r))
+    factors = {"mean_diameter": 2.0, "mean_radius": 1.0}
+    if rule not in factors:
+        raise ValueError(f"config key 'dem.depth_rule': got {rule!r}, allowed: {sorted(factors)}")
+    return float(np.mean(factors[rule] * r))
+
+
+def worst_case_dt(r, mass, young, partners=MAX_CLOSE_PARTNERS):
+    """Stability bound for any later state: each sphere pressed by ``partners`` much larger ones
+    (K_n -> 2 E r each) and a plate. A crushed specimen packs small spheres like this, so the
+    initial-bond bound alone lets a collapse go unstable."""
+    return float(np.min(2.0 * np.sqrt(mass / ((partners + 1) * 2.0 * young * r))))
 
 
 def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", precision="float64", phase=None):
@@ -111,7 +127,7 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     inv_mass[members] = 0.0
     inv_inertia[members] = 0.0
 
-    depth = params.depth if params.depth is not None else default_depth(r, phase)
+    depth = params.depth if params.depth is not None else default_depth(r, phase, params.depth_rule)
     r_mean = float(np.mean(r))
     skin = params.skin * r_mean
     query_radius = 2.0 * r.max() * params.bond_range + skin
@@ -128,7 +144,8 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     for c in clump_ids:
         m_eff[clump == c] = c_mass[c]
     dt_crit = critical_dt(r, m_eff, pairs, params.young_modulus)
-    dt = params.dt if params.dt is not None else params.dt_safety * dt_crit
+    dt_worst = worst_case_dt(r, m_eff, params.young_modulus)
+    dt = params.dt if params.dt is not None else params.dt_safety * dt_worst
     if dt > dt_crit:
         raise ValueError(
             f"config key 'dem.dt': {dt:g} s exceeds the leap-frog stability limit {dt_crit:.3g} s "
@@ -154,7 +171,7 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
         tan_friction=math.tan(math.radians(params.friction_angle_deg)), damping=params.damping,
         rest_overlap_memory=int(bool(params.rest_overlap_memory)),
         rolling_stiffness=params.rolling_stiffness_ratio if params.contact_moments else 0.0,
-        rolling_strength=params.rolling_strength_ratio, skin=skin, bond_range=params.bond_range,
+        rolling_strength=params.rolling_strength_ratio, max_speed=params.max_speed, skin=skin, bond_range=params.bond_range,
         query_radius=query_radius, r_max=float(r.max()), n_clumps=len(clump_ids), clump_start=i32(start),
         clump_members=i32(members), clump_offset=v2(offset), clump_mass=sc(c_mass), clump_inertia=sc(c_inertia),
     )
@@ -171,7 +188,8 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
         clump_x=v2(c_x), clump_v=wp.zeros(len(clump_ids), dtype=prec.vec2, device=device),
         clump_theta=zeros_s(len(clump_ids)), clump_omega=zeros_s(len(clump_ids)),
         plate_y=sc([float(np.min(y - r)), float(np.max(y + r))]), plate_v=zeros_s(2), plate_force=zeros_s(2),
-        errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(1),
+        plate_force_sum=zeros_s(2),
+        errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(2),
     )
     cell = max(query_radius, 1e-12)
     dims = max(8, min(128, int(math.ceil(max(width, height) / cell)) + 2))
@@ -181,6 +199,7 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     check_errors(m, d)
     d.counters["bonds_initial"] = int(np.sum(d.contact_state.numpy() == CONTACT_BONDED))
     d.counters["dt_critical"] = dt_crit
+    d.counters["dt_worst_case"] = dt_worst
     return m, d
 
 
@@ -194,3 +213,8 @@ def check_errors(m, d):
         )
     if err[1]:
         raise RuntimeError(f"step {d.step}: an intact bond left the neighbour range without breaking (raise dem.skin)")
+    if err[2]:
+        raise FloatingPointError(
+            f"step {d.step}: sphere {err[2] - 1} has a non-finite position or velocity: the DEM diverged "
+            f"(dem.dt = {m.dt:.3g} s; try dem.dt: null)"
+        )

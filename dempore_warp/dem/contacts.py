@@ -13,7 +13,7 @@ from typing import Any
 
 import warp as wp
 
-from .types import CONTACT_BONDED, CONTACT_FRICTIONAL, ERR_LOST_BOND, ERR_TABLE_OVERFLOW
+from .types import CONTACT_BONDED, CONTACT_FRICTIONAL, ERR_LOST_BOND, ERR_NONFINITE, ERR_TABLE_OVERFLOW
 
 wp.set_module_options({"enable_backward": False})
 
@@ -119,15 +119,24 @@ def rebuild_contact_table(
 
 
 @wp.kernel
-def max_displacement(
+def motion_check(
     # Data in:
     x: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
     x_at_build: wp.array(dtype=Any),
     # Data out:
     max_disp: wp.array(dtype=Any),
+    errors: wp.array(dtype=wp.int32),
 ):
+    """Max displacement since the last build and max speed; flags the first non-finite sphere."""
     i = wp.tid()
-    wp.atomic_max(max_disp, 0, wp.length(x[i] - x_at_build[i]))
+    dx = wp.length(x[i] - x_at_build[i])
+    speed = wp.length(v[i])
+    if wp.isfinite(dx) and wp.isfinite(speed):
+        wp.atomic_max(max_disp, 0, dx)
+        wp.atomic_max(max_disp, 1, speed)
+    else:
+        wp.atomic_cas(errors, ERR_NONFINITE, 0, i + 1)
 
 
 def build_contacts(m, d, initial: bool = False):
@@ -155,8 +164,9 @@ def build_contacts(m, d, initial: bool = False):
     d.counters["rebuilds"] = d.counters.get("rebuilds", 0) + 1
 
 
-def needs_rebuild(m, d) -> bool:
-    """True when a sphere moved further than half the skin since the last build (host sync)."""
+def check_motion(m, d):
+    """(max displacement since the last build, max speed); one host sync."""
     d.max_disp.zero_()
-    wp.launch(max_displacement, m.n, inputs=[d.x, d.x_at_build], outputs=[d.max_disp], device=m.device)
-    return float(d.max_disp.numpy()[0]) > 0.5 * m.skin
+    wp.launch(motion_check, m.n, inputs=[d.x, d.v, d.x_at_build], outputs=[d.max_disp, d.errors], device=m.device)
+    disp, speed = d.max_disp.numpy().astype(float)
+    return disp, speed

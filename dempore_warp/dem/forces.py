@@ -131,8 +131,10 @@ def plate_forces(
     # Data out:
     force: wp.array(dtype=Any),
     plate_force: wp.array(dtype=Any),
+    plate_force_sum: wp.array(dtype=Any),
 ):
-    """Smooth rigid plates: normal force only, stiffness 2 E r (a sphere on a rigid wall)."""
+    """Smooth rigid plates: normal force only, stiffness 2 E r (a sphere on a rigid wall).
+    ``plate_force_sum`` accumulates over steps, for time-averaged stresses."""
     i = wp.tid()
     r = radius[i]
     k = type(r)(2.0) * young[i] * r
@@ -142,10 +144,12 @@ def plate_forces(
     if under > type(r)(0.0):
         f = type(f)(type(r)(0.0), k * under)
         wp.atomic_add(plate_force, 0, k * under)
+        wp.atomic_add(plate_force_sum, 0, k * under)
     over = y + r - plate_y[1]
     if over > type(r)(0.0):
         f = f + type(f)(type(r)(0.0), -k * over)
         wp.atomic_add(plate_force, 1, k * over)
+        wp.atomic_add(plate_force_sum, 1, k * over)
     wp.atomic_add(force, i, f)
 
 
@@ -165,6 +169,6 @@ def compute_forces(m, d):
         device=m.device,
     )
     wp.launch(
-        plate_forces, m.n, inputs=[m.radius, m.young, d.x, d.plate_y], outputs=[d.force, d.plate_force],
+        plate_forces, m.n, inputs=[m.radius, m.young, d.x, d.plate_y], outputs=[d.force, d.plate_force, d.plate_force_sum],
         device=m.device,
     )

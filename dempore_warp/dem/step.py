@@ -7,12 +7,13 @@
 
 from __future__ import annotations
 
+import numpy as np
 import warp as wp
 
 from . import forces as _forces_module
 from . import integrate as _integrate_module
 from .build import check_errors
-from .contacts import build_contacts, needs_rebuild
+from .contacts import build_contacts, check_motion
 from .forces import compute_forces
 from .integrate import integrate
 
@@ -54,6 +55,14 @@ class DemRunner:
                     dem_step(m, d)
             d.step += self.chunk
             d.time += self.chunk * m.dt
-            if needs_rebuild(m, d):
+            disp, speed = check_motion(m, d)
+            check_errors(m, d)
+            if speed > m.max_speed:
+                i = int(np.argmax(np.linalg.norm(d.v.numpy(), axis=1)))
+                raise FloatingPointError(
+                    f"step {d.step}: the DEM diverged: sphere {i} moves at {speed:.3g} m/s "
+                    f"(> dem.max_speed = {m.max_speed:g}); lower dem.dt (now {m.dt:.3g} s) or set dem.dt: null"
+                )
+            if disp > 0.5 * m.skin:
                 build_contacts(m, d)
                 check_errors(m, d)

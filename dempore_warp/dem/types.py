@@ -22,7 +22,8 @@ CONTACT_BROKEN = 2
 # error flag slots in DemState.errors
 ERR_TABLE_OVERFLOW = 0  # a sphere had more partners than max_contacts
 ERR_LOST_BOND = 1  # an intact bond left the neighbour range without breaking
-N_ERRORS = 2
+ERR_NONFINITE = 2  # a position or velocity is NaN or infinite (value: 1 + sphere index)
+N_ERRORS = 3
 
 
 @dataclass
@@ -54,6 +55,7 @@ class DemModel:
     rolling_stiffness: float  # k_r = rolling_stiffness * K_s * R_min^2 (0: no contact moments)
     rolling_strength: float  # bond breaks when |M| > rolling_strength * R_min * T_c R_min^2 (0: no limit)
     skin: float  # m, neighbour-list margin
+    max_speed: float  # m/s, above it the run is declared diverged
     bond_range: float  # >= 1, bonding distance factor at t = 0
     query_radius: float  # m, hash-grid query radius (covers any partner within range)
     r_max: float
@@ -99,8 +101,9 @@ class DemState:
     plate_y: object  # (2,) m
     plate_v: object  # (2,) m/s
     plate_force: object  # (2,) N, compressive force the spheres exert on each plate (>= 0)
+    plate_force_sum: object  # (2,) N, plate_force summed over steps since the caller last zeroed it
     errors: object  # (N_ERRORS,) int32 flags
-    max_disp: object  # (1,) scalar: max displacement since the last build, m
+    max_disp: object  # (2,) scalar: max displacement since the last build (m), max speed (m/s)
     grid: object = None  # wp.HashGrid
     step: int = 0
     time: float = 0.0

@@ -1,7 +1,9 @@
 """Uniaxial compression between smooth rigid plates (MODEL.md §2), the DEM calibration test.
 
-The top plate (or both plates) moves at a constant strain rate; stress = mean plate force /
-(width * t_z); strain = plate approach / initial height. The run stops once the stress has
+The top plate (or both plates) moves at a constant strain rate; stress = plate force averaged
+over each record interval and over both plates / (width * t_z); strain = plate approach /
+initial height. The peak is the largest stress of a record in which both plates agree within
+``balance_tolerance`` (equilibrium), so that fragments hitting a plate in a collapse do not count. The run stops once the stress has
 fallen below ``stop_post_peak`` times the peak, or at ``max_strain``.
 """
 
@@ -18,6 +20,7 @@ from ..progress import Progress
 
 
 def youngs_modulus(strain, stress, peak_index, lo=0.1, hi=0.5):
+    # the fit uses only the pre-peak branch, so post-peak spikes cannot bias it
     """Initial slope: least-squares line through the pre-peak points with stress in [lo, hi] x peak."""
     s, e = np.asarray(stress[: peak_index + 1]), np.asarray(strain[: peak_index + 1])
     peak = s.max() if len(s) else 0.0
@@ -34,20 +37,23 @@ def run_uniaxial(cfg, packing, log=print):
     t_start = time.perf_counter()
     m, d = build_dem(packing.x, packing.y, packing.r, packing.clump, packing.width, packing.height, params,
                      device=cfg.device, precision=cfg.precision, phase=packing.phase)
+    chunk = int(uc.record_every)
+    runner = DemRunner(m, d, chunk=chunk, capture=True)
+    if uc.settle_steps:  # plates held still: lets a packing loaded from a file come to rest
+        runner.advance(max(1, uc.settle_steps // chunk))
     y_bot, y_top = d.plate_y.numpy().astype(float)
     h0 = y_top - y_bot
     speed = uc.strain_rate * h0
     v = np.array([0.0, -speed]) if uc.moving_plate == "top" else np.array([0.5 * speed, -0.5 * speed])
     d.plate_v.assign(v.astype(m.precision.np_dtype))
-
-    chunk = int(uc.record_every)
-    runner = DemRunner(m, d, chunk=chunk, capture=True)
+    step0 = d.step
     area = m.width * m.depth
-    steps_max = int(np.ceil(uc.max_strain / (uc.strain_rate * m.dt)))
+    steps_max = step0 + int(np.ceil(uc.max_strain / (uc.strain_rate * m.dt)))
     log(f"uniaxial: {m.n} spheres, {d.counters['bonds_initial']} bonds, dt={m.dt:.3g} s "
         f"(limit {d.counters['dt_critical']:.3g}), t_z={m.depth:.3g} m, up to {steps_max} steps")
 
-    rec = {k: [] for k in ("step", "time", "strain", "stress", "stress_top", "stress_bottom", "broken_bonds")}
+    rec = {k: [] for k in ("step", "time", "strain", "stress", "stress_top", "stress_bottom", "broken_bonds",
+                           "balanced")}
     snapshots = [("initial", snapshot(m, d))]
     snap_every = uc.max_strain / max(uc.snapshots, 1)
     next_snap = snap_every
@@ -58,15 +64,19 @@ def run_uniaxial(cfg, packing, log=print):
         while d.step < steps_max:
             runner.advance(1)
             yb, yt = d.plate_y.numpy().astype(float)
-            fb, ft = d.plate_force.numpy().astype(float)
+            fb, ft = d.plate_force_sum.numpy().astype(float) / chunk  # mean over the record interval
+            d.plate_force_sum.zero_()
             strain = (h0 - (yt - yb)) / h0
             stress = 0.5 * (fb + ft) / area
             if not np.isfinite(stress):
                 raise FloatingPointError(f"step {d.step}: plate stress is not finite ({stress})")
+            # quasi-static: both plates carry the same load; a record where they disagree (fragments
+            # hitting a plate during a collapse) is kept in the curve but cannot be the peak
+            balanced = abs(ft - fb) <= uc.balance_tolerance * max(0.5 * (fb + ft), 1e-300)
             _, broken = bond_counts(m, d)
-            for k, val in zip(rec, (d.step, d.time, strain, stress, ft / area, fb / area, broken)):
+            for k, val in zip(rec, (d.step, d.time, strain, stress, ft / area, fb / area, broken, balanced)):
                 rec[k].append(val)
-            if stress > peak:
+            if balanced and stress > peak:
                 peak, i_peak = stress, len(rec["stress"]) - 1
                 peak_snap = None  # taken lazily: only when the peak stops moving
             elif peak_snap is None:
