@@ -25,7 +25,10 @@ def one(job):
     from dempore_warp.experiments.uniaxial import run_uniaxial
 
     cfg = load_config(config, [f"specimen.kind={kind}", f"specimen.seed={seed}", *sets])
-    s, *_ = run_uniaxial(cfg, make_packing(cfg.specimen), log=lambda *a: None)
+    try:
+        s, *_ = run_uniaxial(cfg, make_packing(cfg.specimen), log=lambda *a: None)
+    except (FloatingPointError, RuntimeError) as e:
+        return {"variant": name, "kind": kind, "seed": seed, "error": str(e), "sets": sets}
     return {"variant": name, "kind": kind, "seed": seed, "peak_MPa": s["peak_stress_Pa"] / 1e6,
             "E_GPa": s["youngs_modulus_Pa"] / 1e9, "strain_at_peak": s["strain_at_peak"],
             "broken_at_peak": s["broken_bonds_at_peak"], "bonds": s["bonds_initial"], "depth_m": s["depth_m"],
@@ -51,7 +54,9 @@ def main():
     print(f"\n{'variant':18} {'kind':10} {'peak MPa (seeds)':34} {'mean':>6} {'E GPa':>6} {'eps_pk %':>8}")
     for name, _ in variants:
         for k in args.kinds.split(","):
-            sel = [r for r in rows if r["variant"] == name and r["kind"] == k]
+            sel = [r for r in rows if r["variant"] == name and r["kind"] == k and "error" not in r]
+            if not sel:
+                continue
             peaks = [r["peak_MPa"] for r in sel]
             mean = sum(peaks) / len(peaks)
             e = sum(r["E_GPa"] for r in sel) / len(sel)

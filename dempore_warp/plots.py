@@ -64,18 +64,21 @@ def plot_cracks(path, packing, snap, width, height, title=""):
     x, y = snap["x"], snap["y"]
     _discs(ax, x, y, packing.r, [PHASE_COLOURS[int(p)] for p in packing.phase], alpha=0.35)
     i, j, st = snap["contact_i"], snap["contact_j"], snap["contact_state"]
-    sel = st == 2
-    # a crack face per broken bond: a segment across the bond at its contact point, as wide as the smaller sphere
-    pi, pj = np.stack([x[i[sel]], y[i[sel]]], 1), np.stack([x[j[sel]], y[j[sel]]], 1)
-    ri, rj = packing.r[i[sel]], packing.r[j[sel]]
-    dvec = pj - pi
-    dist = np.linalg.norm(dvec, axis=1, keepdims=True)
-    n = dvec / np.maximum(dist, 1e-300)
-    centre = pi + n * (ri[:, None] + 0.5 * (dist - ri[:, None] - rj[:, None]))
-    half = np.minimum(ri, rj)[:, None] * np.stack([-n[:, 1], n[:, 0]], 1)
-    segs = np.stack([centre - half, centre + half], 1) * 1e3
-    ax.add_collection(LineCollection(segs, colors="red", linewidths=1.6))
-    ax.plot([], [], "-", color="red", lw=1.6, label=f"crack face of a broken bond ({int(sel.sum())})")
+    broken = st == 2
+    dist = np.hypot(x[j] - x[i], y[j] - y[i])
+    opening = dist - (packing.r[i] + packing.r[j] - snap["contact_rest_overlap"])  # > 0: faces apart
+    is_open = broken & (opening > 0.02 * np.minimum(packing.r[i], packing.r[j]))
+    for sel, colour, lw, label in ((broken & ~is_open, "orange", 0.8, "broken, closed"),
+                                   (is_open, "red", 1.8, "broken, open (crack)")):
+        # a crack face per broken bond: a segment across the bond at its contact point, as wide as the smaller sphere
+        pi, pj = np.stack([x[i[sel]], y[i[sel]]], 1), np.stack([x[j[sel]], y[j[sel]]], 1)
+        ri, rj = packing.r[i[sel]], packing.r[j[sel]]
+        n = (pj - pi) / np.maximum(dist[sel], 1e-300)[:, None]
+        centre = pi + n * (ri + 0.5 * (dist[sel] - ri - rj))[:, None]
+        half = np.minimum(ri, rj)[:, None] * np.stack([-n[:, 1], n[:, 0]], 1)
+        segs = np.stack([centre - half, centre + half], 1) * 1e3
+        ax.add_collection(LineCollection(segs, colors=colour, linewidths=lw))
+        ax.plot([], [], "-", color=colour, lw=lw, label=f"{label} ({int(sel.sum())})")
     ax.legend(loc="upper right", fontsize=7, framealpha=0.9)
     _frame(ax, width, height, title)
     fig.tight_layout()

@@ -25,44 +25,74 @@ def dem_step(m, d):
 
 
 class DemRunner:
-    """Advance ``chunk`` steps at a time; between chunks check errors and rebuild contacts.
+    """Advance ``chunk`` steps at a time; between pieces check motion and errors, rebuild contacts.
 
     With ``capture=True`` the chunk of launches is recorded once as a graph (a CUDA graph on GPU,
     Warp's replay stream on CPU) and replayed, which removes Python launch overhead.
+
+    The contact table is valid while no sphere has moved more than half the skin since it was
+    built. A chunk runs whole only if the fastest sphere cannot use up that budget within it
+    (with a factor 2 for acceleration); otherwise the chunk is cut into pieces that can, with a
+    check and, where needed, a rebuild between pieces — so fast fragments never pass through
+    each other between two neighbour searches.
     """
 
     def __init__(self, m, d, chunk: int = 50, capture: bool = True):
         self.m, self.d, self.chunk, self.capture = m, d, int(chunk), capture
-        self._graph = None
+        self._graphs = {}
+        self._disp, self._speed = 0.0, 0.0
 
-    def _record(self):
-        for mod in (_forces_module, _integrate_module):
-            wp.load_module(mod, device=self.m.device)
-        with wp.ScopedCapture(device=self.m.device) as cap:
-            for _ in range(self.chunk):
-                dem_step(self.m, self.d)
-        self._graph = cap.graph
+    def _run(self, steps):
+        """``steps`` steps: a captured graph of ``chunk`` steps or replays of a one-step graph."""
+        m, d = self.m, self.d
+        if not self.capture:
+            for _ in range(steps):
+                dem_step(m, d)
+            return
+        size = self.chunk if steps == self.chunk else 1
+        if size not in self._graphs:
+            for mod in (_forces_module, _integrate_module):
+                wp.load_module(mod, device=m.device)
+            with wp.ScopedCapture(device=m.device) as cap:
+                for _ in range(size):
+                    dem_step(m, d)
+            self._graphs[size] = cap.graph
+        for _ in range(steps // size):
+            wp.capture_launch(self._graphs[size])
+
+    def _safe_steps(self):
+        budget = 0.5 * self.m.skin - self._disp
+        return int(0.5 * budget / max(self._speed * self.m.dt, 1e-300))
 
     def advance(self, n_chunks: int = 1):
         m, d = self.m, self.d
         for _ in range(n_chunks):
-            if self.capture:
-                if self._graph is None:
-                    self._record()
-                wp.capture_launch(self._graph)
-            else:
-                for _ in range(self.chunk):
-                    dem_step(m, d)
-            d.step += self.chunk
-            d.time += self.chunk * m.dt
-            disp, speed = check_motion(m, d)
-            check_errors(m, d)
-            if speed > m.max_speed:
-                i = int(np.argmax(np.linalg.norm(d.v.numpy(), axis=1)))
-                raise FloatingPointError(
-                    f"step {d.step}: the DEM diverged: sphere {i} moves at {speed:.3g} m/s "
-                    f"(> dem.max_speed = {m.max_speed:g}); lower dem.dt (now {m.dt:.3g} s) or set dem.dt: null"
-                )
-            if disp > 0.5 * m.skin:
-                build_contacts(m, d)
+            left = self.chunk
+            while left:
+                if self._safe_steps() < left and self._disp > 0.0:
+                    build_contacts(m, d)
+                    check_errors(m, d)
+                    self._disp = 0.0
+                steps = left if self._safe_steps() >= left else max(1, min(left, self._safe_steps()))
+                self._run(steps)
+                left -= steps
+                d.step += steps
+                d.time += steps * m.dt
+                self._disp, self._speed = check_motion(m, d)
                 check_errors(m, d)
+                if self._speed > m.max_speed:
+                    i = int(np.argmax(np.linalg.norm(d.v.numpy(), axis=1)))
+                    raise FloatingPointError(
+                        f"step {d.step}: the DEM diverged: sphere {i} moves at {self._speed:.3g} m/s "
+                        f"(> dem.max_speed = {m.max_speed:g}); lower dem.dt (now {m.dt:.3g} s) or set dem.dt: null"
+                    )
+                if self._disp > m.skin:  # two spheres may have closed a gap of a whole skin unseen
+                    raise RuntimeError(
+                        f"step {d.step}: a sphere moved {self._disp:.3g} m since the last neighbour search, "
+                        f"more than the skin ({m.skin:.3g} m): contacts may have been missed; raise dem.skin "
+                        f"or lower uniaxial.record_every"
+                    )
+                if self._disp > 0.5 * m.skin:
+                    build_contacts(m, d)
+                    check_errors(m, d)
+                    self._disp = 0.0

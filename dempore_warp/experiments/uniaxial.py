@@ -114,6 +114,8 @@ def run_uniaxial(cfg, packing, log=print):
         "bonds_initial": d.counters["bonds_initial"],
         "steps": d.step,
         "dt_s": m.dt,
+        "dt_stability_limit_initial_s": d.counters["dt_critical"],
+        "dt_stability_limit_worst_case_s": d.counters["dt_worst_case"],
         "depth_m": m.depth,
         "strain_rate_per_s": uc.strain_rate,
         "wall_time_s": wall,
