@@ -7,7 +7,7 @@ from pathlib import Path
 from . import __version__
 from .config import config_to_dict
 from .output import write_hdf5, write_json
-from .specimen import generate_specimen, load_csv, measure_porosity
+from .specimen import generate_specimen, itz_region, load_csv, measure_porosity, mortar_region
 
 
 def make_packing(sc):
@@ -29,6 +29,11 @@ def run_case(cfg, log=print) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     packing = make_packing(cfg.specimen)
     porosity = measure_porosity(packing)
+    region_porosity = {}
+    if packing.phase.max() > 0:  # aggregate / ITZ specimens: the phases' own porosities
+        region_porosity["porosity_mortar"] = measure_porosity(packing, region_mask=mortar_region(packing))
+        if (packing.phase == 2).any():
+            region_porosity["porosity_itz"] = measure_porosity(packing, region_mask=itz_region(packing))
     log(f"{cfg.name}: specimen {cfg.specimen.kind}, {packing.n} spheres, porosity {porosity:.4f} -> {out}")
     resolved = config_to_dict(cfg)
     specimen_arrays = {"x": packing.x, "y": packing.y, "r": packing.r, "phase": packing.phase, "clump": packing.clump}
@@ -37,7 +42,7 @@ def run_case(cfg, log=print) -> dict:
         from .experiments.uniaxial import run_uniaxial
 
         summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
-        summary = {**summary, "porosity": porosity, "dempore_warp_version": __version__}
+        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
         groups = {"specimen": specimen_arrays, "curve": curve,
                   "snapshots": {f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}}
         write_hdf5(out / "results.h5", resolved, groups, attrs={"summary": _json(summary)})

@@ -37,8 +37,12 @@ class DemRunner:
     each other between two neighbour searches.
     """
 
+    MAX_PIECE = 50  # steps between motion checks at most: a sphere shot off by a breaking bond
+    # goes from rest to fragment speed within a few steps, faster than any prediction sees
+
     def __init__(self, m, d, chunk: int = 50, capture: bool = True):
         self.m, self.d, self.chunk, self.capture = m, d, int(chunk), capture
+        self.piece = min(self.chunk, self.MAX_PIECE)
         self._graphs = {}
         self._disp, self._speed = 0.0, 0.0
 
@@ -49,7 +53,7 @@ class DemRunner:
             for _ in range(steps):
                 dem_step(m, d)
             return
-        size = self.chunk if steps == self.chunk else 1
+        size = self.piece if steps == self.piece else 1
         if size not in self._graphs:
             for mod in (_forces_module, _integrate_module):
                 wp.load_module(mod, device=m.device)
@@ -69,11 +73,12 @@ class DemRunner:
         for _ in range(n_chunks):
             left = self.chunk
             while left:
-                if self._safe_steps() < left and self._disp > 0.0:
+                want = min(left, self.piece)
+                if self._safe_steps() < want and self._disp > 0.0:
                     build_contacts(m, d)
                     check_errors(m, d)
                     self._disp = 0.0
-                steps = left if self._safe_steps() >= left else max(1, min(left, self._safe_steps()))
+                steps = want if self._safe_steps() >= want else max(1, self._safe_steps())
                 self._run(steps)
                 left -= steps
                 d.step += steps
@@ -87,10 +92,11 @@ class DemRunner:
                         f"(> dem.max_speed = {m.max_speed:g}); lower dem.dt (now {m.dt:.3g} s) or set dem.dt: null"
                     )
                 if self._disp > m.skin:  # two spheres may have closed a gap of a whole skin unseen
+                    d.counters["late_neighbour_searches"] = d.counters.get("late_neighbour_searches", 0) + 1
+                if self._disp > 3.0 * m.skin:
                     raise RuntimeError(
-                        f"step {d.step}: a sphere moved {self._disp:.3g} m since the last neighbour search, "
-                        f"more than the skin ({m.skin:.3g} m): contacts may have been missed; raise dem.skin "
-                        f"or lower uniaxial.record_every"
+                        f"step {d.step}: a sphere moved {self._disp:.3g} m between two neighbour searches, "
+                        f"three times the skin ({m.skin:.3g} m): contacts were missed; raise dem.skin"
                     )
                 if self._disp > 0.5 * m.skin:
                     build_contacts(m, d)

@@ -121,5 +121,6 @@ def run_uniaxial(cfg, packing, log=print):
         "wall_time_s": wall,
         "particle_steps_per_s": m.n * d.step / wall if wall > 0 else None,
         "neighbour_rebuilds": d.counters.get("rebuilds", 0),
+        "late_neighbour_searches": d.counters.get("late_neighbour_searches", 0),
     }
     return summary, curve, snapshots, (m, d)
