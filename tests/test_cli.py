@@ -94,3 +94,27 @@ def test_bad_config_stops_before_any_work(tmp_path, capsys, bad, words):
     for w in words:
         assert w in err
     assert not out.exists()
+
+
+def test_interrupted_run_leaves_valid_files(tmp_path, monkeypatch):
+    """Ctrl-C mid-run: exit code 130, complete files that say so, no temporary leftovers."""
+    from dempore_warp.dem import step
+
+    calls = {"n": 0}
+    original = step.DemRunner.advance
+
+    def advance(self, n_chunks=1):
+        calls["n"] += 1
+        if calls["n"] > 50:
+            raise KeyboardInterrupt
+        return original(self, n_chunks)
+
+    monkeypatch.setattr(step.DemRunner, "advance", advance)
+    out = tmp_path / "int"
+    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out)] + sum((["--set", s] for s in SMALL), [])
+    assert main(args) == 130
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and summary["steps"] == 50 * 100
+    with h5py.File(out / "results.h5") as f:
+        assert len(f["curve/stress"]) == 50
+    assert not list(out.glob(".*.tmp"))
