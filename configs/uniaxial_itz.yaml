@@ -2,8 +2,10 @@
 # TARGETS T1-T3. Every value is SI. Calibration choices (README, "DEM calibration"):
 #   - dense 5 % packing by overlaps (coordination ~5.2, mean overlap ~0.16 R), bonds with their
 #     rest overlap (stress-free start), a broken bond keeps its rest overlap;
-#   - stress depth t_z = mean radius of the mortar spheres (depth_rule), the only non-paper choice
-#     that scales strength: with t_z = mean diameter the peaks are half as large.
+#   - bonds also between near-contacts, closer than 1.1 (R_a + R_b) at t = 0 (bond_range);
+#   - stress depth t_z = mean radius of the mortar spheres (depth_rule): with t_z = mean diameter
+#     every stress is half as large.
+#   Measured over 10 seeds: mortar 63.7, + aggregate 69.7, + ITZ 53.6 MPa (paper 52-62).
 name: uniaxial_itz
 test: uniaxial
 device: cpu
@@ -27,7 +29,7 @@ dem:
   dt_safety: 0.5
   depth: null
   depth_rule: mean_radius     # t_z (README: sensitivity of the peak to it)
-  bond_range: 1.0
+  bond_range: 1.1             # bonds at t = 0 between pairs closer than 1.1 (R_a + R_b): YADE's interaction detection factor at bond creation
   contact_moments: false
   rest_overlap_memory: true
 uniaxial:
