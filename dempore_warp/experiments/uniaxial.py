@@ -45,6 +45,13 @@ def run_uniaxial(cfg, packing, log=print):
     h0 = y_top - y_bot
     speed = uc.strain_rate * h0
     v = np.array([0.0, -speed]) if uc.moving_plate == "top" else np.array([0.5 * speed, -0.5 * speed])
+    resolution = float(np.spacing(m.precision.np_dtype(max(abs(y_top), abs(y_bot)))))
+    if speed * m.dt < 64.0 * resolution:
+        raise ValueError(
+            f"config key 'precision': {m.precision.name} cannot resolve the plate's step of {speed * m.dt:.2g} m "
+            f"per time step at coordinates of {y_top:.3g} m (resolution {resolution:.2g} m): the plates and "
+            f"spheres would not move; use precision: float64"
+        )
     d.plate_v.assign(v.astype(m.precision.np_dtype))
     step0 = d.step
     area = m.width * m.depth
