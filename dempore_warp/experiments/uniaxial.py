@@ -53,6 +53,7 @@ def run_uniaxial(cfg, packing, log=print):
             f"spheres would not move; use precision: float64"
         )
     d.plate_v.assign(v.astype(m.precision.np_dtype))
+    d.plate_force_sum.zero_()
     step0 = d.step
     area = m.width * m.depth
     steps_max = step0 + int(np.ceil(uc.max_strain / (uc.strain_rate * m.dt)))
@@ -101,7 +102,7 @@ def run_uniaxial(cfg, packing, log=print):
     if peak_snap is not None:
         snapshots.append(("after_peak", peak_snap))
     snapshots.append(("final", snapshot(m, d)))
-
+    snapshots.sort(key=lambda item: item[1]["step"])  # stable: "after_peak" before a later strain snapshot
     curve = {k: np.asarray(v) for k, v in rec.items()}
     e_mod = youngs_modulus(curve["strain"], curve["stress"], i_peak) if len(curve["stress"]) else float("nan")
     _, broken_end = bond_counts(m, d)
