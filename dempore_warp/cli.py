@@ -12,12 +12,13 @@ from .config import ConfigError, load_config
 def _parser():
     p = argparse.ArgumentParser(prog="python -m dempore_warp", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
-    for name, helptext in (("run", "run the case of a config"), ("specimen", "write the packing of a config as CSV")):
+    for name, helptext in (("run", "run the case of a config"), ("specimen", "write the packing of a config as CSV"),
+                           ("network", "export the pore network of a config (OpenPNM naming, .npz)")):
         s = sub.add_parser(name, help=helptext)
         s.add_argument("config", help="YAML config file (configs/<case>.yaml)")
         s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
                        help="override a config value, e.g. --set device=cuda:0 --set specimen.seed=7")
-        s.add_argument("--out", default=None, help="output folder (run) or CSV file (specimen)")
+        s.add_argument("--out", default=None, help="output folder (run), CSV file (specimen) or .npz (network)")
         s.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
@@ -31,7 +32,7 @@ def main(argv=None):
         return 2
     log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
     from .specimen import save_csv
-    from .driver import make_packing, run_case
+    from .driver import export_network, make_packing, run_case
 
     try:
         if args.command == "specimen":
@@ -39,6 +40,9 @@ def main(argv=None):
             out = Path(args.out or f"{cfg.name}_specimen.csv")
             save_csv(packing, out)
             log(f"wrote {out} ({packing.n} spheres, phases {sorted(set(packing.phase.tolist()))})")
+            return 0
+        if args.command == "network":
+            export_network(cfg, args.out or f"{cfg.name}_network.npz", log=log)
             return 0
         if args.out:
             cfg.output.dir = args.out

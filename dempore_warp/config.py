@@ -28,6 +28,8 @@ SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
 DEPTH_RULES = ("mean_diameter", "mean_radius")
+SIGMA_MODES = ("rest", "geometric")
+SIDES = ("bottom", "top", "left", "right")
 
 _RULES = {"gt", "ge", "lt", "le", "choices", "pattern", "allowed", "exists"}
 _BOUNDS = {"gt": operator.gt, "ge": operator.ge, "lt": operator.lt, "le": operator.le}
@@ -134,6 +136,37 @@ class OutputConfig:
 
 
 @dataclass
+class NetworkConfig:
+    """Pore network: Delaunay virtual pores and parallel-plate channels (MODEL.md section 3)."""
+
+    ch: float = opt(1.0, "channel aperture factor: multiplies both gamma and beta", "1", gt=0)
+    gamma: float = opt(0.012, "actual channels: h = gamma * ch * gap", "1", gt=0)
+    beta: float = opt(1.0, "virtual channels: h = h_inf + (h0 - h_inf) exp(-beta ch sigma_e)", "1/MPa", ge=0)
+    h_inf: float = opt(4.5e-8, "virtual-channel aperture at infinite contact stress", "m", gt=0)
+    h0: float = opt(3.25e-6, "virtual-channel aperture at zero contact stress", "m", gt=0)
+    contact_gap: float = opt(0.0, "discs with a gap up to this are in contact (virtual channel)", "m", ge=0)
+    v_min_fraction: float = opt(0.01, "VP volume floor as a fraction of the mean VP volume", "1", gt=0, lt=1)
+    sigma_mode: str = opt("rest", "contact stress of virtual channels: rest (stress-free bonds) or geometric "
+                          "(K_n x overlap)", choices=SIGMA_MODES)
+    wall_sigma_e: float = opt(0.0, "contact stress of discs touching a wall", "Pa", ge=0)
+    inlet_side: str = opt("bottom", "side of the inlet reservoir (export)", choices=SIDES)
+    outlet_side: str = opt("top", "side of the outlet reservoir (export)", choices=SIDES)
+
+    def cross_check(self, where):
+        if self.h_inf >= self.h0:
+            raise _error(f"{where}.h_inf", self.h_inf, f"less than {where}.h0 = {self.h0}")
+        if self.inlet_side == self.outlet_side:
+            raise _error(f"{where}.outlet_side", self.outlet_side, f"a side other than the inlet ({self.inlet_side})")
+
+
+@dataclass
+class FluidConfig:
+    """Liquid and gas properties (MODEL.md section 4)."""
+
+    liquid_viscosity: float = opt(10.02e-4, "dynamic viscosity of water", "Pa s", gt=0)
+
+
+@dataclass
 class Config:
     """A whole run."""
 
@@ -147,6 +180,8 @@ class Config:
     specimen: SpecimenConfig = section(SpecimenConfig, "specimen geometry and packing")
     dem: DemConfig = section(DemConfig, "DEM contact law and integration")
     uniaxial: UniaxialConfig = section(UniaxialConfig, "uniaxial compression test")
+    network: NetworkConfig = section(NetworkConfig, "pore network")
+    fluid: FluidConfig = section(FluidConfig, "fluid properties")
     output: OutputConfig = section(OutputConfig, "output files")
 
     def run_dir(self) -> Path:

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
+
 from . import __version__
 from .config import config_to_dict
 from .output import write_hdf5, write_json
@@ -19,6 +21,41 @@ def make_packing(sc):
         d_max=sc.d_max, porosity=sc.porosity, aggregate_spheres=sc.aggregate_spheres,
         aggregate_size=sc.aggregate_size, itz_layers=sc.itz_layers, itz_d=sc.itz_d, itz_porosity=sc.itz_porosity,
     )
+
+
+def make_network(cfg, packing):
+    """The pore network of a config's specimen at rest (stress-free bonds: no contact forces).
+
+    t_z is the run's stress depth (``dem.depth`` or ``dem.depth_rule``), so fluid volumes and
+    DEM stresses use one depth.
+    """
+    from .dem.build import default_depth
+    from .network import NetworkParams, build_network
+
+    nc = cfg.network
+    depth = cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
+    params = NetworkParams(ch=nc.ch, gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
+                           contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
+                           young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e)
+    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth, params)
+
+
+def export_network(cfg, path, log=print):
+    """Write the config's pore network as an OpenPNM-style ``.npz`` (see ``network.to_openpnm``)."""
+    from .network import SIDE_NAMES, to_openpnm
+    from .output import atomic_path
+
+    packing = make_packing(cfg.specimen)
+    net = make_network(cfg, packing)
+    data = to_openpnm(net, cfg.fluid.liquid_viscosity, SIDE_NAMES.index(cfg.network.inlet_side),
+                      SIDE_NAMES.index(cfg.network.outlet_side))
+    path = Path(path)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as f:
+            np.savez(f, **data)
+    log(f"wrote {path}: {net.n_pores} pores (+2 reservoirs), {len(data['throat.conns'])} throats "
+        f"({int(net.throat_virtual.sum())} of {net.n_throats} interior channels virtual), t_z = {net.depth:.3g} m")
+    return data
 
 
 def run_case(cfg, log=print) -> dict:

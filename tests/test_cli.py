@@ -128,3 +128,28 @@ def test_float32_that_cannot_resolve_the_loading_step_is_refused(tmp_path, capsy
     err = capsys.readouterr().err
     assert "precision" in err and "float64" in err
     assert not (out / "summary.json").exists()
+
+
+def test_network_export_in_openpnm_naming(tmp_path, capsys):
+    out = tmp_path / "net.npz"
+    args = ["network", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", "fluid.liquid_viscosity=2e-3"]
+    assert main(args + sum((["--set", s] for s in SMALL), [])) == 0
+    d = np.load(out)
+    n = len(d["pore.volume"])
+    assert d["pore.coords"].shape == (n, 3) and d["pore.inlet"].sum() == 1 and d["pore.outlet"].sum() == 1
+    conns, h, length = d["throat.conns"], d["throat.aperture"], d["throat.length"]
+    assert conns.min() >= 0 and conns.max() < n
+    # conductance = t_z h^3 / (12 mu L) with the config's viscosity and the run's stress depth
+    from dempore_warp.config import load_config
+    from dempore_warp.dem.build import default_depth
+    from dempore_warp.driver import make_packing
+
+    packing = make_packing(load_config("configs/uniaxial_mortar.yaml", SMALL).specimen)
+    t_z = default_depth(packing.r, packing.phase, "mean_radius")
+    np.testing.assert_allclose(d["throat.hydraulic_conductance"], t_z * h**3 / (12 * 2e-3 * length), rtol=1e-12)
+    inlet = int(np.flatnonzero(d["pore.inlet"])[0])
+    fed = conns[(conns == inlet).any(1)]
+    fed_pores = fed[fed != inlet]
+    assert np.all(d["pore.coords"][fed_pores, 1] < 0.002), "the inlet feeds only pores along the bottom"
+    assert main(["network", "configs/uniaxial_mortar.yaml", "--set", "network.outlet_side=bottom"]) == 2
+    assert "network.outlet_side" in capsys.readouterr().err
