@@ -1,0 +1,14 @@
+"""Two-phase (water / air) flow on a fixed pore network (MODEL.md sections 4 and 6).
+
+    build:    FlowParams, build_flow(net, params, device, precision) -> (FlowModel, FlowState)
+    eos:      shared VP pressure from (m_l, m_g, V); saturation for reporting
+    fluxes:   channel and boundary-face mass rates with the capillary rules of MODEL.md 4
+    explicit: forward Euler on masses with outflow limiting, stable_dt, FlowRunner, mass balance
+"""
+
+from .build import FlowParams, build_flow, initial_state, set_masses
+from .explicit import FlowRunner, explicit_step, mass_balance, reset_balance, stable_dt
+from .types import FlowModel, FlowState
+
+__all__ = ["FlowParams", "build_flow", "initial_state", "set_masses", "FlowRunner", "explicit_step",
+           "mass_balance", "reset_balance", "stable_dt", "FlowModel", "FlowState"]

@@ -1,0 +1,101 @@
+"""Equation of state of a VP: one shared pressure p for both phases (MODEL.md 4).
+
+    m_l / rho_l(p) + m_g / rho_g(p) = V,  rho_l = rho0 exp(c_l (p - P0)),  rho_g = p M / (R T).
+
+Pressures are gauge, q = p - P0. Cases:
+- m_g = 0 (liquid only): q = ln(m_l / (rho0 V)) / c_l, exactly.
+- m_l = 0 (gas only, also the empty VP): p = m_g R T / (M V), q = p - P0, exactly.
+- both: guarded Newton on f(q) = V_l(q) + V_g(q) - V, which is decreasing and convex in q.
+  The root is bracketed by lo = max(q_l(V), q_g(V)) (f >= 0: either phase alone fills V) and
+  hi = max(q_l(V/2), q_g(V/2)) (f <= 0: each phase fits in half of V), where q_l(W), q_g(W) are
+  the single-phase pressures of that phase in the volume W. Newton starts from the previous
+  pressure clipped to the bracket; a step that leaves the bracket is replaced by bisection. It
+  stops when |f| <= eos_tol * V.
+Saturation s = (m_l / rho_l(p)) / V, clipped to [0, 1] for reporting; masses are never changed.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def liquid_density(q: Any, rho0: Any, c_l: Any):
+    return rho0 * wp.exp(c_l * q)
+
+
+@wp.func
+def gas_density(q: Any, p0: Any, rt_over_m: Any):
+    return (p0 + q) / rt_over_m
+
+
+@wp.kernel
+def vp_pressure(
+    # Model:
+    rho0: Any,
+    c_l: Any,
+    p0: Any,
+    rt_over_m: Any,
+    tol: Any,
+    max_iter: int,
+    # Data in:
+    m_l: wp.array(dtype=Any),
+    m_g: wp.array(dtype=Any),
+    volume: wp.array(dtype=Any),
+    # Data in/out (previous pressure is the Newton guess):
+    pressure: wp.array(dtype=Any),
+    # Data out:
+    saturation: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    ml = m_l[i]
+    mg = m_g[i]
+    V = volume[i]
+    zero = type(V)(0.0)
+    one = type(V)(1.0)
+    half = type(V)(0.5)
+    q = pressure[i]
+    if ml <= zero:
+        q = mg * rt_over_m / V - p0
+    elif mg <= zero:
+        q = wp.log(ml / (rho0 * V)) / c_l
+    else:
+        lo = wp.max(wp.log(ml / (rho0 * V)) / c_l, mg * rt_over_m / V - p0)
+        hi = wp.max(wp.log(ml / (rho0 * half * V)) / c_l, mg * rt_over_m / (half * V) - p0)
+        q = wp.min(wp.max(q, lo), hi)
+        for _k in range(max_iter):
+            vl = ml / liquid_density(q, rho0, c_l)
+            vg = mg / gas_density(q, p0, rt_over_m)
+            f = vl + vg - V
+            if wp.abs(f) <= tol * V:
+                break
+            if f > zero:
+                lo = q
+            else:
+                hi = q
+            df = -(c_l * vl + vg / (p0 + q))
+            qn = q - f / df
+            if qn <= lo or qn >= hi:
+                qn = half * (lo + hi)
+            if qn == q:
+                break
+            q = qn
+    pressure[i] = q
+    s = ml / liquid_density(q, rho0, c_l) / V
+    saturation[i] = wp.min(wp.max(s, zero), one)
+
+
+def update_pressure(m, d):
+    """Pressure and saturation of every VP from its masses and volume (no host sync)."""
+    p = m.precision
+    wp.launch(
+        vp_pressure, m.n_pores,
+        inputs=[p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.eos_tol), int(m.eos_max_iter),
+                d.vp_liquid_mass, d.vp_gas_mass, d.vp_volume, d.vp_pressure],
+        outputs=[d.vp_saturation],
+        device=m.device,
+    )

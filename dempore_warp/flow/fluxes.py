@@ -1,0 +1,301 @@
+"""Channel and boundary-face mass rates (MODEL.md 4) and their scatter into per-VP rates.
+
+Per channel of aperture h, length L (Poiseuille between plates, times the depth t_z):
+    M_phase = rho_phase * k / mu_phase * dP,   k = h^3 t_z / (12 L)   (kg/s)
+with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturation):
+- wet side: s >= s_wet. A reservoir has s = its liquid fraction, p = its pressure.
+- both wet: liquid only, dP = p_a - p_b, density of the upstream side.
+- meniscus (exactly one side wet): P_c = pc_prefactor * 2 sigma cos(theta) / (h / 2).
+  D = p_wet - p_gas + P_c. D > 0: liquid flows wet -> gas side, driven by D, upstream (wet)
+  liquid density. Otherwise gas enters the wet side only when p_gas - p_wet > gas_entry_factor
+  * P_c, driven by the excess (p_gas - p_wet - gas_entry_factor * P_c), gas density of the gas
+  side. Else pinned (no flow). With gas_entry_factor = 1 (default) the two thresholds coincide,
+  as MODEL.md 4 states them; > 1 opens a pinned band.
+  Boundary faces [C]: a liquid reservoir draws into a gas-holding VP with P_c (imbibition), and
+  gas from a gas reservoir enters a wet VP only above the entry pressure, but a wet VP at a gas
+  reservoir (the specimen's outer surface) loses liquid only by p_wet - p_res > 0: no capillary
+  pull out of the specimen.
+- neither wet: both phases, upwinded: up = the side of higher pressure; M_l = rho_l(up) k
+  s_up / mu_l dP, M_g = rho_g(up) k (1 - s_up) / mu_g dP.
+Outflow limiting (explicit.py): pass 1 stores the raw fluxes and sums each VP's outgoing rate
+per phase; the limiter alpha = min(1, m / (dt * out)) of the *donor* VP then scales that
+channel's flux of that phase (pass 2, scatter). Reservoirs are never limited.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import warp as wp
+
+from .eos import gas_density, liquid_density
+
+wp.set_module_options({"enable_backward": False})
+
+
+@wp.func
+def channel_rates(
+    h: Any, L: Any, tz: Any,
+    pa: Any, sa: Any, pb: Any, sb: Any,
+    rho0: Any, c_l: Any, p0: Any, rt_over_m: Any, mu_l: Any, mu_g: Any,
+    pc_coef: Any, s_wet: Any, entry: Any, b_outside: int,
+):
+    """(liquid, gas) mass rates a -> b in kg/s; pc_coef = pc_prefactor * 4 sigma cos(theta).
+    b_outside = 1: b is a reservoir (no capillary pull from a wet VP out into a gas reservoir)."""
+    zero = type(h)(0.0)
+    one = type(h)(1.0)
+    k = h * h * h * tz / (type(h)(12.0) * L)
+    wa = sa >= s_wet
+    wb = sb >= s_wet
+    ml = zero
+    mg = zero
+    if wa and wb:
+        dp = pa - pb
+        q_up = pa
+        if dp < zero:
+            q_up = pb
+        ml = liquid_density(q_up, rho0, c_l) * k / mu_l * dp
+    elif wa or wb:
+        pc = pc_coef / h
+        p_wet = pa
+        p_gas = pb
+        sign = one  # +1: wet side is a
+        if wb:
+            p_wet = pb
+            p_gas = pa
+            sign = -one
+        pull = pc
+        if wa and b_outside != 0:
+            pull = zero
+        drive = p_wet - p_gas + pull
+        if drive > zero:
+            ml = sign * liquid_density(p_wet, rho0, c_l) * k / mu_l * drive
+        else:
+            excess = p_gas - p_wet - entry * pc
+            if excess > zero:
+                mg = -sign * gas_density(p_gas, p0, rt_over_m) * k / mu_g * excess
+    else:
+        dp = pa - pb
+        q_up = pa
+        s_up = sa
+        if dp < zero:
+            q_up = pb
+            s_up = sb
+        ml = liquid_density(q_up, rho0, c_l) * k * s_up / mu_l * dp
+        mg = gas_density(q_up, p0, rt_over_m) * k * (one - s_up) / mu_g * dp
+    return ml, mg
+
+
+@wp.kernel
+def zero_rates(
+    # Data out:
+    rate_l: wp.array(dtype=Any),
+    rate_g: wp.array(dtype=Any),
+    out_l: wp.array(dtype=Any),
+    out_g: wp.array(dtype=Any),
+):
+    i = wp.tid()
+    z = type(rate_l[i])(0.0)
+    rate_l[i] = z
+    rate_g[i] = z
+    out_l[i] = z
+    out_g[i] = z
+
+
+@wp.kernel
+def throat_fluxes(
+    # Model:
+    throat_i: wp.array(dtype=wp.int32),
+    throat_j: wp.array(dtype=wp.int32),
+    aperture: wp.array(dtype=Any),
+    length: wp.array(dtype=Any),
+    tz: Any,
+    rho0: Any,
+    c_l: Any,
+    p0: Any,
+    rt_over_m: Any,
+    mu_l: Any,
+    mu_g: Any,
+    pc_coef: Any,
+    s_wet: Any,
+    entry: Any,
+    # Data in:
+    pressure: wp.array(dtype=Any),
+    saturation: wp.array(dtype=Any),
+    # Data out:
+    flux_l: wp.array(dtype=Any),
+    flux_g: wp.array(dtype=Any),
+    out_l: wp.array(dtype=Any),
+    out_g: wp.array(dtype=Any),
+):
+    t = wp.tid()
+    i = int(throat_i[t])
+    j = int(throat_j[t])
+    ml, mg = channel_rates(aperture[t], length[t], tz, pressure[i], saturation[i], pressure[j], saturation[j],
+                           rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, 0)
+    flux_l[t] = ml
+    flux_g[t] = mg
+    zero = type(ml)(0.0)
+    if ml > zero:
+        wp.atomic_add(out_l, i, ml)
+    elif ml < zero:
+        wp.atomic_add(out_l, j, -ml)
+    if mg > zero:
+        wp.atomic_add(out_g, i, mg)
+    elif mg < zero:
+        wp.atomic_add(out_g, j, -mg)
+
+
+@wp.kernel
+def face_fluxes(
+    # Model:
+    face_pore: wp.array(dtype=wp.int32),
+    face_open: wp.array(dtype=wp.int32),
+    aperture: wp.array(dtype=Any),
+    length: wp.array(dtype=Any),
+    res_pressure: wp.array(dtype=Any),
+    res_fraction: wp.array(dtype=Any),
+    tz: Any,
+    rho0: Any,
+    c_l: Any,
+    p0: Any,
+    rt_over_m: Any,
+    mu_l: Any,
+    mu_g: Any,
+    pc_coef: Any,
+    s_wet: Any,
+    entry: Any,
+    # Data in:
+    pressure: wp.array(dtype=Any),
+    saturation: wp.array(dtype=Any),
+    # Data out:
+    flux_l: wp.array(dtype=Any),
+    flux_g: wp.array(dtype=Any),
+    out_l: wp.array(dtype=Any),
+    out_g: wp.array(dtype=Any),
+):
+    f = wp.tid()
+    i = int(face_pore[f])
+    zero = type(tz)(0.0)
+    ml = zero
+    mg = zero
+    if face_open[f] != 0:
+        ml, mg = channel_rates(aperture[f], length[f], tz, pressure[i], saturation[i], res_pressure[f],
+                               res_fraction[f], rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, 1)
+    flux_l[f] = ml
+    flux_g[f] = mg
+    if ml > zero:
+        wp.atomic_add(out_l, i, ml)
+    if mg > zero:
+        wp.atomic_add(out_g, i, mg)
+
+
+@wp.kernel
+def scatter_throats(
+    # Model:
+    throat_i: wp.array(dtype=wp.int32),
+    throat_j: wp.array(dtype=wp.int32),
+    # Data in:
+    alpha_l: wp.array(dtype=Any),
+    alpha_g: wp.array(dtype=Any),
+    # Data in/out (raw -> limited fluxes):
+    flux_l: wp.array(dtype=Any),
+    flux_g: wp.array(dtype=Any),
+    # Data out:
+    rate_l: wp.array(dtype=Any),
+    rate_g: wp.array(dtype=Any),
+):
+    t = wp.tid()
+    i = int(throat_i[t])
+    j = int(throat_j[t])
+    ml = flux_l[t]
+    mg = flux_g[t]
+    zero = type(ml)(0.0)
+    if ml > zero:
+        ml = ml * alpha_l[i]
+    else:
+        ml = ml * alpha_l[j]
+    if mg > zero:
+        mg = mg * alpha_g[i]
+    else:
+        mg = mg * alpha_g[j]
+    flux_l[t] = ml
+    flux_g[t] = mg
+    wp.atomic_sub(rate_l, i, ml)
+    wp.atomic_add(rate_l, j, ml)
+    wp.atomic_sub(rate_g, i, mg)
+    wp.atomic_add(rate_g, j, mg)
+
+
+@wp.kernel
+def scatter_faces(
+    # Model:
+    face_pore: wp.array(dtype=wp.int32),
+    dt: Any,
+    # Data in:
+    alpha_l: wp.array(dtype=Any),
+    alpha_g: wp.array(dtype=Any),
+    # Data in/out (raw -> limited fluxes):
+    flux_l: wp.array(dtype=Any),
+    flux_g: wp.array(dtype=Any),
+    # Data out:
+    rate_l: wp.array(dtype=Any),
+    rate_g: wp.array(dtype=Any),
+    boundary_mass: wp.array(dtype=wp.float64),
+):
+    """Face fluxes into the VP rates; ``boundary_mass`` += dt * |flux| (in, in, out, out)."""
+    f = wp.tid()
+    i = int(face_pore[f])
+    ml = flux_l[f]
+    mg = flux_g[f]
+    zero = type(ml)(0.0)
+    if ml > zero:
+        ml = ml * alpha_l[i]
+        wp.atomic_add(boundary_mass, 2, wp.float64(dt) * wp.float64(ml))
+    elif ml < zero:
+        wp.atomic_add(boundary_mass, 0, -wp.float64(dt) * wp.float64(ml))
+    if mg > zero:
+        mg = mg * alpha_g[i]
+        wp.atomic_add(boundary_mass, 3, wp.float64(dt) * wp.float64(mg))
+    elif mg < zero:
+        wp.atomic_add(boundary_mass, 1, -wp.float64(dt) * wp.float64(mg))
+    flux_l[f] = ml
+    flux_g[f] = mg
+    wp.atomic_sub(rate_l, i, ml)
+    wp.atomic_sub(rate_g, i, mg)
+
+
+def _flow_consts(m):
+    p = m.precision
+    return [p.s(m.depth), p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.mu_l), p.s(m.mu_g),
+            p.s(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta), p.s(m.s_wet), p.s(m.gas_entry_factor)]
+
+
+def raw_fluxes(m, d):
+    """Pass 1: zero the VP sums, unlimited channel / face fluxes and outgoing sums per VP."""
+    wp.launch(zero_rates, m.n_pores, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas],
+              device=m.device)
+    c = _flow_consts(m)
+    if m.n_throats:
+        wp.launch(throat_fluxes, m.n_throats,
+                  inputs=[m.throat_i, m.throat_j, m.throat_aperture, m.throat_length, *c,
+                          d.vp_pressure, d.vp_saturation],
+                  outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.out_liquid, d.out_gas], device=m.device)
+    if m.n_faces:
+        wp.launch(face_fluxes, m.n_faces,
+                  inputs=[m.face_pore, m.face_open, m.face_aperture, m.face_length, m.face_pressure,
+                          m.face_liquid_fraction, *c, d.vp_pressure, d.vp_saturation],
+                  outputs=[d.face_flux_liquid, d.face_flux_gas, d.out_liquid, d.out_gas], device=m.device)
+
+
+def scatter_fluxes(m, d, dt):
+    """Pass 2: limit by the donor's alpha, scatter into the VP rates, count boundary masses."""
+    if m.n_throats:
+        wp.launch(scatter_throats, m.n_throats,
+                  inputs=[m.throat_i, m.throat_j, d.alpha_liquid, d.alpha_gas],
+                  outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.rate_liquid, d.rate_gas], device=m.device)
+    if m.n_faces:
+        wp.launch(scatter_faces, m.n_faces,
+                  inputs=[m.face_pore, m.precision.s(dt), d.alpha_liquid, d.alpha_gas],
+                  outputs=[d.face_flux_liquid, d.face_flux_gas, d.rate_liquid, d.rate_gas, d.boundary_mass],
+                  device=m.device)
