@@ -10,12 +10,13 @@ class Progress:
         self.total, self.log, self.every = total_steps, log, every_s
         self.t0 = self.last = time.perf_counter()
 
-    def update(self, step: int, text: str = ""):
+    def update(self, step: int, text: str = "", sim_time: float | None = None):
         now = time.perf_counter()
         if now - self.last < self.every:
             return
         self.last = now
         rate = step / max(now - self.t0, 1e-9)
         eta = (self.total - step) / rate if rate > 0 else float("inf")
-        self.log(f"  step {step}/{self.total} ({step / max(self.total, 1):.0%}), {rate:.0f} steps/s, "
+        t = f", t = {sim_time:.4g} s" if sim_time is not None else ""
+        self.log(f"  step {step}/{self.total} ({step / max(self.total, 1):.0%}){t}, {rate:.0f} steps/s, "
                  f"ETA <= {eta:.0f} s  {text}")

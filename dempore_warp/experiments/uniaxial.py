@@ -92,7 +92,7 @@ def run_uniaxial(cfg, packing, log=print):
             if strain >= next_snap:
                 snapshots.append((f"strain_{strain:.5f}", snapshot(m, d)))
                 next_snap += snap_every
-            progress.update(d.step, f"strain {strain:.4%} stress {stress / 1e6:7.2f} MPa broken {broken}")
+            progress.update(d.step, f"strain {strain:.4%} stress {stress / 1e6:7.2f} MPa broken {broken}", d.time)
             if i_peak < len(rec["stress"]) - 1 and stress < uc.stop_post_peak * peak and peak > 0:
                 break
     except KeyboardInterrupt:
