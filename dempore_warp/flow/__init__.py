@@ -4,11 +4,14 @@
     eos:      shared VP pressure from (m_l, m_g, V); saturation for reporting
     fluxes:   channel and boundary-face mass rates with the capillary rules of MODEL.md 4
     explicit: forward Euler on masses with outflow limiting, stable_dt, FlowRunner, mass balance
+    implicit: backward Euler in pressure + sparse host solve + conservative mass update, ImplicitRunner
 """
 
 from .build import FlowParams, build_flow, initial_state, set_masses
 from .explicit import FlowRunner, explicit_step, mass_balance, reset_balance, stable_dt
+from .implicit import ImplicitRunner, ImplicitSystem, implicit_step
 from .types import FlowModel, FlowState
 
 __all__ = ["FlowParams", "build_flow", "initial_state", "set_masses", "FlowRunner", "explicit_step",
-           "mass_balance", "reset_balance", "stable_dt", "FlowModel", "FlowState"]
+           "mass_balance", "reset_balance", "stable_dt", "FlowModel", "FlowState",
+           "ImplicitRunner", "ImplicitSystem", "implicit_step"]

@@ -1,0 +1,208 @@
+"""Oracle tests of the implicit flow scheme (dempore_warp.flow.implicit, MODEL.md 6)."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import spsolve
+
+from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
+from dempore_warp.flow.build import gas_density, liquid_density, set_masses
+from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, make_net
+
+MU_L = 10.02e-4
+
+
+def _assert_sane(d, bal, tol=1e-10):
+    ml, mg, sat = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy(), d.vp_saturation.numpy()
+    assert np.all(ml >= 0) and np.all(mg >= 0)
+    assert np.all((sat >= 0) & (sat <= 1)) and np.all(np.isfinite(d.vp_pressure.numpy()))
+    for ph in ("liquid", "gas"):
+        assert abs(bal[ph]["relative_error"]) < tol, bal
+
+
+@pytest.fixture(scope="module")
+def small_net():
+    from dempore_warp.network import network_from_packing
+    from dempore_warp.specimen import generate_specimen
+
+    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+
+
+# ----------------------------------------------------------------------------- 1. Darcy
+def _steady_implicit(net, boundary, dt=1e-4, t_end=5e-4):
+    m, d = build_flow(net, FlowParams(boundary=boundary, initial_pressure=P0))
+    r = ImplicitRunner(m, d, dt_max=dt)
+    steps = r.advance(t_end)
+    bl, _ = r.face_rates()
+    side = m.face_side.numpy()
+    return m, d, bl[side == BOTTOM].sum(), bl[side == TOP].sum(), r, steps
+
+
+def test_darcy_series_and_parallel():
+    L, dP = 1e-4, 1e3
+    bc = {"bottom": (P0 + dP, 1.0), "top": (P0, 1.0)}
+    hs = [1.0e-6, 1.25e-6, 0.85e-6]
+    G = [conductance(h, L, MU_L) for h in hs]
+    V = 1e-13 * np.array([G[0] + G[1], G[1] + G[2]]) / G[0]
+    net = make_net(V, [(0, 1)], [hs[1]], [L], faces=[(0, BOTTOM, hs[0], L), (1, TOP, hs[2], L)])
+    m, d, q_in, q_out, r, steps = _steady_implicit(net, bc)
+    assert steps == 5  # dt = 4e3 x the pressure relaxation time c_l V / G
+    rho = liquid_density(m, P0 + dP)
+    closed = rho * dP / sum(1.0 / g for g in G)
+    assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
+    bal = r.mass_balance()
+    _assert_sane(d, bal)
+    assert stable_dt(m, d) < 1e-7
+
+    pairs = [(1.0e-6, 1.3e-6), (0.8e-6, 1.1e-6)]
+    Gp = [[conductance(h, L, MU_L) for h in p] for p in pairs]
+    Vp = 1e-13 * np.array([sum(g) for g in Gp]) / Gp[0][0]
+    net = make_net(Vp, faces=[(0, BOTTOM, pairs[0][0], L), (0, TOP, pairs[0][1], L),
+                              (1, BOTTOM, pairs[1][0], L), (1, TOP, pairs[1][1], L)])
+    m, d, q_in, q_out, r, _ = _steady_implicit(net, bc)
+    closed = rho * dP * sum(1.0 / (1.0 / a + 1.0 / b) for a, b in Gp)
+    assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
+    _assert_sane(d, r.mass_balance())
+
+
+# ----------------------------------------------------------------------------- 2. real network
+def _reference_steady(net, m, p_bot, p_top, mu, weighted):
+    """Independent steady pressure (gauge) of the saturated network: conductance Laplacian
+    G = depth h^3 / (12 mu L), bottom / top faces Dirichlet; weighted: mass conservation with the
+    upwind liquid density (Picard), as the model's compressible liquid has."""
+    n = len(net.pore_volume)
+    c = np.asarray(net.throat_conns).reshape(-1, 2)
+    G = net.depth * net.throat_aperture ** 3 / (12 * mu * net.throat_length)
+    bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
+    open_ = (bs == BOTTOM) | (bs == TOP)
+    Gf = (net.depth * net.boundary_aperture ** 3 / (12 * mu * net.boundary_length))[open_]
+    qf = np.where(bs[open_] == BOTTOM, p_bot - P0, p_top - P0)
+    fp = bp[open_]
+    q = np.zeros(n)
+    for _ in range(30 if weighted else 1):
+        w = np.ones(len(c))
+        wf = np.ones(len(fp))
+        if weighted:
+            w = liquid_density(m, P0 + np.maximum(q[c[:, 0]], q[c[:, 1]]))
+            wf = liquid_density(m, P0 + np.maximum(q[fp], qf))
+        g, gf = G * w, Gf * wf
+        rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp]
+        cols = np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0], fp]
+        vals = np.r_[g, g, -g, -g, gf]
+        A = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
+        b = np.bincount(fp, weights=gf * qf, minlength=n)
+        q_new = spsolve(A.tocsc(), b)
+        if np.array_equal(q_new, q):
+            break
+        q = q_new
+    return q
+
+
+def test_steady_pressure_real_network(small_net):
+    net = small_net
+    n = len(net.pore_volume)
+    c = np.asarray(net.throat_conns).reshape(-1, 2)
+    ncomp, lab = connected_components(sp.coo_matrix((np.ones(len(c)), (c[:, 0], c[:, 1])), shape=(n, n)),
+                                      directed=False)
+    bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
+    reached = set(lab[bp[(bs == BOTTOM) | (bs == TOP)]])
+    assert all(k in reached for k in range(ncomp))  # every VP is tied to a reservoir
+    bc = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+    m, d = build_flow(net, FlowParams(boundary=bc))
+    r = ImplicitRunner(m, d, dt_max=1e-3)
+    r.advance(1e-2)
+    q = d.vp_pressure.numpy()
+    ref = _reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=True)
+    assert np.abs(q - ref).max() / np.abs(ref).max() < 1e-8
+    lap = _reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=False)  # incompressible: ~c_l dP
+    assert np.abs(q - lap).max() / np.abs(lap).max() < 1e-3
+    _assert_sane(d, r.mass_balance())
+
+
+# ----------------------------------------------------------------------------- 3. diffusion
+def test_pressure_diffusion_chain_stable_first_order():
+    n, h, L, V, dP = 8, 1e-6, 1e-4, 1e-13, 100.0
+    net = chain(n, h, L, V, faces=[(0, BOTTOM, h, L)])
+    pr = FlowParams(boundary={"bottom": (P0 + dP, 1.0)})
+    tau = pr.c_l * V / conductance(h, L, pr.mu_l)
+    A = np.zeros((n, n))
+    for i in range(n - 1):
+        A[i, i] -= 1; A[i + 1, i + 1] -= 1; A[i, i + 1] += 1; A[i + 1, i] += 1
+    A[0, 0] -= 1
+    lam, vec = np.linalg.eigh(A / tau)
+
+    def exact(t):
+        return dP + vec @ (np.exp(lam * t) * (vec.T @ np.full(n, -dP)))
+
+    # stability at 100 x the explicit bound: monotone, bounded, converging
+    m, d = build_flow(net, pr)
+    dt = 100 * stable_dt(m, d)
+    r = ImplicitRunner(m, d, dt_max=dt)
+    prev = d.vp_pressure.numpy().copy()
+    for k in range(1, 11):
+        r.advance(k * dt)
+        q = d.vp_pressure.numpy()
+        assert np.all(q >= prev - 1e-9) and np.all(q <= dP * (1 + 1e-9))
+        prev = q.copy()
+    assert np.abs(q - exact(10 * dt)).max() / dP < 0.01
+    # first order in dt
+    times = np.array([2.0, 6.0, 20.0]) * tau
+    errs = []
+    for frac in (0.2, 0.1, 0.05):
+        m, d = build_flow(net, pr)
+        r = ImplicitRunner(m, d, dt_max=frac * tau)
+        e = 0.0
+        for t in times:
+            r.advance(t)
+            e = max(e, np.abs(d.vp_pressure.numpy() - exact(t)).max() / dP)
+        errs.append(e)
+    assert errs[0] < 0.1
+    assert 1.8 < errs[0] / errs[1] < 2.2 and 1.8 < errs[1] / errs[2] < 2.2, errs
+
+
+# ----------------------------------------------------------------------------- 4. capillarity
+def test_capillary_imbibition_implicit_vs_explicit():
+    """Dry chain, liquid reservoir 1.4e5 Pa on the left, gas at P0 on the right; c_l = 1e-7 keeps
+    the explicit liquid step within reach. Absorbed liquid mass after a window, both schemes."""
+    n, h, L, V = 6, 1e-6, 1e-4, 1e-13
+    net = chain(n, h, L, V, faces=[(0, LEFT, h, L), (n - 1, RIGHT, h, L)])
+    pr = FlowParams(boundary={"left": (1.4e5, 1.0), "right": (P0, 0.0)}, c_l=1e-7, initial_saturation=0.0)
+    tau = V / (4 * 0.0728 / h * conductance(h, L, MU_L))
+    t_end = 6.0 * tau  # front in the third VP
+    m, d = build_flow(net, pr)
+    r = FlowRunner(m, d, dt=0.5 * stable_dt(m, d, liquid=True), capture=True, chunk=200)
+    r.advance(int(round(t_end / r.dt)))
+    ex = r.mass_balance()["liquid"]
+    absorbed_ex = ex["inflow"] - ex["outflow"]
+    m2, d2 = build_flow(net, pr)
+    ri = ImplicitRunner(m2, d2, dt_max=t_end / 20, ds_max=0.02, dt_init=1e-3 * tau)
+    ri.advance(d.time)
+    im = ri.mass_balance()
+    absorbed_im = im["liquid"]["inflow"] - im["liquid"]["outflow"]
+    assert absorbed_ex > 2 * V * m.rho0
+    assert abs(absorbed_im / absorbed_ex - 1) < 0.02, (absorbed_im, absorbed_ex, ri.steps)
+    _assert_sane(d2, im)
+    assert ri.steps < r.d.step / 5  # bound by ds_max (3 VPs x 1 / 0.02), not by the liquid stiffness
+
+
+# ----------------------------------------------------------------------------- 5. conservation
+def test_mass_conservation_real_network(small_net):
+    net = small_net
+    bc = {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}
+    m, d = build_flow(net, FlowParams(boundary=bc))
+    rng = np.random.default_rng(7)
+    s = rng.uniform(0.0, 1.0, m.n_pores)
+    s[rng.random(m.n_pores) < 0.2] = 1.0
+    s[rng.random(m.n_pores) < 0.2] = 0.0
+    pa = P0 + rng.uniform(0.0, 2e4, m.n_pores)
+    V = net.pore_volume
+    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-9)
+    for t in (1e-4, 1e-3, 2e-3):  # short: see the regime-switch step collapse in the report
+        r.advance(t)
+        bal = r.mass_balance()
+        _assert_sane(d, bal)
+        assert bal["liquid"]["clipped"] <= 1e-14 * bal["liquid"]["stored"]
+    assert bal["liquid"]["inflow"] > 0 and bal["gas"]["outflow"] > 0
+    assert r.steps > 0
