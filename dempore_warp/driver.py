@@ -8,7 +8,7 @@ import numpy as np
 
 from . import __version__
 from .config import config_to_dict
-from .output import write_hdf5, write_json
+from .output import json_text, write_hdf5, write_json
 from .specimen import generate_specimen, itz_region, load_csv, measure_porosity, mortar_region
 
 
@@ -82,7 +82,7 @@ def run_case(cfg, log=print) -> dict:
         summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
         groups = {"specimen": specimen_arrays, "curve": curve,
                   "snapshots": {f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}}
-        write_hdf5(out / "results.h5", resolved, groups, attrs={"summary": _json(summary)})
+        write_hdf5(out / "results.h5", resolved, groups, attrs={"summary": json_text(summary)})
         if cfg.output.figures:
             from .plots import plot_cracks, plot_specimen, plot_stress_strain
 
@@ -99,11 +99,3 @@ def run_case(cfg, log=print) -> dict:
             f"E {summary['youngs_modulus_Pa'] / 1e9:.2f} GPa, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
         return summary
     raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")
-
-
-def _json(d):
-    import json
-
-    from .output import _jsonable
-
-    return json.dumps(_jsonable(d))

@@ -43,9 +43,14 @@ def _jsonable(v):
     return v
 
 
+def json_text(data: dict, indent=None) -> str:
+    """JSON of a summary-like dict: numpy scalars as Python numbers, non-finite floats as null."""
+    return json.dumps(_jsonable(data), indent=indent)
+
+
 def write_json(path, data: dict):
     with atomic_path(path) as tmp:
-        tmp.write_text(json.dumps(_jsonable(data), indent=2) + "\n")
+        tmp.write_text(json_text(data, indent=2) + "\n")
 
 
 def write_hdf5(path, config: dict, groups: dict, attrs: dict | None = None):

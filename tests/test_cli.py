@@ -5,9 +5,9 @@ import json
 import h5py
 import numpy as np
 import pytest
-import yaml
 
 from dempore_warp.cli import main
+from dempore_warp.output import read_config_from_hdf5
 
 SMALL = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0",
          "uniaxial.record_every=100"]
@@ -37,8 +37,8 @@ def test_run_writes_summary_hdf5_and_figures(small_run):
     assert summary["peak_stress_Pa"] > 1e6 and 0 < summary["strain_at_peak"] < 0.02
     assert summary["broken_bonds_end"] >= summary["broken_bonds_at_peak"] > 0
     assert abs(summary["porosity"] - 0.05) < 0.005
+    cfg = read_config_from_hdf5(small_run / "results.h5")
     with h5py.File(small_run / "results.h5") as f:
-        cfg = yaml.safe_load(f.attrs["config"])
         assert cfg["specimen"]["n_spheres"] == 64 and cfg["dem"]["young_modulus"] == 16.8e9
         assert f.attrs["dempore_warp_version"] == summary["dempore_warp_version"]
         stress, balanced = f["curve/stress"][()], f["curve/balanced"][()]
