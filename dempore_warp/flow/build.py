@@ -36,6 +36,7 @@ class FlowParams:
     safety: float = 0.5  # stable_dt
     eos_tol: float | None = None  # None: 1e-13 (float64), 1e-6 (float32)
     eos_max_iter: int = 100
+    vacuum_floor: float = 1.0  # Pa absolute: a VP holding gas never drops below it (cavitation floor)
 
     def __post_init__(self):
         for k in ("rho0", "c_l", "p0", "mu_l", "mu_g", "molar_mass", "gas_constant", "temperature",
@@ -103,7 +104,7 @@ def build_flow(net, params: FlowParams | None = None, device: str = "cpu", preci
         rho0=p.rho0, c_l=p.c_l, p0=p.p0, mu_l=p.mu_l, mu_g=p.mu_g, molar_mass=p.molar_mass,
         gas_constant=p.gas_constant, temperature=p.temperature, sigma=p.sigma, cos_theta=math.cos(p.theta),
         pc_prefactor=p.pc_prefactor, s_wet=p.s_wet, gas_entry_factor=p.gas_entry_factor, eos_tol=tol,
-        eos_max_iter=int(p.eos_max_iter), safety=p.safety, boundary=named,
+        eos_max_iter=int(p.eos_max_iter), vacuum_floor=float(p.vacuum_floor), safety=p.safety, boundary=named,
     )
 
     def zeros(n, dtype=None):

@@ -11,6 +11,9 @@ Pressures are gauge, q = p - P0. Cases:
   the single-phase pressures of that phase in the volume W. Newton starts from the previous
   pressure clipped to the bracket; a step that leaves the bracket is replaced by bisection. It
   stops when |f| <= eos_tol * V.
+A VP holding gas never goes below the absolute pressure ``vacuum_floor`` (1 Pa): a speck of gas
+left in a liquid under suction would otherwise need a pressure below the gauge round-off of P0
+(the volume error of the floor is that speck's volume at 1 Pa).
 Saturation s = (m_l / rho_l(p)) / V, clipped to [0, 1] for reporting; masses are never changed.
 """
 
@@ -42,6 +45,7 @@ def vp_pressure(
     rt_over_m: Any,
     tol: Any,
     max_iter: int,
+    p_floor: Any,
     # Data in:
     m_l: wp.array(dtype=Any),
     m_g: wp.array(dtype=Any),
@@ -60,7 +64,7 @@ def vp_pressure(
     half = type(V)(0.5)
     q = pressure[i]
     if ml <= zero:
-        q = mg * rt_over_m / V - p0
+        q = wp.max(mg * rt_over_m / V, p_floor) - p0
     elif mg <= zero:
         q = wp.log(ml / (rho0 * V)) / c_l
     else:
@@ -84,6 +88,7 @@ def vp_pressure(
             if qn == q:
                 break
             q = qn
+        q = wp.max(q, p_floor - p0)
     pressure[i] = q
     s = ml / liquid_density(q, rho0, c_l) / V
     saturation[i] = wp.min(wp.max(s, zero), one)
@@ -94,7 +99,7 @@ def update_pressure(m, d):
     p = m.precision
     wp.launch(
         vp_pressure, m.n_pores,
-        inputs=[p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.eos_tol), int(m.eos_max_iter),
+        inputs=[p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.eos_tol), int(m.eos_max_iter), p.s(m.vacuum_floor),
                 d.vp_liquid_mass, d.vp_gas_mass, d.vp_volume, d.vp_pressure],
         outputs=[d.vp_saturation],
         device=m.device,

@@ -45,7 +45,7 @@ from __future__ import annotations
 import numpy as np
 import scipy.sparse as sp
 import warp as wp
-from scipy.sparse.linalg import spsolve
+from scipy.sparse.linalg import splu
 
 from .eos import update_pressure
 from .explicit import mass_balance, update_masses
@@ -132,66 +132,154 @@ def _alpha(mass, out, inflow, dt):
     return a
 
 
-def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50):
+DEBUG = False
+
+
+class FlowDiverged(RuntimeError):
+    """The flow cannot be advanced: names the step, the time and the cause."""
+
+
+class StepFailed(Exception):
+    """An implicit step that cannot be taken at this dt (the runner retries with a smaller one)."""
+
+
+def _sum_at(idx, w, n):
+    return np.bincount(idx, weights=w, minlength=n).astype(np.float64, copy=False)
+
+
+def _phase_rates(ws, lin_t, lin_f, q, n):
+    """Frozen-law mass rates at gauge pressures q, per phase: (throat fluxes, face fluxes,
+    net inflow per VP, active throats, active faces); a meniscus flux of the wrong sign is 0."""
+    out = []
+    ti, tj, fp = ws.ti, ws.tj, ws.fp
+    for A_t, c_t, s_t, A_f, c_f, s_f in ((lin_t[0], lin_t[1], lin_t[2], lin_f[0], lin_f[1], lin_f[2]),
+                                         (lin_t[3], lin_t[4], lin_t[5], lin_f[3], lin_f[4], lin_f[5])):
+        Mt = A_t * (q[ti] - q[tj] + c_t)
+        Mf = A_f * (q[fp] - ws.fq + c_f)
+        act_t = ~(s_t * Mt < 0.0)
+        act_f = ~(s_f * Mf < 0.0)
+        Mt = np.where(act_t, Mt, 0.0)
+        Mf = np.where(act_f, Mf, 0.0)
+        net = _sum_at(tj, Mt, n) - _sum_at(ti, Mt, n) - _sum_at(fp, Mf, n)
+        out.append((Mt, Mf, net, act_t, act_f))
+    return out
+
+
+def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter):
+    """Outflow limiter per donor VP of one phase: (alpha, unlimited outflow sum), see the module doc."""
+    ti, tj, fp = ws.ti, ws.tj, ws.fp
+    out = _sum_at(ti, np.maximum(Mt, 0.0), n) + _sum_at(tj, np.maximum(-Mt, 0.0), n) + _sum_at(fp, np.maximum(Mf, 0.0), n)
+    if limiter == "explicit":
+        return _alpha(mass, out, np.zeros(n), dt), out
+    res_in = _sum_at(fp, np.maximum(-Mf, 0.0), n)
+    a = np.ones(n)
+    for _ in range(max_iter):
+        inflow = res_in + _sum_at(tj, np.maximum(Mt, 0.0) * a[ti], n) + _sum_at(ti, np.maximum(-Mt, 0.0) * a[tj], n)
+        a_new = _alpha(mass, out, inflow, dt)
+        if np.array_equal(a_new, a):
+            break
+        a = a_new
+    return a, out
+
+
+def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, newton_tol=1e-7,
+                  max_newton=30, accept_unconverged=False):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns q^{n+1}
-    of the linear solve (gauge, host float64); the state's pressure is the EOS one."""
+    of the Newton solve (gauge, host float64); the state's pressure is the EOS one. Raises
+    StepFailed (state untouched) when Newton does not converge or a phase mass would go negative."""
     ws = system if system is not None else ImplicitSystem(m)
     n, dt = m.n_pores, float(dt)
     dtype = m.precision.np_dtype
     ml = d.vp_liquid_mass.numpy().astype(np.float64)
     mg = d.vp_gas_mass.numpy().astype(np.float64)
-    q = d.vp_pressure.numpy().astype(np.float64)
+    q0 = d.vp_pressure.numpy().astype(np.float64)
     s = d.vp_saturation.numpy().astype(np.float64)
-    rl_i, rg_i = ws.rho_l(q), ws.rho_g(q)
-    C = np.maximum(m.c_l * ml / rl_i + mg / rg_i / (m.p0 + q), 1e-300)
+    V = d.vp_volume.numpy().astype(np.float64)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
-    # 1. frozen channel laws
-    tl = ws.linearise(q[ti], s[ti], q[tj], s[tj], ws.th, ws.tk, False)
-    fl = ws.linearise(q[fp], s[fp], ws.fq, ws.fs, ws.fh, ws.fk, True)
-
-    def row_weights(lin, i):  # volume-rate conductance and offset seen by VP i
-        Al, cl, _, Ag, cg, _ = lin
-        return Al / rl_i[i] + Ag / rg_i[i], Al * cl / rl_i[i] + Ag * cg / rg_i[i]
-
-    Wa, Oa = row_weights(tl, ti)
-    Wb, Ob = row_weights(tl, tj)
-    Wf, Of = row_weights(fl, fp)
-    # 2. assemble and solve
-    vals = np.concatenate([C / dt, Wa, -Wa, Wb, -Wb, Wf])
+    # 1. frozen channel laws at (q^n, s^n)
+    tl = ws.linearise(q0[ti], s[ti], q0[tj], s[tj], ws.th, ws.tk, False)
+    fl = ws.linearise(q0[fp], s[fp], ws.fq, ws.fs, ws.fh, ws.fk, True)
+    # 2. Newton on the EOS volume residual R(q) = m_l(q)/rho_l(q) + m_g(q)/rho_g(q) - V with
+    #    m(q) = m^n + dt * net inflow(q): backward Euler in pressure with the true EOS.
+    q = q0.copy()
     A = ws.A
-    A.data[:] = np.bincount(ws.pos, weights=vals, minlength=A.nnz)
-    rhs = C / dt * q
-    np.add.at(rhs, ti, -Oa)
-    np.add.at(rhs, tj, Ob)
-    np.add.at(rhs, fp, Wf * ws.fq - Of)
-    q1 = spsolve(A, rhs) if n else np.zeros(0)
-    # 3. frozen fluxes at q^{n+1}
-    Al, cl, sl, Ag, cg, sg = tl
-    Mtl = _constrain(Al * (q1[ti] - q1[tj] + cl), sl)
-    Mtg = _constrain(Ag * (q1[ti] - q1[tj] + cg), sg)
-    Al, cl, sl, Ag, cg, sg = fl
-    Mfl = _constrain(Al * (q1[fp] - ws.fq + cl), sl)
-    Mfg = _constrain(Ag * (q1[fp] - ws.fq + cg), sg)
-    alphas, outs = [], []
-    for mass, Mt, Mf in ((ml, Mtl, Mfl), (mg, Mtg, Mfg)):
-        out = np.zeros(n)
-        np.add.at(out, ti, np.maximum(Mt, 0.0))
-        np.add.at(out, tj, np.maximum(-Mt, 0.0))
-        np.add.at(out, fp, np.maximum(Mf, 0.0))
-        res_in = np.zeros(n)
-        np.add.at(res_in, fp, np.maximum(-Mf, 0.0))
-        a = _alpha(mass, out, np.zeros(n), dt) if limiter == "explicit" else np.ones(n)
-        if limiter != "explicit":
-            for _ in range(max_alpha_iter):
-                inflow = res_in.copy()
-                np.add.at(inflow, tj, np.maximum(Mt, 0.0) * a[ti])
-                np.add.at(inflow, ti, np.maximum(-Mt, 0.0) * a[tj])
-                a_new = _alpha(mass, out, inflow, dt)
-                if np.array_equal(a_new, a):
-                    break
-                a = a_new
-        alphas.append(a)
-        outs.append(out)
+    last_dq = np.inf
+    dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q0))) + (float(np.max(np.abs(ws.fq))) if len(ws.fq) else 0.0))
+    cref = m.c_l * V  # pressure scale of a residual: a liquid-full VP's compressibility
+
+    def residual(q):
+        for _pass in range(2):  # a liquid in tension that receives gas restarts at the vacuum floor
+            phases = []
+            for mass, (Mt, Mf, _, act_t, act_f) in zip((ml, mg), _phase_rates(ws, tl, fl, q, n)):
+                a, out = _limit(ws, mass, Mt, Mf, dt, n, limiter, max_alpha_iter)
+                ft = np.where(act_t, np.where(Mt > 0.0, a[ti], a[tj]), 0.0)  # applied / raw
+                ff = np.where(act_f, np.where(Mf > 0.0, a[fp], 1.0), 0.0)
+                Mt, Mf = Mt * ft, Mf * ff
+                net = _sum_at(tj, Mt, n) - _sum_at(ti, Mt, n) - _sum_at(fp, Mf, n)
+                phases.append((Mt, Mf, np.maximum(mass + dt * net, 0.0), ft, ff, a, out))
+            has_gas = phases[1][2] > 0.0
+            low = has_gas & (m.p0 + q < m.vacuum_floor)
+            if not np.any(low):
+                break
+            q = np.where(low, m.vacuum_floor - m.p0, q)
+        ml1, mg1 = phases[0][2], phases[1][2]
+        rl, rg = ws.rho_l(q), ws.rho_g(q)
+        pabs = np.maximum(m.p0 + q, np.where(has_gas, m.vacuum_floor, -np.inf))
+        vl = ml1 / rl
+        vg = np.where(has_gas, mg1 / np.where(has_gas, rg, 1.0), 0.0)
+        R = vl + vg - V
+        C = m.c_l * vl + np.where(has_gas, vg / np.where(has_gas, pabs, 1.0), 0.0)
+        # the residual as a pressure error (Pa); a VP at the vacuum floor whose root lies below
+        # it counts as converged (eos.py)
+        floored = has_gas & (pabs <= m.vacuum_floor * (1.0 + 1e-9)) & (R < 0.0)
+        e = np.where(floored, 0.0, np.abs(R) / np.maximum(C, cref))
+        return dict(q=q, phases=phases, rl=rl, rg=rg, pabs=pabs, has_gas=has_gas, R=R, C=C, e=e,
+                    merit=float(np.sqrt(np.mean(e * e))) if n else 0.0)
+
+    st = residual(q)
+    for it in range(max_newton + 1):
+        q, R, C, e = st["q"], st["R"], st["C"], st["e"]
+        err = float(np.max(e)) if n else 0.0
+        tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
+        if err <= tol or last_dq <= tol:  # residual or Newton update below newton_tol x scale
+            break
+        if it == max_newton and (accept_unconverged or last_dq <= 1e3 * tol):
+            break  # slow (limiter / active-set switching) but small, or a fixed number of iterations
+        if it == max_newton:
+            raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {int(np.argmax(e))} "
+                             f"after {max_newton} iterations")
+        (_, _, _, ftl, ffl, _, _), (_, _, _, ftg, ffg, _, _) = st["phases"]
+        rl, rg, pabs, has_gas = st["rl"], st["rg"], st["pabs"], st["has_gas"]
+        Wt = dt * (tl[0] * ftl / rl[ti] + tl[3] * ftg / rg[ti])
+        Wu = dt * (tl[0] * ftl / rl[tj] + tl[3] * ftg / rg[tj])
+        Wf = dt * (fl[0] * ffl / rl[fp] + fl[3] * ffg / rg[fp])
+        A.data[:] = np.bincount(ws.pos, weights=np.concatenate([np.maximum(C, 1e-300), Wt, -Wt, Wu, -Wu, Wf]),
+                                minlength=A.nnz)
+        try:
+            dq = splu(A.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                      options={"SymmetricMode": True}).solve(R)
+        except RuntimeError as exc:  # singular
+            raise StepFailed(f"pressure system: {exc}") from None
+        if not np.all(np.isfinite(dq)):
+            raise StepFailed("non-finite Newton update")
+        # chop: a VP holding gas keeps at least a quarter of its absolute pressure per iteration
+        dq = np.where(has_gas, np.maximum(dq, np.maximum(-0.75 * pabs, m.vacuum_floor - pabs)), dq)
+        dq = np.clip(dq, -dq_max, dq_max)  # no wild overshoot of a stiff liquid VP
+        # backtracking on the rms pressure residual (the flux laws are only piecewise smooth)
+        lam = 1.0
+        for _ls in range(4):
+            trial = residual(q + lam * dq)
+            if trial["merit"] < st["merit"] or _ls == 3:
+                break
+            lam *= 0.5
+        last_dq = lam * float(np.max(np.abs(dq)))
+        st = trial
+    q = st["q"]
+    (Mtl, Mfl, _, ftl, ffl, al, ol), (Mtg, Mfg, _, ftg, ffg, ag, og) = st["phases"]
+    # 3. conservative mass update from the limited fluxes at q^{n+1} (a donor never goes negative)
+    Mtl, Mfl = Mtl / np.where(ftl > 0, ftl, 1.0), Mfl / np.where(ffl > 0, ffl, 1.0)  # raw; alphas re-applied
+    Mtg, Mfg = Mtg / np.where(ftg > 0, ftg, 1.0), Mfg / np.where(ffg > 0, ffg, 1.0)
+    alphas, outs = [al, ag], [ol, og]
     fl_full = np.zeros(m.n_faces)
     fg_full = np.zeros(m.n_faces)
     fl_full[ws.face_open], fg_full[ws.face_open] = Mfl, Mfg
@@ -209,11 +297,11 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50):
     scatter_fluxes(m, d, dt)
     wp.launch(update_masses, n, inputs=[m.precision.s(dt), d.rate_liquid, d.rate_gas],
               outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass], device=m.device)
-    d.vp_pressure.assign(q1.astype(dtype))  # Newton guess for the EOS
+    d.vp_pressure.assign(q.astype(dtype))  # Newton guess for the EOS
     update_pressure(m, d)
     d.step += 1
     d.time += dt
-    return q1
+    return q
 
 
 class ImplicitRunner:
@@ -231,8 +319,16 @@ class ImplicitRunner:
         self.dt = float(dt_init) if dt_init is not None else self.dt_max
         self.limiter = limiter
         self.system = ImplicitSystem(m)
+        V = d.vp_volume.numpy().astype(np.float64)
+        # ds_max limits the change of liquid volume per step as a fraction of the mean VP volume
+        # (|ds_i| V_i / mean V, capped at |ds_i|): a tiny VP may fill in one step
+        self.weight = np.minimum(V / V.mean(), 1.0) if len(V) else V
         self.steps = 0
         self.retries = 0
+        self.last_failure = ""
+        self._rejected = False
+        self._last_reject = None
+        self.jumps = 0
 
     def _save(self):
         d = self.d
@@ -248,10 +344,26 @@ class ImplicitRunner:
         """One trial step of dt with the saturation check; returns (accepted, ds)."""
         saved = self._save()
         s0 = saved[0][3][1].astype(np.float64)
-        implicit_step(self.m, self.d, dt, self.system, self.limiter)
+        try:
+            implicit_step(self.m, self.d, dt, self.system, self.limiter)
+        except StepFailed as exc:
+            self.last_failure = str(exc)
+            self._last_reject = None
+            return False, float("inf")
         s1 = self.d.vp_saturation.numpy().astype(np.float64)
-        ds = float(np.max(np.abs(s1 - s0))) if len(s1) else 0.0
-        ok = np.all(np.isfinite(self.d.vp_pressure.numpy())) and (ds <= self.ds_max or dt <= self.dt_min)
+        ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
+        finite = bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
+        # a jump that does not shrink with dt (a cavitating or filling VP) is a discontinuity of
+        # the model, not an error of the step: accept it after one halving shows that
+        jump = self._last_reject is not None and ds >= 0.9 * self._last_reject[1] and dt < self._last_reject[0]
+        ok = finite and (ds <= self.ds_max or dt <= self.dt_min or jump)
+        self._last_reject = None if ok else (dt, ds)
+        if ok and jump:
+            self.jumps += 1
+        if not finite:
+            self.last_failure = "non-finite pressure"
+        elif not ok:
+            self.last_failure = f"saturation change {ds:.3g} > ds_max {self.ds_max:g}"
         if not ok:
             self._restore(saved)
         return bool(ok), ds
@@ -263,12 +375,18 @@ class ImplicitRunner:
             dt = min(self.dt, self.dt_max, t_end - d.time)
             ok, ds = self.step(dt)
             if not ok:
+                if dt <= self.dt_min:
+                    raise FlowDiverged(f"implicit flow: step {d.step} at t = {d.time:.6g} s fails even at "
+                                       f"dt_min = {self.dt_min:g} s ({self.last_failure})")
                 self.retries += 1
                 self.dt = max(0.5 * dt, self.dt_min)
+                self._rejected = True
                 continue
             taken += 1
             self.steps += 1
             fac = self.grow if ds <= 0.0 else float(np.clip(0.9 * self.ds_max / ds, 0.5, self.grow))
+            if self._rejected:  # no growth right after a rejection
+                fac, self._rejected = min(fac, 1.0), False
             if dt >= self.dt or fac < 1.0:  # a step cut short by t_end does not grow dt
                 self.dt = min(self.dt_max, dt * fac)
         return taken

@@ -59,6 +59,7 @@ class FlowModel:
     gas_entry_factor: float  # gas enters a wet VP when p_gas - p_wet > gas_entry_factor * P_c
     eos_tol: float  # Newton stops at |V_l + V_g - V| <= eos_tol * V
     eos_max_iter: int
+    vacuum_floor: float  # Pa absolute, lowest pressure of a VP holding gas
     safety: float  # stable_dt safety factor
     boundary: dict = field(default_factory=dict)  # {side name: (pressure Pa, liquid fraction)}
 
