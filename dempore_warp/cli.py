@@ -20,11 +20,21 @@ def _parser():
                        help="override a config value, e.g. --set device=cuda:0 --set specimen.seed=7")
         s.add_argument("--out", default=None, help="output folder (run), CSV file (specimen) or .npz (network)")
         s.add_argument("--quiet", action="store_true", help="no progress lines")
+    c = sub.add_parser("calibrate", help="find the value of a config key that hits a target (bracketing root finder)")
+    c.add_argument("config", help="YAML config file")
+    c.add_argument("--target", required=True, help="permeability=VALUE (m^2) or sorptivity=VALUE (mm/min^0.5)")
+    c.add_argument("--param", default="network.ch", help="the config key to calibrate (default network.ch)")
+    c.add_argument("--bracket", default=None, metavar="LO,HI", help="search interval of the parameter")
+    c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    c.add_argument("--out", default=None, help="calibrated YAML (default CONFIG.calibrated.yaml next to CONFIG)")
+    c.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
 def main(argv=None):
     args = _parser().parse_args(argv)
+    if args.command == "calibrate":
+        return _calibrate(args)
     try:
         cfg = load_config(args.config, args.overrides)
     except ConfigError as e:
@@ -49,6 +59,29 @@ def main(argv=None):
         summary = run_case(cfg, log=log)
         return 0 if summary.get("status", "completed") == "completed" else 130
     except (ValueError, RuntimeError, FloatingPointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def _calibrate(args):
+    from .calibrate import calibrate
+
+    log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    try:
+        bracket = None
+        if args.bracket:
+            try:
+                bracket = tuple(float(v) for v in args.bracket.split(","))
+            except ValueError:
+                raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI") from None
+            if len(bracket) != 2:
+                raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI")
+        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=log)
+        return 0
+    except ConfigError as e:
+        print(f"error: {args.config}: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, RuntimeError, FloatingPointError, OSError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
 

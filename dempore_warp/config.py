@@ -23,7 +23,8 @@ from pathlib import Path
 
 import yaml
 
-TESTS = ("uniaxial",)
+TESTS = ("uniaxial", "permeability", "sorptivity")
+FLOW_SCHEMES = ("implicit", "explicit")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
@@ -31,7 +32,7 @@ DEPTH_RULES = ("mean_diameter", "mean_radius")
 SIGMA_MODES = ("rest", "geometric")
 SIDES = ("bottom", "top", "left", "right")
 
-_RULES = {"gt", "ge", "lt", "le", "choices", "pattern", "allowed", "exists"}
+_RULES = {"gt", "ge", "lt", "le", "choices", "pattern", "allowed", "exists", "listable"}
 _BOUNDS = {"gt": operator.gt, "ge": operator.ge, "lt": operator.lt, "le": operator.le}
 
 
@@ -41,11 +42,15 @@ class ConfigError(ValueError):
 
 def opt(default, doc, unit="", **rules):
     """A schema field. Rules: bounds ``gt ge lt le``; ``choices`` (a tuple); ``pattern`` (a regex
-    the whole string must match) with ``allowed`` (its description); ``exists`` (a file path)."""
+    the whole string must match) with ``allowed`` (its description); ``exists`` (a file path);
+    ``listable`` (a number may also be given as a non-empty list of such numbers: a sweep)."""
     unknown = set(rules) - _RULES
     if unknown:
         raise TypeError(f"unknown schema rule(s) {sorted(unknown)}; known: {sorted(_RULES)}")
-    return field(default=default, metadata={"doc": doc, "unit": unit, **rules})
+    meta = {"doc": doc, "unit": unit, **rules}
+    if isinstance(default, list):
+        return field(default_factory=lambda: list(default), metadata={**meta, "default": list(default)})
+    return field(default=default, metadata=meta)
 
 
 def section(cls, doc):
@@ -139,7 +144,8 @@ class OutputConfig:
 class NetworkConfig:
     """Pore network: Delaunay virtual pores and parallel-plate channels (MODEL.md section 3)."""
 
-    ch: float = opt(1.0, "channel aperture factor: multiplies both gamma and beta", "1", gt=0)
+    ch: float | list = opt(1.0, "channel aperture factor: multiplies both gamma and beta; a list = a sweep "
+                           "(permeability)", "1", gt=0, listable=True)
     gamma: float = opt(0.012, "actual channels: h = gamma * ch * gap", "1", gt=0)
     beta: float = opt(1.0, "virtual channels: h = h_inf + (h0 - h_inf) exp(-beta ch sigma_e)", "1/MPa", ge=0)
     h_inf: float = opt(4.5e-8, "virtual-channel aperture at infinite contact stress", "m", gt=0)
@@ -164,6 +170,63 @@ class FluidConfig:
     """Liquid and gas properties (MODEL.md section 4)."""
 
     liquid_viscosity: float = opt(10.02e-4, "dynamic viscosity of water", "Pa s", gt=0)
+    gas_viscosity: float = opt(1.8e-5, "dynamic viscosity of air", "Pa s", gt=0)
+    liquid_density: float = opt(998.321, "water density at the reference pressure", "kg/m^3", gt=0)
+    liquid_compressibility: float = opt(1e-10, "c_l in rho_l = rho0 exp(c_l (p - P0))", "1/Pa", gt=0)
+    reference_pressure: float = opt(1e5, "P0: gauge zero and the reference of rho0", "Pa", gt=0)
+    temperature: float = opt(293.16, "temperature of the (isothermal) gas", "K", gt=0)
+    gas_molar_mass: float = opt(0.02897, "molar mass of air", "kg/mol", gt=0)
+    surface_tension: float = opt(0.0728, "water-air surface tension", "N/m", gt=0)
+    contact_angle_deg: float = opt(0.0, "contact angle of water on the solid", "deg", ge=0, lt=90)
+
+
+@dataclass
+class FlowConfig:
+    """Time integration and capillary rules of the pore-network flow (MODEL.md sections 4 and 6)."""
+
+    scheme: str = opt("implicit", "implicit (backward Euler in pressure) or explicit (forward Euler, the reference)",
+                      choices=FLOW_SCHEMES)
+    ds_max: float = opt(0.05, "implicit: largest change of saturation per step (x V / mean V)", "1", gt=0, le=1)
+    dt_max: float = opt(1.0, "implicit: largest time step", "s", gt=0)
+    dt_init: float = opt(1e-6, "implicit: first time step", "s", gt=0)
+    explicit_safety: float = opt(0.5, "explicit: dt = this x the stability bound c V / sum G", "1", gt=0, le=1)
+    s_wet: float = opt(0.999, "a VP is wet (liquid-filled) at saturation >= s_wet", "1", gt=0, le=1)
+    gas_entry_factor: float = opt(1.0, "gas enters a wet VP when p_gas - p_wet > factor x P_c", "1", ge=0)
+    pc_prefactor: float = opt(1.0, "P_c = prefactor x 2 sigma cos(theta) / r_t, r_t = h / 2", "1", gt=0)
+    reynolds_limit: float = opt(10.0, "warn when a channel's Reynolds number rho v 2h / mu exceeds it", "1", gt=0)
+
+
+@dataclass
+class PermeabilityConfig:
+    """Darcy test: saturated specimen between two liquid reservoirs, the other sides sealed."""
+
+    inlet_pressure: float = opt(4.0e6, "liquid reservoir pressure at the inlet (absolute)", "Pa", gt=0)
+    outlet_pressure: float = opt(1.0e6, "liquid reservoir pressure at the outlet (absolute)", "Pa", gt=0)
+    steady_tol: float = opt(1e-4, "steady when |Q_in - Q_out| / Q_out and the change of Q per check are below this",
+                            "1", gt=0, lt=1)
+    max_time: float = opt(10.0, "stop (with an error) if not steady after this simulated time", "s", gt=0)
+
+    def cross_check(self, where):
+        if self.inlet_pressure <= self.outlet_pressure:
+            raise _error(f"{where}.outlet_pressure", self.outlet_pressure,
+                         f"a number < {where}.inlet_pressure = {self.inlet_pressure!r}")
+
+
+@dataclass
+class SorptivityConfig:
+    """Sorptivity test: dry specimen, liquid reservoir at the inlet, gas reservoir at the outlet."""
+
+    initial_pressure: float = opt(1e5, "initial pressure of every VP (absolute)", "Pa", gt=0)
+    initial_saturation: float = opt(0.0, "initial liquid saturation of every VP", "1", ge=0, le=1)
+    inlet_pressure: float = opt(1.4e5, "liquid reservoir pressure (absolute)", "Pa", gt=0)
+    outlet_pressure: float = opt(1.0e5, "gas reservoir pressure (absolute)", "Pa", gt=0)
+    duration: float = opt(90.0, "simulated time", "s", gt=0)
+    samples: int = opt(60, "samples of i(t), evenly spaced in sqrt(t)", ge=4)
+    map_times: list = opt([5.0, 20.0, 45.0, 90.0], "times of the liquid-fraction maps (clipped to duration)", "s",
+                          gt=0, listable=True)
+    fit_start: float = opt(1.0, "the sorptivity fit starts at this time", "s", ge=0)
+    fit_front_fraction: float = opt(0.9, "the fit ends when the wet front reaches this fraction of the height",
+                                    "1", gt=0, le=1)
 
 
 @dataclass
@@ -182,6 +245,9 @@ class Config:
     uniaxial: UniaxialConfig = section(UniaxialConfig, "uniaxial compression test")
     network: NetworkConfig = section(NetworkConfig, "pore network")
     fluid: FluidConfig = section(FluidConfig, "fluid properties")
+    flow: FlowConfig = section(FlowConfig, "pore-network flow integration")
+    permeability: PermeabilityConfig = section(PermeabilityConfig, "Darcy permeability test")
+    sorptivity: SorptivityConfig = section(SorptivityConfig, "sorptivity test")
     output: OutputConfig = section(OutputConfig, "output files")
 
     def run_dir(self) -> Path:
@@ -245,7 +311,7 @@ def _allowed(f):
     elif m.get("exists"):
         text = "the path of an existing file"
     else:
-        text = _TYPE_WORDS.get(base, getattr(base, "__name__", str(base)))
+        text = _TYPE_WORDS.get(float if m.get("listable") else base, getattr(base, "__name__", str(base)))
         lo = next(((k, m[k]) for k in ("gt", "ge") if k in m), None)
         hi = next(((k, m[k]) for k in ("lt", "le") if k in m), None)
         if lo and hi:
@@ -254,6 +320,8 @@ def _allowed(f):
         elif lo or hi:
             k, v = lo or hi
             text += f" {dict(gt='>', ge='>=', lt='<', le='<=')[k]} {_fmt(v)}"
+    if m.get("listable"):
+        text += ", or a list of them"
     return text + (" or null" if optional else "")
 
 
@@ -309,6 +377,18 @@ def _check_value(f, given, key, base_dir):
         if optional:
             return None
         raise _error(key, given, _allowed(f))
+    if m.get("listable"):  # a number, or a non-empty list of numbers (a sweep)
+        if isinstance(given, (list, tuple)):
+            if not given:
+                raise _error(key, given, _allowed(f))
+            return [_check_scalar(f, float, v, f"{key}[{k}]", base_dir) for k, v in enumerate(given)]
+        value = _check_scalar(f, float, given, key, base_dir)
+        return [value] if base is list else value
+    return _check_scalar(f, base, given, key, base_dir)
+
+
+def _check_scalar(f, base, given, key, base_dir):
+    m = f.metadata
     value = given
     if base in (int, float):
         value = _parse_number(given, base is int)
@@ -427,7 +507,8 @@ def describe(cls=Config, prefix=""):
             rows += describe(f.type, key + ".")
             continue
         base, optional = _unwrap_optional(f.type)
-        rows.append({"key": key, "type": base.__name__ + (" | None" if optional else ""),
-                     "default": f.default, "unit": f.metadata.get("unit", ""),
+        tname = "float | list" if f.metadata.get("listable") else getattr(base, "__name__", str(base))
+        rows.append({"key": key, "type": tname + (" | None" if optional else ""),
+                     "default": f.metadata.get("default", f.default), "unit": f.metadata.get("unit", ""),
                      "doc": f.metadata["doc"], "allowed": _allowed(f)})
     return rows

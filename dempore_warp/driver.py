@@ -12,6 +12,10 @@ from .output import json_text, write_hdf5, write_json
 from .specimen import generate_specimen, itz_region, load_csv, measure_porosity, mortar_region
 
 
+# the paper's permeability at ch = 1 and ch = 20 (TARGETS T4, T5), by specimen porosity
+PAPER_KAPPA_RANGE = {0.05: (2e-17, 3.8e-14), 0.2: (2e-16, 2e-13)}
+
+
 def make_packing(sc):
     """The specimen of a ``specimen`` config section: loaded from ``file`` or generated."""
     if sc.file:
@@ -23,18 +27,30 @@ def make_packing(sc):
     )
 
 
-def make_network(cfg, packing):
+def single_ch(cfg, ch=None):
+    """The one aperture factor a run uses: ``ch`` if given, else ``network.ch`` (not a sweep)."""
+    if ch is not None:
+        return float(ch)
+    if isinstance(cfg.network.ch, list):
+        if len(cfg.network.ch) != 1:
+            raise ValueError(f"config key 'network.ch': got the sweep {cfg.network.ch}, but test "
+                             f"'{cfg.test}' needs one number")
+        return float(cfg.network.ch[0])
+    return float(cfg.network.ch)
+
+
+def make_network(cfg, packing, ch=None):
     """The pore network of a config's specimen at rest (stress-free bonds: no contact forces).
 
     t_z is the run's stress depth (``dem.depth`` or ``dem.depth_rule``), so fluid volumes and
-    DEM stresses use one depth.
+    DEM stresses use one depth. ``ch`` overrides ``network.ch`` (one value of a sweep).
     """
     from .dem.build import default_depth
     from .network import NetworkParams, build_network
 
     nc = cfg.network
     depth = cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
-    params = NetworkParams(ch=nc.ch, gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
+    params = NetworkParams(ch=single_ch(cfg, ch), gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
                            contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
                            young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e)
     return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth, params)
@@ -97,5 +113,46 @@ def run_case(cfg, log=print) -> dict:
         write_json(out / "summary.json", summary)
         log(f"peak {summary['peak_stress_Pa'] / 1e6:.2f} MPa at strain {summary['strain_at_peak']:.4%}, "
             f"E {summary['youngs_modulus_Pa'] / 1e9:.2f} GPa, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
+        return summary
+    if cfg.test == "permeability":
+        from .experiments.permeability import run_permeability
+
+        summary, arrays, _ = run_permeability(cfg, packing, log=log)
+        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
+        write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **arrays},
+                   attrs={"summary": json_text(summary)})
+        if cfg.output.figures:
+            from .plots_flow import plot_permeability
+
+            plot_permeability(out / "permeability.png", summary["permeability_m2"],
+                              f"{cfg.name}: Darcy permeability (p = {porosity:.3f})",
+                              paper_range=PAPER_KAPPA_RANGE.get(round(cfg.specimen.porosity, 2)))
+        write_json(out / "summary.json", summary)
+        for r in summary["permeability_m2"]:
+            log(f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2")
+        return summary
+    if cfg.test == "sorptivity":
+        from .experiments.sorptivity import run_sorptivity
+
+        summary, arrays, (net, m, d) = run_sorptivity(cfg, packing, log=log)
+        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
+        write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **arrays,
+                                                  "network": {"pore_coords": net.pore_coords,
+                                                              "pore_triangle": net.pore_triangle,
+                                                              "node_coords": net.node_coords,
+                                                              "pore_volume": net.pore_volume}},
+                   attrs={"summary": json_text(summary)})
+        if cfg.output.figures:
+            from .plots_flow import plot_sorptivity, plot_vp_maps
+
+            plot_sorptivity(out / "sorptivity.png", arrays["curve"], summary["sorptivity_mm_per_sqrt_min"],
+                            summary["fit_intercept_mm"], f"{cfg.name}: sorptivity ({cfg.flow.scheme})")
+            panels = [(f"t = {v['time_s']:.3g} s", v["saturation"]) for v in arrays["maps"].values()]
+            if panels:
+                plot_vp_maps(out / "liquid_fraction.png", net, panels, "liquid fraction s", vmin=0.0, vmax=1.0,
+                             title=f"{cfg.name}: liquid fraction")
+        write_json(out / "summary.json", summary)
+        log(f"S = {summary['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
+            f"mass balance {summary['mass_balance_rel_error']:.1e}, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
         return summary
     raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")

@@ -102,6 +102,7 @@ class PoreNetwork:
     width: float
     height: float
     info: dict = field(default_factory=dict)
+    node_coords: np.ndarray | None = None  # (n_nodes, 2) Delaunay nodes: sphere centres, then wall nodes
 
     @property
     def n_pores(self) -> int:
@@ -331,7 +332,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         boundary_pore=bt[border], boundary_side=bside[border].astype(np.int64),
         boundary_length=np.maximum(blen, l_floor)[border], boundary_aperture=bh[border],
         boundary_virtual=bvirt[border], depth=float(depth), width=float(width),
-        height=float(height), info=info)
+        height=float(height), info=info, node_coords=P)
 
 
 def network_from_packing(packing, depth=None, params: NetworkParams | None = None,

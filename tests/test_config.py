@@ -54,7 +54,7 @@ def test_int_for_float_field_is_converted():
 def test_unknown_top_level_key():
     msg = error_of({"nmae": "x"})
     assert "'nmae'" in msg and "did you mean 'name'" in msg
-    assert "name, test, device, precision, specimen, dem, uniaxial, network, fluid, output" in msg
+    assert "name, test, device, precision, specimen, dem, uniaxial, network, fluid, flow, permeability, sorptivity, output" in msg
 
 
 def test_unknown_nested_key_with_suggestion():
@@ -181,7 +181,17 @@ def test_round_trip_through_yaml_and_json(tmp_path):
     assert config_from_dict(yaml.safe_load(yaml.safe_dump(d))) == cfg
     assert config_from_dict(json.loads(json.dumps(d))) == cfg
     assert set(d) == {"name", "test", "device", "precision", "specimen", "dem", "uniaxial",
-                      "network", "fluid", "output"}
+                      "network", "fluid", "flow", "permeability", "sorptivity", "output"}
+
+
+def test_listable_number_or_sweep():
+    assert config_from_dict({"network": {"ch": [1, 2, "20"]}}).network.ch == [1.0, 2.0, 20.0]
+    assert config_from_dict({"network": {"ch": 3}}).network.ch == 3.0
+    assert config_from_dict({"sorptivity": {"map_times": 5}}).sorptivity.map_times == [5.0]
+    assert "config key 'network.ch[1]': got -2, allowed: a number > 0, or a list of them" in error_of(
+        {"network": {"ch": [1, -2]}})
+    assert "config key 'network.ch': got []" in error_of({"network": {"ch": []}})
+    assert "permeability.outlet_pressure" in error_of({"permeability": {"outlet_pressure": 5e6}})
 
 
 def test_describe_lists_every_key_with_doc():

@@ -25,19 +25,49 @@ One step of dt, from the state (q^n gauge pressure, s^n clipped saturation, mass
    (``limiter="inflow"``), m + dt * (limited inflow this step). The explicit rule ignores
    inflow, which would throttle a steady through-flow once dt exceeds a VP's residence time
    (the point of the implicit scheme). The inflow-aware alphas are found by a monotone fixed
-   point (alpha^0 = 1, alpha^{k+1} from the inflow limited by alpha^k); any round-off negative
+   point (alpha^0 = the explicit alphas, alpha^{k+1} from the inflow limited by alpha^k; see
+   'Limiter sweeps' below); any round-off negative
    left is clamped and counted in ``clipped_mass`` by ``update_masses``, so the balance stays
    exact.
 4. ``ImplicitRunner`` picks dt: a step whose max |s^{n+1} - s^n| exceeds ds_max (or whose
    pressure is non-finite) is undone and retried with dt / 2; after a success dt grows by at
    most ``grow`` towards 0.9 ds_max / ds, capped by dt_max.
 
-Known issue (open, issue 3): on a real network from a mixed wet/dry state, a step can jump by
-more than ``ds_max`` at any dt when a channel changes regime within the step: a VP holding a
-little gas got a solved pressure below vacuum and the frozen gas flux emptied it. The runner
-then shrinks dt to ``dt_min``. Candidate fixes: limit the solved pressure change per step,
-re-check the regimes at the new pressure and re-solve (Picard), or clip p_abs > 0 before the
-fluxes. The saturated (permeability) and chain cases are unaffected and tested.
+Named choices of the Newton solve and the runner (each a parameter; defaults in brackets):
+- Upwinding at the iterate (``implicit_step(upwind="iterate")``; "frozen" = the former rule of
+  step 1, upwind side fixed at q^n). For the both-wet and the neither-wet regimes the coefficient
+  of each throat / face is built for both upwind sides at the start of the step (densities and
+  s_up of that side at (q^n, s^n)), and the side of higher pressure at the Newton iterate picks
+  one: the flux stays continuous (zero at equal pressures) and a flow that reverses in the step
+  uses the mobility of its real donor. After ``UPWIND_ITERS`` [3] iterations the sides are frozen
+  at the iterate (no flip-flop). Regimes (wet flags, meniscus direction) stay frozen at q^n.
+- Wet / dry hysteresis (``ImplicitRunner(s_dry=0.99)``): the runner keeps a wet flag per VP
+  (``ImplicitRunner.wet``, restored with a rejected step); a VP becomes wet at s >= s_wet and
+  stays wet until s < s_dry. ``s_dry = s_wet`` is the plain rule of fluxes.py (explicit scheme,
+  unchanged). Reservoirs use their liquid fraction >= s_wet as before.
+- Limiter sweeps (``max_alpha_iter`` [10]): the inflow-aware alphas start from the explicit ones
+  (inflow from VPs ignored) and rise monotonically towards the fixed point, so every iterate is
+  safe (a donor never goes negative) and the sweeps may be capped.
+- Newton acceptance (``ImplicitRunner(max_newton=8, pressure_tol=1e3)``): Newton stops when the
+  residual is below ``newton_tol`` x pressure scale; at the last iteration, or when the update
+  stalls, the step is accepted only if the largest residual, as a pressure error |R| / C (Pa), is
+  below ``pressure_tol``, else StepFailed (dt / 2). The mass update is conservative regardless and
+  the EOS gives the state pressure, so an accepted residual only shifts that VP's pressure by at
+  most ``pressure_tol``. (A stalled update used to count as converged whatever the residual, which
+  could leave GPa pressures in a liquid VP.) Without ``pressure_tol`` (direct calls) the former
+  rules apply.
+- Jacobian of a limited donor (``JAC_EPS`` [1e-3]): a donor VP whose phase is limited (alpha < 1)
+  gives what it holds whatever its pressure, so its outflow derivative is scaled by JAC_EPS.
+- Off by default (experiments, no gain measured on the sorptivity run): ``gas_keep`` (a gas donor
+  keeps gas_keep x V x rho_g(P0) of its gas: no VP becomes liquid-only by gas exhaustion) and
+  ``volume_tol`` (also accept a VP whose volume closes to volume_tol x V: produced broken states).
+  ``CLIP_LIQUID`` [True]: the Newton update of a liquid-only VP is clipped like a gas VP's.
+- Line search: the rms pressure residual of the trial is scaled by the compressibilities of the
+  base point (fixed scaling), at most ``LINE_SEARCH`` [4] trials.
+
+Known weakness (issue 3, open): on a real network in the imbibition regime Newton still fails in
+wet clusters next to menisci (nearly incompressible liquid VPs whose regimes / limiters switch
+within the step); the runner halves dt and dt stays ~1e-4 ... 1e-3 s.
 """
 
 from __future__ import annotations
@@ -80,6 +110,9 @@ class ImplicitSystem:
         keys = np.repeat(np.arange(n, dtype=np.int64), np.diff(A.indptr)) * n + A.indices
         self.pos = np.searchsorted(keys, rows * n + cols)
         self.A = A
+        self.idx_out = np.concatenate([self.ti, self.tj, self.fp])  # donors of +Mt, -Mt, +Mf
+        self.idx_in = np.concatenate([self.tj, self.ti])  # receivers of +Mt, -Mt
+        self.idx_net = np.concatenate([self.tj, self.ti, self.fp])  # net inflow: +Mt, -Mt, -Mf
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
 
     # -- densities (gauge q) --
@@ -89,13 +122,16 @@ class ImplicitSystem:
     def rho_g(self, q):
         return (self.m.p0 + q) / self.m.rt_over_m
 
-    def linearise(self, pa, sa, pb, sb, h, k, outside):
+    def linearise(self, pa, sa, pb, sb, h, k, outside, wa=None, wb=None, up=None):
         """Frozen (A_l, c_l, sign_l, A_g, c_g, sign_g): M = A (q_a - q_b + c); sign != 0: the
-        flux must satisfy M * sign >= 0 (meniscus), else it is pinned (0). Mirrors channel_rates."""
+        flux must satisfy M * sign >= 0 (meniscus), else it is pinned (0). Mirrors channel_rates.
+        wa, wb: wet flags of the sides (default s >= s_wet; the runner passes its hysteresis flags).
+        up: force the upwind side (True: a) instead of the side of higher pressure."""
         m = self.m
-        wa, wb = sa >= m.s_wet, sb >= m.s_wet
+        wa = sa >= m.s_wet if wa is None else np.asarray(wa, dtype=bool)
+        wb = sb >= m.s_wet if wb is None else np.asarray(wb, dtype=bool)
         both, men, none = wa & wb, wa ^ wb, ~wa & ~wb
-        up_a = pa - pb >= 0.0
+        up_a = pa - pb >= 0.0 if up is None else np.broadcast_to(np.asarray(up, dtype=bool), pa.shape)
         q_up = np.where(up_a, pa, pb)
         s_up = np.where(up_a, sa, sb)
         z = np.zeros_like(pa)
@@ -132,7 +168,15 @@ def _alpha(mass, out, inflow, dt):
     return a
 
 
-DEBUG = False
+LINE_SEARCH = 4
+JAC_LIMITED = True
+GAS_KEEP = 0.0
+VOLUME_TOL = None
+CLIP_LIQUID = True
+PRESSURE_TOL = 1e3
+UPWIND_ITERS = 3
+JAC_EPS = 1e-3
+LS_FACTOR = 1.0
 
 
 class FlowDiverged(RuntimeError):
@@ -145,6 +189,11 @@ class StepFailed(Exception):
 
 def _sum_at(idx, w, n):
     return np.bincount(idx, weights=w, minlength=n).astype(np.float64, copy=False)
+
+
+def _net(ws, Mt, Mf, n):
+    """Net mass rate into each VP of throat fluxes Mt (i -> j) and face fluxes Mf (out of the VP)."""
+    return np.bincount(ws.idx_net, weights=np.concatenate([Mt, -Mt, -Mf]), minlength=n)
 
 
 def _phase_rates(ws, lin_t, lin_f, q, n):
@@ -160,21 +209,30 @@ def _phase_rates(ws, lin_t, lin_f, q, n):
         act_f = ~(s_f * Mf < 0.0)
         Mt = np.where(act_t, Mt, 0.0)
         Mf = np.where(act_f, Mf, 0.0)
-        net = _sum_at(tj, Mt, n) - _sum_at(ti, Mt, n) - _sum_at(fp, Mf, n)
+        net = _net(ws, Mt, Mf, n)
         out.append((Mt, Mf, net, act_t, act_f))
     return out
 
 
-def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter):
-    """Outflow limiter per donor VP of one phase: (alpha, unlimited outflow sum), see the module doc."""
-    ti, tj, fp = ws.ti, ws.tj, ws.fp
-    out = _sum_at(ti, np.maximum(Mt, 0.0), n) + _sum_at(tj, np.maximum(-Mt, 0.0), n) + _sum_at(fp, np.maximum(Mf, 0.0), n)
+def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter, keep=None):
+    """Outflow limiter per donor VP of one phase: (alpha, unlimited outflow sum), see the module doc.
+    The inflow-aware alphas iterate upwards from the explicit ones (inflow from VPs ignored): each
+    iterate is safe (the inflow it assumed is at most the inflow it gets), so the iteration may
+    stop after ``max_iter`` sweeps without any donor going negative."""
+    if keep is not None:  # a donor keeps min(mass, keep) of this phase (module doc, gas_keep)
+        mass = mass - np.minimum(mass, keep)
+    Mtp, Mtn, Mfp = np.maximum(Mt, 0.0), np.maximum(-Mt, 0.0), np.maximum(Mf, 0.0)
+    out = np.bincount(ws.idx_out, weights=np.concatenate([Mtp, Mtn, Mfp]), minlength=n)
     if limiter == "explicit":
         return _alpha(mass, out, np.zeros(n), dt), out
-    res_in = _sum_at(fp, np.maximum(-Mf, 0.0), n)
-    a = np.ones(n)
+    res_in = _sum_at(ws.fp, np.maximum(-Mf, 0.0), n)
+    a = _alpha(mass, out, res_in, dt)
+    if np.all(a == 1.0):
+        return a, out
+    ti, tj = ws.ti, ws.tj
+    wt = np.concatenate([Mtp, Mtn])
     for _ in range(max_iter):
-        inflow = res_in + _sum_at(tj, np.maximum(Mt, 0.0) * a[ti], n) + _sum_at(ti, np.maximum(-Mt, 0.0) * a[tj], n)
+        inflow = res_in + np.bincount(ws.idx_in, weights=wt * np.concatenate([a[ti], a[tj]]), minlength=n)
         a_new = _alpha(mass, out, inflow, dt)
         if np.array_equal(a_new, a):
             break
@@ -182,8 +240,9 @@ def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter):
     return a, out
 
 
-def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, newton_tol=1e-7,
-                  max_newton=30, accept_unconverged=False):
+def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, newton_tol=1e-7,
+                  max_newton=30, accept_unconverged=False, wet=None, accept_pressure_tol=None, upwind="iterate",
+                  gas_keep=0.0, accept_volume_tol=None):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns q^{n+1}
     of the Newton solve (gauge, host float64); the state's pressure is the EOS one. Raises
     StepFailed (state untouched) when Newton does not converge or a phase mass would go negative."""
@@ -196,9 +255,27 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, ne
     s = d.vp_saturation.numpy().astype(np.float64)
     V = d.vp_volume.numpy().astype(np.float64)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
+    gkeep = gas_keep * V * m.p0 / m.rt_over_m if gas_keep else None
     # 1. frozen channel laws at (q^n, s^n)
-    tl = ws.linearise(q0[ti], s[ti], q0[tj], s[tj], ws.th, ws.tk, False)
-    fl = ws.linearise(q0[fp], s[fp], ws.fq, ws.fs, ws.fh, ws.fk, True)
+    wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
+    targs = (q0[ti], s[ti], q0[tj], s[tj], ws.th, ws.tk, False, wet[ti], wet[tj])
+    fargs = (q0[fp], s[fp], ws.fq, ws.fs, ws.fh, ws.fk, True, wet[fp], ws.fs >= m.s_wet)
+    if upwind == "iterate":  # both upwind choices, picked by the sign of q_a - q_b at the iterate
+        tl2 = (ws.linearise(*targs, up=True), ws.linearise(*targs, up=False))
+        fl2 = (ws.linearise(*fargs, up=True), ws.linearise(*fargs, up=False))
+    elif upwind == "frozen":
+        tl0, fl0 = ws.linearise(*targs), ws.linearise(*fargs)
+    else:
+        raise ValueError(f"upwind must be 'iterate' or 'frozen', got {upwind!r}")
+
+    fix = []  # upwind sides frozen at the iterate after UPWIND_ITERS Newton iterations (no flip-flop)
+
+    def laws(q):
+        if upwind == "frozen":
+            return tl0, fl0
+        ua, ub = fix if fix else (q[ti] - q[tj] >= 0.0, q[fp] - ws.fq >= 0.0)
+        return (tuple(np.where(ua, x, y) for x, y in zip(*tl2)),
+                tuple(np.where(ub, x, y) for x, y in zip(*fl2)))
     # 2. Newton on the EOS volume residual R(q) = m_l(q)/rho_l(q) + m_g(q)/rho_g(q) - V with
     #    m(q) = m^n + dt * net inflow(q): backward Euler in pressure with the true EOS.
     q = q0.copy()
@@ -210,12 +287,13 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, ne
     def residual(q):
         for _pass in range(2):  # a liquid in tension that receives gas restarts at the vacuum floor
             phases = []
-            for mass, (Mt, Mf, _, act_t, act_f) in zip((ml, mg), _phase_rates(ws, tl, fl, q, n)):
-                a, out = _limit(ws, mass, Mt, Mf, dt, n, limiter, max_alpha_iter)
+            tl, fl = laws(q)
+            for mass, keep, (Mt, Mf, _, act_t, act_f) in zip((ml, mg), (None, gkeep), _phase_rates(ws, tl, fl, q, n)):
+                a, out = _limit(ws, mass, Mt, Mf, dt, n, limiter, max_alpha_iter, keep)
                 ft = np.where(act_t, np.where(Mt > 0.0, a[ti], a[tj]), 0.0)  # applied / raw
                 ff = np.where(act_f, np.where(Mf > 0.0, a[fp], 1.0), 0.0)
                 Mt, Mf = Mt * ft, Mf * ff
-                net = _sum_at(tj, Mt, n) - _sum_at(ti, Mt, n) - _sum_at(fp, Mf, n)
+                net = _net(ws, Mt, Mf, n)
                 phases.append((Mt, Mf, np.maximum(mass + dt * net, 0.0), ft, ff, a, out))
             has_gas = phases[1][2] > 0.0
             low = has_gas & (m.p0 + q < m.vacuum_floor)
@@ -233,23 +311,45 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, ne
         # it counts as converged (eos.py)
         floored = has_gas & (pabs <= m.vacuum_floor * (1.0 + 1e-9)) & (R < 0.0)
         e = np.where(floored, 0.0, np.abs(R) / np.maximum(C, cref))
-        return dict(q=q, phases=phases, rl=rl, rg=rg, pabs=pabs, has_gas=has_gas, R=R, C=C, e=e,
+        return dict(q=q, phases=phases, tl=tl, fl=fl, rl=rl, rg=rg, pabs=pabs, has_gas=has_gas, R=R, C=C, e=e, floored=floored,
                     merit=float(np.sqrt(np.mean(e * e))) if n else 0.0)
+
+    def merit(st, scale):
+        """rms residual in Pa with the compressibilities ``scale`` of the line search's base point
+        (a fixed scaling: the trial's own C would reward a gas VP for being left at low pressure)."""
+        ee = np.where(st["floored"], 0.0, np.abs(st["R"]) / scale)
+        return float(np.sqrt(np.mean(ee * ee))) if n else 0.0
 
     st = residual(q)
     for it in range(max_newton + 1):
         q, R, C, e = st["q"], st["R"], st["C"], st["e"]
         err = float(np.max(e)) if n else 0.0
         tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
-        if err <= tol or last_dq <= tol:  # residual or Newton update below newton_tol x scale
+        if err <= tol:  # residual below newton_tol x pressure scale
+            break
+        if accept_pressure_tol is not None:
+            # a stalled Newton (update below tol) or the last iteration: accept only a residual below
+            # accept_pressure_tol Pa (module doc), else fail (a stall can hide a large residual)
+            if last_dq <= tol or it == max_newton:
+                ok_v = np.zeros(n, dtype=bool) if accept_volume_tol is None else np.abs(R) <= accept_volume_tol * V
+                if n == 0 or np.all((e <= accept_pressure_tol) | ok_v):
+                    break
+                raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {int(np.argmax(e))} "
+                                 f"after {it} iterations")
+        elif last_dq <= tol:
             break
         if it == max_newton and (accept_unconverged or last_dq <= 1e3 * tol):
             break  # slow (limiter / active-set switching) but small, or a fixed number of iterations
         if it == max_newton:
             raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {int(np.argmax(e))} "
                              f"after {max_newton} iterations")
+        if upwind == "iterate" and it == UPWIND_ITERS and not fix:
+            fix.extend((q[ti] - q[tj] >= 0.0, q[fp] - ws.fq >= 0.0))
+            st = residual(q)
         (_, _, _, ftl, ffl, _, _), (_, _, _, ftg, ffg, _, _) = st["phases"]
-        rl, rg, pabs, has_gas = st["rl"], st["rg"], st["pabs"], st["has_gas"]
+        if JAC_LIMITED:  # a limited donor gives what it holds whatever its pressure: no q derivative
+            ftl, ffl, ftg, ffg = (np.where(f < 1.0, JAC_EPS * f, f) for f in (ftl, ffl, ftg, ffg))
+        rl, rg, pabs, has_gas, tl, fl = st["rl"], st["rg"], st["pabs"], st["has_gas"], st["tl"], st["fl"]
         Wt = dt * (tl[0] * ftl / rl[ti] + tl[3] * ftg / rg[ti])
         Wu = dt * (tl[0] * ftl / rl[tj] + tl[3] * ftg / rg[tj])
         Wf = dt * (fl[0] * ffl / rl[fp] + fl[3] * ffg / rg[fp])
@@ -264,12 +364,17 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=50, ne
             raise StepFailed("non-finite Newton update")
         # chop: a VP holding gas keeps at least a quarter of its absolute pressure per iteration
         dq = np.where(has_gas, np.maximum(dq, np.maximum(-0.75 * pabs, m.vacuum_floor - pabs)), dq)
-        dq = np.clip(dq, -dq_max, dq_max)  # no wild overshoot of a stiff liquid VP
+        if CLIP_LIQUID:
+            dq = np.clip(dq, -dq_max, dq_max)  # no wild overshoot of a stiff liquid VP
+        else:  # a liquid-only VP is nearly linear in q: only VPs holding gas are clipped
+            dq = np.where(has_gas, np.clip(dq, -dq_max, dq_max), dq)
         # backtracking on the rms pressure residual (the flux laws are only piecewise smooth)
         lam = 1.0
-        for _ls in range(4):
+        scale = np.maximum(C, cref)
+        base = merit(st, scale)
+        for _ls in range(LINE_SEARCH):
             trial = residual(q + lam * dq)
-            if trial["merit"] < st["merit"] or _ls == 3:
+            if merit(trial, scale) < LS_FACTOR * base or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
         last_dq = lam * float(np.max(np.abs(dq)))
@@ -311,9 +416,17 @@ class ImplicitRunner:
     accepted / rejected steps so far; ``dt`` is the next trial step.
     """
 
-    def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, limiter="inflow"):
+    def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, limiter="inflow",
+                 s_dry=0.99, max_newton=8, max_alpha_iter=10, pressure_tol=PRESSURE_TOL,
+                 gas_keep=GAS_KEEP, volume_tol=VOLUME_TOL):
         if limiter not in ("inflow", "explicit"):
             raise ValueError(f"limiter must be 'inflow' or 'explicit', got {limiter!r}")
+        if not 0.0 < s_dry <= m.s_wet:
+            raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
+        self.s_dry, self.max_newton, self.max_alpha_iter = float(s_dry), int(max_newton), int(max_alpha_iter)
+        self.gas_keep = float(gas_keep)
+        self.volume_tol = None if volume_tol is None else float(volume_tol)
+        self.pressure_tol = None if pressure_tol is None else float(pressure_tol)
         self.m, self.d = m, d
         self.dt_max, self.ds_max, self.dt_min, self.grow = float(dt_max), float(ds_max), float(dt_min), float(grow)
         self.dt = float(dt_init) if dt_init is not None else self.dt_max
@@ -329,6 +442,7 @@ class ImplicitRunner:
         self._rejected = False
         self._last_reject = None
         self.jumps = 0
+        self.wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet  # hysteresis state (module doc)
 
     def _save(self):
         d = self.d
@@ -345,7 +459,9 @@ class ImplicitRunner:
         saved = self._save()
         s0 = saved[0][3][1].astype(np.float64)
         try:
-            implicit_step(self.m, self.d, dt, self.system, self.limiter)
+            implicit_step(self.m, self.d, dt, self.system, self.limiter, max_alpha_iter=self.max_alpha_iter,
+                          max_newton=self.max_newton, wet=self.wet, accept_pressure_tol=self.pressure_tol,
+                          gas_keep=self.gas_keep, accept_volume_tol=self.volume_tol)
         except StepFailed as exc:
             self.last_failure = str(exc)
             self._last_reject = None
@@ -366,6 +482,8 @@ class ImplicitRunner:
             self.last_failure = f"saturation change {ds:.3g} > ds_max {self.ds_max:g}"
         if not ok:
             self._restore(saved)
+        else:
+            self.wet = (s1 >= self.m.s_wet) | (self.wet & (s1 >= self.s_dry))
         return bool(ok), ds
 
     def advance(self, t_end):

@@ -1,0 +1,152 @@
+"""Flow throughput: explicit channel-updates/s, implicit steps/s, and the sorptivity case per scheme.
+
+    python bench/flow.py                         # paper network (~870 VPs) and ~100k VPs, cpu (+ cuda:0)
+    python bench/flow.py --device cuda:0 --vps 1000000 --json
+    python bench/flow.py --sorptivity            # also the wall time of configs/sorptivity_mortar.yaml
+
+Networks: the paper's mortar specimen (configs/uniaxial_mortar.yaml, seed 1), and a jittered
+grid of discs with open gaps (every channel actual) of about --vps VPs. Problem: saturated
+pressure diffusion (liquid at 4 MPa on the bottom, 1 MPa on top), the stiffest single-phase
+case. Explicit: captured graphs of 200 steps at 0.5 x the stability bound; one channel update =
+one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound
+(Newton + sparse LU on the host). Sorptivity: the whole case for the implicit scheme, and a
+short window of the explicit scheme scaled to the case's duration (explicit needs ~1e-7 s steps).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import resource
+import subprocess
+import sys
+import tempfile
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+import numpy as np  # noqa: E402
+
+ROOT = os.path.join(os.path.dirname(__file__), "..")
+sys.path.insert(0, ROOT)
+from dempore_warp import wp_runtime  # noqa: E402
+from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt  # noqa: E402
+from dempore_warp.network import build_network  # noqa: E402
+
+BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+
+
+def paper_network():
+    from dempore_warp.config import load_config
+    from dempore_warp.driver import make_network, make_packing
+
+    cfg = load_config(os.path.join(ROOT, "configs", "uniaxial_mortar.yaml"))
+    return make_network(cfg, make_packing(cfg.specimen))
+
+
+def grid_network(n_vps, r=2.5e-4, seed=0):
+    """About n_vps VPs: a jittered square grid of discs (gaps ~0.2 r), n_vps / 2 discs."""
+    rng = np.random.default_rng(seed)
+    side = max(int(np.sqrt(n_vps / 2.0)), 3)
+    a = 2.2 * r
+    jj, ii = np.divmod(np.arange(side * side), side)
+    x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)
+
+
+def bench_explicit(net, device, precision="float64", target_s=3.0):
+    wp = wp_runtime.init_warp()
+    m, d = build_flow(net, FlowParams(boundary=BC), device=device, precision=precision)
+    dt = stable_dt(m, d, safety=0.5)
+    r = FlowRunner(m, d, dt=dt, capture=True, chunk=200)
+    r.advance(200)  # compile, capture
+    wp.synchronize_device(device)
+    t0 = time.perf_counter()
+    r.advance(200)
+    wp.synchronize_device(device)
+    one = time.perf_counter() - t0
+    n = max(1, int(target_s / max(one, 1e-9))) * 200
+    t0 = time.perf_counter()
+    r.advance(n)
+    wp.synchronize_device(device)
+    wall = time.perf_counter() - t0
+    return {"scheme": "explicit", "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
+            "steps": n, "wall_s": wall, "steps_per_s": n / wall, "channel_updates_per_s": n * m.n_throats / wall,
+            "dt_s": dt}
+
+
+def bench_implicit(net, device, steps=20):
+    m, d = build_flow(net, FlowParams(boundary=BC), device=device)
+    dt = 1000.0 * stable_dt(m, d, safety=0.5)
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt)
+    r.advance(dt)  # warm up
+    t0 = time.perf_counter()
+    r.advance(d.time + steps * dt)
+    wall = time.perf_counter() - t0
+    return {"scheme": "implicit", "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
+            "steps": r.steps - 1, "wall_s": wall, "steps_per_s": (r.steps - 1) / wall,
+            "channel_updates_per_s": (r.steps - 1) * m.n_throats / wall, "dt_s": dt}
+
+
+def bench_sorptivity(device, explicit_window=2e-3):
+    """Wall time of the sorptivity case: implicit in full; explicit over a window, scaled."""
+    rows = []
+    for scheme, extra in (("implicit", []), ("explicit", [f"sorptivity.duration={explicit_window}",
+                                                            "sorptivity.map_times=[]", "sorptivity.samples=4"])):
+        with tempfile.TemporaryDirectory() as tmp:
+            cmd = [sys.executable, "-m", "dempore_warp", "run", os.path.join(ROOT, "configs", "sorptivity_mortar.yaml"),
+                   "--out", tmp, "--quiet", "--set", f"device={device}", "--set", f"flow.scheme={scheme}",
+                   "--set", "output.figures=false"] + [a for e in extra for a in ("--set", e)]
+            t0 = time.perf_counter()
+            p = subprocess.run(cmd, cwd=ROOT, capture_output=True, text=True)
+            wall = time.perf_counter() - t0
+            if p.returncode != 0:
+                rows.append({"scheme": scheme, "device": device, "error": p.stderr.strip()[-300:]})
+                continue
+            s = json.load(open(os.path.join(tmp, "summary.json")))
+        scale = 90.0 / s["simulated_time_s"]
+        rows.append({"scheme": scheme, "device": device, "simulated_s": s["simulated_time_s"], "wall_s": wall,
+                     "case_wall_s_estimate": s["wall_time_s"] * scale, "steps": s["steps"],
+                     "sorptivity": s["sorptivity_mm_per_sqrt_min"] if scheme == "implicit" else None,
+                     "mass_balance_rel_error": s["mass_balance_rel_error"]})
+    return rows
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", action="append", default=None, help="cpu, cuda:0 (repeatable; default cpu + cuda:0 if present)")
+    ap.add_argument("--vps", type=int, action="append", default=None, help="VPs of the grid network (repeatable)")
+    ap.add_argument("--no-implicit", action="store_true", help="skip the implicit steps/s")
+    ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    wp = wp_runtime.init_warp()
+    devices = args.device or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
+    nets = [("paper", paper_network())] + [(f"grid{n}", grid_network(n)) for n in (args.vps or [100_000])]
+    rows = []
+    for dev in devices:
+        for name, net in nets:
+            rows.append({"network": name, **bench_explicit(net, dev)})
+            if not args.no_implicit:
+                rows.append({"network": name, **bench_implicit(net, dev, steps=20 if net.n_pores < 1e5 else 5)})
+    sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    if args.json:
+        print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
+        return
+    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>9} {'device':>7} {'steps/s':>10} {'channel-upd/s':>14} {'dt (s)':>9}")
+    for r in rows:
+        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {r['scheme']:>9} {r['device']:>7} "
+              f"{r['steps_per_s']:>10.3g} {r['channel_updates_per_s']:>14.3g} {r['dt_s']:>9.2g}")
+    for r in sorp:
+        if "error" in r:
+            print(f"sorptivity {r['scheme']} {r['device']}: error {r['error']}")
+        else:
+            print(f"sorptivity {r['scheme']:>9} {r['device']:>7}: {r['simulated_s']:.3g} s simulated in {r['wall_s']:.1f} s "
+                  f"wall (process), case estimate {r['case_wall_s_estimate']:.3g} s, {r['steps']} steps")
+    print(f"peak RSS {peak:.0f} MiB")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,42 @@
+# Sorptivity of the mortar specimen (paper: S = 0.405 mm/min^0.5, the calibration target).
+# TARGETS T7. Dry specimen (gas at 0.1 MPa), liquid at 0.14 MPa along the bottom, gas at 0.10 MPa
+# on the top (gas escapes), sides sealed, 90 s. Implicit scheme (MODEL.md 6).
+name: sorptivity_mortar
+test: sorptivity
+device: cpu
+precision: float64
+specimen:
+  kind: mortar
+  seed: 1
+  porosity: 0.05
+  n_spheres: 400
+  d_min: 0.25e-3
+  d_max: 0.75e-3
+dem:
+  depth_rule: mean_radius     # t_z = mean mortar radius, as the uniaxial configs
+network:
+  ch: 1.0
+  gamma: 0.012
+  beta: 1.0
+  h_inf: 4.5e-8
+  h0: 1.4256e-6               # calibrated: kappa(p = 5 %) = 4e-16 m^2 (TARGETS T6; README)
+  sigma_mode: rest
+  inlet_side: bottom
+  outlet_side: top
+fluid:
+  surface_tension: 0.0728
+  contact_angle_deg: 0.0
+flow:
+  scheme: implicit
+  ds_max: 0.05
+  pc_prefactor: 1.0
+sorptivity:
+  initial_pressure: 1.0e5
+  initial_saturation: 0.0
+  inlet_pressure: 1.4e5
+  outlet_pressure: 1.0e5
+  duration: 90.0
+  samples: 60
+  map_times: [5.0, 20.0, 45.0, 90.0]
+output:
+  figures: true

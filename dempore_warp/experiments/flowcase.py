@@ -1,0 +1,100 @@
+"""What the flow tests share: fluid constants from the config, the network of one aperture
+factor, and a runner that advances either scheme to a given time."""
+
+from __future__ import annotations
+
+import math
+import time
+
+import numpy as np
+
+from ..driver import make_network
+from ..flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
+
+
+def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowParams:
+    """FlowParams from the config's ``fluid`` and ``flow`` sections (SI)."""
+    f, fl = cfg.fluid, cfg.flow
+    return FlowParams(
+        rho0=f.liquid_density, c_l=f.liquid_compressibility, p0=f.reference_pressure, mu_l=f.liquid_viscosity,
+        mu_g=f.gas_viscosity, molar_mass=f.gas_molar_mass, temperature=f.temperature, sigma=f.surface_tension,
+        theta=math.radians(f.contact_angle_deg), pc_prefactor=fl.pc_prefactor, s_wet=fl.s_wet,
+        gas_entry_factor=fl.gas_entry_factor, boundary=boundary, initial_pressure=initial_pressure,
+        initial_saturation=initial_saturation, safety=fl.explicit_safety)
+
+
+class SchemeRunner:
+    """Advance the flow of either scheme to a time: ``advance_to(t)``; counts steps."""
+
+    def __init__(self, cfg, m, d, liquid_bound=True, **implicit_options):
+        self.scheme, self.m, self.d = cfg.flow.scheme, m, d
+        fl = cfg.flow
+        if self.scheme == "implicit":
+            self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max, dt_init=fl.dt_init, **implicit_options)
+        else:
+            dt = stable_dt(m, d, safety=fl.explicit_safety, liquid=liquid_bound)
+            if not math.isfinite(dt):
+                raise ValueError("explicit flow: the network has no open channel (no stability bound)")
+            self.r = FlowRunner(m, d, dt=dt, capture=True, chunk=200)
+
+    @property
+    def steps(self):
+        return self.r.steps if self.scheme == "implicit" else self.d.step
+
+    @property
+    def retries(self):
+        return self.r.retries if self.scheme == "implicit" else 0
+
+    @property
+    def dt(self):
+        return self.r.dt
+
+    def advance_to(self, t):
+        if self.scheme == "implicit":
+            self.r.advance(t)
+        else:
+            n = int(round((t - self.d.time) / self.r.dt))
+            if n > 0:
+                self.r.advance(n)
+
+    def face_rates(self):
+        return self.r.face_rates()
+
+    def throat_rates(self):
+        return self.r.throat_rates()
+
+    def mass_balance(self):
+        return self.r.mass_balance()
+
+
+def check_state(m, d, where):
+    """Stop with a message naming the VP and the quantity when the state is not physical."""
+    ml, mg = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy()
+    q = d.vp_pressure.numpy()
+    for name, a in (("pressure", q), ("liquid mass", ml), ("gas mass", mg)):
+        bad = ~np.isfinite(a)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is {a[k]}")
+    for name, a in (("liquid mass", ml), ("gas mass", mg)):
+        if (a < 0).any():
+            k = int(np.argmin(a))
+            raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is negative ({a[k]:.3g} kg)")
+
+
+def max_reynolds(m, d, throat_liquid_rate, rho):
+    """Largest channel Reynolds number rho v (2h) / mu = 2 |M| / (mu t_z) of the liquid (M kg/s)."""
+    if len(throat_liquid_rate) == 0:
+        return 0.0
+    return float(np.max(2.0 * np.abs(throat_liquid_rate) / (m.mu_l * m.depth)))
+
+
+class Timer:
+    def __init__(self):
+        self.t0 = time.perf_counter()
+
+    def __call__(self):
+        return time.perf_counter() - self.t0
+
+
+__all__ = ["flow_params", "SchemeRunner", "check_state", "max_reynolds", "make_network", "build_flow", "Timer"]

@@ -1,0 +1,134 @@
+"""Darcy permeability test (MODEL.md 4): a saturated specimen between two liquid reservoirs.
+
+Liquid at ``permeability.inlet_pressure`` on ``network.inlet_side`` and ``outlet_pressure`` on
+``network.outlet_side``, the other sides sealed, every VP saturated at the outlet pressure. The
+flow runs to steady state; then, per depth t_z,
+    kappa = mu Q L / (A dP),  A = (side length) x t_z,  L = distance between the two sides,
+Q = steady volumetric outflow (the outlet's mass rate / rho_l at the outlet pressure). One run
+per value of ``network.ch`` (a number or a sweep list). Steady: the inflow and outflow rates
+agree to ``steady_tol`` and changed by less than that since the last check.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+import scipy.sparse as sp
+from scipy.sparse.linalg import spsolve
+
+from ..flow.build import initial_state, liquid_density
+from ..network import SIDE_NAMES
+from .flowcase import SchemeRunner, Timer, build_flow, check_state, flow_params, make_network, max_reynolds
+
+
+def steady_guess(net, m, faces, picard=3):
+    """Steady saturated pressure (absolute, Pa) of the conductance Laplacian with upwind liquid
+    densities (a few Picard passes): the starting state of the transient run, which then only
+    has to confirm steady state. faces: {side index: absolute pressure}."""
+    n = net.n_pores
+    c = net.throat_conns
+    G = net.depth * net.throat_aperture ** 3 / (12.0 * m.mu_l * net.throat_length)
+    bp, bs = net.boundary_pore, net.boundary_side
+    open_ = np.isin(bs, list(faces))
+    fp = bp[open_]
+    Gf = (net.depth * net.boundary_aperture ** 3 / (12.0 * m.mu_l * net.boundary_length))[open_]
+    pf = np.array([faces[int(s)] for s in bs[open_]])
+    p = np.full(n, float(pf.mean()))
+    eps = 1e-30 * (G.max() if len(G) else 1.0)  # ties isolated VPs to the mean pressure
+    for _ in range(picard):
+        w = liquid_density(m, np.maximum(p[c[:, 0]], p[c[:, 1]])) * G
+        wf = liquid_density(m, np.maximum(p[fp], pf)) * Gf
+        rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp, np.arange(n)]
+        cols = np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0], fp, np.arange(n)]
+        A = sp.csr_matrix((np.r_[w, w, -w, -w, wf, np.full(n, eps)], (rows, cols)), shape=(n, n))
+        p = spsolve(A.tocsc(), np.bincount(fp, weights=wf * pf, minlength=n) + eps * float(pf.mean()))
+    return p
+
+
+def steady_permeability(cfg, packing, ch, log=print):
+    """One steady Darcy run at aperture factor ch: a result dict and the final (net, m, d)."""
+    pc = cfg.permeability
+    inlet, outlet = cfg.network.inlet_side, cfg.network.outlet_side
+    net = make_network(cfg, packing, ch=ch)
+    bc = {inlet: (pc.inlet_pressure, 1.0), outlet: (pc.outlet_pressure, 1.0)}
+    m, d = build_flow(net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device,
+                      precision=cfg.precision)
+    side = m.face_side.numpy()
+    i_in, i_out = SIDE_NAMES.index(inlet), SIDE_NAMES.index(outlet)
+    if not (side == i_in).any() or not (side == i_out).any():
+        raise ValueError(f"permeability: the network has no boundary face on the {inlet} or {outlet} side")
+    initial_state(m, d, steady_guess(net, m, {i_in: pc.inlet_pressure, i_out: pc.outlet_pressure}), 1.0)
+    # a steady through-flow needs the inflow-aware limiter converged (alpha = 1 where in = out)
+    runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_alpha_iter=10_000, max_newton=30, pressure_tol=None)
+    # time scale: the slowest pressure diffusion over the specimen ~ c_l V_total / G_eff
+    k = net.throat_aperture ** 3 * net.depth / (12.0 * net.throat_length)
+    tau = cfg.fluid.liquid_compressibility * float(net.pore_volume.sum()) * cfg.fluid.liquid_viscosity / max(
+        float(np.median(k)), 1e-300)
+    t_check = max(min(tau, pc.max_time / 100.0), 1e-12)
+    timer = Timer()
+    prev, q_out, q_in, checks, steady = None, 0.0, 0.0, 0, True
+    while True:
+        runner.advance_to(d.time + t_check)
+        check_state(m, d, f"permeability ch={ch}, t = {d.time:.4g} s")
+        fl, _ = runner.face_rates()
+        q_out = float(fl[side == i_out].sum())
+        q_in = float(-fl[side == i_in].sum())
+        checks += 1
+        rel = abs(q_in - q_out) / max(abs(q_out), 1e-300)
+        change = abs(q_out - prev) / max(abs(q_out), 1e-300) if prev is not None else np.inf
+        if q_out > 0 and rel < pc.steady_tol and change < pc.steady_tol:
+            break
+        if d.time >= pc.max_time:
+            log(f"warning: permeability ch={ch}: not steady after {d.time:.4g} s (permeability.max_time): "
+                f"inflow {q_in:.4g} vs outflow {q_out:.4g} kg/s; kappa from the outflow, flagged steady = false")
+            steady = False
+            break
+        prev = q_out
+        t_check = min(2.0 * t_check, pc.max_time / 20.0)
+    rho_out = float(liquid_density(m, pc.outlet_pressure))
+    Q = q_out / rho_out
+    along = net.height if inlet in ("bottom", "top") else net.width
+    across = net.width if inlet in ("bottom", "top") else net.height
+    kappa = cfg.fluid.liquid_viscosity * Q * along / (across * net.depth * (pc.inlet_pressure - pc.outlet_pressure))
+    tl, _ = runner.throat_rates()
+    bal = runner.mass_balance()
+    res = {"ch": float(ch), "permeability_m2": float(kappa), "flow_rate_m3_per_s": float(Q),
+           "inflow_kg_per_s": q_in, "outflow_kg_per_s": q_out, "steady_mismatch": rel, "steady": steady,
+           "simulated_time_s": float(d.time), "steps": int(runner.steps), "retries": int(runner.retries),
+           "max_reynolds": max_reynolds(m, d, tl, rho_out),
+           "mass_balance_rel_error": float(bal["liquid"]["relative_error"]), "wall_time_s": timer(),
+           "n_actual_channels": int((~net.throat_virtual).sum()), "n_virtual_channels": int(net.throat_virtual.sum())}
+    log(f"  ch = {ch:g}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, {res['steps']} steps, "
+        f"t = {d.time:.3g} s, mass balance {res['mass_balance_rel_error']:.1e}, {res['wall_time_s']:.1f} s")
+    return res, (net, m, d)
+
+
+def run_permeability(cfg, packing, log=print):
+    """The sweep over network.ch: (summary, arrays for HDF5, last (net, m, d))."""
+    chs = cfg.network.ch if isinstance(cfg.network.ch, list) else [cfg.network.ch]
+    timer = Timer()
+    rows, last, fields = [], None, {}
+    for ch in chs:
+        res, last = steady_permeability(cfg, packing, ch, log=log)
+        rows.append(res)
+        net, m, d = last
+        fields[f"ch_{ch:g}"] = {"pressure_Pa": d.vp_pressure.numpy().astype(np.float64) + m.p0,
+                                "pore_coords": net.pore_coords, "throat_aperture": net.throat_aperture}
+    limit = cfg.flow.reynolds_limit
+    re_max = max(r["max_reynolds"] for r in rows)
+    if re_max > limit:
+        log(f"warning: channel Reynolds number {re_max:.3g} exceeds flow.reynolds_limit = {limit:g} (not laminar)")
+    summary = {
+        "test": "permeability", "status": "completed", "all_steady": all(r["steady"] for r in rows),
+        "permeability_m2": [{k: r[k] for k in ("ch", "permeability_m2", "flow_rate_m3_per_s")} for r in rows],
+        "runs": rows, "inlet_pressure_Pa": cfg.permeability.inlet_pressure,
+        "outlet_pressure_Pa": cfg.permeability.outlet_pressure, "depth_m": float(last[0].depth),
+        "max_reynolds": re_max, "reynolds_limit": limit,
+        "mass_balance_rel_error": max(abs(r["mass_balance_rel_error"]) for r in rows),
+        "wall_time_s": timer(),
+    }
+    arrays = {"sweep": {"ch": np.array([r["ch"] for r in rows]),
+                        "permeability_m2": np.array([r["permeability_m2"] for r in rows]),
+                        "flow_rate_m3_per_s": np.array([r["flow_rate_m3_per_s"] for r in rows])},
+              "fields": fields}
+    return summary, arrays, last

@@ -1,0 +1,127 @@
+"""The flow test cases end to end (permeability, sorptivity, calibrate) on small specimens, each
+checked against an independent computation."""
+
+import json
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import yaml
+from scipy.sparse.linalg import spsolve
+
+from dempore_warp.calibrate import calibrate
+from dempore_warp.cli import main
+from dempore_warp.config import load_config
+from dempore_warp.driver import make_network, make_packing
+from dempore_warp.experiments.permeability import steady_permeability
+from dempore_warp.experiments.sorptivity import fit_sorptivity
+from dempore_warp.network import BOTTOM, TOP
+
+TINY = ["specimen.width=0.003", "specimen.height=0.003", "specimen.n_spheres=30"]
+
+
+def _cfg(path, extra=()):
+    return load_config(path, TINY + list(extra))
+
+
+def _laplacian_kappa(net, mu, dP=3e6):
+    """Incompressible steady kappa of the same conductances (bottom at dP, top at 0), scipy."""
+    n = net.n_pores
+    c = net.throat_conns
+    G = net.depth * net.throat_aperture ** 3 / (12 * mu * net.throat_length)
+    bs, bp = net.boundary_side, net.boundary_pore
+    o = (bs == BOTTOM) | (bs == TOP)
+    Gf = (net.depth * net.boundary_aperture ** 3 / (12 * mu * net.boundary_length))[o]
+    pf = np.where(bs[o] == BOTTOM, dP, 0.0)
+    fp = bp[o]
+    rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp]
+    cols = np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0], fp]
+    A = sp.csr_matrix((np.r_[G, G, -G, -G, Gf], (rows, cols)), shape=(n, n))
+    p = spsolve(A.tocsc(), np.bincount(fp, weights=Gf * pf, minlength=n))
+    Q = float(np.sum((Gf * (p[fp] - pf))[bs[o] == TOP]))
+    return mu * Q * net.height / (net.width * net.depth * dP)
+
+
+@pytest.mark.parametrize("porosity", [0.05, 0.20])
+def test_permeability_equals_independent_laplacian_solve(porosity):
+    cfg = _cfg("configs/permeability_p05.yaml", [f"specimen.porosity={porosity}", "network.ch=2"])
+    packing = make_packing(cfg.specimen)
+    res, (net, m, d) = steady_permeability(cfg, packing, 2.0, log=lambda *a: None)
+    ref = _laplacian_kappa(make_network(cfg, packing, ch=2.0), cfg.fluid.liquid_viscosity)
+    # the model's liquid is compressible (c_l dP ~ 3e-4): kappa within 1e-3 of the incompressible one
+    assert res["permeability_m2"] == pytest.approx(ref, rel=1e-3)
+    assert res["steady_mismatch"] < 1e-4
+    assert abs(res["mass_balance_rel_error"]) < 1e-10
+    assert res["max_reynolds"] > 0
+
+
+def test_permeability_cli_sweep_summary_and_plot(tmp_path):
+    out = tmp_path / "perm"
+    args = ["run", "configs/permeability_p05.yaml", "--quiet", "--out", str(out), "--set", "network.ch=[1, 4]"]
+    for s in TINY:
+        args += ["--set", s]
+    assert main(args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    rows = s["permeability_m2"]
+    assert [r["ch"] for r in rows] == [1.0, 4.0]
+    assert all(set(r) == {"ch", "permeability_m2", "flow_rate_m3_per_s"} for r in rows)
+    # kappa = mu Q L / (A dP): the reported rate and permeability agree
+    cfg = _cfg("configs/permeability_p05.yaml")
+    A = cfg.specimen.width * s["depth_m"]
+    for r in rows:
+        k = cfg.fluid.liquid_viscosity * r["flow_rate_m3_per_s"] * cfg.specimen.height / (A * 3e6)
+        assert r["permeability_m2"] == pytest.approx(k, rel=1e-12)
+    assert (out / "permeability.png").stat().st_size > 10_000
+
+
+def test_sorptivity_fit_recovers_slope():
+    t = np.linspace(0, 90, 40)
+    i = (0.4 * np.sqrt(t / 60) + 0.01) * 1e-3  # m
+    front = np.where(t < 60, t / 60 * 0.008, 0.0095)
+    S, c, sel = fit_sorptivity(t, i, front, 0.01, fit_start=1.0, front_fraction=0.9)
+    assert S == pytest.approx(0.4, rel=1e-9) and c == pytest.approx(0.01, rel=1e-6)
+    assert not sel[t > 60].any() and not sel[t < 1].any()
+
+
+def test_sorptivity_short_run(tmp_path):
+    out = tmp_path / "sorp"
+    args = ["run", "configs/sorptivity_mortar.yaml", "--quiet", "--out", str(out), "--set", "sorptivity.duration=0.01",
+            "--set", "sorptivity.samples=8", "--set", "sorptivity.map_times=[0.005, 0.01]", "--set",
+            "sorptivity.fit_start=0"]
+    for s in TINY:
+        args += ["--set", s]
+    assert main(args) == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert abs(s["mass_balance_rel_error"]) < 1e-10
+    assert s["absorbed_final_mm"] > 0 and np.isfinite(s["sorptivity_mm_per_sqrt_min"])
+    assert 0 < s["pc_max_Pa"] <= s["pc_max_network_Pa"] * (1 + 1e-12)
+    import h5py
+
+    with h5py.File(out / "results.h5") as f:
+        i = f["curve/absorbed_m"][()]
+        assert np.all(np.diff(i) >= -1e-15) and len(i) == 1 + 8 + 1  # t = 0, 8 samples, the map at 0.005 s
+        for k in f["maps"]:
+            sat = f["maps"][k]["saturation"][()]
+            assert np.all((sat >= 0) & (sat <= 1))
+    for png in ("sorptivity.png", "liquid_fraction.png"):
+        assert (out / png).stat().st_size > 10_000
+
+
+def test_calibrate_recovers_a_known_h0(tmp_path):
+    base = tmp_path / "perm.yaml"
+    raw = yaml.safe_load(open("configs/permeability_p05.yaml"))
+    raw["specimen"].update(width=0.003, height=0.003, n_spheres=30)
+    raw["network"]["ch"] = 1.0
+    base.write_text(yaml.safe_dump(raw))
+    cfg = load_config(base, ["network.h0=2.0e-6"])
+    target, _ = steady_permeability(cfg, make_packing(cfg.specimen), 1.0, log=lambda *a: None)
+    res = calibrate(base, f"permeability={target['permeability_m2']!r}", param="network.h0",
+                    bracket=(1e-6, 3.25e-6), out=tmp_path / "cal.yaml", log=lambda *a: None)
+    assert res["value"] == pytest.approx(2.0e-6, rel=2e-3)
+    cal = load_config(tmp_path / "cal.yaml")
+    assert cal.network.h0 == pytest.approx(2.0e-6, rel=2e-3)
+    # a target out of reach is refused with the metric's range
+    with pytest.raises(RuntimeError, match="not reached"):
+        calibrate(base, "permeability=1e-30", param="network.h0", bracket=(1e-6, 3.25e-6), out=tmp_path / "x.yaml",
+                  log=lambda *a: None)
+    assert not (tmp_path / "x.yaml").exists()
