@@ -33,8 +33,8 @@ def single_ch(cfg, ch=None):
         return float(ch)
     if isinstance(cfg.network.ch, list):
         if len(cfg.network.ch) != 1:
-            raise ValueError(f"config key 'network.ch': got the sweep {cfg.network.ch}, but test "
-                             f"'{cfg.test}' needs one number")
+            raise ValueError(f"config key 'network.ch': got the sweep {cfg.network.ch}, but this needs one "
+                             f"number (pick one with --set network.ch={cfg.network.ch[0]:g})")
         return float(cfg.network.ch[0])
     return float(cfg.network.ch)
 

@@ -85,7 +85,11 @@ def run_sorptivity(cfg, packing, log=print):
     curve["pc_max_active_Pa"].append(0.0)
     try:
         for k, t in enumerate(sample_times):
-            runner.advance_to(float(t))
+            t_prev = float(d.time)
+            for frac in np.linspace(0.1, 1.0, 10):  # progress lines inside long sample intervals
+                runner.advance_to(t_prev + frac * (float(t) - t_prev))
+                prog.update(k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s",
+                            sim_time=d.time)
             check_state(m, d, f"sorptivity, t = {d.time:.4g} s, step {runner.steps}")
             sat = d.vp_saturation.numpy().astype(np.float64)
             tl, _ = runner.throat_rates()
