@@ -9,7 +9,7 @@ only); liquid at ``inlet_pressure`` on ``network.inlet_side``, gas at ``outlet_p
   t >= ``fit_start`` until the wet front (highest VP centroid with s >= 0.5, measured from
   the inlet) reaches ``fit_front_fraction`` of the specimen (the linear part of the paper);
 - pc_max_Pa: the largest capillary pressure 4 sigma cos(theta) x prefactor / h of a channel
-  that held an active meniscus (one side wet, liquid flowing into the other) at a sample time;
+  that held a meniscus (one side wet, the other not) at a sample time;
 - maps of liquid fraction and pressure at ``map_times``; the mass balance per phase.
 """
 
@@ -46,14 +46,15 @@ def fit_sorptivity(t, i, front, length, fit_start, front_fraction):
 
 
 def active_menisci(m, net, sat, throat_liquid):
-    """Capillary pressure (Pa) of the channels holding an active meniscus now (one side wet, liquid
-    moving from the wet side into the other); an empty array if none."""
+    """Capillary pressure (Pa) of the channels holding a meniscus now (one side wet, the other
+    holding gas); an empty array if none. (throat_liquid is kept for the caller's Reynolds check.)"""
     c = net.throat_conns
     wet = sat >= m.s_wet
     wa, wb = wet[c[:, 0]], wet[c[:, 1]]
-    men = wa ^ wb
-    into = np.where(wa, throat_liquid > 0, throat_liquid < 0)
-    h = net.throat_aperture[men & into]
+    h = net.throat_aperture[wa ^ wb]
+    # faces: a liquid reservoir against a VP that is not wet holds a meniscus too
+    res_wet = (m.face_open.numpy() != 0) & (m.face_liquid_fraction.numpy() >= m.s_wet)
+    h = np.concatenate([h, net.boundary_aperture[res_wet & ~wet[net.boundary_pore]]])
     return m.pc_prefactor * 4.0 * m.sigma * m.cos_theta / h
 
 
