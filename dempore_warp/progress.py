@@ -6,8 +6,8 @@ import time
 
 
 class Progress:
-    def __init__(self, total_steps: int, log=print, every_s: float = 5.0):
-        self.total, self.log, self.every = total_steps, log, every_s
+    def __init__(self, total_steps: int, log=print, every_s: float = 5.0, unit: str = "step"):
+        self.total, self.log, self.every, self.unit = total_steps, log, every_s, unit
         self.t0 = self.last = time.perf_counter()
 
     def update(self, step: int, text: str = "", sim_time: float | None = None):
@@ -18,5 +18,5 @@ class Progress:
         rate = step / max(now - self.t0, 1e-9)
         eta = (self.total - step) / rate if rate > 0 else float("inf")
         t = f", t = {sim_time:.4g} s" if sim_time is not None else ""
-        self.log(f"  step {step}/{self.total} ({step / max(self.total, 1):.0%}){t}, {rate:.0f} steps/s, "
+        self.log(f"  {self.unit} {step}/{self.total} ({step / max(self.total, 1):.0%}){t}, {rate:.3g} {self.unit}s/s, "
                  f"ETA <= {eta:.0f} s  {text}")

@@ -49,9 +49,9 @@ class SchemeRunner:
     def dt(self):
         return self.r.dt
 
-    def advance_to(self, t):
+    def advance_to(self, t, callback=None):
         if self.scheme == "implicit":
-            self.r.advance(t)
+            self.r.advance(t, callback)
         else:
             n = int(round((t - self.d.time) / self.r.dt))
             if n > 0:

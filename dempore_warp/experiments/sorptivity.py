@@ -78,7 +78,7 @@ def run_sorptivity(cfg, packing, log=print):
     map_times = sorted({min(float(t), sc.duration) for t in sc.map_times})
     sample_times = np.unique(np.concatenate([times, map_times]))
     timer = Timer()
-    prog = Progress(len(sample_times), log=log)
+    prog = Progress(len(sample_times), log=log, unit="sample")
     curve = {k: [] for k in ("time_s", "absorbed_m", "front_m", "mean_saturation", "steps", "pc_max_active_Pa")}
     maps, pc_max, re_max, status = {}, 0.0, 0.0, "completed"
     curve["time_s"].append(0.0), curve["absorbed_m"].append(0.0), curve["front_m"].append(0.0)
@@ -86,11 +86,8 @@ def run_sorptivity(cfg, packing, log=print):
     curve["pc_max_active_Pa"].append(0.0)
     try:
         for k, t in enumerate(sample_times):
-            t_prev = float(d.time)
-            for frac in np.linspace(0.1, 1.0, 10):  # progress lines inside long sample intervals
-                runner.advance_to(t_prev + frac * (float(t) - t_prev))
-                prog.update(k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s",
-                            sim_time=d.time)
+            runner.advance_to(float(t), callback=lambda: prog.update(  # progress within long intervals
+                k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s", sim_time=d.time))
             check_state(m, d, f"sorptivity, t = {d.time:.4g} s, step {runner.steps}")
             sat = d.vp_saturation.numpy().astype(np.float64)
             tl, _ = runner.throat_rates()

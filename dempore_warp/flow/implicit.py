@@ -486,12 +486,15 @@ class ImplicitRunner:
             self.wet = (s1 >= self.m.s_wet) | (self.wet & (s1 >= self.s_dry))
         return bool(ok), ds
 
-    def advance(self, t_end):
+    def advance(self, t_end, callback=None):
+        """Advance to t_end; callback() (if given) is called after every trial step (progress)."""
         d, taken = self.d, 0
         t_end = float(t_end)
         while t_end - d.time > 1e-12 * max(abs(t_end), 1e-300):
             dt = min(self.dt, self.dt_max, t_end - d.time)
             ok, ds = self.step(dt)
+            if callback is not None:
+                callback()
             if not ok:
                 if dt <= self.dt_min:
                     raise FlowDiverged(f"implicit flow: step {d.step} at t = {d.time:.6g} s fails even at "
