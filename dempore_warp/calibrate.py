@@ -20,7 +20,7 @@ import numpy as np
 import yaml
 from scipy.optimize import brentq
 
-from .config import ConfigError, apply_override, config_from_dict
+from .config import ConfigError, apply_override, config_from_dict, config_to_dict
 
 METRICS = {"permeability": "permeability_m2 of one steady Darcy run",
            "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test"}
@@ -68,7 +68,7 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     base_dir = Path(config_path).parent
     cfg0 = config_from_dict(raw, base_dir=base_dir)
     try:
-        x0 = _get(_as_dict(cfg0), param)
+        x0 = _get(config_to_dict(cfg0), param)
     except (KeyError, TypeError):
         raise ConfigError(f"--param {param!r}: not a config key") from None
     if isinstance(x0, list):
@@ -133,8 +133,3 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     return {"param": param, "value": x, "metric": name, "metric_value": best[1], "target": goal,
             "evaluations": evals, "config": str(out)}
 
-
-def _as_dict(cfg):
-    from .config import config_to_dict
-
-    return config_to_dict(cfg)

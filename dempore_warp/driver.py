@@ -91,14 +91,19 @@ def run_case(cfg, log=print) -> dict:
     resolved = config_to_dict(cfg)
     specimen_arrays = {"x": packing.x, "y": packing.y, "r": packing.r, "phase": packing.phase, "clump": packing.clump}
 
+    def save_results(summary, groups):
+        """The summary with the specimen's porosities and the version; results.h5 written."""
+        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
+        write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **groups},
+                   attrs={"summary": json_text(summary)})
+        return summary
+
     if cfg.test == "uniaxial":
         from .experiments.uniaxial import run_uniaxial
 
         summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
-        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
-        groups = {"specimen": specimen_arrays, "curve": curve,
-                  "snapshots": {f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}}
-        write_hdf5(out / "results.h5", resolved, groups, attrs={"summary": json_text(summary)})
+        summary = save_results(summary, {"curve": curve, "snapshots": {
+            f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
         if cfg.output.figures:
             from .plots import plot_cracks, plot_specimen, plot_stress_strain
 
@@ -118,9 +123,7 @@ def run_case(cfg, log=print) -> dict:
         from .experiments.permeability import run_permeability
 
         summary, arrays, _ = run_permeability(cfg, packing, log=log)
-        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
-        write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **arrays},
-                   attrs={"summary": json_text(summary)})
+        summary = save_results(summary, arrays)
         if cfg.output.figures:
             from .plots_flow import plot_permeability
 
@@ -135,13 +138,9 @@ def run_case(cfg, log=print) -> dict:
         from .experiments.sorptivity import run_sorptivity
 
         summary, arrays, (net, m, d) = run_sorptivity(cfg, packing, log=log)
-        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
-        write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **arrays,
-                                                  "network": {"pore_coords": net.pore_coords,
-                                                              "pore_triangle": net.pore_triangle,
-                                                              "node_coords": net.node_coords,
-                                                              "pore_volume": net.pore_volume}},
-                   attrs={"summary": json_text(summary)})
+        summary = save_results(summary, {**arrays, "network": {
+            "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
+            "pore_volume": net.pore_volume}})
         if cfg.output.figures:
             from .plots_flow import plot_sorptivity, plot_vp_maps
 

@@ -8,8 +8,7 @@ import time
 
 import numpy as np
 
-from ..driver import make_network
-from ..flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
+from ..flow import FlowParams, FlowRunner, ImplicitRunner, stable_dt
 
 
 def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowParams:
@@ -82,7 +81,7 @@ def check_state(m, d, where):
             raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is negative ({a[k]:.3g} kg)")
 
 
-def max_reynolds(m, d, throat_liquid_rate, rho):
+def max_reynolds(m, throat_liquid_rate):
     """Largest channel Reynolds number rho v (2h) / mu = 2 |M| / (mu t_z) of the liquid (M kg/s)."""
     if len(throat_liquid_rate) == 0:
         return 0.0
@@ -96,5 +95,3 @@ class Timer:
     def __call__(self):
         return time.perf_counter() - self.t0
 
-
-__all__ = ["flow_params", "SchemeRunner", "check_state", "max_reynolds", "make_network", "build_flow", "Timer"]

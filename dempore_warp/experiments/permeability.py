@@ -17,8 +17,10 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from ..flow.build import initial_state, liquid_density
-from ..network import SIDE_NAMES
-from .flowcase import SchemeRunner, Timer, build_flow, check_state, flow_params, make_network, max_reynolds
+from ..driver import make_network
+from ..flow import build_flow
+from ..network import SIDE_NAMES, hydraulic_conductance
+from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
 
 
 def steady_guess(net, m, faces, picard=3):
@@ -27,11 +29,11 @@ def steady_guess(net, m, faces, picard=3):
     has to confirm steady state. faces: {side index: absolute pressure}."""
     n = net.n_pores
     c = net.throat_conns
-    G = net.depth * net.throat_aperture ** 3 / (12.0 * m.mu_l * net.throat_length)
+    G, Gf = hydraulic_conductance(net, m.mu_l)
     bp, bs = net.boundary_pore, net.boundary_side
     open_ = np.isin(bs, list(faces))
     fp = bp[open_]
-    Gf = (net.depth * net.boundary_aperture ** 3 / (12.0 * m.mu_l * net.boundary_length))[open_]
+    Gf = Gf[open_]
     pf = np.array([faces[int(s)] for s in bs[open_]])
     p = np.full(n, float(pf.mean()))
     eps = 1e-30 * (G.max() if len(G) else 1.0)  # ties isolated VPs to the mean pressure
@@ -61,9 +63,8 @@ def steady_permeability(cfg, packing, ch, log=print):
     # a steady through-flow needs the inflow-aware limiter converged (alpha = 1 where in = out)
     runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_alpha_iter=10_000, max_newton=30, pressure_tol=None)
     # time scale: the slowest pressure diffusion over the specimen ~ c_l V_total / G_eff
-    k = net.throat_aperture ** 3 * net.depth / (12.0 * net.throat_length)
-    tau = cfg.fluid.liquid_compressibility * float(net.pore_volume.sum()) * cfg.fluid.liquid_viscosity / max(
-        float(np.median(k)), 1e-300)
+    tau = cfg.fluid.liquid_compressibility * float(net.pore_volume.sum()) / max(
+        float(np.median(hydraulic_conductance(net, cfg.fluid.liquid_viscosity)[0])), 1e-300)
     t_check = max(min(tau, pc.max_time / 100.0), 1e-12)
     timer = Timer()
     prev, q_out, q_in, checks, steady = None, 0.0, 0.0, 0, True
@@ -95,7 +96,7 @@ def steady_permeability(cfg, packing, ch, log=print):
     res = {"ch": float(ch), "permeability_m2": float(kappa), "flow_rate_m3_per_s": float(Q),
            "inflow_kg_per_s": q_in, "outflow_kg_per_s": q_out, "steady_mismatch": rel, "steady": steady,
            "simulated_time_s": float(d.time), "steps": int(runner.steps), "retries": int(runner.retries),
-           "max_reynolds": max_reynolds(m, d, tl, rho_out),
+           "max_reynolds": max_reynolds(m, tl),
            "mass_balance_rel_error": float(bal["liquid"]["relative_error"]), "wall_time_s": timer(),
            "n_actual_channels": int((~net.throat_virtual).sum()), "n_virtual_channels": int(net.throat_virtual.sum())}
     log(f"  ch = {ch:g}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, {res['steps']} steps, "

@@ -18,9 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..driver import make_network
+from ..flow import build_flow
 from ..network import SIDE_NAMES
 from ..progress import Progress
-from .flowcase import SchemeRunner, Timer, build_flow, check_state, flow_params, make_network, max_reynolds
+from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
 
 
 def front_position(net, sat, inlet):
@@ -94,7 +96,7 @@ def run_sorptivity(cfg, packing, log=print):
             pcs = active_menisci(m, net, sat, tl)
             pc_now = float(pcs.max()) if len(pcs) else 0.0
             pc_max = max(pc_max, pc_now)
-            re_max = max(re_max, max_reynolds(m, d, tl, m.rho0))
+            re_max = max(re_max, max_reynolds(m, tl))
             absorbed = (d.stored_mass()[0] - ml0) / m.rho0 / area
             curve["time_s"].append(float(d.time)), curve["absorbed_m"].append(absorbed)
             curve["front_m"].append(front_position(net, sat, inlet)), curve["mean_saturation"].append(float(sat.mean()))

@@ -58,10 +58,9 @@ Named choices of the Newton solve and the runner (each a parameter; defaults in 
   rules apply.
 - Jacobian of a limited donor (``JAC_EPS`` [1e-3]): a donor VP whose phase is limited (alpha < 1)
   gives what it holds whatever its pressure, so its outflow derivative is scaled by JAC_EPS.
-- Off by default (experiments, no gain measured on the sorptivity run): ``gas_keep`` (a gas donor
-  keeps gas_keep x V x rho_g(P0) of its gas: no VP becomes liquid-only by gas exhaustion) and
-  ``volume_tol`` (also accept a VP whose volume closes to volume_tol x V: produced broken states).
-  ``CLIP_LIQUID`` [True]: the Newton update of a liquid-only VP is clipped like a gas VP's.
+- Every VP's Newton update is clipped to half the pressure scale (no wild overshoot of a stiff
+  liquid VP). Tried and dropped (no gain on the sorptivity run): a donor keeping a speck of gas,
+  accepting a VP on its volume error.
 - Line search: the rms pressure residual of the trial is scaled by the compressibilities of the
   base point (fixed scaling), at most ``LINE_SEARCH`` [4] trials.
 
@@ -169,14 +168,9 @@ def _alpha(mass, out, inflow, dt):
 
 
 LINE_SEARCH = 4
-JAC_LIMITED = True
-GAS_KEEP = 0.0
-VOLUME_TOL = None
-CLIP_LIQUID = True
 PRESSURE_TOL = 1e3
 UPWIND_ITERS = 3
 JAC_EPS = 1e-3
-LS_FACTOR = 1.0
 
 
 class FlowDiverged(RuntimeError):
@@ -214,13 +208,11 @@ def _phase_rates(ws, lin_t, lin_f, q, n):
     return out
 
 
-def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter, keep=None):
+def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter):
     """Outflow limiter per donor VP of one phase: (alpha, unlimited outflow sum), see the module doc.
     The inflow-aware alphas iterate upwards from the explicit ones (inflow from VPs ignored): each
     iterate is safe (the inflow it assumed is at most the inflow it gets), so the iteration may
     stop after ``max_iter`` sweeps without any donor going negative."""
-    if keep is not None:  # a donor keeps min(mass, keep) of this phase (module doc, gas_keep)
-        mass = mass - np.minimum(mass, keep)
     Mtp, Mtn, Mfp = np.maximum(Mt, 0.0), np.maximum(-Mt, 0.0), np.maximum(Mf, 0.0)
     out = np.bincount(ws.idx_out, weights=np.concatenate([Mtp, Mtn, Mfp]), minlength=n)
     if limiter == "explicit":
@@ -241,8 +233,7 @@ def _limit(ws, mass, Mt, Mf, dt, n, limiter, max_iter, keep=None):
 
 
 def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, newton_tol=1e-7,
-                  max_newton=30, accept_unconverged=False, wet=None, accept_pressure_tol=None, upwind="iterate",
-                  gas_keep=0.0, accept_volume_tol=None):
+                  max_newton=30, accept_unconverged=False, wet=None, accept_pressure_tol=None, upwind="iterate"):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns q^{n+1}
     of the Newton solve (gauge, host float64); the state's pressure is the EOS one. Raises
     StepFailed (state untouched) when Newton does not converge or a phase mass would go negative."""
@@ -255,7 +246,6 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, ne
     s = d.vp_saturation.numpy().astype(np.float64)
     V = d.vp_volume.numpy().astype(np.float64)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
-    gkeep = gas_keep * V * m.p0 / m.rt_over_m if gas_keep else None
     # 1. frozen channel laws at (q^n, s^n)
     wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
     targs = (q0[ti], s[ti], q0[tj], s[tj], ws.th, ws.tk, False, wet[ti], wet[tj])
@@ -288,8 +278,8 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, ne
         for _pass in range(2):  # a liquid in tension that receives gas restarts at the vacuum floor
             phases = []
             tl, fl = laws(q)
-            for mass, keep, (Mt, Mf, _, act_t, act_f) in zip((ml, mg), (None, gkeep), _phase_rates(ws, tl, fl, q, n)):
-                a, out = _limit(ws, mass, Mt, Mf, dt, n, limiter, max_alpha_iter, keep)
+            for mass, (Mt, Mf, _, act_t, act_f) in zip((ml, mg), _phase_rates(ws, tl, fl, q, n)):
+                a, out = _limit(ws, mass, Mt, Mf, dt, n, limiter, max_alpha_iter)
                 ft = np.where(act_t, np.where(Mt > 0.0, a[ti], a[tj]), 0.0)  # applied / raw
                 ff = np.where(act_f, np.where(Mf > 0.0, a[fp], 1.0), 0.0)
                 Mt, Mf = Mt * ft, Mf * ff
@@ -331,8 +321,7 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, ne
             # a stalled Newton (update below tol) or the last iteration: accept only a residual below
             # accept_pressure_tol Pa (module doc), else fail (a stall can hide a large residual)
             if last_dq <= tol or it == max_newton:
-                ok_v = np.zeros(n, dtype=bool) if accept_volume_tol is None else np.abs(R) <= accept_volume_tol * V
-                if n == 0 or np.all((e <= accept_pressure_tol) | ok_v):
+                if n == 0 or np.all(e <= accept_pressure_tol):
                     break
                 raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {int(np.argmax(e))} "
                                  f"after {it} iterations")
@@ -347,8 +336,8 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, ne
             fix.extend((q[ti] - q[tj] >= 0.0, q[fp] - ws.fq >= 0.0))
             st = residual(q)
         (_, _, _, ftl, ffl, _, _), (_, _, _, ftg, ffg, _, _) = st["phases"]
-        if JAC_LIMITED:  # a limited donor gives what it holds whatever its pressure: no q derivative
-            ftl, ffl, ftg, ffg = (np.where(f < 1.0, JAC_EPS * f, f) for f in (ftl, ffl, ftg, ffg))
+        # a limited donor gives what it holds whatever its pressure: (almost) no q derivative
+        ftl, ffl, ftg, ffg = (np.where(f < 1.0, JAC_EPS * f, f) for f in (ftl, ffl, ftg, ffg))
         rl, rg, pabs, has_gas, tl, fl = st["rl"], st["rg"], st["pabs"], st["has_gas"], st["tl"], st["fl"]
         Wt = dt * (tl[0] * ftl / rl[ti] + tl[3] * ftg / rg[ti])
         Wu = dt * (tl[0] * ftl / rl[tj] + tl[3] * ftg / rg[tj])
@@ -364,17 +353,14 @@ def implicit_step(m, d, dt, system=None, limiter="inflow", max_alpha_iter=10, ne
             raise StepFailed("non-finite Newton update")
         # chop: a VP holding gas keeps at least a quarter of its absolute pressure per iteration
         dq = np.where(has_gas, np.maximum(dq, np.maximum(-0.75 * pabs, m.vacuum_floor - pabs)), dq)
-        if CLIP_LIQUID:
-            dq = np.clip(dq, -dq_max, dq_max)  # no wild overshoot of a stiff liquid VP
-        else:  # a liquid-only VP is nearly linear in q: only VPs holding gas are clipped
-            dq = np.where(has_gas, np.clip(dq, -dq_max, dq_max), dq)
+        dq = np.clip(dq, -dq_max, dq_max)  # no wild overshoot of a stiff liquid VP
         # backtracking on the rms pressure residual (the flux laws are only piecewise smooth)
         lam = 1.0
         scale = np.maximum(C, cref)
         base = merit(st, scale)
         for _ls in range(LINE_SEARCH):
             trial = residual(q + lam * dq)
-            if merit(trial, scale) < LS_FACTOR * base or _ls == LINE_SEARCH - 1:
+            if merit(trial, scale) < base or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
         last_dq = lam * float(np.max(np.abs(dq)))
@@ -417,15 +403,12 @@ class ImplicitRunner:
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, limiter="inflow",
-                 s_dry=0.99, max_newton=8, max_alpha_iter=10, pressure_tol=PRESSURE_TOL,
-                 gas_keep=GAS_KEEP, volume_tol=VOLUME_TOL):
+                 s_dry=0.99, max_newton=8, max_alpha_iter=10, pressure_tol=PRESSURE_TOL):
         if limiter not in ("inflow", "explicit"):
             raise ValueError(f"limiter must be 'inflow' or 'explicit', got {limiter!r}")
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         self.s_dry, self.max_newton, self.max_alpha_iter = float(s_dry), int(max_newton), int(max_alpha_iter)
-        self.gas_keep = float(gas_keep)
-        self.volume_tol = None if volume_tol is None else float(volume_tol)
         self.pressure_tol = None if pressure_tol is None else float(pressure_tol)
         self.m, self.d = m, d
         self.dt_max, self.ds_max, self.dt_min, self.grow = float(dt_max), float(ds_max), float(dt_min), float(grow)
@@ -460,8 +443,7 @@ class ImplicitRunner:
         s0 = saved[0][3][1].astype(np.float64)
         try:
             implicit_step(self.m, self.d, dt, self.system, self.limiter, max_alpha_iter=self.max_alpha_iter,
-                          max_newton=self.max_newton, wet=self.wet, accept_pressure_tol=self.pressure_tol,
-                          gas_keep=self.gas_keep, accept_volume_tol=self.volume_tol)
+                          max_newton=self.max_newton, wet=self.wet, accept_pressure_tol=self.pressure_tol)
         except StepFailed as exc:
             self.last_failure = str(exc)
             self._last_reject = None
