@@ -21,6 +21,7 @@ network:
   h_inf: 4.5e-8
   h0: 1.4256e-6               # calibrated: kappa(p = 5 %) = 4e-16 m^2 (TARGETS T6; README)
   sigma_mode: rest
+  v_min_fraction: 0.1         # VP volume floor (x mean): tiny VPs would set the implicit dt (README)
   inlet_side: bottom
   outlet_side: top
 fluid:
@@ -28,8 +29,8 @@ fluid:
   contact_angle_deg: 0.0
 flow:
   scheme: implicit
-  ds_max: 0.05
-  pc_prefactor: 1.0
+  ds_max: 0.2                 # saturation change per step (0.05 changes i(20 s) by 0.1 %)
+  pc_prefactor: 0.187          # calibrated: S = 0.403 (TARGETS T7: 0.405; README)
 sorptivity:
   initial_pressure: 1.0e5
   initial_saturation: 0.0

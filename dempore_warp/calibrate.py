@@ -87,7 +87,11 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     evals = []
     t0 = time.perf_counter()
 
+    cache = {}  # brentq evaluates its bracket ends again: each run once
+
     def f(u):
+        if u in cache:
+            return cache[u]
         x = math.exp(u)
         trial = copy.deepcopy(raw)
         apply_override(trial, f"{param}={x!r}")
@@ -97,7 +101,8 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
         log(f"  {param} = {x:.6g}: {name} = {val:.6g} (target {goal:.6g})")
         if not (np.isfinite(val) and val > 0):
             raise RuntimeError(f"calibrate: {name} is {val} at {param} = {x:.6g}")
-        return math.log(val) - math.log(goal)
+        cache[u] = math.log(val) - math.log(goal)
+        return cache[u]
 
     a, b = math.log(lo), math.log(hi)
     fa, fb = f(a), f(b)

@@ -62,6 +62,36 @@ def test_eos_limits_and_mixture():
     assert np.allclose(sat[4:], ml[4:] / liquid_density(m, pm) / V[4:], rtol=1e-12)
 
 
+def test_eos_gas_floor_lets_liquid_carry_tension():
+    """A wet VP with a speck of gas under suction: below the floor (vapour pressure) the gas keeps
+    its floor volume and the liquid is stretched (independent brentq root of the same volume
+    balance); a gas-only VP stays at the floor; above the floor nothing changes."""
+    from scipy.optimize import brentq
+
+    V = np.full(4, 1e-12)
+    m, d = build_flow(make_net(V))
+    floor = m.vacuum_floor
+    assert 2000.0 < floor < 2500.0  # water's vapour pressure at 20 C
+    mg = np.array([1e-3, 1e-3, 0.0, 1.0]) * V * gas_density(m, P0)  # specks; VP 3 gas only
+    ml = np.r_[1.0 - 2e-5 - 1e-3, 0.0, 0.0, 0.0] * V * m.rho0  # VP 0: a small suction
+    mg[3] = 1e-6 * V[3] * gas_density(m, P0)  # nearly empty: gas only, below the floor
+    ml[2] = 0.5 * V[2] * m.rho0
+    mg[2] = 0.5 * V[2] * gas_density(m, 3e5)  # an ordinary mixture well above the floor
+    sf = 1e-3 * P0 / floor  # the speck's volume fraction at the floor
+    ml[1] = (1.0 - sf) * (1.0 - 1e-4) * V[1] * m.rho0  # even at the floor the VP is not full
+    set_masses(m, d, ml, mg, guess=np.full(4, P0))
+    q = d.vp_pressure.numpy() + P0
+    for k in (0, 1, 2):
+        def f(p):
+            return ml[k] / liquid_density(m, p) + mg[k] / gas_density(m, max(p, floor)) - V[k]
+        p_ref = brentq(f, -1e9, 1e8, xtol=1e-6, rtol=1e-14)
+        assert abs(q[k] - p_ref) <= 1e-6 * max(abs(p_ref), P0), (k, q[k], p_ref)
+    assert q[1] < -5e5  # liquid in tension (absolute pressure below zero)
+    assert q[0] > floor  # a small suction: the speck expands, above the floor
+    assert q[3] == floor
+    assert 0.0 <= d.vp_saturation.numpy().min() and d.vp_saturation.numpy().max() <= 1.0
+
+
 # ----------------------------------------------------------------------------- 2. Poiseuille
 def test_poiseuille_channel_rates():
     h, L = 1.3e-6, 2e-4

@@ -60,8 +60,7 @@ def steady_permeability(cfg, packing, ch, log=print):
     if not (side == i_in).any() or not (side == i_out).any():
         raise ValueError(f"permeability: the network has no boundary face on the {inlet} or {outlet} side")
     initial_state(m, d, steady_guess(net, m, {i_in: pc.inlet_pressure, i_out: pc.outlet_pressure}), 1.0)
-    # a steady through-flow needs the inflow-aware limiter converged (alpha = 1 where in = out)
-    runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_alpha_iter=10_000, max_newton=30, pressure_tol=None)
+    runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_newton=30)
     # time scale: the slowest pressure diffusion over the specimen ~ c_l V_total / G_eff
     tau = cfg.fluid.liquid_compressibility * float(net.pore_volume.sum()) / max(
         float(np.median(hydraulic_conductance(net, cfg.fluid.liquid_viscosity)[0])), 1e-300)

@@ -129,6 +129,4 @@ def run_sorptivity(cfg, packing, log=print):
         "retries": int(runner.retries), "max_reynolds": re_max, "depth_m": float(net.depth),
         "n_pores": net.n_pores, "wall_time_s": timer(),
     }
-    if cfg.flow.scheme == "implicit":
-        summary["jumps_accepted"] = int(getattr(runner.r, "jumps", 0))
     return summary, arrays, (net, m, d)

@@ -36,7 +36,7 @@ class FlowParams:
     safety: float = 0.5  # stable_dt
     eos_tol: float | None = None  # None: 1e-13 (float64), 1e-6 (float32)
     eos_max_iter: int = 100
-    vacuum_floor: float = 1.0  # Pa absolute: a VP holding gas never drops below it (cavitation floor)
+    vacuum_floor: float = 2339.0  # Pa absolute: gas density at max(p, floor) (eos.py; water's vapour pressure, 20 C)
 
     def __post_init__(self):
         for k in ("rho0", "c_l", "p0", "mu_l", "mu_g", "molar_mass", "gas_constant", "temperature",

@@ -11,9 +11,12 @@ Pressures are gauge, q = p - P0. Cases:
   the single-phase pressures of that phase in the volume W. Newton starts from the previous
   pressure clipped to the bracket; a step that leaves the bracket is replaced by bisection. It
   stops when |f| <= eos_tol * V.
-A VP holding gas never goes below the absolute pressure ``vacuum_floor`` (1 Pa): a speck of gas
-left in a liquid under suction would otherwise need a pressure below the gauge round-off of P0
-(the volume error of the floor is that speck's volume at 1 Pa).
+Gas floor [C] (``vacuum_floor``, absolute Pa; default water's vapour pressure at 20 C): the gas
+of a VP is never rarer than at the floor, its density is rho_g(max(p, floor)). A VP holding only
+gas stays at p >= floor; with liquid present the shared pressure may drop below it, the liquid
+then carries tension (its EOS) and the trapped gas keeps the volume it has at the floor. Without
+the floor a speck of gas left in a wet VP would expand without bound under capillary suction
+(cavitation), the VP would empty and refill in a chatter far faster than the imbibition.
 Saturation s = (m_l / rho_l(p)) / V, clipped to [0, 1] for reporting; masses are never changed.
 """
 
@@ -68,12 +71,17 @@ def vp_pressure(
     elif mg <= zero:
         q = wp.log(ml / (rho0 * V)) / c_l
     else:
-        lo = wp.max(wp.log(ml / (rho0 * V)) / c_l, mg * rt_over_m / V - p0)
+        qf = p_floor - p0
+        # f(q) = V_l(q) + V_g(max(q, qf)) - V is decreasing; bracket lo (f >= 0) .. hi (f <= 0)
+        lo = wp.log(ml / (rho0 * V)) / c_l
+        qg = mg * rt_over_m / V - p0
+        if qg >= qf:
+            lo = wp.max(lo, qg)
         hi = wp.max(wp.log(ml / (rho0 * half * V)) / c_l, mg * rt_over_m / (half * V) - p0)
         q = wp.min(wp.max(q, lo), hi)
         for _k in range(max_iter):
             vl = ml / liquid_density(q, rho0, c_l)
-            vg = mg / gas_density(q, p0, rt_over_m)
+            vg = mg / gas_density(wp.max(q, qf), p0, rt_over_m)
             f = vl + vg - V
             if wp.abs(f) <= tol * V:
                 break
@@ -81,14 +89,15 @@ def vp_pressure(
                 lo = q
             else:
                 hi = q
-            df = -(c_l * vl + vg / (p0 + q))
+            df = -c_l * vl
+            if q > qf:
+                df = df - vg / (p0 + q)
             qn = q - f / df
             if qn <= lo or qn >= hi:
                 qn = half * (lo + hi)
             if qn == q:
                 break
             q = qn
-        q = wp.max(q, p_floor - p0)
     pressure[i] = q
     s = ml / liquid_density(q, rho0, c_l) / V
     saturation[i] = wp.min(wp.max(s, zero), one)

@@ -7,16 +7,20 @@ with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturati
 - both wet: liquid only, dP = p_a - p_b, density of the upstream side.
 - meniscus (exactly one side wet): P_c = pc_prefactor * 2 sigma cos(theta) / (h / 2).
   D = p_wet - p_gas + P_c. D > 0: liquid flows wet -> gas side, driven by D, upstream (wet)
-  liquid density. Otherwise gas enters the wet side only when p_gas - p_wet > gas_entry_factor
-  * P_c, driven by the excess (p_gas - p_wet - gas_entry_factor * P_c), gas density of the gas
-  side. Else pinned (no flow). With gas_entry_factor = 1 (default) the two thresholds coincide,
-  as MODEL.md 4 states them; > 1 opens a pinned band.
+  liquid density, times the wet side's s. Otherwise gas enters the wet side only when p_gas -
+  p_wet > gas_entry_factor * P_c, driven by the excess (p_gas - p_wet - gas_entry_factor * P_c),
+  gas density of the gas side, times its gas fraction 1 - s. Else pinned (no flow). With
+  gas_entry_factor = 1 (default) the two thresholds coincide, as MODEL.md 4 states them; > 1
+  opens a pinned band. [C] The donor's content factors (s of a wet side, >= s_wet, 1 for a
+  liquid reservoir; 1 - s of a gas side) make every outflow vanish as its donor empties, as the
+  two-phase rule below does: the implicit scheme then needs no limiter (implicit.py).
   Boundary faces [C]: a liquid reservoir draws into a gas-holding VP with P_c (imbibition), and
   gas from a gas reservoir enters a wet VP only above the entry pressure, but a wet VP at a gas
   reservoir (the specimen's outer surface) loses liquid only by p_wet - p_res > 0: no capillary
   pull out of the specimen.
 - neither wet: both phases, upwinded: up = the side of higher pressure; M_l = rho_l(up) k
   s_up / mu_l dP, M_g = rho_g(up) k (1 - s_up) / mu_g dP.
+Gas densities are taken at max(p, vacuum_floor), as the EOS takes them (eos.py).
 Outflow limiting (explicit.py): pass 1 stores the raw fluxes and sums each VP's outgoing rate
 per phase; the limiter alpha = min(1, m / (dt * out)) of the *donor* VP then scales that
 channel's flux of that phase (pass 2, scatter). Reservoirs are never limited.
@@ -38,7 +42,7 @@ def channel_rates(
     h: Any, L: Any, tz: Any,
     pa: Any, sa: Any, pb: Any, sb: Any,
     rho0: Any, c_l: Any, p0: Any, rt_over_m: Any, mu_l: Any, mu_g: Any,
-    pc_coef: Any, s_wet: Any, entry: Any, b_outside: int,
+    pc_coef: Any, s_wet: Any, entry: Any, q_floor: Any, b_outside: int,
 ):
     """(liquid, gas) mass rates a -> b in kg/s; pc_coef = pc_prefactor * 4 sigma cos(theta).
     b_outside = 1: b is a reservoir (no capillary pull from a wet VP out into a gas reservoir)."""
@@ -67,13 +71,18 @@ def channel_rates(
         pull = pc
         if wa and b_outside != 0:
             pull = zero
+        s_w = sa
+        s_g = sb
+        if wb:
+            s_w = sb
+            s_g = sa
         drive = p_wet - p_gas + pull
         if drive > zero:
-            ml = sign * liquid_density(p_wet, rho0, c_l) * k / mu_l * drive
+            ml = sign * liquid_density(p_wet, rho0, c_l) * k * wp.clamp(s_w, zero, one) / mu_l * drive
         else:
             excess = p_gas - p_wet - entry * pc
             if excess > zero:
-                mg = -sign * gas_density(p_gas, p0, rt_over_m) * k / mu_g * excess
+                mg = -sign * gas_density(wp.max(p_gas, q_floor), p0, rt_over_m) * k * (one - wp.clamp(s_g, zero, one)) / mu_g * excess
     else:
         dp = pa - pb
         q_up = pa
@@ -82,7 +91,7 @@ def channel_rates(
             q_up = pb
             s_up = sb
         ml = liquid_density(q_up, rho0, c_l) * k * s_up / mu_l * dp
-        mg = gas_density(q_up, p0, rt_over_m) * k * (one - s_up) / mu_g * dp
+        mg = gas_density(wp.max(q_up, q_floor), p0, rt_over_m) * k * (one - s_up) / mu_g * dp
     return ml, mg
 
 
@@ -119,6 +128,7 @@ def throat_fluxes(
     pc_coef: Any,
     s_wet: Any,
     entry: Any,
+    q_floor: Any,
     # Data in:
     pressure: wp.array(dtype=Any),
     saturation: wp.array(dtype=Any),
@@ -132,7 +142,7 @@ def throat_fluxes(
     i = int(throat_i[t])
     j = int(throat_j[t])
     ml, mg = channel_rates(aperture[t], length[t], tz, pressure[i], saturation[i], pressure[j], saturation[j],
-                           rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, 0)
+                           rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, q_floor, 0)
     flux_l[t] = ml
     flux_g[t] = mg
     zero = type(ml)(0.0)
@@ -165,6 +175,7 @@ def face_fluxes(
     pc_coef: Any,
     s_wet: Any,
     entry: Any,
+    q_floor: Any,
     # Data in:
     pressure: wp.array(dtype=Any),
     saturation: wp.array(dtype=Any),
@@ -181,7 +192,7 @@ def face_fluxes(
     mg = zero
     if face_open[f] != 0:
         ml, mg = channel_rates(aperture[f], length[f], tz, pressure[i], saturation[i], res_pressure[f],
-                               res_fraction[f], rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, 1)
+                               res_fraction[f], rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, q_floor, 1)
     flux_l[f] = ml
     flux_g[f] = mg
     if ml > zero:
@@ -268,7 +279,8 @@ def scatter_faces(
 def _flow_consts(m):
     p = m.precision
     return [p.s(m.depth), p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.mu_l), p.s(m.mu_g),
-            p.s(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta), p.s(m.s_wet), p.s(m.gas_entry_factor)]
+            p.s(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta), p.s(m.s_wet), p.s(m.gas_entry_factor),
+            p.s(m.vacuum_floor - m.p0)]
 
 
 def raw_fluxes(m, d):
