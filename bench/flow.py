@@ -89,11 +89,11 @@ def bench_implicit(net, device, steps=20):
             "channel_updates_per_s": (r.steps - 1) * m.n_throats / wall, "dt_s": dt}
 
 
-def bench_sorptivity(device, explicit_window=2e-3):
+def bench_sorptivity(device, explicit_window=2e-5):
     """Wall time of the sorptivity case: implicit in full; explicit over a window, scaled."""
     rows = []
     for scheme, extra in (("implicit", []), ("explicit", [f"sorptivity.duration={explicit_window}",
-                                                            "sorptivity.map_times=[]", "sorptivity.samples=4"])):
+                                                            f"sorptivity.map_times=[{explicit_window}]", "sorptivity.samples=4", "sorptivity.fit_start=0"])):
         with tempfile.TemporaryDirectory() as tmp:
             cmd = [sys.executable, "-m", "dempore_warp", "run", os.path.join(ROOT, "configs", "sorptivity_mortar.yaml"),
                    "--out", tmp, "--quiet", "--set", f"device={device}", "--set", f"flow.scheme={scheme}",
