@@ -26,7 +26,7 @@ import warp as wp
 from . import eos as _eos_module
 from . import fluxes as _fluxes_module
 from .eos import update_pressure
-from .fluxes import raw_fluxes, scatter_fluxes
+from .fluxes import host_conductances, raw_fluxes, scatter_fluxes
 from .types import IN_GAS, IN_LIQUID, OUT_GAS, OUT_LIQUID
 
 wp.set_module_options({"enable_backward": False})
@@ -118,15 +118,10 @@ def stable_dt(m, d, safety=None, liquid=False):
     s = np.ones(m.n_pores) if liquid else d.vp_saturation.numpy().astype(np.float64)
     pa = np.maximum(m.p0 + d.vp_pressure.numpy().astype(np.float64), 1e-300)
     ksum = np.zeros(m.n_pores)
-    if m.n_throats:
-        h, L = m.throat_aperture.numpy().astype(np.float64), m.throat_length.numpy().astype(np.float64)
-        k = h ** 3 * m.depth / (12.0 * L)
-        np.add.at(ksum, m.throat_i.numpy(), k)
-        np.add.at(ksum, m.throat_j.numpy(), k)
-    if m.n_faces:
-        h, L = m.face_aperture.numpy().astype(np.float64), m.face_length.numpy().astype(np.float64)
-        k = h ** 3 * m.depth / (12.0 * L) * (m.face_open.numpy() != 0)
-        np.add.at(ksum, m.face_pore.numpy(), k)
+    kt, kf = host_conductances(m)
+    np.add.at(ksum, m.throat_i.numpy(), kt)
+    np.add.at(ksum, m.throat_j.numpy(), kt)
+    np.add.at(ksum, m.face_pore.numpy(), kf)
     c = s * m.c_l + (1.0 - s) / pa
     lam = s / m.mu_l + (1.0 - s) / m.mu_g
     rate = lam * ksum / (c * V)

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
 import warp as wp
 
 from .eos import gas_density, liquid_density
@@ -63,19 +64,18 @@ def channel_rates(
         pc = pc_coef / h
         p_wet = pa
         p_gas = pb
+        s_w = sa
+        s_g = sb
         sign = one  # +1: wet side is a
         if wb:
             p_wet = pb
             p_gas = pa
+            s_w = sb
+            s_g = sa
             sign = -one
         pull = pc
         if wa and b_outside != 0:
             pull = zero
-        s_w = sa
-        s_g = sb
-        if wb:
-            s_w = sb
-            s_g = sa
         drive = p_wet - p_gas + pull
         if drive > zero:
             ml = sign * liquid_density(p_wet, rho0, c_l) * k * wp.clamp(s_w, zero, one) / mu_l * drive
@@ -274,6 +274,15 @@ def scatter_faces(
     flux_g[f] = mg
     wp.atomic_sub(rate_l, i, ml)
     wp.atomic_sub(rate_g, i, mg)
+
+
+def host_conductances(m):
+    """k = h^3 t_z / (12 L) (m^3, times 1/mu a conductance) of the throats and of the faces (sealed
+    faces 0), float64 on the host."""
+    def k(h, L):
+        return h.numpy().astype(np.float64) ** 3 * m.depth / (12.0 * L.numpy().astype(np.float64))
+    return (k(m.throat_aperture, m.throat_length),
+            k(m.face_aperture, m.face_length) * (m.face_open.numpy() != 0))
 
 
 def _flow_consts(m):

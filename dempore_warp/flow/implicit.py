@@ -41,7 +41,8 @@ from scipy.sparse.linalg import splu
 
 from .eos import update_pressure
 from .explicit import mass_balance, update_masses
-from .fluxes import raw_fluxes, scatter_fluxes, zero_rates
+from .build import gas_density, liquid_density
+from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
 
 LINE_SEARCH = 6
 EARLY_CHECK, EARLY_FACTOR = 8, 1e4  # fail at iteration 8 if the residual is still > 1e4 x accept_tol
@@ -63,15 +64,13 @@ class ImplicitSystem:
         self.m = m
         self.ti = m.throat_i.numpy().astype(np.int64)
         self.tj = m.throat_j.numpy().astype(np.int64)
-        h = m.throat_aperture.numpy().astype(np.float64)
-        self.th = h
-        self.tk = h ** 3 * m.depth / (12.0 * m.throat_length.numpy().astype(np.float64))
+        self.th = m.throat_aperture.numpy().astype(np.float64)
         fo = m.face_open.numpy() != 0
         self.face_open = fo
         self.fp = m.face_pore.numpy().astype(np.int64)[fo]
-        fh = m.face_aperture.numpy().astype(np.float64)[fo]
-        self.fh = fh
-        self.fk = fh ** 3 * m.depth / (12.0 * m.face_length.numpy().astype(np.float64)[fo])
+        self.fh = m.face_aperture.numpy().astype(np.float64)[fo]
+        self.tk, fk = host_conductances(m)
+        self.fk = fk[fo]
         self.fq = m.face_pressure.numpy().astype(np.float64)[fo]
         self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
@@ -79,10 +78,10 @@ class ImplicitSystem:
 
     # -- densities (gauge q) and their derivatives --
     def rho_l(self, q):
-        return self.m.rho0 * np.exp(self.m.c_l * q)
+        return liquid_density(self.m, self.m.p0 + q)
 
-    def rho_g(self, q):
-        return (self.m.p0 + np.maximum(q, self.qf)) / self.m.rt_over_m
+    def rho_g(self, q):  # at max(q, floor), as eos.py
+        return gas_density(self.m, self.m.p0 + np.maximum(q, self.qf))
 
     def drho_g(self, q):
         return np.where(q > self.qf, 1.0, 0.0) / self.m.rt_over_m
@@ -155,13 +154,8 @@ class ImplicitSystem:
         dFg_dqb = np.where(gas, -sign * np.where(wa, dG_dqg, dG_dqw), dFg_dqb)
         dFg_dsa = np.where(gas, -sign * np.where(wa, 0.0, dG_dsg), dFg_dsa)
         dFg_dsb = np.where(gas, -sign * np.where(wa, dG_dsg, 0.0), dFg_dsb)
-        zero_men = men & ~liq & ~gas  # pinned
-        out = []
-        for a in (Fl, dFl_dqa, dFl_dqb, dFl_dsa, dFl_dsb):
-            out.append(np.where(zero_men, 0.0, a))
-        for a in (Fg, dFg_dqa, dFg_dqb, dFg_dsa, dFg_dsb):
-            out.append(np.where(men & ~gas, 0.0, a))
-        return out
+        # a pinned meniscus keeps the zeros of the both / neither branches
+        return [Fl, dFl_dqa, dFl_dqb, dFl_dsa, dFl_dsb, Fg, dFg_dqa, dFg_dqb, dFg_dsa, dFg_dsb]
 
 
 def _net_out(ws, Ft, Ff, n):
@@ -194,7 +188,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
         rl, rg = ws.rho_l(q), ws.rho_g(q)
         Rl = (rl * s * V - ml0 + dt * _net_out(ws, lt[0], lf[0], n)) * scale_l
         Rg = (rg * (1.0 - s) * V - mg0 + dt * _net_out(ws, lt[5], lf[5], n)) * scale_g
-        return lt, lf, Rl, Rg
+        return lt, lf, Rl, Rg, rl, rg
 
     def compress(q, s):
         s = np.clip(s, 0.0, 1.0)
@@ -207,7 +201,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
         e = np.maximum(np.abs(Rl), np.abs(Rg)) / C
         return float(np.max(e)), float(np.sqrt(np.mean(e * e)))
 
-    lt, lf, Rl, Rg = evaluate(q, s)
+    lt, lf, Rl, Rg, rl, rg = evaluate(q, s)
     err, l2 = norm(Rl, Rg, compress(q, s))
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     idx = np.arange(n)
@@ -221,7 +215,6 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
         if it == max_newton:
             k = int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))
             raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {k} after {max_newton} iterations")
-        rl, rg = ws.rho_l(q), ws.rho_g(q)
         # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1)
         rows, cols, vals = [idx, idx, n + idx, n + idx], [idx, n + idx, idx, n + idx], \
             [m.c_l * rl * s * V * scale_l, rl * V * scale_l, ws.drho_g(q) * (1.0 - s) * V * scale_g, -rg * V * scale_g]
@@ -259,7 +252,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
                 break
             lam *= 0.5
         q, s = qt, st
-        lt, lf, Rl, Rg = trial
+        lt, lf, Rl, Rg, rl, rg = trial
         err, l2 = norm(Rl, Rg, compress(q, s))
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
