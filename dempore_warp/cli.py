@@ -20,6 +20,8 @@ def _parser():
                        help="override a config value, e.g. --set device=cuda:0 --set specimen.seed=7")
         s.add_argument("--out", default=None, help="output folder (run), CSV file (specimen) or .npz (network)")
         s.add_argument("--quiet", action="store_true", help="no progress lines")
+        if name == "run":
+            s.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint.pkl")
     c = sub.add_parser("calibrate", help="find the value of a config key that hits a target (bracketing root finder)")
     c.add_argument("config", help="YAML config file")
     c.add_argument("--target", required=True, help="permeability=VALUE (m^2) or sorptivity=VALUE (mm/min^0.5)")
@@ -35,6 +37,20 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     if args.command == "calibrate":
         return _calibrate(args)
+    if args.command == "run" and Path(args.config).exists():
+        from .suite import is_suite, run_suite
+
+        if is_suite(args.config):
+            log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+            try:
+                run_suite(args.config, args.overrides, out=args.out, log=log)
+                return 0
+            except ConfigError as e:
+                print(f"error: {args.config}: {e}", file=sys.stderr)
+                return 2
+            except (ValueError, RuntimeError, FloatingPointError) as e:
+                print(f"error: {e}", file=sys.stderr)
+                return 1
     try:
         cfg = load_config(args.config, args.overrides)
     except ConfigError as e:
@@ -56,7 +72,7 @@ def main(argv=None):
             return 0
         if args.out:
             cfg.output.dir = args.out
-        summary = run_case(cfg, log=log)
+        summary = run_case(cfg, log=log, resume=args.resume)
         return 0 if summary.get("status", "completed") == "completed" else 130
     except (ValueError, RuntimeError, FloatingPointError) as e:
         print(f"error: {e}", file=sys.stderr)

@@ -23,7 +23,9 @@ from pathlib import Path
 
 import yaml
 
-TESTS = ("uniaxial", "permeability", "sorptivity")
+TESTS = ("uniaxial", "permeability", "sorptivity", "capillary")
+MECHANICS_MODES = ("none", "quasi_static", "dynamic")
+LOAD_DIRECTIONS = ("vertical", "horizontal")
 FLOW_SCHEMES = ("implicit", "explicit")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
@@ -155,6 +157,11 @@ class NetworkConfig:
     sigma_mode: str = opt("rest", "contact stress of virtual channels: rest (stress-free bonds) or geometric "
                           "(K_n x overlap)", choices=SIGMA_MODES)
     wall_sigma_e: float = opt(0.0, "contact stress of discs touching a wall", "Pa", ge=0)
+    itz_h0: float | None = opt(None, "h0 of channels with an ITZ disc (calibrated on the p = 20 % permeability); "
+                               "null = h0", "m", gt=0)
+    itz_contact_gap: float | None = opt(None, "contact_gap of channels with an ITZ disc; null = contact_gap", "m", ge=0)
+    aggregate: str = opt("sealed", "channels between the discs of a rigid aggregate: sealed (a barrier, the paper) "
+                         "or porous (like mortar)", choices=("sealed", "porous"))
     inlet_side: str = opt("bottom", "side of the inlet reservoir (export)", choices=SIDES)
     outlet_side: str = opt("top", "side of the outlet reservoir (export)", choices=SIDES)
 
@@ -194,6 +201,7 @@ class FlowConfig:
     gas_entry_factor: float = opt(1.0, "gas enters a wet VP when p_gas - p_wet > factor x P_c", "1", ge=0)
     pc_prefactor: float = opt(1.0, "P_c = prefactor x 2 sigma cos(theta) / r_t, r_t = h / 2", "1", gt=0)
     reynolds_limit: float = opt(10.0, "warn when a channel's Reynolds number rho v 2h / mu exceeds it", "1", gt=0)
+    reynolds_stop: bool = opt(False, "stop the run (instead of warning) when the Reynolds limit is exceeded")
 
 
 @dataclass
@@ -230,6 +238,54 @@ class SorptivityConfig:
 
 
 @dataclass
+class CapillaryConfig:
+    """Capillary flow test (paper section 5): a partly saturated specimen draws liquid from one face,
+    every other face sealed."""
+
+    initial_pressure: float = opt(1e5, "initial pressure of every VP (absolute)", "Pa", gt=0)
+    initial_saturation: float = opt(0.97, "initial liquid fraction of every VP", "1", ge=0, le=1)
+    inlet_pressure: float = opt(1.4e5, "liquid reservoir pressure on the inlet face (absolute)", "Pa", gt=0)
+    inlet_side: str = opt("bottom", "the face in contact with the water (the others are sealed)", choices=SIDES)
+    duration: float = opt(90.0, "simulated time", "s", gt=0)
+    samples: int = opt(60, "samples of the time series, evenly spaced in sqrt(t)", ge=4)
+    map_times: list = opt([1.0, 10.0, 90.0], "times of the four-panel maps (clipped to duration)", "s", gt=0,
+                          listable=True)
+    high_pressure: float | None = opt(None, "VPs at or above this absolute pressure form the high hydraulic "
+                                      "pressure zone; null = the inlet pressure", "Pa", gt=0)
+    uptake_complete: float = opt(0.99, "time to full saturation: the absorbed liquid reaches this fraction of "
+                                 "its final value (the trapped gas bounds it)", "1", gt=0, lt=1)
+    sorptivity_test: bool = opt(True, "also run the sorptivity test (dry start, gas vented on the opposite "
+                                "face, the sorptivity section) on the same specimen: Hall's S of the summary")
+    checkpoint_minutes: float = opt(5.0, "write a checkpoint at the first sample after this much wall time",
+                                    "min", gt=0)
+
+
+@dataclass
+class MechanicsConfig:
+    """How the skeleton takes part in a flow test (MODEL.md 5)."""
+
+    mode: str = opt("none", "none (rigid skeleton), quasi_static (relax the DEM after each flow step) or "
+                    "dynamic (DEM steps with the flow sub-cycled)", choices=MECHANICS_MODES)
+    relax_max_steps: int = opt(2000, "quasi_static: DEM steps per relaxation at most", ge=1)
+    relax_speed: float = opt(1e-5, "quasi_static: relaxed when the fastest sphere is slower", "m/s", gt=0)
+    coupling_interval: int = opt(100, "dynamic: DEM steps between two flow updates", ge=1)
+    rebuild_on_break: bool = opt(True, "remesh (new Delaunay triangulation) when a bond breaks")
+    rebuild_displacement: float = opt(0.2, "remesh when a sphere moved this fraction of the mean radius since "
+                                      "the last mesh", "1", gt=0)
+
+
+@dataclass
+class LoadConfig:
+    """An external mechanical load held by the plates during a flow test."""
+
+    stress: float = opt(0.0, "compressive plate stress applied before the flow and then held (0: none)", "Pa",
+                        ge=0)
+    direction: str = opt("vertical", "load direction; horizontal = the specimen turned by 90 degrees under "
+                         "the plates (the water face turns with it)", choices=LOAD_DIRECTIONS)
+    strain_rate: float = opt(1.0, "plate strain rate while loading", "1/s", gt=0)
+
+
+@dataclass
 class Config:
     """A whole run."""
 
@@ -248,6 +304,9 @@ class Config:
     flow: FlowConfig = section(FlowConfig, "pore-network flow integration")
     permeability: PermeabilityConfig = section(PermeabilityConfig, "Darcy permeability test")
     sorptivity: SorptivityConfig = section(SorptivityConfig, "sorptivity test")
+    capillary: CapillaryConfig = section(CapillaryConfig, "capillary flow test")
+    mechanics: MechanicsConfig = section(MechanicsConfig, "skeleton mechanics during flow")
+    load: LoadConfig = section(LoadConfig, "mechanical load held during flow")
     output: OutputConfig = section(OutputConfig, "output files")
 
     def run_dir(self) -> Path:

@@ -39,21 +39,44 @@ def single_ch(cfg, ch=None):
     return float(cfg.network.ch)
 
 
+def run_depth(cfg, packing):
+    """t_z: ``dem.depth`` or ``dem.depth_rule`` (fluid volumes and DEM stresses use one depth)."""
+    from .dem.build import default_depth
+
+    return cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
+
+
+def network_params(cfg, ch=None):
+    from .network import NetworkParams
+
+    nc = cfg.network
+    return NetworkParams(ch=single_ch(cfg, ch), gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
+                         contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
+                         young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e, itz_h0=nc.itz_h0,
+                         itz_contact_gap=nc.itz_contact_gap)
+
+
 def make_network(cfg, packing, ch=None):
     """The pore network of a config's specimen at rest (stress-free bonds: no contact forces).
 
-    t_z is the run's stress depth (``dem.depth`` or ``dem.depth_rule``), so fluid volumes and
-    DEM stresses use one depth. ``ch`` overrides ``network.ch`` (one value of a sweep).
+    t_z is the run's stress depth (``run_depth``). ``ch`` overrides ``network.ch`` (one value
+    of a sweep).
     """
-    from .dem.build import default_depth
-    from .network import NetworkParams, build_network
+    from .network import build_network
 
-    nc = cfg.network
-    depth = cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
-    params = NetworkParams(ch=single_ch(cfg, ch), gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
-                           contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
-                           young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e)
-    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth, params)
+    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, run_depth(cfg, packing),
+                         network_params(cfg, ch), sealed_groups=sealed_groups(cfg, packing),
+                         itz_discs=itz_discs(packing))
+
+
+def itz_discs(packing):
+    """(n,) bool: the ITZ discs (phase 2), or None when there are none."""
+    return packing.phase == 2 if (packing.phase == 2).any() else None
+
+
+def sealed_groups(cfg, packing):
+    """The clump ids when ``network.aggregate`` is sealed (network.py N6), else None."""
+    return packing.clump if cfg.network.aggregate == "sealed" and (packing.clump >= 0).any() else None
 
 
 def export_network(cfg, path, log=print):
@@ -74,7 +97,7 @@ def export_network(cfg, path, log=print):
     return data
 
 
-def run_case(cfg, log=print) -> dict:
+def run_case(cfg, log=print, resume=False) -> dict:
     from .wp_runtime import resolve_device
 
     cfg.device = resolve_device(cfg.device)
@@ -154,4 +177,37 @@ def run_case(cfg, log=print) -> dict:
         log(f"S = {summary['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
             f"mass balance {summary['mass_balance_rel_error']:.1e}, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
         return summary
+    if cfg.test == "capillary":
+        return _run_capillary(cfg, out, packing, save_results, resume, log)
     raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")
+
+
+def _run_capillary(cfg, out, packing, save_results, resume, log):
+    from .checkpoint import Checkpointer
+    from .experiments.capillary import run_capillary
+    from .output import json_text
+
+    ckpt = Checkpointer(out / "checkpoint.pkl", json_text(config_to_dict(cfg)), resume=resume, log=log)
+    summary, arrays, cf = run_capillary(cfg, packing, log=log, checkpoint=ckpt)
+    net = cf.net
+    summary = save_results(summary, {**arrays, "network": {
+        "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
+        "pore_volume": net.pore_volume, "throat_conns": net.throat_conns, "throat_aperture": net.throat_aperture}})
+    if cfg.output.figures and arrays["maps"]:
+        from .plots_flow import plot_capillary_maps, plot_uptake
+
+        fr = cf.packing
+        plot_capillary_maps(out / "capillary_maps.png", arrays["maps"], net.width, net.height,
+                            f"{cfg.name}: capillary flow ({cfg.specimen.kind}, s0 = {cfg.capillary.initial_saturation:g}, "
+                            f"inlet {cfg.capillary.inlet_pressure / 1e6:g} MPa, mechanics {cfg.mechanics.mode})",
+                            spheres=(fr.x, fr.y, fr.r, fr.phase))
+        plot_uptake(out / "uptake.png", [("capillary test", arrays["curve"])], f"{cfg.name}: absorbed liquid")
+    write_json(out / "summary.json", summary)
+    if summary["status"] == "completed":
+        ckpt.finish()
+    s = summary["sorptivity_mm_per_sqrt_min"]
+    log(f"S = {s if s is None else f'{s:.4g}'} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
+        f"full saturation at {summary['time_to_full_saturation_s']} s, saturated zone "
+        f"{summary['saturated_height_final_mm']:.2f} mm, mass balance {summary['mass_balance_rel_error']:.1e}, "
+        f"{summary['steps']} steps in {summary['wall_time_s']:.1f} s")
+    return summary

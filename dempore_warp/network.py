@@ -35,6 +35,12 @@ Named choices [C in MODEL.md]
   so the flow crosses contacts: kappa hinges on virtual channels and on contact_gap.
 - N5 boundary faces: aperture by N4 from the gap between the VP's third node and the wall;
   length = distance from the VP centroid to the face midpoint.
+- N7 ITZ channels (optional): a channel with an ITZ disc takes ``itz_h0`` and
+  ``itz_contact_gap``, calibrated on the p = 20 % specimen (T6: the paper chose the ITZ's
+  permeability, 10 x the mortar's, separately).
+- N6 sealed groups (optional): no channel joins two discs of one group (the 12 discs of a rigid
+  aggregate: the paper's aggregate is a barrier to the flow, not a porous cluster). VPs inside
+  the aggregate keep their volume and no channel.
 """
 from __future__ import annotations
 
@@ -63,6 +69,8 @@ class NetworkParams:
     sigma_mode: str = "rest"       # "rest" | "geometric" (N4)
     young_modulus: float = 16.8e9  # Pa, for sigma_mode "geometric"
     wall_sigma_e: float = 0.0      # Pa, sigma_e of discs touching a wall (no overlap there)
+    itz_h0: float | None = None    # m, h0 of channels with an ITZ disc (N7; None = h0)
+    itz_contact_gap: float | None = None  # m, contact_gap of channels with an ITZ disc (None = contact_gap)
 
     def __post_init__(self):
         for k in ("ch", "gamma", "h_inf", "h0", "young_modulus"):
@@ -103,6 +111,8 @@ class PoreNetwork:
     height: float
     info: dict = field(default_factory=dict)
     node_coords: np.ndarray | None = None  # (n_nodes, 2) Delaunay nodes: sphere centres, then wall nodes
+    pore_neighbors: np.ndarray | None = None  # (np, 3) VP across the edge opposite each vertex, -1 = none
+    throat_h0: np.ndarray | None = None  # (nt,) zero-stress aperture of each channel (N7)
 
     @property
     def n_pores(self) -> int:
@@ -119,10 +129,12 @@ def actual_aperture(gap, params: NetworkParams):
     return params.gamma * params.ch * np.asarray(gap, dtype=np.float64)
 
 
-def virtual_aperture(sigma_e, params: NetworkParams):
-    """h (m) of a contact under effective normal stress sigma_e (Pa; negative counts as 0)."""
+def virtual_aperture(sigma_e, params: NetworkParams, h0=None):
+    """h (m) of a contact under effective normal stress sigma_e (Pa; negative counts as 0);
+    h0: the zero-stress aperture, per channel (N7), default params.h0."""
     s = np.maximum(np.asarray(sigma_e, dtype=np.float64), 0.0)
-    return params.h_inf + (params.h0 - params.h_inf) * np.exp(-(params.beta * params.ch) * s / 1e6)
+    h0 = params.h0 if h0 is None else np.asarray(h0, dtype=np.float64)
+    return params.h_inf + (h0 - params.h_inf) * np.exp(-(params.beta * params.ch) * s / 1e6)
 
 
 # ----------------------------------------------------------------------------- geometry
@@ -230,12 +242,19 @@ def _pair_forces(contact_force, i, j):
 
 
 def build_network(x, y, r, width, height, depth, params: NetworkParams | None = None,
-                  contact_force=None) -> PoreNetwork:
+                  contact_force=None, triangulation=None, sealed_groups=None, itz_discs=None) -> PoreNetwork:
     """Pore network of discs (centres x, y, radii r: m) in the box [0, width] x [0, height].
 
     depth: t_z (m), turns VP areas into volumes. contact_force (sigma_mode "rest"): None, a dict
     {(i, j): F_n} (N, compression positive; either order; missing pairs 0 N) or a callable
     f(i, j) -> F_n taking int arrays of sphere ids (i < j) and returning an array.
+    triangulation: None (a new Delaunay triangulation) or (pore_triangle, pore_neighbors) of an
+    earlier network of the same nodes: the topology is kept (the VP, channel and face order too)
+    and only the geometry follows the discs, as the coupling needs between two remeshes.
+    sealed_groups: None or (n,) int group id per disc (-1 = none), e.g. the clump ids: an edge
+    between two discs of one group is no channel (N6: a rigid aggregate is a barrier).
+    itz_discs: None or (n,) bool, the ITZ discs: a channel with one of them takes the ITZ's
+    h0 and contact gap (N7).
     """
     p = params or NetworkParams()
     if contact_force is not None and p.sigma_mode != "rest":
@@ -255,18 +274,23 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
     P = np.concatenate([np.stack([x, y], 1), wxy])
     R = np.concatenate([r, np.zeros(len(wxy))])
     side = np.concatenate([np.zeros((n, 4), dtype=bool), wside])
-    dl = Delaunay(P)
-    if dl.coplanar.size:
-        raise ValueError(f"build_network: {len(dl.coplanar)} nodes left out of the Delaunay "
-                         "triangulation (duplicate centres?)")
-
-    # VPs: drop degenerate triangles, remap the neighbour table
-    area = triangle_area(P, dl.simplices)
-    live = area > 1e-12 * area.mean()
-    new_id = np.where(live, np.cumsum(live) - 1, -1)
-    tris = dl.simplices[live].astype(np.int64)
-    nbr = dl.neighbors[live]
-    nbr = np.where(nbr >= 0, new_id[nbr], -1)
+    if triangulation is None:
+        dl = Delaunay(P)
+        if dl.coplanar.size:
+            raise ValueError(f"build_network: {len(dl.coplanar)} nodes left out of the Delaunay "
+                             "triangulation (duplicate centres?)")
+        # VPs: drop degenerate triangles, remap the neighbour table
+        area = triangle_area(P, dl.simplices)
+        live = area > 1e-12 * area.mean()
+        new_id = np.where(live, np.cumsum(live) - 1, -1)
+        tris = dl.simplices[live].astype(np.int64)
+        nbr = dl.neighbors[live]
+        nbr = np.where(nbr >= 0, new_id[nbr], -1)
+    else:
+        tris, nbr = (np.asarray(a, dtype=np.int64) for a in triangulation)
+        if tris.max() >= len(P):
+            raise ValueError("build_network: the triangulation names more nodes than there are")
+        live = np.ones(len(tris), dtype=bool)
     void, lost = void_area(P, R, tris, nbr)
     floor = p.v_min_fraction * float(void.mean())
     pore_area = np.maximum(void, floor)
@@ -277,6 +301,12 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
     k = np.tile(np.arange(3), len(tris))
     a, b, o = tris[t, (k + 1) % 3], tris[t, (k + 2) % 3], nbr[t, k]
     interior = (o >= 0) & (t < o)
+    n_sealed = 0
+    if sealed_groups is not None:
+        g = np.concatenate([np.asarray(sealed_groups, dtype=np.int64), np.full(len(wxy), -1)])
+        sealed = interior & (g[a] >= 0) & (g[a] == g[b])
+        n_sealed = int(sealed.sum())
+        interior &= ~sealed
     face = (o < 0) & (side[a] & side[b]).any(1)
     a, b = np.minimum(a, b), np.maximum(a, b)
 
@@ -286,7 +316,13 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
     ti, to, ta, tb = ti[order], to[order], ta[order], tb[order]
     gap = _edge_gap(P, R, side, ta, tb, width, height)
     touch = p.contact_gap + _ROUND_OFF * max(width, height)
-    virtual = gap <= touch
+    itz = np.zeros(len(P), dtype=bool)
+    if itz_discs is not None:
+        itz[:n] = np.asarray(itz_discs, dtype=bool)
+    in_itz = itz[ta] | itz[tb]
+    gap_itz = p.contact_gap if p.itz_contact_gap is None else p.itz_contact_gap
+    h0 = np.where(in_itz, p.h0 if p.itz_h0 is None else p.itz_h0, p.h0)
+    virtual = gap <= np.where(in_itz, gap_itz + _ROUND_OFF * max(width, height), touch)
     pair = virtual & (ta < n) & (tb < n)
     Rmin = np.minimum(R[ta], R[tb])[pair]
     if p.sigma_mode == "geometric":
@@ -296,7 +332,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         force = _pair_forces(contact_force, ta[pair], tb[pair])
     sigma = np.where(virtual & ~pair, p.wall_sigma_e, 0.0)
     sigma[pair] = np.maximum(force, 0.0) / (np.pi * Rmin * Rmin)
-    h = np.where(virtual, virtual_aperture(sigma, p), actual_aperture(np.maximum(gap, 0.0), p))
+    h = np.where(virtual, virtual_aperture(sigma, p, h0), actual_aperture(np.maximum(gap, 0.0), p))
     length = np.linalg.norm(centroid[ti] - centroid[to], axis=1)
     l_floor = 1e-3 * float(length.mean()) if len(length) else 0.0
 
@@ -317,7 +353,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         "n_throats": len(ti), "n_actual": int((~virtual).sum()), "n_virtual": int(virtual.sum()),
         "n_boundary_faces": int(face.sum()),
         "n_boundary_faces_by_side": {s: int((bside == i).sum()) for i, s in enumerate(SIDE_NAMES)},
-        "n_closed_edges": int(((o < 0) & ~face).sum()),
+        "n_closed_edges": int(((o < 0) & ~face).sum()), "n_sealed_edges": n_sealed,
         "n_pores_zero_void": int((void <= 0.0).sum()), "n_pores_floored": int((void < floor).sum()),
         "pore_area_floor": floor, "void_area_total": float(void.sum()),
         "void_fraction": float(void.sum()) / (width * height), "covered_area_lost": lost,
@@ -332,7 +368,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         boundary_pore=bt[border], boundary_side=bside[border].astype(np.int64),
         boundary_length=np.maximum(blen, l_floor)[border], boundary_aperture=bh[border],
         boundary_virtual=bvirt[border], depth=float(depth), width=float(width),
-        height=float(height), info=info, node_coords=P)
+        height=float(height), info=info, node_coords=P, pore_neighbors=nbr, throat_h0=h0)
 
 
 def network_from_packing(packing, depth=None, params: NetworkParams | None = None,

@@ -323,3 +323,47 @@ def test_deterministic(small):
         if isinstance(v, np.ndarray):
             assert v.dtype == getattr(b, k).dtype and np.array_equal(v, getattr(b, k)), k
     assert a.info == b.info
+
+
+def test_sealed_aggregate_has_no_channel_between_its_discs():
+    from dempore_warp.network import build_network
+
+    rng = np.random.default_rng(11)
+    g = (np.arange(6) + 0.5) * 0.5e-3
+    gx, gy = np.meshgrid(g, g)
+    x = gx.ravel() + rng.uniform(-5e-5, 5e-5, 36)
+    y = gy.ravel() + rng.uniform(-5e-5, 5e-5, 36)
+    r = np.full(36, 0.26e-3)
+    group = np.full(36, -1)
+    group[[14, 15, 20, 21]] = 0  # a 2 x 2 cluster in the middle
+    open_ = build_network(x, y, r, 3e-3, 3e-3, 5e-4)
+    sealed = build_network(x, y, r, 3e-3, 3e-3, 5e-4, sealed_groups=group)
+    ga = np.concatenate([group, np.full(len(open_.node_coords) - 36, -1)])
+    inside = (ga[open_.throat_spheres[:, 0]] == 0) & (ga[open_.throat_spheres[:, 1]] == 0)
+    assert inside.sum() >= 4  # the cluster's own edges: an independent count on the open network
+    assert sealed.n_throats == open_.n_throats - inside.sum() == open_.n_throats - sealed.info["n_sealed_edges"]
+    gs = ga[sealed.throat_spheres]
+    assert not np.any((gs[:, 0] == 0) & (gs[:, 1] == 0))
+    np.testing.assert_array_equal(sealed.pore_volume, open_.pore_volume)
+
+
+def test_itz_channels_take_the_itz_h0_and_contact_gap():
+    from dempore_warp.network import NetworkParams, build_network
+
+    rng = np.random.default_rng(12)
+    g = (np.arange(6) + 0.5) * 0.5e-3
+    gx, gy = np.meshgrid(g, g)
+    x = gx.ravel() + rng.uniform(-5e-5, 5e-5, 36)
+    y = gy.ravel() + rng.uniform(-5e-5, 5e-5, 36)
+    r = np.full(36, 0.26e-3)
+    itz = np.zeros(36, dtype=bool)
+    itz[[14, 15, 20, 21]] = True
+    p = NetworkParams(h0=1e-6, itz_h0=2e-6, itz_contact_gap=1e-3)  # every ITZ edge a contact
+    net = build_network(x, y, r, 3e-3, 3e-3, 5e-4, p, itz_discs=itz)
+    nodes = np.concatenate([itz, np.zeros(len(net.node_coords) - 36, dtype=bool)])
+    edge_itz = nodes[net.throat_spheres].any(1)
+    assert edge_itz.sum() >= 8
+    assert net.throat_virtual[edge_itz].all()  # the ITZ's contact gap makes them all virtual
+    np.testing.assert_allclose(net.throat_aperture[edge_itz], 2e-6)  # sigma_e = 0 at rest: h = itz_h0
+    rest = net.throat_virtual & ~edge_itz & (net.throat_spheres < 36).all(1)
+    np.testing.assert_allclose(net.throat_aperture[rest], 1e-6)

@@ -1,6 +1,6 @@
 """One DEM time step, in order, and a runner that replays chunks of steps as a captured graph.
 
-    forces:    zero -> bonds and contacts -> plates
+    forces:    zero -> bonds and contacts -> plates -> external (pore pressure, when coupled)
     integrate: spheres (damped leap-frog) -> clumps (rigid) -> plates (prescribed velocity)
     contacts:  rebuild the table when a sphere moved past half the skin (checked between chunks)
 """
@@ -18,9 +18,12 @@ from .forces import compute_forces
 from .integrate import integrate
 
 
-def dem_step(m, d):
-    """Advance the DEM by one time step (no host synchronisation)."""
+def dem_step(m, d, external=None):
+    """Advance the DEM by one time step (no host synchronisation). ``external(m, d)`` launches
+    kernels that add forces after the contact laws (the coupling's pore pressure)."""
     compute_forces(m, d)
+    if external is not None:
+        external(m, d)
     integrate(m, d)
 
 
@@ -40,8 +43,8 @@ class DemRunner:
     MAX_PIECE = 50  # steps between motion checks at most: a sphere shot off by a breaking bond
     # goes from rest to fragment speed within a few steps, faster than any prediction sees
 
-    def __init__(self, m, d, chunk: int = 50, capture: bool = True):
-        self.m, self.d, self.chunk, self.capture = m, d, int(chunk), capture
+    def __init__(self, m, d, chunk: int = 50, capture: bool = True, external=None):
+        self.m, self.d, self.chunk, self.capture, self.external = m, d, int(chunk), capture, external
         self.piece = min(self.chunk, self.MAX_PIECE)
         self._graphs = {}
         self._disp, self._speed = 0.0, 0.0
@@ -51,7 +54,7 @@ class DemRunner:
         m, d = self.m, self.d
         if not self.capture:
             for _ in range(steps):
-                dem_step(m, d)
+                dem_step(m, d, self.external)
             return
         size = self.piece if steps == self.piece else 1
         if size not in self._graphs:
@@ -59,10 +62,14 @@ class DemRunner:
                 wp.load_module(mod, device=m.device)
             with wp.ScopedCapture(device=m.device) as cap:
                 for _ in range(size):
-                    dem_step(m, d)
+                    dem_step(m, d, self.external)
             self._graphs[size] = cap.graph
         for _ in range(steps // size):
             wp.capture_launch(self._graphs[size])
+
+    def reset_graphs(self):
+        """Drop the captured graphs (the external forces' arrays were replaced)."""
+        self._graphs = {}
 
     def _safe_steps(self):
         budget = 0.5 * self.m.skin - self._disp

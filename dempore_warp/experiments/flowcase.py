@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from ..flow import FlowParams, FlowRunner, ImplicitRunner, stable_dt
+from ..flow import FlowParams, FlowRunner, ImplicitRunner, ImplicitSystem, stable_dt
 
 
 def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowParams:
@@ -25,16 +25,28 @@ def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowPara
 class SchemeRunner:
     """Advance the flow of either scheme to a time: ``advance_to(t)``; counts steps."""
 
-    def __init__(self, cfg, m, d, liquid_bound=True, **implicit_options):
+    def __init__(self, cfg, m, d, liquid_bound=True, dt_init=None, **implicit_options):
         self.scheme, self.m, self.d = cfg.flow.scheme, m, d
         fl = cfg.flow
+        self.safety, self.liquid_bound = fl.explicit_safety, liquid_bound
         if self.scheme == "implicit":
-            self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max, dt_init=fl.dt_init, **implicit_options)
+            self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
+                                    dt_init=fl.dt_init if dt_init is None else dt_init, **implicit_options)
         else:
-            dt = stable_dt(m, d, safety=fl.explicit_safety, liquid=liquid_bound)
-            if not math.isfinite(dt):
-                raise ValueError("explicit flow: the network has no open channel (no stability bound)")
-            self.r = FlowRunner(m, d, dt=dt, capture=True, chunk=200)
+            self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)
+
+    def _explicit_dt(self):
+        dt = stable_dt(self.m, self.d, safety=self.safety, liquid=self.liquid_bound)
+        if not math.isfinite(dt):
+            raise ValueError("explicit flow: the network has no open channel (no stability bound)")
+        return dt
+
+    def refresh_geometry(self):
+        """The model's V, h, L changed in place (coupling): rebuild what depends on them."""
+        if self.scheme == "implicit":
+            self.r.system = ImplicitSystem(self.m)
+        else:
+            self.r.set_dt(self._explicit_dt())
 
     @property
     def steps(self):
@@ -55,6 +67,10 @@ class SchemeRunner:
             n = int(round((t - self.d.time) / self.r.dt))
             if n > 0:
                 self.r.advance(n)
+            elif t > self.d.time:  # a coupling interval shorter than one stable step
+                self.r.set_dt(t - self.d.time)
+                self.r.advance(1)
+                self.r.set_dt(self._explicit_dt())
 
     def face_rates(self):
         return self.r.face_rates()
@@ -66,7 +82,10 @@ class SchemeRunner:
         return self.r.mass_balance()
 
 
-def check_state(m, d, where):
+PRESSURE_BOUND = 1e9  # Pa: ten times what concrete's pores can hold; beyond it the run diverged
+
+
+def check_state(m, d, where, pressure_bound=PRESSURE_BOUND):
     """Stop with a message naming the VP and the quantity when the state is not physical."""
     ml, mg = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy()
     q = d.vp_pressure.numpy()
@@ -75,6 +94,10 @@ def check_state(m, d, where):
         if bad.any():
             k = int(np.argmax(bad))
             raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is {a[k]}")
+    if len(q) and np.abs(q).max() > pressure_bound:
+        k = int(np.argmax(np.abs(q)))
+        raise RuntimeError(f"flow diverged at {where}: pressure of VP {k} is {q[k] + m.p0:.4g} Pa, beyond "
+                           f"+-{pressure_bound:.3g} Pa")
     for name, a in (("liquid mass", ml), ("gas mass", mg)):
         if (a < 0).any():
             k = int(np.argmin(a))

@@ -1,0 +1,56 @@
+# Capillary flow test, specimen: itz (paper section 5, Fig. 4). TARGETS T9 (S: 0.276, a prediction), T10, T11.
+# Every VP at 0.1 MPa with 97 % liquid, liquid at 0.14 MPa along the bottom, every other face sealed,
+# 293.16 K, 90 s. The calibration of the mortar (h0 from T6, pc_prefactor from T7) is left unchanged:
+# the aggregate and ITZ numbers are predictions. Hall's sorptivity S comes from the sorptivity test on
+# the same specimen (capillary.sorptivity_test). Every value is SI.
+name: capillary_itz
+test: capillary
+device: cpu
+precision: float64
+specimen:
+  kind: itz
+  seed: 1
+  porosity: 0.05
+  n_spheres: 400
+  d_min: 0.25e-3
+  d_max: 0.75e-3
+dem:
+  depth_rule: mean_radius     # t_z = mean mortar radius, as the uniaxial configs
+  bond_range: 1.1             # as the uniaxial configs (the DEM calibration)
+  dt: null
+network:
+  ch: 1.0
+  h_inf: 4.5e-8
+  h0: 1.4256e-6               # calibrated on kappa(mortar) = 4e-16 m^2 (T6)
+  sigma_mode: rest            # sigma_e from the DEM contact forces (stress-free bonds at rest)
+  v_min_fraction: 0.1
+fluid:
+  surface_tension: 0.0728
+  contact_angle_deg: 0.0
+flow:
+  scheme: implicit
+  ds_max: 0.2
+  pc_prefactor: 0.187         # calibrated on the mortar sorptivity (T7)
+sorptivity:                   # Hall's sorptivity stage: dry start, gas vented at the top
+  initial_saturation: 0.0
+  inlet_pressure: 1.4e5
+  outlet_pressure: 1.0e5
+  duration: 90.0
+  samples: 60
+  map_times: [90.0]
+capillary:
+  initial_pressure: 1.0e5
+  initial_saturation: 0.97
+  inlet_pressure: 1.4e5
+  inlet_side: bottom
+  duration: 90.0
+  samples: 40
+  map_times: [1.0, 10.0, 90.0]
+  sorptivity_test: true
+mechanics:
+  mode: none                  # rigid skeleton (the pressures move the stiff bonded skeleton by ~1e-8 m: README)
+load:
+  stress: 0.0
+output:
+  figures: true
+  vtk: true

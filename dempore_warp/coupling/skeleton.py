@@ -1,0 +1,122 @@
+"""The DEM specimen a flow runs in: smooth plates at the top and bottom, free sides.
+
+``Skeleton`` wraps the bonded-sphere DEM (dem/) for the coupling: an optional mechanical load
+applied by the plates and then held (``preload``), relaxation to equilibrium under the current
+pore pressures (``relax``, the quasi_static mode), plain time steps (``advance``, the dynamic
+mode) and host views of what the pore network needs (centres, contact forces, broken bonds).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..dem.build import DemParams, build_dem
+from ..dem.snapshot import bond_counts, contact_pairs
+from ..dem.step import DemRunner
+from ..dem.types import CONTACT_BONDED, CONTACT_BROKEN
+from .pressure_forces import PressureLoad
+
+
+class Skeleton:
+    MIN_BONDS = 3
+    def __init__(self, cfg, packing, chunk=100):
+        import warp as wp
+
+        from . import pressure_forces
+
+        self.packing = packing
+        self.m, self.d = build_dem(packing.x, packing.y, packing.r, packing.clump, packing.width, packing.height,
+                                   DemParams.from_config(cfg.dem), device=cfg.device, precision=cfg.precision,
+                                   phase=packing.phase)
+        wp.load_module(pressure_forces, device=self.m.device)  # before any graph capture
+        self.n_held = self._hold_rattlers()
+        self.load = None
+        self.runner = DemRunner(self.m, self.d, chunk=chunk, capture=True, external=self._external)
+        self.relax_steps_total = 0
+
+    def _hold_rattlers(self):
+        """Spheres held by fewer than MIN_BONDS intact bonds are held in place [C]: in 2D without
+        contact moments such a grain is a mechanism (it swings about its bonds), and the pore
+        pressure, which the contact law does not resist there, would push it out of the specimen
+        over a long flow run. Returns how many."""
+        m = self.m
+        c = contact_pairs(m, self.d)
+        intact = c["state"] == CONTACT_BONDED
+        bonds = np.bincount(c["i"][intact], minlength=m.n) + np.bincount(c["j"][intact], minlength=m.n)
+        free = (bonds < self.MIN_BONDS) & (m.clump_of.numpy() < 0)
+        if free.any():
+            inv_m, inv_i = m.inv_mass.numpy(), m.inv_inertia.numpy()
+            inv_m[free], inv_i[free] = 0.0, 0.0
+            m.inv_mass.assign(inv_m)
+            m.inv_inertia.assign(inv_i)
+        return int(free.sum())
+
+    def _external(self, m, d):
+        if self.load is not None:
+            self.load(m, d)
+
+    # --------------------------------------------------------------- fluid -> solids
+    def attach(self, net):
+        """Push with the VP pressures of ``net`` from now on (zero until set_pressure)."""
+        self.load = PressureLoad(self.m, net.node_coords, net.pore_triangle)
+        self.runner.reset_graphs()
+
+    def set_pressure(self, gauge):
+        self.load.set_pressure(gauge)
+
+    # --------------------------------------------------------------- mechanics
+    def plate_stress(self):
+        """Mean compressive stress of the two plates (Pa), from the last step's forces."""
+        f = self.d.plate_force.numpy().astype(np.float64)
+        return float(0.5 * f.sum() / (self.m.width * self.m.depth))
+
+    def preload(self, stress, strain_rate=1.0, max_strain=0.02, log=print):
+        """Close the plates at ``strain_rate`` until their mean stress reaches ``stress`` (Pa),
+        then stop them there (displacement held) and relax. Returns the held stress."""
+        m, d = self.m, self.d
+        if stress <= 0.0:
+            return 0.0
+        y0, y1 = d.plate_y.numpy().astype(float)
+        speed = strain_rate * (y1 - y0)
+        d.plate_v.assign(np.array([0.5 * speed, -0.5 * speed], dtype=m.precision.np_dtype))
+        steps_max = int(np.ceil(max_strain / (strain_rate * m.dt)))
+        while self.plate_stress() < stress:
+            if d.step > steps_max:
+                raise RuntimeError(f"load.stress: the plates reached a strain of {max_strain:g} before a "
+                                   f"stress of {stress:.3g} Pa (now {self.plate_stress():.3g} Pa)")
+            self.runner.advance(1)
+        d.plate_v.zero_()
+        self.relax(max_steps=20 * self.runner.chunk)
+        held = self.plate_stress()
+        log(f"load: plates hold {held / 1e6:.3g} MPa (target {stress / 1e6:.3g} MPa) after {d.step} DEM steps")
+        return held
+
+    def relax(self, max_steps=2000, speed_tol=1e-5):
+        """Damped DEM steps until the fastest sphere is slower than ``speed_tol`` (m/s) or
+        ``max_steps`` have run; returns the steps taken."""
+        taken = 0
+        while taken < max_steps:
+            self.runner.advance(1)
+            taken += self.runner.chunk
+            if float(np.max(np.abs(self.d.v.numpy()))) < speed_tol:
+                break
+        self.relax_steps_total += taken
+        return taken
+
+    def advance(self, chunks=1):
+        self.runner.advance(chunks)
+
+    # --------------------------------------------------------------- solids -> fluid
+    def centres(self):
+        x = self.d.x.numpy().astype(np.float64)
+        return x[:, 0].copy(), x[:, 1].copy()
+
+    def contact_state(self):
+        """({(i, j): F_n} compressive N of every occupied contact, {(i, j)} of broken bonds)."""
+        c = contact_pairs(self.m, self.d)
+        force = {(int(i), int(j)): float(f) for i, j, f in zip(c["i"], c["j"], c["fn"])}
+        broken = {(int(i), int(j)) for i, j, s in zip(c["i"], c["j"], c["state"]) if s == CONTACT_BROKEN}
+        return force, broken
+
+    def broken_bonds(self):
+        return bond_counts(self.m, self.d)[1]

@@ -1,0 +1,219 @@
+"""Capillary flow test (paper section 5; MODEL.md 4, 5): a partly saturated specimen draws liquid
+from one face, every other face sealed, in a specimen whose apertures come from the DEM contact
+state (after a held plate load, if any) and, with ``mechanics.mode`` quasi_static or dynamic,
+follow the skeleton as the pressures push it.
+
+Outputs per sample (time series): absorbed liquid i(t) = stored liquid gain / rho0 / inflow area,
+the wet front and the height of the full saturation zone (farthest VP with s >= s_wet), the mean
+and saturated fractions, the largest capillary pressure of a meniscus and the largest pressure.
+Maps at ``map_times`` (the four panels of the paper's Figs. 2-4):
+  (a) capillary pressure of a VP: the largest prefactor 4 sigma cos(theta) / h of its channels that
+      hold a meniscus (one side wet, the other not), 0 elsewhere [C];
+  (b) liquid fraction s;  (c) saturated: s >= s_wet;
+  (d) the high hydraulic pressure zone: p >= ``capillary.high_pressure`` (default: the inlet's).
+Time to full saturation [C]: the trapped gas cannot leave a sealed specimen, so "full" is as full
+as it gets: the first time the absorbed liquid reaches ``uptake_complete`` of its final value
+(null if the uptake was still rising over the last tenth of the run).
+Hall's sorptivity S: with ``sorptivity_test`` the sorptivity test (sorptivity.py, dry start, gas
+vented on the opposite face) runs first on the same specimen and network; its S is the summary's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from ..driver import make_network, network_params, run_depth
+from ..network import SIDE_NAMES
+from ..progress import Progress
+from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
+from .sorptivity import active_menisci, front_position
+
+TURNED_SIDE = {"bottom": "left", "top": "right", "left": "bottom", "right": "top"}
+
+
+def load_frame(packing, direction, inlet):
+    """(packing, inlet side) in the frame where the plates load vertically: a horizontal load
+    turns the specimen (x <-> y, a mirror that keeps every distance) and its water face."""
+    if direction == "vertical":
+        return packing, inlet
+    turned = dataclasses.replace(packing, x=packing.y.copy(), y=packing.x.copy(), width=packing.height,
+                                 height=packing.width)
+    return turned, TURNED_SIDE[inlet]
+
+
+def vp_capillary_pressure(m, net, sat):
+    """(np,) Pa: the largest capillary pressure of the menisci at each VP (map (a))."""
+    pc = np.zeros(net.n_pores)
+    wet = sat >= m.s_wet
+    coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
+    c = net.throat_conns
+    men = wet[c[:, 0]] ^ wet[c[:, 1]]
+    for side in (0, 1):
+        np.maximum.at(pc, c[men, side], coef / net.throat_aperture[men])
+    res_wet = (m.face_open.numpy() != 0) & (m.face_liquid_fraction.numpy() >= m.s_wet)
+    f = res_wet & ~wet[net.boundary_pore]
+    np.maximum.at(pc, net.boundary_pore[f], coef / net.boundary_aperture[f])
+    return pc
+
+
+def uptake_time(t, absorbed, fraction):
+    """First time absorbed >= fraction x final, or None if the uptake had not levelled off."""
+    t, a = np.asarray(t), np.asarray(absorbed)
+    if len(a) < 4 or a[-1] <= 0:
+        return None
+    late = t >= 0.9 * t[-1]
+    late[-3:] = True  # at least the last three samples
+    if a[late].min() < 0.999 * a[-1]:  # still rising over the last tenth: not complete
+        return None
+    return float(t[np.argmax(a >= fraction * a[-1])])
+
+
+def _sorptivity_stage(cfg, packing, log):
+    from .sorptivity import run_sorptivity
+
+    sub = dataclasses.replace(cfg, network=dataclasses.replace(
+        cfg.network, inlet_side=cfg.capillary.inlet_side,
+        outlet_side={"bottom": "top", "top": "bottom", "left": "right", "right": "left"}[cfg.capillary.inlet_side]))
+    summary, arrays, _ = run_sorptivity(sub, packing, log=log)
+    return summary, arrays
+
+
+def run_capillary(cfg, packing, log=print, checkpoint=None):
+    """(summary, arrays for HDF5, coupled flow). ``checkpoint``: a checkpoint.Checkpointer."""
+    from ..coupling.coupled import CoupledFlow
+    from ..coupling.skeleton import Skeleton
+
+    cc, mc = cfg.capillary, cfg.mechanics
+    timer = Timer()
+    hall = None
+    if cc.sorptivity_test and not (checkpoint and checkpoint.resumed):
+        log("capillary: Hall's sorptivity on the same specimen (dry start, vented)")
+        hall = _sorptivity_stage(cfg, packing, log)
+    frame, inlet = load_frame(packing, cfg.load.direction, cc.inlet_side)
+    depth = run_depth(cfg, frame)
+    skel = None
+    if mc.mode != "none" or cfg.load.stress > 0:
+        skel = Skeleton(cfg, frame)
+        if cfg.load.stress > 0:
+            skel.preload(cfg.load.stress, cfg.load.strain_rate, log=log)
+    bc = {inlet: (cc.inlet_pressure, 1.0)}
+    params = flow_params(cfg, bc, cc.initial_pressure, cc.initial_saturation)
+
+    def make_runner(fm, fd, dt_init=None):
+        return SchemeRunner(cfg, fm, fd, liquid_bound=True, dt_init=dt_init)
+
+    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel, log=log)
+    cf.start(net=None if skel is not None else make_network(cfg, frame))
+    if not (cf.fm.face_side.numpy() == SIDE_NAMES.index(inlet)).any():
+        raise ValueError(f"capillary: the network has no boundary face on the inlet side ({inlet})")
+    net = cf.net
+    across = net.width if inlet in ("bottom", "top") else net.height
+    area = across * net.depth
+    p_high = cc.high_pressure if cc.high_pressure is not None else cc.inlet_pressure
+    ml0 = cf.fd.stored_mass()[0]
+    times = cc.duration * (np.arange(1, cc.samples + 1) / cc.samples) ** 2
+    map_times = sorted({min(float(t), cc.duration) for t in cc.map_times})
+    sample_times = np.unique(np.concatenate([times, map_times]))
+    keys = ("time_s", "absorbed_m", "front_m", "saturated_height_m", "mean_saturation", "saturated_fraction",
+            "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
+    curve = {k: [] for k in keys}
+    maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0}, 0
+    if checkpoint is not None and checkpoint.resumed:
+        k0, curve, maps, stats, ml0 = checkpoint.restore(cf)
+        log(f"capillary: resumed at t = {cf.fd.time:.4g} s (sample {k0})")
+
+    def record(k):
+        m, fd, net = cf.fm, cf.fd, cf.net
+        sat = fd.vp_saturation.numpy().astype(np.float64)
+        q = fd.vp_pressure.numpy().astype(np.float64)
+        tl, _ = cf.runner.throat_rates()
+        pcs = active_menisci(m, net, sat, tl)
+        pc_now = float(pcs.max()) if len(pcs) else 0.0
+        stats["pc_max"] = max(stats["pc_max"], pc_now)
+        stats["re_max"] = max(stats["re_max"], max_reynolds(m, tl))
+        if stats["re_max"] > cfg.flow.reynolds_limit and cfg.flow.reynolds_stop:
+            raise RuntimeError(f"capillary flow diverged at step {cf.steps}, t = {fd.time:.4g} s: channel Reynolds "
+                               f"number {stats['re_max']:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g}")
+        vol = fd.vp_volume.numpy().astype(np.float64)
+        row = (float(fd.time), (fd.stored_mass()[0] - ml0) / m.rho0 / area, front_position(net, sat, inlet),
+               front_position(net, (sat >= m.s_wet).astype(float), inlet), float(np.sum(sat * vol) / vol.sum()),
+               float(np.mean(sat >= m.s_wet)), pc_now, float(q.max() + m.p0), int(cf.steps), timer())
+        for key, v in zip(keys, row):
+            curve[key].append(v)
+        t = sample_times[k - 1] if k > 0 else 0.0
+        if k > 0 and any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in map_times):
+            maps[f"t_{t:.6g}"] = {
+                "time_s": float(fd.time), "saturation": sat, "pressure_Pa": q + m.p0,
+                "capillary_pressure_Pa": vp_capillary_pressure(m, net, sat),
+                "saturated": (sat >= m.s_wet).astype(np.int8), "high_pressure": (q + m.p0 >= p_high).astype(np.int8),
+                "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords}
+            if cfg.output.vtk:
+                _vtk(cfg, cf, maps[f"t_{t:.6g}"])
+
+    if k0 == 0:
+        record(0)
+    prog = Progress(len(sample_times), log=log, unit="sample")
+    status, last_ckpt = "completed", time.perf_counter()
+    try:
+        for k in range(k0, len(sample_times)):
+            t = float(sample_times[k])
+            cf.advance_to(t, callback=lambda: prog.update(
+                k, f"{cf.steps} steps, dt {cf.runner.dt:.3g} s", sim_time=cf.fd.time))
+            check_state(cf.fm, cf.fd, f"capillary, t = {cf.fd.time:.4g} s, step {cf.steps}")
+            record(k + 1)
+            prog.update(k + 1, f"i = {curve['absorbed_m'][-1] * 1e3:.4f} mm, saturated zone "
+                               f"{curve['saturated_height_m'][-1] * 1e3:.2f} mm", sim_time=cf.fd.time)
+            if checkpoint is not None and time.perf_counter() - last_ckpt >= 60.0 * cc.checkpoint_minutes:
+                checkpoint.save(cf, k + 1, curve, maps, stats, ml0)
+                last_ckpt = time.perf_counter()
+    except KeyboardInterrupt:
+        status = "interrupted"
+        log(f"interrupted at t = {cf.fd.time:.4g} s: writing what was computed")
+    arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
+    bal = cf.runner.mass_balance()
+    t_full = uptake_time(curve["time_s"], curve["absorbed_m"], cc.uptake_complete) if status == "completed" else None
+    if stats["re_max"] > cfg.flow.reynolds_limit:
+        log(f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
+            f"{cfg.flow.reynolds_limit:g} (not laminar)")
+    summary = {
+        "test": "capillary", "status": status, "scheme": cfg.flow.scheme, "mechanics": mc.mode,
+        "load_stress_Pa": cfg.load.stress, "load_direction": cfg.load.direction, "inlet_side": cc.inlet_side,
+        "initial_saturation": cc.initial_saturation, "inlet_pressure_Pa": cc.inlet_pressure,
+        "sorptivity_mm_per_sqrt_min": hall[0]["sorptivity_mm_per_sqrt_min"] if hall else None,
+        "sorptivity_test": hall[0] if hall else None,
+        "pc_max_Pa": max(stats["pc_max"], hall[0]["pc_max_Pa"] if hall else 0.0),
+        "pc_max_capillary_test_Pa": stats["pc_max"],
+        "time_to_full_saturation_s": t_full,
+        "absorbed_final_mm": float(curve["absorbed_m"][-1] * 1e3),
+        "saturated_height_final_mm": float(curve["saturated_height_m"][-1] * 1e3),
+        "saturated_fraction_final": curve["saturated_fraction"][-1],
+        "mean_saturation_final": curve["mean_saturation"][-1],
+        "pressure_max_final_Pa": curve["pressure_max_Pa"][-1],
+        "mass_balance_rel_error": max(abs(bal["liquid"]["relative_error"]), abs(bal["gas"]["relative_error"])),
+        "mass_balance": bal, "simulated_time_s": float(cf.fd.time), "steps": int(cf.steps),
+        "retries": int(cf.retries), "max_reynolds": stats["re_max"], "depth_m": float(cf.net.depth),
+        "n_pores": cf.net.n_pores, "coupling": cf.counters, "wall_time_s": timer(),
+    }
+    if hall:
+        arrays["sorptivity_curve"] = hall[1]["curve"]
+    return summary, arrays, cf
+
+
+def _vtk(cfg, cf, mp):
+    from ..vtk_out import VtkSeries
+
+    if not hasattr(cf, "vtk"):
+        cf.vtk = VtkSeries(cfg.run_dir() / "vtk", prefix=cfg.name)
+    spheres = None
+    if cf.skel is not None:
+        x, y = cf.skel.centres()
+        spheres = {"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase}
+    else:
+        spheres = {"x": cf.packing.x, "y": cf.packing.y, "r": cf.packing.r, "phase": cf.packing.phase}
+    tl, tg = cf.runner.throat_rates()
+    cf.vtk.add(mp["time_s"], cf.net, pore_fields={k: mp[k] for k in (
+        "saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")},
+        channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg}, spheres=spheres)

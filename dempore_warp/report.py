@@ -1,0 +1,130 @@
+"""report.md of a suite: every number next to the paper's (TARGETS.md), with the figures.
+
+A band is "yes" when the number lands inside it, "no" otherwise; where the model misses a band,
+the reason is in README ("Findings") and the row says what was measured, not a forced value.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+from . import __version__
+from .output import atomic_path
+
+SCENE_METRICS = ("time_to_full_saturation_s", "absorbed_final_mm", "saturated_fraction_final",
+                 "saturated_height_final_mm", "mean_saturation_final")
+
+
+def _fmt(v, unit=""):
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "n/a"
+    if isinstance(v, float):
+        return f"{v:.4g}{unit}"
+    return f"{v}{unit}"
+
+
+def _yes(ok):
+    return "n/a" if ok is None else ("yes" if ok else "no")
+
+
+def scene_rows(sc, runs):
+    return [{"label": label, **{k: summary.get(k) for k in SCENE_METRICS}} for label, _, summary in runs]
+
+
+def scene_check(sc, runs):
+    """(metric, values in the expected order, met?) of a scene's ``expect`` (increasing along its labels)."""
+    exp = sc.get("expect")
+    if not exp:
+        return None
+    by = {label: s.get(exp["metric"]) for label, _, s in runs}
+    vals = [by.get(lab) for lab in exp["increasing"]]
+    if any(v is None for v in vals):
+        return exp["metric"], vals, None
+    return exp["metric"], vals, all(a < b for a, b in zip(vals, vals[1:]))
+
+
+def _band(v, lo, hi):
+    return None if v is None else lo <= v <= hi
+
+
+def write_report(path, results, scene_results, wall):
+    by_name = {cfg.name: (cfg, s) for cfg, s in results}
+    rows = []  # (target, quantity, paper, band, measured, met)
+
+    uni = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "uniaxial"}
+    for kind, s in uni.items():
+        p = s.get("peak_stress_Pa")
+        rows.append(("T1", f"peak stress, {kind}", "52-62 MPa", "45-70 MPa", _fmt(p and p / 1e6, " MPa"),
+                     _yes(_band(p, 45e6, 70e6))))
+    if {"mortar", "aggregate", "itz"} <= set(uni):
+        pk = {k: uni[k]["peak_stress_Pa"] for k in uni}
+        rows.append(("T2", "strength order (one seed; the band asks for >= 3: README)", "aggregate > mortar > ITZ",
+                     "same order (seed mean)",
+                     " > ".join(sorted(pk, key=pk.get, reverse=True)), _yes(pk["aggregate"] > pk["mortar"] > pk["itz"])))
+    for cfg, s in results:
+        if cfg.test != "permeability":
+            continue
+        ks = {r["ch"]: r["permeability_m2"] for r in s["permeability_m2"]}
+        p = round(cfg.specimen.porosity, 2)
+        ends = {0.05: ("T4", 2e-17, 3.8e-14), 0.2: ("T5", 2e-16, 2e-13)}.get(p)
+        if ends:
+            for ch, ref in ((1.0, ends[1]), (20.0, ends[2])):
+                if ch in ks:
+                    rows.append((ends[0], f"kappa, p = {p:g}, ch = {ch:g}", f"{ref:g} m²", "x3",
+                                 _fmt(ks[ch], " m²"), _yes(ref / 3 <= ks[ch] <= 3 * ref)))
+        if 1.0 in ks:
+            ref, what = (4e-16, "mortar") if p == 0.05 else (4e-15, "ITZ")
+            rows.append(("T6", f"kappa chosen for {what} (ch = 1)", f"{ref:g} m²", "10 %", _fmt(ks[1.0], " m²"),
+                         _yes(abs(ks[1.0] - ref) <= 0.1 * ref)))
+    if "sorptivity_mortar" in by_name:
+        s = by_name["sorptivity_mortar"][1]["sorptivity_mm_per_sqrt_min"]
+        rows.append(("T7", "sorptivity, mortar (calibration)", "0.405", "5 %", _fmt(s), _yes(_band(s, 0.385, 0.425))))
+    cap = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "capillary"}
+    s_m = cap.get("mortar", {}).get("sorptivity_mm_per_sqrt_min")
+    if s_m is None and "sorptivity_mortar" in by_name:  # the same test on the same specimen
+        s_m = by_name["sorptivity_mortar"][1]["sorptivity_mm_per_sqrt_min"]
+    if "aggregate" in cap:
+        s = cap["aggregate"]["sorptivity_mm_per_sqrt_min"]
+        ok = None if s is None or s_m is None else (0.341 <= s <= 0.461 and s < s_m)
+        rows.append(("T8", "sorptivity, mortar + aggregate", "0.401, below mortar", "15 %, below mortar",
+                     f"{_fmt(s)} (mortar {_fmt(s_m)})", _yes(ok)))
+    if "itz" in cap:
+        s = cap["itz"]["sorptivity_mm_per_sqrt_min"]
+        others = [v.get("sorptivity_mm_per_sqrt_min") for k, v in cap.items() if k not in ("itz", "mortar")] + [s_m]
+        ok = None if s is None else (0.2208 <= s <= 0.3312 and all(o is None or s < o for o in others))
+        rows.append(("T9", "sorptivity, mortar + aggregate + ITZ", "0.276, the lowest", "20 %, the lowest",
+                     _fmt(s), _yes(ok)))
+    for kind, s in cap.items():
+        p = s.get("pc_max_Pa")
+        rows.append(("T10", f"maximum capillary pressure, {kind}", "3.6 MPa", "15 %", _fmt(p and p / 1e6, " MPa"),
+                     _yes(_band(p, 3.06e6, 4.14e6))))
+    for sc, runs in scene_results:
+        chk = scene_check(sc, runs)
+        if chk:
+            metric, vals, ok = chk
+            rows.append((sc.get("target", ""), f"{sc['name']}: {metric} along " + " < ".join(sc["expect"]["increasing"]),
+                         sc.get("paper", ""), "same order", ", ".join(_fmt(v) for v in vals), _yes(ok)))
+
+    lines = [f"# dempore_warp report ({len(results)} cases, {len(scene_results)} scenes, {wall:.0f} s, "
+             f"version {__version__})", "",
+             "Every number next to the paper's (TARGETS.md). 'no' rows are findings: README explains them.", "",
+             "| target | quantity | paper | band | measured | met? |", "|---|---|---|---|---|---|"]
+    lines += [f"| {' | '.join(r)} |" for r in rows]
+    lines += ["", "## Cases", "", "| case | test | wall time (s) | status |", "|---|---|---|---|"]
+    lines += [f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} |"
+              for cfg, s in results]
+    base = Path(path).parent
+    lines += ["", "## Figures", ""]
+    for cfg, s in results:
+        folder = Path(cfg.output.dir)
+        for png in sorted(folder.glob("*.png")):
+            lines.append(f"![{cfg.name}: {png.stem}]({png.relative_to(base)})")
+    for sc, runs in scene_results:
+        lines += ["", f"## Scene {sc['name']} ({sc.get('target', '')})", "", sc.get("description", ""), "",
+                  "| variant | " + " | ".join(SCENE_METRICS) + " |", "|---" * (len(SCENE_METRICS) + 1) + "|"]
+        lines += [f"| {r['label']} | " + " | ".join(_fmt(r[k]) for k in SCENE_METRICS) + " |" for r in scene_rows(sc, runs)]
+        lines += ["", f"![{sc['name']}]({sc['name']}/comparison.png)"]
+    with atomic_path(path) as tmp:
+        tmp.write_text("\n".join(lines) + "\n")
+    return Path(path)

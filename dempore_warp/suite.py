@@ -1,0 +1,116 @@
+"""Suites: one YAML that runs several cases in order and writes a report (``configs/paper.yaml``).
+
+    suite: paper                  # a suite file has this key instead of ``test``
+    cases:                        # run in order; config paths relative to the suite file
+      - config: uniaxial_mortar.yaml
+        set: {specimen.seed: 2}   # optional overrides of that case
+    scenes:                       # comparisons: each runs its variants and draws one plot
+      - name: gas_content
+        target: T13
+        config: capillary_mortar.yaml
+        set: {capillary.sorptivity_test: false}
+        variants: [{label: "3 % gas", set: {capillary.initial_saturation: 0.97}}, ...]
+
+``--set key=value`` on the command line applies to every case and variant (e.g. device=cuda:0).
+Each case writes to ``<out>/<case name>/``; the report is ``<out>/report.md`` with every number
+next to the paper's (TARGETS.md) and the figures.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import yaml
+
+from .config import ConfigError, load_config
+from .output import atomic_path, write_json
+from .report import scene_rows, write_report
+
+SUITE_KEYS = {"suite", "cases", "scenes", "out"}
+
+
+def is_suite(path) -> bool:
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    return isinstance(data, dict) and "suite" in data
+
+
+def _overrides(mapping):
+    return [f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
+            for k, v in (mapping or {}).items()]
+
+
+def _load(base, entry, where, extra):
+    if not isinstance(entry, dict) or "config" not in entry:
+        raise ConfigError(f"suite key '{where}': got {entry!r}, allowed: a mapping with 'config' (and 'set')")
+    path = base / entry["config"]
+    if not path.exists():
+        raise ConfigError(f"suite key '{where}.config': got {entry['config']!r}, allowed: a file next to the suite "
+                          f"({path} does not exist)")
+    return load_config(path, _overrides(entry.get("set")) + list(extra))
+
+
+def run_suite(path, overrides=(), out=None, log=print):
+    from .driver import run_case
+
+    path = Path(path)
+    with open(path) as f:
+        data = yaml.safe_load(f)
+    unknown = set(data) - SUITE_KEYS
+    if unknown:
+        raise ConfigError(f"suite key '{sorted(unknown)[0]}': unknown, allowed: {sorted(SUITE_KEYS)}")
+    out = Path(out or data.get("out") or Path("runs") / str(data["suite"]))
+    base = path.parent
+    # every config is checked before any work
+    cases = [_load(base, e, f"cases[{k}]", overrides) for k, e in enumerate(data.get("cases") or [])]
+    scenes = []
+    for k, sc in enumerate(data.get("scenes") or []):
+        variants = []
+        for j, v in enumerate(sc.get("variants") or []):
+            entry = {"config": sc["config"], "set": {**(sc.get("set") or {}), **(v.get("set") or {})}}
+            variants.append((v.get("label", f"variant {j}"), _load(base, entry, f"scenes[{k}].variants[{j}]",
+                                                                     overrides)))
+        scenes.append((sc, variants))
+    t0 = time.perf_counter()
+    results = []
+    for k, cfg in enumerate(cases):
+        cfg.output.dir = str(out / cfg.name)
+        log(f"[{k + 1}/{len(cases)}] {cfg.name} ({cfg.test})")
+        results.append((cfg, run_case(cfg, log=log)))
+    scene_results = []
+    for sc, variants in scenes:
+        runs = []
+        for label, cfg in variants:
+            cfg.output.dir = str(out / sc["name"] / "".join(ch if ch.isalnum() else "_" for ch in label))
+            log(f"scene {sc['name']}: {label}")
+            runs.append((label, cfg, run_case(cfg, log=log)))
+        scene_results.append((sc, runs))
+        _plot_scene(out / sc["name"], sc, runs)
+    wall = time.perf_counter() - t0
+    report = write_report(out / "report.md", results, scene_results, wall)
+    write_json(out / "suite_summary.json", {"suite": data["suite"], "wall_time_s": wall, "cases": [
+        {"name": c.name, "test": c.test, "dir": str(Path(c.output.dir).relative_to(out))} for c, _ in results],
+        "scenes": [{"name": sc["name"], "rows": scene_rows(sc, runs)} for sc, runs in scene_results]})
+    log(f"suite {data['suite']}: {len(results)} cases, {len(scene_results)} scenes in {wall:.0f} s -> {report}")
+    return report
+
+
+def _plot_scene(folder, sc, runs):
+    import h5py
+
+    from .plots_flow import plot_uptake
+
+    curves = []
+    for label, cfg, summary in runs:
+        with h5py.File(Path(cfg.output.dir) / "results.h5") as f:
+            curves.append((label, {k: f["curve"][k][()] for k in f["curve"]}))
+    folder.mkdir(parents=True, exist_ok=True)
+    key = sc.get("plot", "absorbed_m")
+    labels = {"absorbed_m": ("absorbed depth i (mm)", 1e3), "saturated_fraction": ("saturated VPs (fraction)", 1.0),
+              "mean_saturation": ("mean liquid fraction", 1.0), "saturated_height_m": ("saturated zone (mm)", 1e3)}
+    ylabel, scale = labels.get(key, (key, 1.0))
+    plot_uptake(folder / "comparison.png", curves, f"{sc['name']} ({sc.get('target', '')})", key=key,
+                ylabel=ylabel, scale=scale)
+    with atomic_path(folder / "scene.yaml") as tmp:
+        tmp.write_text(yaml.safe_dump({"scene": sc, "rows": scene_rows(sc, runs)}, sort_keys=False))
