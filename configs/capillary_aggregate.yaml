@@ -24,6 +24,8 @@ network:
   h0: 1.4256e-6               # calibrated on kappa(mortar) = 4e-16 m^2 (T6)
   sigma_mode: rest            # sigma_e from the DEM contact forces (stress-free bonds at rest)
   v_min_fraction: 0.1
+  itz_contact_gap: 1.0e-6     # ITZ near-contacts (gaps < 1 um) are contacts, as in permeability_p20.yaml (no effect without ITZ discs)
+  aggregate: sealed           # the aggregate's discs are a barrier: no channel between them (network.py N6)
 fluid:
   surface_tension: 0.0728
   contact_angle_deg: 0.0

@@ -1,4 +1,4 @@
-# The fast mortar subset of configs/paper.yaml (about 1.5 min on one CPU core): uniaxial
+# The fast mortar subset of configs/paper.yaml (about 70 s on one CPU core): uniaxial
 # compression, permeability, and the capillary flow test with its Hall sorptivity, one report.
 suite: paper_mortar
 cases:

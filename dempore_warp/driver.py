@@ -205,9 +205,12 @@ def _run_capillary(cfg, out, packing, save_results, resume, log):
     write_json(out / "summary.json", summary)
     if summary["status"] == "completed":
         ckpt.finish()
-    s = summary["sorptivity_mm_per_sqrt_min"]
-    log(f"S = {s if s is None else f'{s:.4g}'} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
-        f"full saturation at {summary['time_to_full_saturation_s']} s, saturated zone "
+    log(f"S = {_fmt_opt(summary['sorptivity_mm_per_sqrt_min'])} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
+        f"full saturation at {_fmt_opt(summary['time_to_full_saturation_s'])} s, saturated zone "
         f"{summary['saturated_height_final_mm']:.2f} mm, mass balance {summary['mass_balance_rel_error']:.1e}, "
         f"{summary['steps']} steps in {summary['wall_time_s']:.1f} s")
     return summary
+
+
+def _fmt_opt(v):
+    return "n/a" if v is None else f"{v:.4g}"

@@ -77,10 +77,11 @@ def write_report(path, results, scene_results, wall):
             ref, what = (4e-16, "mortar") if p == 0.05 else (4e-15, "ITZ")
             rows.append(("T6", f"kappa chosen for {what} (ch = 1)", f"{ref:g} m²", "10 %", _fmt(ks[1.0], " m²"),
                          _yes(abs(ks[1.0] - ref) <= 0.1 * ref)))
-    if "sorptivity_mortar" in by_name:
-        s = by_name["sorptivity_mortar"][1]["sorptivity_mm_per_sqrt_min"]
-        rows.append(("T7", "sorptivity, mortar (calibration)", "0.405", "5 %", _fmt(s), _yes(_band(s, 0.385, 0.425))))
     cap = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "capillary"}
+    s7 = (by_name["sorptivity_mortar"][1] if "sorptivity_mortar" in by_name else cap.get("mortar", {})).get(
+        "sorptivity_mm_per_sqrt_min")
+    if s7 is not None:
+        rows.append(("T7", "sorptivity, mortar (calibration)", "0.405", "5 %", _fmt(s7), _yes(_band(s7, 0.385, 0.425))))
     s_m = cap.get("mortar", {}).get("sorptivity_mm_per_sqrt_min")
     if s_m is None and "sorptivity_mortar" in by_name:  # the same test on the same specimen
         s_m = by_name["sorptivity_mortar"][1]["sorptivity_mm_per_sqrt_min"]

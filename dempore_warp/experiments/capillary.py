@@ -121,6 +121,12 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
             "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
     curve = {k: [] for k in keys}
     maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0}, 0
+    vtk = None
+    if cfg.output.vtk:
+        from ..vtk_out import VtkSeries
+
+        resumed = checkpoint is not None and checkpoint.resumed  # a new series: the first one stays valid
+        vtk = VtkSeries(cfg.run_dir() / "vtk", prefix=cfg.name + ("_resumed" if resumed else ""))
     if checkpoint is not None and checkpoint.resumed:
         k0, curve, maps, stats, ml0 = checkpoint.restore(cf)
         log(f"capillary: resumed at t = {cf.fd.time:.4g} s (sample {k0})")
@@ -150,8 +156,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
                 "capillary_pressure_Pa": vp_capillary_pressure(m, net, sat),
                 "saturated": (sat >= m.s_wet).astype(np.int8), "high_pressure": (q + m.p0 >= p_high).astype(np.int8),
                 "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords}
-            if cfg.output.vtk:
-                _vtk(cfg, cf, maps[f"t_{t:.6g}"])
+            if vtk is not None:
+                _vtk(vtk, cf, maps[f"t_{t:.6g}"])
 
     if k0 == 0:
         record(0)
@@ -202,18 +208,11 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     return summary, arrays, cf
 
 
-def _vtk(cfg, cf, mp):
-    from ..vtk_out import VtkSeries
-
-    if not hasattr(cf, "vtk"):
-        cf.vtk = VtkSeries(cfg.run_dir() / "vtk", prefix=cfg.name)
-    spheres = None
-    if cf.skel is not None:
-        x, y = cf.skel.centres()
-        spheres = {"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase}
-    else:
-        spheres = {"x": cf.packing.x, "y": cf.packing.y, "r": cf.packing.r, "phase": cf.packing.phase}
+def _vtk(vtk, cf, mp):
+    """One saved step for ParaView: the spheres where the skeleton has them, the VPs and channels."""
+    x, y = cf.skel.centres() if cf.skel is not None else (cf.packing.x, cf.packing.y)
     tl, tg = cf.runner.throat_rates()
-    cf.vtk.add(mp["time_s"], cf.net, pore_fields={k: mp[k] for k in (
+    vtk.add(mp["time_s"], cf.net, pore_fields={k: mp[k] for k in (
         "saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")},
-        channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg}, spheres=spheres)
+        channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg},
+        spheres={"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase})
