@@ -229,3 +229,30 @@ def test_horizontal_load_turns_the_specimen_and_its_water_face():
     a, b = make_network(cfg, pk), make_network(cfg, turned)
     assert b.pore_volume.sum() == pytest.approx(a.pore_volume.sum(), rel=1e-9)  # a mirror keeps every volume
     assert load_frame(pk, "vertical", "bottom") == (pk, "bottom")
+
+
+def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
+    from dempore_warp.coupling.geometry import skeleton_network
+    from dempore_warp.coupling.skeleton import Skeleton
+    from dempore_warp.dem.snapshot import contact_pairs
+    from dempore_warp.network import virtual_aperture
+
+    cfg = _cfg(["load.stress=10e6"])
+    pk = make_packing(cfg.specimen)
+    sk = Skeleton(cfg, pk)
+    held = sk.preload(10e6, log=lambda *a, **k: None)
+    assert held == pytest.approx(10e6, rel=0.1)
+    x, y = sk.centres()
+    f, b = sk.contact_state()
+    params = network_params(cfg)
+    net = skeleton_network(params, pk, run_depth(cfg, pk), x, y, f, b)
+    # independent: the DEM's own contact table, sigma = F_n / (pi R_min^2), the exponential law
+    c = contact_pairs(sk.m, sk.d)
+    fn = {(int(i), int(j)): float(v) for i, j, v in zip(c["i"], c["j"], c["fn"])}
+    n = pk.n
+    sel = net.throat_virtual & (net.throat_spheres < n).all(1)
+    ta, tb = net.throat_spheres[sel, 0], net.throat_spheres[sel, 1]
+    sigma = np.array([max(fn.get((int(a), int(b_)), 0.0), 0.0) for a, b_ in zip(ta, tb)])
+    sigma /= np.pi * np.minimum(pk.r[ta], pk.r[tb]) ** 2
+    np.testing.assert_allclose(net.throat_aperture[sel], virtual_aperture(sigma, params), rtol=1e-12)
+    assert np.mean(net.throat_aperture[sel] < 0.5 * params.h0) > 0.2  # the load closes many channels

@@ -325,15 +325,19 @@ def test_deterministic(small):
     assert a.info == b.info
 
 
+def _jittered_grid(seed):
+    """36 touching discs (r = 0.26 mm) on a jittered 0.5 mm grid in a 3 mm box."""
+    rng = np.random.default_rng(seed)
+    g = (np.arange(6) + 0.5) * 0.5e-3
+    gx, gy = np.meshgrid(g, g)
+    return (gx.ravel() + rng.uniform(-5e-5, 5e-5, 36), gy.ravel() + rng.uniform(-5e-5, 5e-5, 36),
+            np.full(36, 0.26e-3))
+
+
 def test_sealed_aggregate_has_no_channel_between_its_discs():
     from dempore_warp.network import build_network
 
-    rng = np.random.default_rng(11)
-    g = (np.arange(6) + 0.5) * 0.5e-3
-    gx, gy = np.meshgrid(g, g)
-    x = gx.ravel() + rng.uniform(-5e-5, 5e-5, 36)
-    y = gy.ravel() + rng.uniform(-5e-5, 5e-5, 36)
-    r = np.full(36, 0.26e-3)
+    x, y, r = _jittered_grid(11)
     group = np.full(36, -1)
     group[[14, 15, 20, 21]] = 0  # a 2 x 2 cluster in the middle
     open_ = build_network(x, y, r, 3e-3, 3e-3, 5e-4)
@@ -350,12 +354,7 @@ def test_sealed_aggregate_has_no_channel_between_its_discs():
 def test_itz_channels_take_the_itz_h0_and_contact_gap():
     from dempore_warp.network import NetworkParams, build_network
 
-    rng = np.random.default_rng(12)
-    g = (np.arange(6) + 0.5) * 0.5e-3
-    gx, gy = np.meshgrid(g, g)
-    x = gx.ravel() + rng.uniform(-5e-5, 5e-5, 36)
-    y = gy.ravel() + rng.uniform(-5e-5, 5e-5, 36)
-    r = np.full(36, 0.26e-3)
+    x, y, r = _jittered_grid(12)
     itz = np.zeros(36, dtype=bool)
     itz[[14, 15, 20, 21]] = True
     p = NetworkParams(h0=1e-6, itz_h0=2e-6, itz_contact_gap=1e-3)  # every ITZ edge a contact

@@ -4,8 +4,9 @@ A uniform pressure p on the arc of a disc of radius r cut by the triangle's two 
 disc's vertex equals p t_z times the chord between the two cut points, normal to the chord and
 through the centre (no torque). Around a sphere the chords of its triangles close a polygon, so a
 uniform pressure gives no net force: only pressure differences push. Wall nodes carry no disc;
-their share goes to the rigid boundary and is not applied. Overlaps of neighbouring discs are
-ignored (the arc is taken whole) [C].
+their share goes to the rigid boundary and is not applied. A reservoir pushes on the spheres of
+the boundary VPs through those VPs' pressures (a face's VP sits at about the reservoir's
+pressure) [C]. Overlaps of neighbouring discs are ignored (the arc is taken whole) [C].
 """
 
 from __future__ import annotations
