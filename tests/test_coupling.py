@@ -155,6 +155,7 @@ def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
     out = tmp_path / "cut"
     cfg = _cfg([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
     cut = run_case(cfg, log=stop_after_first_checkpoint)
+    assert cut["sorptivity_mm_per_sqrt_min"] is None  # TINY skips the sorptivity stage
     assert cut["status"] == "interrupted" and calls and (out / "checkpoint.pkl").exists()
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
     cfg = _cfg([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
@@ -256,3 +257,18 @@ def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
     sigma /= np.pi * np.minimum(pk.r[ta], pk.r[tb]) ** 2
     np.testing.assert_allclose(net.throat_aperture[sel], virtual_aperture(sigma, params), rtol=1e-12)
     assert np.mean(net.throat_aperture[sel] < 0.5 * params.h0) > 0.2  # the load closes many channels
+
+
+def test_resume_keeps_the_sorptivity_stage(tmp_path):
+    extra = ["capillary.sorptivity_test=true", "sorptivity.duration=0.5", "sorptivity.samples=6",
+             "sorptivity.map_times=[0.5]", "sorptivity.fit_start=0.0", f"output.dir={tmp_path}",
+             "capillary.checkpoint_minutes=1e-9"]
+
+    def stop(msg, *a, **k):
+        if str(msg).startswith("checkpoint:"):
+            raise KeyboardInterrupt
+
+    first = run_case(_cfg(extra), log=stop)
+    assert first["status"] == "interrupted" and first["sorptivity_mm_per_sqrt_min"] > 0
+    resumed = run_case(_cfg(extra), log=lambda *a, **k: None, resume=True)
+    assert resumed["sorptivity_mm_per_sqrt_min"] == first["sorptivity_mm_per_sqrt_min"]

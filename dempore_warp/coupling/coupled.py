@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..driver import itz_discs, sealed_groups
-from ..flow import build_flow
+from ..flow import build_flow, set_masses
 from ..flow.eos import update_pressure
 from ..remap import remap_masses, remap_matrix, triangle_overlaps
 from .geometry import skeleton_network, topology_valid
@@ -44,8 +44,8 @@ def set_geometry(fm, fd, net):
 class CoupledFlow:
     """Flow on the network of a skeleton; ``advance_to(t)`` in the chosen mechanics mode."""
 
-    def __init__(self, cfg, net_params, packing, depth, flow_params, make_runner, skeleton=None, log=print):
-        self.cfg, self.mc, self.params, self.log = cfg, cfg.mechanics, flow_params, log
+    def __init__(self, cfg, net_params, packing, depth, flow_params, make_runner, skeleton=None):
+        self.cfg, self.mc, self.params = cfg, cfg.mechanics, flow_params
         self.net_params, self.packing, self.depth = net_params, packing, depth
         self.make_runner = make_runner
         self.skel = skeleton
@@ -123,8 +123,6 @@ class CoupledFlow:
         steps, retries, dt = self.steps, self.retries, self.runner.dt
         self.net = new_net
         self.fm, self.fd = build_flow(new_net, self.params, device=self.cfg.device, precision=self.cfg.precision)
-        from ..flow import set_masses
-
         set_masses(self.fm, self.fd, ml_new, mg_new, guess=guess)
         self.fd.boundary_mass.assign(carried[0])
         self.fd.clipped_mass.assign(carried[1])

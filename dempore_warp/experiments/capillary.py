@@ -105,7 +105,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     def make_runner(fm, fd, dt_init=None):
         return SchemeRunner(cfg, fm, fd, liquid_bound=True, dt_init=dt_init)
 
-    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel, log=log)
+    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel)
     cf.start(net=None if skel is not None else make_network(cfg, frame))
     if not (cf.fm.face_side.numpy() == SIDE_NAMES.index(inlet)).any():
         raise ValueError(f"capillary: the network has no boundary face on the inlet side ({inlet})")
@@ -120,7 +120,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     keys = ("time_s", "absorbed_m", "front_m", "saturated_height_m", "mean_saturation", "saturated_fraction",
             "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
     curve = {k: [] for k in keys}
-    maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0}, 0
+    maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0, "hall": hall}, 0
     vtk = None
     if cfg.output.vtk:
         from ..vtk_out import VtkSeries
@@ -129,6 +129,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
         vtk = VtkSeries(cfg.run_dir() / "vtk", prefix=cfg.name + ("_resumed" if resumed else ""))
     if checkpoint is not None and checkpoint.resumed:
         k0, curve, maps, stats, ml0 = checkpoint.restore(cf)
+        hall = stats.get("hall")  # the sorptivity stage ran before the checkpoint
         log(f"capillary: resumed at t = {cf.fd.time:.4g} s (sample {k0})")
 
     def record(k):
