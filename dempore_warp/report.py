@@ -12,6 +12,23 @@ from pathlib import Path
 from . import __version__
 from .output import atomic_path
 
+# why a band is missed (README, "Findings"), printed under the table for every target that has a "no"
+WHY = {
+    "T2": "one seed is chaotic at the peak (+-10 %); the 10-seed means meet the order (69.7 > 63.7 > 53.6 MPa).",
+    "T4": "dense 2D packings have no percolating path of actual channels: kappa is set by the virtual "
+          "channels at h0, and ch only opens the few actual channels in series with them.",
+    "T5": "as T4: kappa grows 3.6x over ch = 1-20 at p = 20 %, the paper's ~1000x needs open throats.",
+    "T6": "the ITZ's 4e-15 m^2 is out of reach: on the p = 20 % packing kappa saturates at 1.5e-15 m^2 for "
+          "h0 up to 10 um (calibrate), for the reason of T4.",
+    "T9": "the ITZ channels are narrower than the mortar's (h = gamma g of its open gaps against h0) and its "
+          "kappa is lower: more suction and more void, so the ITZ draws water faster, not slower.",
+    "T10": "P_c,max is set by the narrowest channel holding a meniscus; the T7 calibration scales every P_c "
+           "by 0.187, and single nanometre channels set the aggregate's and the ITZ's maxima.",
+    "T12": "a vertical load closes the contacts that carry horizontal flow, so flow along the load is faster; "
+           "without load the two faces differ by 0.3 %.",
+    "T14": "at 4 MPa the ITZ fills slower because its kappa is below the mortar's (see T6, T9).",
+}
+
 SCENE_METRICS = ("time_to_full_saturation_s", "absorbed_final_mm", "saturated_fraction_final",
                  "saturated_height_final_mm", "mean_saturation_final")
 
@@ -112,6 +129,10 @@ def write_report(path, results, scene_results, wall):
              "Every number next to the paper's (TARGETS.md). 'no' rows are findings: README explains them.", "",
              "| target | quantity | paper | band | measured | met? |", "|---|---|---|---|---|---|"]
     lines += [f"| {' | '.join(r)} |" for r in rows]
+    missed = sorted({r[0] for r in rows if r[5] == "no"}, key=lambda t: int(t[1:]) if t[1:].isdigit() else 99)
+    if missed:
+        lines += ["", "Why the 'no' rows miss their band:", ""]
+        lines += [f"- **{t}**: {WHY[t]}" for t in missed if t in WHY]
     lines += ["", "## Cases", "", "| case | test | wall time (s) | status |", "|---|---|---|---|"]
     lines += [f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} |"
               for cfg, s in results]
