@@ -100,6 +100,9 @@ def export_network(cfg, path, log=print):
 def run_case(cfg, log=print, resume=False) -> dict:
     from .wp_runtime import resolve_device
 
+    if resume and cfg.test != "capillary":
+        raise ValueError(f"--resume: only capillary runs write checkpoints (this config's test is {cfg.test!r}; "
+                         f"its runs take seconds to a minute)")
     cfg.device = resolve_device(cfg.device)
     out = Path(cfg.run_dir())
     out.mkdir(parents=True, exist_ok=True)

@@ -204,7 +204,9 @@ def test_dynamic_mode_follows_the_rigid_run_on_a_short_window(tmp_path):
     a, b = out["none"]["absorbed_final_mm"], out["dynamic"]["absorbed_final_mm"]
     assert a > 0 and abs(b - a) < 0.05 * a  # the flow steps differ (dt = 200 DEM steps), not the physics
     c = out["dynamic"]["coupling"]
-    assert c["dem_steps"] >= 5e-4 / 3.1e-8 - 200 and c["geometry_updates"] > 50
+    dt_dem = 3.0e-8  # about (dem.dt: null): 5e-4 s in couplings of 200 DEM steps
+    assert abs(c["dem_steps"] - 5e-4 / dt_dem) < 0.15 * 5e-4 / dt_dem and c["dem_steps"] % 200 == 0
+    assert c["geometry_updates"] == c["dem_steps"] // 200
     assert out["dynamic"]["mass_balance_rel_error"] < 1e-12
 
 
@@ -272,3 +274,9 @@ def test_resume_keeps_the_sorptivity_stage(tmp_path):
     assert first["status"] == "interrupted" and first["sorptivity_mm_per_sqrt_min"] > 0
     resumed = run_case(_cfg(extra), log=lambda *a, **k: None, resume=True)
     assert resumed["sorptivity_mm_per_sqrt_min"] == first["sorptivity_mm_per_sqrt_min"]
+
+
+def test_resume_of_a_test_without_checkpoints_is_refused():
+    cfg = load_config("configs/uniaxial_mortar.yaml")
+    with pytest.raises(ValueError, match="only capillary runs write checkpoints"):
+        run_case(cfg, log=lambda *a, **k: None, resume=True)

@@ -96,7 +96,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     depth = run_depth(cfg, frame)
     skel = None
     if mc.mode != "none" or cfg.load.stress > 0:
-        skel = Skeleton(cfg, frame)
+        skel = Skeleton(cfg, frame, chunk=mc.coupling_interval if mc.mode == "dynamic" else 100)
         if cfg.load.stress > 0:
             skel.preload(cfg.load.stress, cfg.load.strain_rate, log=log)
     bc = {inlet: (cc.inlet_pressure, 1.0)}
