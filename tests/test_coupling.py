@@ -280,3 +280,22 @@ def test_resume_of_a_test_without_checkpoints_is_refused():
     cfg = load_config("configs/uniaxial_mortar.yaml")
     with pytest.raises(ValueError, match="only capillary runs write checkpoints"):
         run_case(cfg, log=lambda *a, **k: None, resume=True)
+
+
+def test_capillary_run_writes_a_paraview_series(tmp_path):
+    import xml.etree.ElementTree as ET
+
+    import pyvista as pv
+
+    cfg = _cfg([f"output.dir={tmp_path}", "output.vtk=true", "capillary.map_times=[0.5,1]"])
+    run_case(cfg, log=lambda *a, **k: None)
+    root = ET.parse(tmp_path / "vtk" / "capillary_mortar.pvd").getroot()
+    sets = root.findall(".//DataSet")
+    assert sorted({float(s.get("timestep")) for s in sets}) == pytest.approx([0.5, 1.0])
+    assert {s.get("part") for s in sets} == {"0", "1", "2"}
+    import h5py
+
+    with h5py.File(tmp_path / "results.h5") as f:
+        sat = f["maps/t_1/saturation"][()]
+    pores = pv.read(tmp_path / "vtk" / [s.get("file") for s in sets if s.get("part") == "1"][-1])
+    np.testing.assert_array_equal(pores.cell_data["saturation"], sat)  # the same field as the HDF5 map
