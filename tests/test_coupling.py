@@ -299,3 +299,10 @@ def test_capillary_run_writes_a_paraview_series(tmp_path):
         sat = f["maps/t_1/saturation"][()]
     pores = pv.read(tmp_path / "vtk" / [s.get("file") for s in sets if s.get("part") == "1"][-1])
     np.testing.assert_array_equal(pores.cell_data["saturation"], sat)  # the same field as the HDF5 map
+
+
+def test_reynolds_stop_names_the_channel(tmp_path):
+    cfg = _cfg([f"output.dir={tmp_path}", "flow.reynolds_stop=true", "flow.reynolds_limit=1e-12"])
+    with pytest.raises(RuntimeError, match=r"step \d+, t = .*Reynolds number of channel \d+ \(VPs \d+-\d+\)"):
+        run_case(cfg, log=lambda *a, **k: None)
+    assert not (tmp_path / "summary.json").exists()  # no half-written results

@@ -140,10 +140,13 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
         pcs = active_menisci(m, net, sat, tl)
         pc_now = float(pcs.max()) if len(pcs) else 0.0
         stats["pc_max"] = max(stats["pc_max"], pc_now)
-        stats["re_max"] = max(stats["re_max"], max_reynolds(m, tl))
-        if stats["re_max"] > cfg.flow.reynolds_limit and cfg.flow.reynolds_stop:
-            raise RuntimeError(f"capillary flow diverged at step {cf.steps}, t = {fd.time:.4g} s: channel Reynolds "
-                               f"number {stats['re_max']:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g}")
+        re_now = max_reynolds(m, tl)
+        stats["re_max"] = max(stats["re_max"], re_now)
+        if re_now > cfg.flow.reynolds_limit and cfg.flow.reynolds_stop:
+            ch = int(np.argmax(np.abs(tl)))
+            raise RuntimeError(f"capillary flow diverged at step {cf.steps}, t = {fd.time:.4g} s: the Reynolds number "
+                               f"of channel {ch} (VPs {net.throat_conns[ch, 0]}-{net.throat_conns[ch, 1]}) is "
+                               f"{re_now:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g} (not laminar)")
         vol = fd.vp_volume.numpy().astype(np.float64)
         row = (float(fd.time), (fd.stored_mass()[0] - ml0) / m.rho0 / area, front_position(net, sat, inlet),
                front_position(net, (sat >= m.s_wet).astype(float), inlet), float(np.sum(sat * vol) / vol.sum()),
