@@ -82,7 +82,6 @@ class Checkpointer:
         cf.runner = cf.make_runner(cf.fm, cf.fd, dt_init=data["dt"])
         if data["wet"] is not None:
             cf.runner.r.wet = np.asarray(data["wet"])
-        cf.runner.refresh_geometry()
         cf._steps0, cf._retries0 = data["steps"] - cf.runner.steps, data["retries"] - cf.runner.retries
         cf.counters = data["counters"]
         if cf.skel is not None and "coupling" in data:

@@ -188,7 +188,6 @@ def run_case(cfg, log=print, resume=False) -> dict:
 def _run_capillary(cfg, out, packing, save_results, resume, log):
     from .checkpoint import Checkpointer
     from .experiments.capillary import run_capillary
-    from .output import json_text
 
     ckpt = Checkpointer(out / "checkpoint.pkl", json_text(config_to_dict(cfg)), resume=resume, log=log)
     summary, arrays, cf = run_capillary(cfg, packing, log=log, checkpoint=ckpt)

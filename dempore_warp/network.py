@@ -113,6 +113,7 @@ class PoreNetwork:
     node_coords: np.ndarray | None = None  # (n_nodes, 2) Delaunay nodes: sphere centres, then wall nodes
     pore_neighbors: np.ndarray | None = None  # (np, 3) VP across the edge opposite each vertex, -1 = none
     throat_h0: np.ndarray | None = None  # (nt,) zero-stress aperture of each channel (N7)
+    boundary_node: np.ndarray | None = None  # (nb,) node id of each face's VP opposite the face (N5)
 
     @property
     def n_pores(self) -> int:
@@ -368,7 +369,8 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         boundary_pore=bt[border], boundary_side=bside[border].astype(np.int64),
         boundary_length=np.maximum(blen, l_floor)[border], boundary_aperture=bh[border],
         boundary_virtual=bvirt[border], depth=float(depth), width=float(width),
-        height=float(height), info=info, node_coords=P, pore_neighbors=nbr, throat_h0=h0)
+        height=float(height), info=info, node_coords=P, pore_neighbors=nbr, throat_h0=h0,
+        boundary_node=third[border])
 
 
 def network_from_packing(packing, depth=None, params: NetworkParams | None = None,

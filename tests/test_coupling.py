@@ -28,8 +28,7 @@ def skeleton_net():
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
     x, y = sk.centres()
-    f, b = sk.contact_state()
-    net = skeleton_network(network_params(cfg), pk, run_depth(cfg, pk), x, y, f, b)
+    net = skeleton_network(network_params(cfg), pk, run_depth(cfg, pk), x, y, sk.contact_state())
     return cfg, pk, sk, net
 
 
@@ -246,9 +245,8 @@ def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
     held = sk.preload(10e6, log=lambda *a, **k: None)
     assert held == pytest.approx(10e6, rel=0.1)
     x, y = sk.centres()
-    f, b = sk.contact_state()
     params = network_params(cfg)
-    net = skeleton_network(params, pk, run_depth(cfg, pk), x, y, f, b)
+    net = skeleton_network(params, pk, run_depth(cfg, pk), x, y, sk.contact_state())
     # independent: the DEM's own contact table, sigma = F_n / (pi R_min^2), the exponential law
     c = contact_pairs(sk.m, sk.d)
     fn = {(int(i), int(j)): float(v) for i, j, v in zip(c["i"], c["j"], c["fn"])}

@@ -24,7 +24,7 @@ from ..driver import itz_discs, sealed_groups
 from ..flow import build_flow, set_masses
 from ..flow.eos import update_pressure
 from ..remap import remap_masses, remap_matrix, triangle_overlaps
-from .geometry import skeleton_network, topology_valid
+from .geometry import ContactMemory, skeleton_network, topology_valid
 
 
 def set_geometry(fm, fd, net):
@@ -50,7 +50,7 @@ class CoupledFlow:
         self.make_runner = make_runner
         self.skel = skeleton
         self.counters = {"geometry_updates": 0, "remeshes": 0, "max_volume_change": 0.0, "dem_steps": 0}
-        self.contacts = set()  # sphere pairs whose channels stay virtual (geometry.skeleton_network)
+        self.contacts = ContactMemory()  # edges that stay virtual channels (geometry.skeleton_network)
         self.net = self._network(None, skeleton=skeleton) if skeleton is not None else None  # the DEM contact state
         if self.mc.mode == "none":
             self.skel = None  # rigid from here on: a scene models only what it needs
@@ -84,9 +84,8 @@ class CoupledFlow:
     def _network(self, triangulation, pressure=None, skeleton=None):
         skel = skeleton or self.skel
         x, y = skel.centres()
-        force, broken = skel.contact_state()
-        return skeleton_network(self.net_params, self.packing, self.depth, x, y, force, broken,
-                                gauge_pressure=pressure, triangulation=triangulation, contacts=self.contacts,
+        return skeleton_network(self.net_params, self.packing, self.depth, x, y, skel.contact_state(),
+                                gauge_pressure=pressure, triangulation=triangulation, memory=self.contacts,
                                 sealed_groups=sealed_groups(self.cfg, self.packing), itz_discs=itz_discs(self.packing))
 
     def update_geometry(self):
@@ -96,12 +95,11 @@ class CoupledFlow:
         remesh = ((self.mc.rebuild_on_break and broken != self._broken)
                   or moved > self.mc.rebuild_displacement * float(np.mean(self.packing.r))
                   or not topology_valid(self.net, x, y))
-        q = self.gauge_pressure()
         if remesh:
             self.remesh(self._network(None, None))
             self._broken = broken
         else:
-            net = self._network((self.net.pore_triangle, self.net.pore_neighbors), q)
+            net = self._network((self.net.pore_triangle, self.net.pore_neighbors), self.gauge_pressure())
             dv = set_geometry(self.fm, self.fd, net)
             self.net = net
             self.runner.refresh_geometry()

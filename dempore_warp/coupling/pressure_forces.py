@@ -87,24 +87,3 @@ class PressureLoad:
         wp.launch(vp_pressure_forces, self.n_pores,
                   inputs=[self.nodes, m.n, self.wall_xy, m.radius, p.s(m.depth), d.x, self.pressure],
                   outputs=[d.force], device=m.device)
-
-
-def pressure_forces_host(node_coords, radius, pore_triangle, n_spheres, pressure, depth):
-    """(n_spheres, 2) N: the same law in numpy (reporting and tests)."""
-    P = np.asarray(node_coords, dtype=np.float64)
-    tri = np.asarray(pore_triangle)
-    f = np.zeros((n_spheres, 2))
-    for k in range(3):
-        a, b, c = tri[:, k], tri[:, (k + 1) % 3], tri[:, (k + 2) % 3]
-        s = a < n_spheres
-        a, b, c, p = a[s], b[s], c[s], np.asarray(pressure, dtype=np.float64)[s]
-        e1 = P[b] - P[a]
-        e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
-        e2 = P[c] - P[a]
-        e2 /= np.linalg.norm(e2, axis=1, keepdims=True)
-        chord = (e2 - e1) * np.asarray(radius)[a, None]
-        nrm = np.stack([-chord[:, 1], chord[:, 0]], 1)
-        flip = np.sum(nrm * (e1 + e2), axis=1) > 0
-        nrm[flip] *= -1
-        np.add.at(f, a, nrm * (p * depth)[:, None])
-    return f

@@ -14,11 +14,13 @@ from ..dem.build import DemParams, build_dem
 from ..dem.snapshot import bond_counts, contact_pairs
 from ..dem.step import DemRunner
 from ..dem.types import CONTACT_BONDED, CONTACT_BROKEN
+from .geometry import ContactTable
 from .pressure_forces import PressureLoad
 
 
 class Skeleton:
     MIN_BONDS = 3
+
     def __init__(self, cfg, packing, chunk=100):
         import warp as wp
 
@@ -32,7 +34,6 @@ class Skeleton:
         self.n_held = self._hold_rattlers()
         self.load = None
         self.runner = DemRunner(self.m, self.d, chunk=chunk, capture=True, external=self._external)
-        self.relax_steps_total = 0
 
     def _hold_rattlers(self):
         """Spheres held by fewer than MIN_BONDS intact bonds are held in place [C]: in 2D without
@@ -98,9 +99,8 @@ class Skeleton:
         while taken < max_steps:
             self.runner.advance(1)
             taken += self.runner.chunk
-            if float(np.max(np.abs(self.d.v.numpy()))) < speed_tol:
+            if float(np.max(np.abs(self.d.v.numpy()))) < speed_tol:  # per velocity component
                 break
-        self.relax_steps_total += taken
         return taken
 
     def advance(self, chunks=1):
@@ -112,11 +112,9 @@ class Skeleton:
         return x[:, 0].copy(), x[:, 1].copy()
 
     def contact_state(self):
-        """({(i, j): F_n} compressive N of every occupied contact, {(i, j)} of broken bonds)."""
+        """The occupied contacts: compressive F_n (N) and broken bonds, as a geometry.ContactTable."""
         c = contact_pairs(self.m, self.d)
-        force = {(int(i), int(j)): float(f) for i, j, f in zip(c["i"], c["j"], c["fn"])}
-        broken = {(int(i), int(j)) for i, j, s in zip(c["i"], c["j"], c["state"]) if s == CONTACT_BROKEN}
-        return force, broken
+        return ContactTable(c["i"], c["j"], c["fn"], c["state"] == CONTACT_BROKEN, self.m.n)
 
     def broken_bonds(self):
         return bond_counts(self.m, self.d)[1]

@@ -29,7 +29,7 @@ from ..driver import make_network, network_params, run_depth
 from ..network import SIDE_NAMES
 from ..progress import Progress
 from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
-from .sorptivity import active_menisci, front_position
+from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci
 
 TURNED_SIDE = {"bottom": "left", "top": "right", "left": "bottom", "right": "top"}
 
@@ -47,15 +47,10 @@ def load_frame(packing, direction, inlet):
 def vp_capillary_pressure(m, net, sat):
     """(np,) Pa: the largest capillary pressure of the menisci at each VP (map (a))."""
     pc = np.zeros(net.n_pores)
-    wet = sat >= m.s_wet
-    coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
-    c = net.throat_conns
-    men = wet[c[:, 0]] ^ wet[c[:, 1]]
+    throats, faces, coef = menisci(m, net, sat)
     for side in (0, 1):
-        np.maximum.at(pc, c[men, side], coef / net.throat_aperture[men])
-    res_wet = (m.face_open.numpy() != 0) & (m.face_liquid_fraction.numpy() >= m.s_wet)
-    f = res_wet & ~wet[net.boundary_pore]
-    np.maximum.at(pc, net.boundary_pore[f], coef / net.boundary_aperture[f])
+        np.maximum.at(pc, net.throat_conns[throats, side], coef / net.throat_aperture[throats])
+    np.maximum.at(pc, net.boundary_pore[faces], coef / net.boundary_aperture[faces])
     return pc
 
 
@@ -76,7 +71,7 @@ def _sorptivity_stage(cfg, packing, log):
 
     sub = dataclasses.replace(cfg, network=dataclasses.replace(
         cfg.network, inlet_side=cfg.capillary.inlet_side,
-        outlet_side={"bottom": "top", "top": "bottom", "left": "right", "right": "left"}[cfg.capillary.inlet_side]))
+        outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]))
     summary, arrays, _ = run_sorptivity(sub, packing, log=log)
     return summary, arrays
 
@@ -136,8 +131,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
         m, fd, net = cf.fm, cf.fd, cf.net
         sat = fd.vp_saturation.numpy().astype(np.float64)
         q = fd.vp_pressure.numpy().astype(np.float64)
-        tl, _ = cf.runner.throat_rates()
-        pcs = active_menisci(m, net, sat, tl)
+        tl, tg = cf.runner.throat_rates()
+        pcs = active_menisci(m, net, sat)
         pc_now = float(pcs.max()) if len(pcs) else 0.0
         stats["pc_max"] = max(stats["pc_max"], pc_now)
         re_now = max_reynolds(m, tl)
@@ -149,7 +144,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
                                f"{re_now:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g} (not laminar)")
         vol = fd.vp_volume.numpy().astype(np.float64)
         row = (float(fd.time), (fd.stored_mass()[0] - ml0) / m.rho0 / area, front_position(net, sat, inlet),
-               front_position(net, (sat >= m.s_wet).astype(float), inlet), float(np.sum(sat * vol) / vol.sum()),
+               front_position(net, sat, inlet, threshold=m.s_wet), float(np.sum(sat * vol) / vol.sum()),
                float(np.mean(sat >= m.s_wet)), pc_now, float(q.max() + m.p0), int(cf.steps), timer())
         for key, v in zip(keys, row):
             curve[key].append(v)
@@ -161,7 +156,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
                 "saturated": (sat >= m.s_wet).astype(np.int8), "high_pressure": (q + m.p0 >= p_high).astype(np.int8),
                 "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords}
             if vtk is not None:
-                _vtk(vtk, cf, maps[f"t_{t:.6g}"])
+                _vtk(vtk, cf, maps[f"t_{t:.6g}"], tl, tg)
 
     if k0 == 0:
         record(0)
@@ -212,10 +207,10 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     return summary, arrays, cf
 
 
-def _vtk(vtk, cf, mp):
-    """One saved step for ParaView: the spheres where the skeleton has them, the VPs and channels."""
+def _vtk(vtk, cf, mp, tl, tg):
+    """One saved step for ParaView: the spheres where the skeleton has them, the VPs and channels
+    (tl, tg: the sample's channel rates, kg/s)."""
     x, y = cf.skel.centres() if cf.skel is not None else (cf.packing.x, cf.packing.y)
-    tl, tg = cf.runner.throat_rates()
     vtk.add(mp["time_s"], cf.net, pore_fields={k: mp[k] for k in (
         "saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")},
         channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg},

@@ -25,11 +25,14 @@ from ..progress import Progress
 from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
 
 
-def front_position(net, sat, inlet):
-    """Distance from the inlet side of the farthest VP centroid with s >= 0.5 (m; 0 if none)."""
+OPPOSITE_SIDE = {"bottom": "top", "top": "bottom", "left": "right", "right": "left"}
+
+
+def front_position(net, sat, inlet, threshold=0.5):
+    """Distance from the inlet side of the farthest VP centroid with s >= threshold (m; 0 if none)."""
     x, y = net.pore_coords[:, 0], net.pore_coords[:, 1]
     dist = {"bottom": y, "top": net.height - y, "left": x, "right": net.width - x}[inlet]
-    wet = sat >= 0.5
+    wet = sat >= threshold
     return float(dist[wet].max()) if wet.any() else 0.0
 
 
@@ -47,17 +50,21 @@ def fit_sorptivity(t, i, front, length, fit_start, front_fraction):
     return float(slope), float(icpt), sel
 
 
-def active_menisci(m, net, sat, throat_liquid):
-    """Capillary pressure (Pa) of the channels holding a meniscus now (one side wet, the other
-    holding gas); an empty array if none. (throat_liquid is kept for the caller's Reynolds check.)"""
+def menisci(m, net, sat):
+    """(throat mask, face mask, capillary pressure coefficient Pa m): the channels holding a
+    meniscus now (one side wet, the other holding gas) and the faces where a liquid reservoir
+    meets a VP that is not wet; P_c = coefficient / h."""
     c = net.throat_conns
     wet = sat >= m.s_wet
-    wa, wb = wet[c[:, 0]], wet[c[:, 1]]
-    h = net.throat_aperture[wa ^ wb]
-    # faces: a liquid reservoir against a VP that is not wet holds a meniscus too
+    throats = wet[c[:, 0]] ^ wet[c[:, 1]]
     res_wet = (m.face_open.numpy() != 0) & (m.face_liquid_fraction.numpy() >= m.s_wet)
-    h = np.concatenate([h, net.boundary_aperture[res_wet & ~wet[net.boundary_pore]]])
-    return m.pc_prefactor * 4.0 * m.sigma * m.cos_theta / h
+    return throats, res_wet & ~wet[net.boundary_pore], m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
+
+
+def active_menisci(m, net, sat):
+    """Capillary pressure (Pa) of every meniscus now (``menisci``); an empty array if none."""
+    throats, faces, coef = menisci(m, net, sat)
+    return coef / np.concatenate([net.throat_aperture[throats], net.boundary_aperture[faces]])
 
 
 def run_sorptivity(cfg, packing, log=print):
@@ -93,7 +100,7 @@ def run_sorptivity(cfg, packing, log=print):
             check_state(m, d, f"sorptivity, t = {d.time:.4g} s, step {runner.steps}")
             sat = d.vp_saturation.numpy().astype(np.float64)
             tl, _ = runner.throat_rates()
-            pcs = active_menisci(m, net, sat, tl)
+            pcs = active_menisci(m, net, sat)
             pc_now = float(pcs.max()) if len(pcs) else 0.0
             pc_max = max(pc_max, pc_now)
             re_max = max(re_max, max_reynolds(m, tl))
