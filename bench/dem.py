@@ -2,6 +2,15 @@
 
     python bench/dem.py                      # 400, 10k, 100k spheres on cpu (and cuda:0 if present)
     python bench/dem.py --device cuda:0 --n 1000000 --precision float32 --json
+    python bench/dem.py --device cuda:0 --bandwidth   # also the force kernel's memory bandwidth
+
+Bandwidth (--bandwidth, CUDA): the contact-force kernel alone, timed with CUDA events over
+repeated launches, against the least memory traffic it must move: every per-sphere array it
+reads once (radius, E, T_c, C_c, x, v, omega), force and torque read and written, and per table
+slot the partner and state (int32) plus rest overlap, shear force and moment read and shear,
+normal force and moment written. Achieved = that traffic / kernel time (a lower bound of the
+real traffic, which re-reads partners' data), next to a device-to-device copy of 1 GiB (the
+bandwidth the card reaches in practice) and the card's datasheet peak.
 
 The packing is a bonded hexagonal lattice with radii uniform in +-20 % (coordination ~6,
 like the dense paper specimens), squeezed between the plates at 1/s. Timed: whole chunks of
@@ -23,7 +32,52 @@ import numpy as np  # noqa: E402
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.dem.build import DemParams, build_dem  # noqa: E402
+from dempore_warp.dem.forces import launch_contact_forces  # noqa: E402
 from dempore_warp.dem.step import DemRunner  # noqa: E402
+
+PEAK_GB_S = {"H100 80GB HBM3": 3350.0, "H100 PCIe": 2000.0, "H100 NVL": 3900.0, "H200": 4800.0}
+
+
+def datasheet_peak(name):
+    return next((v for k, v in PEAK_GB_S.items() if k in name), None)
+
+
+def copy_bandwidth(device, mib=1024, reps=10):
+    """GB/s of a device-to-device copy (read + write counted)."""
+    import warp as wp
+
+    a = wp.zeros(mib * 2**20 // 4, dtype=wp.float32, device=device)
+    b = wp.zeros_like(a)
+    wp.copy(b, a)
+    e0, e1 = wp.Event(device, enable_timing=True), wp.Event(device, enable_timing=True)
+    wp.record_event(e0)
+    for _ in range(reps):
+        wp.copy(b, a)
+    wp.record_event(e1)
+    wp.synchronize_device(device)
+    ms = wp.get_event_elapsed_time(e0, e1) / reps
+    return 2.0 * a.size * 4 / (ms * 1e-3) / 1e9
+
+
+def force_kernel_bandwidth(m, d, reps=50):
+    """(GB/s, ms per launch) of the contact-force kernel, traffic as the module docstring says."""
+    import warp as wp
+
+    S = m.precision.np_dtype().itemsize
+    slots = m.n * m.max_contacts
+    traffic = m.n * (9 + 2 * 3) * S + slots * (2 * 4 + 6 * S)
+    saved = [a.numpy() for a in (d.contact_fs, d.contact_moment, d.contact_state, d.force, d.torque)]
+    launch_contact_forces(m, d)
+    e0, e1 = wp.Event(m.device, enable_timing=True), wp.Event(m.device, enable_timing=True)
+    wp.record_event(e0)
+    for _ in range(reps):
+        launch_contact_forces(m, d)
+    wp.record_event(e1)
+    wp.synchronize_device(m.device)
+    ms = wp.get_event_elapsed_time(e0, e1) / reps
+    for a, v in zip((d.contact_fs, d.contact_moment, d.contact_state, d.force, d.torque), saved):
+        a.assign(v)  # the repeated launches only measured time: the state goes back
+    return traffic / (ms * 1e-3) / 1e9, ms
 
 
 def hex_packing(n, r_mean=2.5e-4, seed=0):
@@ -39,7 +93,7 @@ def hex_packing(n, r_mean=2.5e-4, seed=0):
     return x, y, r, float(x.max() + r_mean), float(y.max() + r_mean)
 
 
-def bench(device, n, precision, steps_target=None, chunk=50):
+def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
     wp = wp_runtime.init_warp()
     x, y, r, w, h = hex_packing(n)
     t0 = time.perf_counter()
@@ -62,7 +116,14 @@ def bench(device, n, precision, steps_target=None, chunk=50):
         peak_mb = wp.get_mempool_used_mem_high(device) / 2**20
     else:
         peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    extra = {}
+    if bandwidth and str(device).startswith("cuda"):
+        gbs, ms = force_kernel_bandwidth(m, d)
+        name = wp.get_device(device).name
+        extra = {"gpu": name, "force_kernel_ms": round(ms, 4), "force_kernel_GB_s": round(gbs, 1),
+                 "copy_GB_s": round(copy_bandwidth(device), 1), "datasheet_peak_GB_s": datasheet_peak(name)}
     return {
+        **extra,
         "device": str(device), "n": n, "precision": precision, "bonds": d.counters["bonds_initial"],
         "steps": steps, "wall_s": round(wall, 4), "setup_s": round(setup, 2),
         "particle_steps_per_s": n * steps / wall, "peak_memory_mb": round(peak_mb, 1),
@@ -76,6 +137,7 @@ def main():
     ap.add_argument("--n", type=int, action="append", help="sphere counts (repeatable); default 400 10000 100000")
     ap.add_argument("--precision", action="append", choices=["float32", "float64"], help="default float64")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default: scaled to n)")
+    ap.add_argument("--bandwidth", action="store_true", help="CUDA: also the force kernel's memory bandwidth")
     ap.add_argument("--json", action="store_true", help="one JSON object a line")
     args = ap.parse_args()
     wp = wp_runtime.init_warp()
@@ -87,12 +149,14 @@ def main():
     for dev in devices:
         for prec in precs:
             for n in sizes:
-                res = bench(dev, n, prec, args.steps)
+                res = bench(dev, n, prec, args.steps, bandwidth=args.bandwidth)
                 if args.json:
                     print(json.dumps(res), flush=True)
                 else:
                     print(f"{res['device']:8} {n:>8} {prec:9} {res['steps']:>7} {res['wall_s']:>8.3f} "
-                          f"{res['particle_steps_per_s']:>17.3e} {res['peak_memory_mb']:>8.1f}", flush=True)
+                          f"{res['particle_steps_per_s']:>17.3e} {res['peak_memory_mb']:>8.1f}"
+                          + (f"  force kernel {res['force_kernel_GB_s']:.0f} GB/s (copy {res['copy_GB_s']:.0f}, "
+                             f"peak {res['datasheet_peak_GB_s']})" if "force_kernel_GB_s" in res else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -32,6 +32,7 @@ fluid:
 flow:
   scheme: implicit
   ds_max: 0.2
+  dt_max: 0.1                 # bench/tradeoff.py: dt_max 1 s puts the time to full saturation 27 % late
   pc_prefactor: 0.187         # calibrated on the mortar sorptivity (T7)
 sorptivity:                   # Hall's sorptivity stage: dry start, gas vented at the top
   initial_saturation: 0.0

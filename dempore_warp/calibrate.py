@@ -1,7 +1,12 @@
 """Calibration: find the value of one config key that makes a test hit a target number.
 
 ``python -m dempore_warp calibrate CONFIG --target permeability=4e-16 [--param network.ch]``
-(or ``--target sorptivity=0.405``). The metric of the config's specimen is evaluated at trial
+(or ``--target sorptivity=0.405``).
+
+``--target peak_stress=57e6 --param dem.tensile_strength --seeds 1-16`` calibrates the DEM on
+the seed mean of the uniaxial peak with batched specimens (:func:`calibrate_batched`): each round
+runs a log-spaced scan of the bracket for all seeds as one batched model, keeps the interval
+where the mean crosses the target, and the last round interpolates in log-log. The metric of the config's specimen is evaluated at trial
 values of the parameter, and a bracketing root finder (scipy ``brentq``) solves
 log(metric(x)) = log(target) in log x. The bracket is ``--bracket LO,HI`` or a default around
 the start value; when the target is not bracketed, a log-spaced scan of the bracket looks for a
@@ -23,7 +28,8 @@ from scipy.optimize import brentq
 from .config import ConfigError, apply_override, config_from_dict, config_to_dict
 
 METRICS = {"permeability": "permeability_m2 of one steady Darcy run",
-           "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test"}
+           "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test",
+           "peak_stress": "peak_stress_Pa of the uniaxial test, the mean over --seeds (batched specimens)"}
 DEFAULT_BRACKET = {"network.ch": (0.25, 100.0)}
 
 
@@ -49,8 +55,37 @@ def _get(d, dotted):
     return node
 
 
+def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan=8, rounds=3, rtol=1e-3):
+    """Seed-mean uniaxial peak = goal by rounds of batched scans; returns (x, metric at the
+    nearest evaluation, evaluations [(x, mean)])."""
+    from .sweep import batch_configs, run_batched
+
+    evals = []
+    for k in range(rounds):
+        xs = np.geomspace(lo, hi, scan)
+        cfgs, _ = batch_configs(raw, base_dir, seeds, (param, [float(x) for x in xs]))
+        summ = run_batched(cfgs, log=lambda *a, **kw: None)
+        peaks = np.array([s["peak_stress_Pa"] or np.nan for s in summ], float).reshape(len(xs), len(seeds))
+        means = np.nanmean(peaks, axis=1)
+        evals += list(zip(xs.tolist(), means.tolist()))
+        log(f"  round {k + 1}: {len(cfgs)} specimens in one batch; {param} "
+            + ", ".join(f"{x:.4g}: {v / 1e6:.2f} MPa" for x, v in zip(xs, means)))
+        g = np.log(means) - math.log(goal)
+        cross = np.flatnonzero(np.isfinite(g[:-1]) & np.isfinite(g[1:]) & (g[:-1] * g[1:] <= 0))
+        if not len(cross):
+            raise RuntimeError(f"calibrate: peak_stress = {goal:g} Pa is not reached for {param} in [{lo:g}, {hi:g}]: "
+                               f"the seed mean spans {np.nanmin(means):.4g} .. {np.nanmax(means):.4g} Pa; try "
+                               f"another --param or --bracket")
+        i = int(cross[0])
+        lo, hi, g_lo, g_hi = xs[i], xs[i + 1], g[i], g[i + 1]
+        if hi / lo - 1.0 < rtol:
+            break
+    u = math.log(lo) if g_lo == g_hi else math.log(lo) + (math.log(hi) - math.log(lo)) * g_lo / (g_lo - g_hi)
+    return math.exp(u), evals
+
+
 def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(), out=None, log=print,
-              rtol=1e-3, scan=9):
+              rtol=1e-3, scan=9, seeds=None):
     """Solve metric(param) = value; returns a dict with the value found, the metric there, the
     evaluations, and the path of the calibrated config."""
     name, sep, text = target.partition("=")
@@ -78,14 +113,27 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
                           f"e.g. --set network.ch={cfg0.network.ch[0]:g}")
     if not isinstance(x0, (int, float)) or isinstance(x0, bool) or not x0 > 0:
         raise ConfigError(f"--param {param!r}: needs a positive number to calibrate, got {x0!r}")
-    lo, hi = bracket or DEFAULT_BRACKET.get(param, (x0 / 20.0, x0 * 20.0))
+    wide = (x0 / 4.0, x0 * 4.0) if name == "peak_stress" else (x0 / 20.0, x0 * 20.0)
+    lo, hi = bracket or DEFAULT_BRACKET.get(param, wide)
     if not 0 < lo < hi:
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
+    t0 = time.perf_counter()
+    if name == "peak_stress":
+        from .dem.build import PER_SPECIMEN_PARAMS
+
+        if not param.startswith("dem.") or param[4:] not in PER_SPECIMEN_PARAMS:
+            raise ConfigError(f"--param {param!r}: peak_stress calibrates a key a batch may vary: "
+                              + ", ".join(f"dem.{k}" for k in ("young_modulus", "tensile_strength", "cohesion", "density")))
+        seeds = list(seeds) if seeds else [cfg0.specimen.seed]
+        if cfg0.test != "uniaxial":
+            raise ConfigError(f"--target {target!r}: needs a uniaxial config (test: uniaxial), got {cfg0.test!r}")
+        x, evals = calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=log, rtol=rtol)
+        return _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0, out, log,
+                                 extra=f" (mean over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)")
     from .driver import make_packing
 
     packing = make_packing(cfg0.specimen)
     evals = []
-    t0 = time.perf_counter()
 
     cache = {}  # brentq evaluates its bracket ends again: each run once
 
@@ -122,14 +170,18 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
                                f"the metric spans {min(vals):.4g} .. {max(vals):.4g}; try another --param or "
                                f"--bracket")
     u = brentq(f, a, b, xtol=rtol, rtol=1e-12, maxiter=60) if fa * fb < 0 else (a if fa == 0 else b)
-    x = math.exp(u)
+    return _write_calibrated(config_path, raw, target, param, name, goal, math.exp(u), evals, t0, out, log)
+
+
+def _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0, out, log, extra=""):
+    """Write the input YAML with ``param = x`` atomically; the result dict."""
     best = min(evals, key=lambda e: abs(math.log(e[1] / goal)))
     out = Path(out) if out else Path(config_path).with_name(Path(config_path).stem + ".calibrated.yaml")
     result = copy.deepcopy(raw)
     apply_override(result, f"{param}={float(f'{x:.6g}')!r}")
     header = (f"# calibrated by `python -m dempore_warp calibrate {config_path} --target {target} --param {param}`\n"
-              f"# {param} = {x:.6g} gives {name} = {best[1]:.6g} (target {goal:g}); {len(evals)} evaluations in "
-              f"{time.perf_counter() - t0:.1f} s\n")
+              f"# {param} = {x:.6g}: nearest evaluation {name} = {best[1]:.6g} at {best[0]:.6g} (target {goal:g}){extra}; "
+              f"{len(evals)} evaluations in {time.perf_counter() - t0:.1f} s\n")
     from .output import atomic_path
 
     with atomic_path(out) as tmp:

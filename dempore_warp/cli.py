@@ -1,4 +1,4 @@
-"""Command line: ``python -m dempore_warp run|specimen CONFIG [--set key=value ...] [--out DIR]``."""
+"""Command line: ``python -m dempore_warp run|specimen|network|calibrate|sweep CONFIG [--set key=value ...]``."""
 
 from __future__ import annotations
 
@@ -29,7 +29,16 @@ def _parser():
     c.add_argument("--bracket", default=None, metavar="LO,HI", help="search interval of the parameter")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     c.add_argument("--out", default=None, help="calibrated YAML (default CONFIG.calibrated.yaml next to CONFIG)")
+    c.add_argument("--seeds", default=None, help="peak_stress: seeds whose mean is calibrated, e.g. 1-16 (batched)")
     c.add_argument("--quiet", action="store_true", help="no progress lines")
+    w = sub.add_parser("sweep", help="uniaxial test over seeds (and a DEM parameter) as one batched model")
+    w.add_argument("config", help="YAML config file of a uniaxial case")
+    w.add_argument("--seeds", default="1-8", help="seeds, e.g. 1-64 or 1,5,9 (default 1-8)")
+    w.add_argument("--param", default=None, metavar="dem.KEY=V1,V2", help="values of a per-specimen DEM key")
+    w.add_argument("--batch", type=int, default=None, help="specimens per batched model (default all)")
+    w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
+    w.add_argument("--out", default=None, help="output folder (default runs/<name>_sweep)")
+    w.add_argument("--quiet", action="store_true", help="no progress lines")
     return p
 
 
@@ -37,6 +46,8 @@ def main(argv=None):
     args = _parser().parse_args(argv)
     if args.command == "calibrate":
         return _calibrate(args)
+    if args.command == "sweep":
+        return _sweep(args)
     if args.command == "run" and Path(args.config).exists():
         from .suite import is_suite, run_suite
 
@@ -73,7 +84,7 @@ def main(argv=None):
         if args.out:
             cfg.output.dir = args.out
         summary = run_case(cfg, log=log, resume=args.resume)
-        return 0 if summary.get("status", "completed") == "completed" else 130
+        return 130 if summary.get("status") == "interrupted" else 0
     except (ValueError, RuntimeError, FloatingPointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
@@ -92,7 +103,26 @@ def _calibrate(args):
                 raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI") from None
             if len(bracket) != 2:
                 raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI")
-        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=log)
+        from .sweep import parse_seeds
+
+        seeds = parse_seeds(args.seeds) if args.seeds else None
+        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=log, seeds=seeds)
+        return 0
+    except ConfigError as e:
+        print(f"error: {args.config}: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, RuntimeError, FloatingPointError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
+def _sweep(args):
+    from .sweep import parse_param, parse_seeds, sweep
+
+    log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+    try:
+        param = parse_param(args.param) if args.param else None
+        sweep(args.config, parse_seeds(args.seeds), param, args.overrides, args.out, args.batch, log=log)
         return 0
     except ConfigError as e:
         print(f"error: {args.config}: {e}", file=sys.stderr)

@@ -283,6 +283,9 @@ class LoadConfig:
     direction: str = opt("vertical", "load direction; horizontal = the specimen turned by 90 degrees under "
                          "the plates (the water face turns with it)", choices=LOAD_DIRECTIONS)
     strain_rate: float = opt(1.0, "plate strain rate while loading", "1/s", gt=0)
+    flow_strain_rate: float = opt(0.0, "plate strain rate kept during the flow (mechanics.mode: dynamic): the "
+                                  "specimen is crushed while the liquid flows, the plates stop once it has failed "
+                                  "(stress < half its peak); 0 = plates held", "1/s", ge=0)
 
 
 @dataclass

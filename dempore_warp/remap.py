@@ -8,6 +8,12 @@ proportion to the exact overlap area |T_i ∩ T_j| (m^2). Both meshes tile the s
 old triangle is covered by new ones and the weights of a row sum to 1; total mass is conserved
 to round-off, and a uniform density stays uniform.
 
+With ``pore_fraction`` (the new VPs' pore area / triangle area) the content goes to the new
+triangles in proportion to the overlap *pore* area, |T_i ∩ T_j| x phi_j: the part of an old
+triangle that a new triangle's discs fill gets nothing. Without it a liquid-filled VP remeshed
+onto a triangle of less pore space is over-filled, and a stiff liquid (c_l = 1e-10 1/Pa) turns
+1 % of excess mass into 1e8 Pa — which, pushed onto the spheres, blew a crushed specimen apart.
+
 Units: SI (m, m^2, kg). numpy / scipy only.
 """
 from __future__ import annotations
@@ -101,14 +107,17 @@ def triangle_overlaps(old_nodes, old_tris, new_nodes, new_tris) -> csr_matrix:
     return csr_matrix((area[nz], (i[nz], j[nz])), shape=(len(a), len(b)))
 
 
-def remap_matrix(A) -> csr_matrix:
-    """W (n_old, n_new) csr: A with each row divided by its sum.
+def remap_matrix(A, pore_fraction=None) -> csr_matrix:
+    """W (n_old, n_new) csr: A (columns scaled by ``pore_fraction`` when given) with each row
+    divided by its sum.
 
     Normalising by the row sum (not by the triangle's own area) makes every old triangle hand
     out exactly all of its content, whatever the round-off of the clipping: sum_j W[i, j] = 1.
     An old triangle that overlaps nothing cannot give its mass anywhere: ValueError.
     """
     A = csr_matrix(A, dtype=np.float64)
+    if pore_fraction is not None:
+        A = csr_matrix(A @ diags(np.asarray(pore_fraction, dtype=np.float64)))
     s = np.asarray(A.sum(axis=1)).ravel()
     bad = np.flatnonzero(~(s > 0.0))
     if bad.size:
@@ -127,6 +136,11 @@ def remap_masses(W, *masses):
                              f"W has {W.shape[0]} rows")
         out.append(np.asarray(W.T @ m, dtype=np.float64).ravel())
     return tuple(out)
+
+
+def triangle_areas(nodes, tris):
+    """(nt,) geometric areas (m^2) of the triangles ``tris`` of ``nodes``."""
+    return _tri_area(_ccw(nodes, tris))
 
 
 def _tri_area(v):

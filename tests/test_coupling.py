@@ -216,6 +216,9 @@ def test_uptake_time_of_an_exponential_approach():
     a = 1 - np.exp(-t / 4.0)
     assert uptake_time(t, a / a[-1], 0.99) == pytest.approx(4.0 * np.log(100), abs=0.03)
     assert uptake_time(t[:200], np.sqrt(t[:200]), 0.99) is None  # still rising: not complete
+    tc = np.linspace(0, 50, 51)  # 1 s samples: the crossing lies between two of them
+    ac = 1 - np.exp(-tc / 4.0)
+    assert uptake_time(tc, ac / ac[-1], 0.99) == pytest.approx(4.0 * np.log(100), abs=0.05)  # grid: 19
 
 
 def test_horizontal_load_turns_the_specimen_and_its_water_face():

@@ -23,8 +23,13 @@ import numpy as np
 from ..driver import itz_discs, sealed_groups
 from ..flow import build_flow, set_masses
 from ..flow.eos import update_pressure
-from ..remap import remap_masses, remap_matrix, triangle_overlaps
+from ..remap import remap_masses, remap_matrix, triangle_areas, triangle_overlaps
 from .geometry import ContactMemory, skeleton_network, topology_valid
+
+
+class SkeletonLost(RuntimeError):
+    """The skeleton fell apart (a fragment left the specimen box): the network cannot follow it,
+    so the coupled run ends there, with what was computed kept."""
 
 
 def set_geometry(fm, fd, net):
@@ -90,6 +95,15 @@ class CoupledFlow:
 
     def update_geometry(self):
         x, y = self.skel.centres()
+        w, h = self.packing.width, self.packing.height
+        out = np.flatnonzero(~((x > 0) & (x < w) & (y > 0) & (y < h)))
+        if len(out):
+            failed = self.counters.get("failed_at_s")
+            raise SkeletonLost(
+                f"t = {self.fd.time:.4g} s, DEM step {self.skel.d.step}: sphere {out[0]} at ({x[out[0]]:.4g}, "
+                f"{y[out[0]]:.4g}) m left the {w:g} x {h:g} m specimen" + (f" (it failed at t = {failed:.4g} s)" if failed
+                                                                             is not None else "")
+                + f"; {len(out)} sphere(s) outside: the pore network cannot follow a fragment out of the box")
         moved = float(np.max(np.hypot(x - self._mesh_x[:, 0], y - self._mesh_x[:, 1])))
         broken = self.skel.broken_bonds()
         remesh = ((self.mc.rebuild_on_break and broken != self._broken)
@@ -110,7 +124,8 @@ class CoupledFlow:
         """Move the flow onto a new triangulation: masses by overlap areas, balance carried."""
         old, fd = self.net, self.fd
         A = triangle_overlaps(old.node_coords, old.pore_triangle, new_net.node_coords, new_net.pore_triangle)
-        W = remap_matrix(A)
+        phi = new_net.pore_area / triangle_areas(new_net.node_coords, new_net.pore_triangle)
+        W = remap_matrix(A, pore_fraction=phi)  # mass goes where the new mesh has pore space
         ml, mg = (a.numpy().astype(np.float64) for a in (fd.vp_liquid_mass, fd.vp_gas_mass))
         q = self.gauge_pressure()
         ml_new, mg_new, qw = remap_masses(W, ml, mg, q)
@@ -144,8 +159,20 @@ class CoupledFlow:
                 self.counters["dem_steps"] += self.skel.relax(self.mc.relax_max_steps, self.mc.relax_speed)
             else:  # dynamic: coupling_interval DEM steps, then the flow over the same time
                 self.skel.set_pressure(self.gauge_pressure())
-                self.skel.advance(1)
+                try:
+                    self.skel.advance(1)
+                except FloatingPointError as e:
+                    q = self.gauge_pressure()
+                    k = int(np.argmax(np.abs(q)))
+                    raise FloatingPointError(
+                        f"{e}. Coupled (mechanics.mode: dynamic, t = {self.fd.time:.4g} s, {self.counters['remeshes']} "
+                        f"remeshes): the largest pore pressure on the spheres is {q[k]:.3g} Pa (VP {k}); liquid-filled "
+                        f"pores squeezed faster than they drain (fluid.liquid_compressibility = {self.cfg.fluid.liquid_compressibility:g}) "
+                        f"push the spheres apart: lower load.flow_strain_rate or mechanics.coupling_interval") from None
                 self.counters["dem_steps"] += self.skel.runner.chunk
+                if self.skel.drive_check():  # a specimen crushed during the flow: its plates stop
+                    self.counters["failed_at_s"] = self.skel.d.time - self._dem_t0
+                    self.counters["peak_stress_Pa"] = self.skel.drive_peak
                 self.runner.advance_to(min(t, self.skel.d.time - self._dem_t0), callback)
             self.update_geometry()
             if callback is not None:

@@ -20,6 +20,7 @@ from .pressure_forces import PressureLoad
 
 class Skeleton:
     MIN_BONDS = 3
+    POST_PEAK = 0.5  # preload: a plate stress below this x its peak means the specimen failed
 
     def __init__(self, cfg, packing, chunk=100):
         import warp as wp
@@ -45,8 +46,10 @@ class Skeleton:
         intact = c["state"] == CONTACT_BONDED
         bonds = np.bincount(c["i"][intact], minlength=m.n) + np.bincount(c["j"][intact], minlength=m.n)
         free = (bonds < self.MIN_BONDS) & (m.clump_of.numpy() < 0)
+        self._free_inv = None
         if free.any():
             inv_m, inv_i = m.inv_mass.numpy(), m.inv_inertia.numpy()
+            self._free_inv = (free, inv_m[free].copy(), inv_i[free].copy())
             inv_m[free], inv_i[free] = 0.0, 0.0
             m.inv_mass.assign(inv_m)
             m.inv_inertia.assign(inv_i)
@@ -73,7 +76,9 @@ class Skeleton:
 
     def preload(self, stress, strain_rate=1.0, max_strain=0.02, log=print):
         """Close the plates at ``strain_rate`` until their mean stress reaches ``stress`` (Pa),
-        then stop them there (displacement held) and relax. Returns the held stress."""
+        then stop them there (displacement held) and relax. Returns the held stress. A stress the
+        specimen cannot carry (its stress falls below POST_PEAK x the peak, or max_strain is reached
+        first) stops with a RuntimeError naming load.stress and the peak reached."""
         m, d = self.m, self.d
         if stress <= 0.0:
             return 0.0
@@ -81,16 +86,54 @@ class Skeleton:
         speed = strain_rate * (y1 - y0)
         d.plate_v.assign(np.array([0.5 * speed, -0.5 * speed], dtype=m.precision.np_dtype))
         steps_max = int(np.ceil(max_strain / (strain_rate * m.dt)))
-        while self.plate_stress() < stress:
-            if d.step > steps_max:
-                raise RuntimeError(f"load.stress: the plates reached a strain of {max_strain:g} before a "
-                                   f"stress of {stress:.3g} Pa (now {self.plate_stress():.3g} Pa)")
+        step0, peak, peak_strain = d.step, 0.0, 0.0
+        while (now := self.plate_stress()) < stress:
+            strain = (d.step - step0) * m.dt * strain_rate
+            if now > peak:
+                peak, peak_strain = now, strain
+            failed = now < self.POST_PEAK * peak
+            if failed or d.step - step0 > steps_max:
+                why = (f"the specimen failed: the plate stress fell to {now:.4g} Pa after its peak of {peak:.4g} Pa "
+                       f"at a strain of {peak_strain:.3g}" if failed else
+                       f"the plates reached a strain of {max_strain:g} first (stress now {now:.4g} Pa, peak "
+                       f"{peak:.4g} Pa at a strain of {peak_strain:.3g})")
+                raise RuntimeError(f"load.stress = {stress:.4g} Pa cannot be held: {why}, at DEM step {d.step}; "
+                                   f"set load.stress below the peak")
             self.runner.advance(1)
         d.plate_v.zero_()
         self.relax(max_steps=20 * self.runner.chunk)
         held = self.plate_stress()
         log(f"load: plates hold {held / 1e6:.3g} MPa (target {stress / 1e6:.3g} MPa) after {d.step} DEM steps")
         return held
+
+    def drive(self, strain_rate):
+        """Keep closing the plates at ``strain_rate`` (the dynamic mode's time) until the specimen
+        fails: ``drive_check`` stops them then. The held spheres are let go first: pinned, they would
+        be rigid anchors that a crushed specimen cannot push aside."""
+        if self._free_inv is not None:
+            free, im, ii = self._free_inv
+            inv_m, inv_i = self.m.inv_mass.numpy(), self.m.inv_inertia.numpy()
+            inv_m[free], inv_i[free] = im, ii
+            self.m.inv_mass.assign(inv_m)
+            self.m.inv_inertia.assign(inv_i)
+            self.n_held, self._free_inv = 0, None
+        y0, y1 = self.d.plate_y.numpy().astype(float)
+        speed = strain_rate * (y1 - y0)
+        self.d.plate_v.assign(np.array([0.5 * speed, -0.5 * speed], dtype=self.m.precision.np_dtype))
+        self.driven, self.drive_peak, self.failed_at = True, 0.0, None
+
+    def drive_check(self):
+        """While driven: stop the plates once the plate stress fell below POST_PEAK x its peak
+        (the specimen failed). True at the step it failed."""
+        if not getattr(self, "driven", False):
+            return False
+        now = self.plate_stress()
+        self.drive_peak = max(self.drive_peak, now)
+        if self.drive_peak > 0.0 and now < self.POST_PEAK * self.drive_peak:
+            self.d.plate_v.zero_()
+            self.driven, self.failed_at = False, self.d.time
+            return True
+        return False
 
     def relax(self, max_steps=2000, speed_tol=1e-5):
         """Damped DEM steps until the fastest sphere is slower than ``speed_tol`` (m/s) or

@@ -84,35 +84,46 @@ def worst_case_dt(r, mass, young, partners=MAX_CLOSE_PARTNERS):
     return float(np.min(2.0 * np.sqrt(mass / ((partners + 1) * 2.0 * young * r))))
 
 
-def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", precision="float64", phase=None):
-    """Allocate the model and state on ``device`` and create the bonds (t = 0, stress-free)."""
-    wp_runtime.init_warp()
-    prec = wp_runtime.precision(precision)
-    x = np.asarray(x, float)
-    y = np.asarray(y, float)
-    r = np.asarray(r, float)
-    clump = np.asarray(clump, np.int32)
-    n = len(r)
+# DemParams fields a batch may vary from one specimen to the next (they become per-sphere arrays or
+# host-side numbers); every other field is one kernel constant shared by the whole batch
+PER_SPECIMEN_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth", "depth_rule", "dt")
+
+
+@dataclass
+class SpecimenInput:
+    """One specimen of a batch: sphere centres, radii, clump ids (-1 = free), its box and phases."""
+
+    x: object
+    y: object
+    r: object
+    clump: object
+    width: float
+    height: float
+    phase: object = None
+
+
+def _prepare(s: SpecimenInput, params: DemParams, index: int):
+    """Host-side arrays and limits of one specimen (its own coordinates, clump ids 0..k-1)."""
+    where = f"specimen {index}: " if index else ""
+    x, y, r = (np.asarray(a, float) for a in (s.x, s.y, s.r))
+    clump = np.asarray(s.clump, np.int32)
     for name, arr in (("x", x), ("y", y), ("r", r)):
         if not np.all(np.isfinite(arr)):
-            raise ValueError(f"packing column '{name}' has non-finite values")
+            raise ValueError(f"{where}packing column '{name}' has non-finite values")
     if np.any(r <= 0):
-        raise ValueError(f"packing column 'r' must be > 0 (min {r.min():g})")
+        raise ValueError(f"{where}packing column 'r' must be > 0 (min {r.min():g})")
     mass = sphere_mass(r, params.density)
     inertia = 0.4 * mass * r**2
-    inv_mass = 1.0 / mass
-    inv_inertia = 1.0 / inertia
+    inv_mass, inv_inertia = 1.0 / mass, 1.0 / inertia
 
     # clumps: rigid bodies; members are moved by their clump
     clump_ids = np.unique(clump[clump >= 0])
     if len(clump_ids) and not np.array_equal(clump_ids, np.arange(len(clump_ids))):
-        raise ValueError(f"clump ids must be 0..k-1, got {clump_ids.tolist()}")
+        raise ValueError(f"{where}clump ids must be 0..k-1, got {clump_ids.tolist()}")
     members = np.concatenate([np.flatnonzero(clump == c) for c in clump_ids]) if len(clump_ids) else np.zeros(0, int)
-    start = np.zeros(len(clump_ids) + 1, np.int32)
+    start = np.zeros(len(clump_ids) + 1, np.int64)
     offset = np.zeros((len(members), 2))
-    c_x = np.zeros((len(clump_ids), 2))
-    c_mass = np.zeros(len(clump_ids))
-    c_inertia = np.zeros(len(clump_ids))
+    c_x, c_mass, c_inertia = np.zeros((len(clump_ids), 2)), np.zeros(len(clump_ids)), np.zeros(len(clump_ids))
     k = 0
     for c in clump_ids:
         idx = np.flatnonzero(clump == c)
@@ -127,11 +138,6 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     inv_mass[members] = 0.0
     inv_inertia[members] = 0.0
 
-    depth = params.depth if params.depth is not None else default_depth(r, phase, params.depth_rule)
-    r_mean = float(np.mean(r))
-    skin = params.skin * r_mean
-    query_radius = 2.0 * r.max() * params.bond_range + skin
-
     # time step against the stability bound of the initial bonded network
     from scipy.spatial import cKDTree
 
@@ -139,8 +145,7 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     if len(pairs):
         dist = np.hypot(x[pairs[:, 0]] - x[pairs[:, 1]], y[pairs[:, 0]] - y[pairs[:, 1]])
         pairs = pairs[dist < params.bond_range * (r[pairs[:, 0]] + r[pairs[:, 1]])]
-    # clump members are as heavy as their clump for stability purposes
-    m_eff = mass.copy()
+    m_eff = mass.copy()  # clump members are as heavy as their clump for stability purposes
     for c in clump_ids:
         m_eff[clump == c] = c_mass[c]
     dt_crit = critical_dt(r, m_eff, pairs, params.young_modulus)
@@ -148,9 +153,86 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     dt = params.dt if params.dt is not None else params.dt_safety * dt_worst
     if dt > dt_crit:
         raise ValueError(
-            f"config key 'dem.dt': {dt:g} s exceeds the leap-frog stability limit {dt_crit:.3g} s "
+            f"config key 'dem.dt': {where}{dt:g} s exceeds the leap-frog stability limit {dt_crit:.3g} s "
             f"of this packing (2 sqrt(m/sum K_n)); use dem.dt <= {params.dt_safety * dt_crit:.3g} or dem.dt: null"
         )
+    n = len(r)
+    return {
+        "x": x, "y": y, "r": r, "clump": clump, "mass": mass, "inv_mass": inv_mass, "inv_inertia": inv_inertia,
+        "young": np.full(n, params.young_modulus), "tensile": np.full(n, params.tensile_strength),
+        "cohesion": np.full(n, params.cohesion), "clump_start": start, "clump_members": members,
+        "clump_offset": offset, "clump_x": c_x, "clump_mass": c_mass, "clump_inertia": c_inertia,
+        "n_clumps": len(clump_ids), "dt": dt, "dt_crit": dt_crit, "dt_worst": dt_worst,
+        "depth": params.depth if params.depth is not None else default_depth(r, s.phase, params.depth_rule),
+        "skin": params.skin * float(np.mean(r)),
+        "plate_y": (float(np.min(y - r)), float(np.max(y + r))),
+    }
+
+
+def _shared_params(params_list):
+    """The one DemParams whose kernel constants the batch uses; refuses a batch that varies one."""
+    base = params_list[0]
+    for k, p in enumerate(params_list[1:], 1):
+        for name in DemParams.__dataclass_fields__:
+            if name not in PER_SPECIMEN_PARAMS and getattr(p, name) != getattr(base, name):
+                raise ValueError(
+                    f"config key 'dem.{name}': specimen {k} has {getattr(p, name)!r}, specimen 0 "
+                    f"{getattr(base, name)!r}; a batch shares it (batchable: {', '.join(PER_SPECIMEN_PARAMS)})"
+                )
+    return base
+
+
+def world_layout(widths, heights, gap):
+    """Offsets of the specimens of a batch, tiled in a square-ish grid ``gap`` apart, so that the
+    hash grid keeps them apart; row-major from the origin."""
+    cols = int(math.ceil(math.sqrt(len(widths))))
+    pitch_x, pitch_y = max(widths) + gap, max(heights) + gap
+    k = np.arange(len(widths))
+    return np.stack([(k % cols) * pitch_x, (k // cols) * pitch_y], axis=1).astype(float)
+
+
+def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", precision="float64", phase=None):
+    """Allocate the model and state of one specimen on ``device`` and create its bonds (t = 0,
+    stress-free)."""
+    return build_dem_batch([SpecimenInput(x, y, r, clump, width, height, phase)], [params], device, precision)
+
+
+def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
+    """Many independent specimens in one model: each is a *world* (``DemModel.world``) with its own
+    plates; contacts never join two worlds, and every kernel launch advances all of them.
+
+    The specimens are tiled apart in the plane (``DemModel.world_offset``). Per specimen may vary:
+    the packing (seed, kind, size) and ``PER_SPECIMEN_PARAMS``; the time step is the smallest of
+    the specimens' (each checked against its own stability limit)."""
+    wp_runtime.init_warp()
+    prec = wp_runtime.precision(precision)
+    if len(specimens) != len(params_list) or not specimens:
+        raise ValueError("build_dem_batch: one DemParams per specimen, at least one specimen")
+    params = _shared_params(params_list)
+    hosts = [_prepare(s, p, k) for k, (s, p) in enumerate(zip(specimens, params_list))]
+    n_worlds = len(hosts)
+    widths = np.array([float(s.width) for s in specimens])
+    heights = np.array([float(s.height) for s in specimens])
+    r_max = max(float(h["r"].max()) for h in hosts)
+    skin = min(h["skin"] for h in hosts)
+    query_radius = 2.0 * r_max * params.bond_range + skin
+    gap = 0.0 if n_worlds == 1 else max(4.0 * query_radius, 0.25 * float(max(widths.max(), heights.max())))
+    offsets = world_layout(widths, heights, gap)
+    counts = np.array([len(h["r"]) for h in hosts])
+    world_start = np.concatenate([[0], np.cumsum(counts)])
+    n = int(world_start[-1])
+    cat = lambda key: np.concatenate([h[key] for h in hosts])
+    x = np.concatenate([h["x"] + o[0] for h, o in zip(hosts, offsets)])
+    y = np.concatenate([h["y"] + o[1] for h, o in zip(hosts, offsets)])
+    # clumps: ids, member lists and starts shifted by the earlier specimens' clumps and spheres
+    clump_base = np.concatenate([[0], np.cumsum([h["n_clumps"] for h in hosts])])
+    member_base = np.concatenate([[0], np.cumsum([len(h["clump_members"]) for h in hosts])])
+    clump = np.concatenate([np.where(h["clump"] >= 0, h["clump"] + clump_base[k], -1) for k, h in enumerate(hosts)])
+    members = np.concatenate([h["clump_members"] + world_start[k] for k, h in enumerate(hosts)])
+    start = np.concatenate([[0]] + [h["clump_start"][1:] + member_base[k] for k, h in enumerate(hosts)])
+    c_x = np.concatenate([h["clump_x"] + o for h, o in zip(hosts, offsets)]).reshape(-1, 2)
+    plate_y = np.concatenate([np.array(h["plate_y"]) + o[1] for h, o in zip(hosts, offsets)])
+    dt = min(h["dt"] for h in hosts)
 
     def sc(a):
         return wp.array(np.asarray(a, prec.np_dtype), dtype=prec.scalar, device=device)
@@ -161,19 +243,23 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
     def i32(a):
         return wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)
 
-    full = lambda v: sc(np.full(n, v))
+    n_clumps = int(clump_base[-1])
     m = DemModel(
         device=device, precision=prec, n=n, max_contacts=int(params.max_contacts_per_sphere), dt=float(dt),
-        depth=float(depth), width=float(width), height=float(height),
-        radius=sc(r), mass=sc(mass), inv_mass=sc(inv_mass), inv_inertia=sc(inv_inertia),
-        young=full(params.young_modulus), tensile=full(params.tensile_strength), cohesion=full(params.cohesion),
+        depth=float(hosts[0]["depth"]), width=float(widths[0]), height=float(heights[0]),
+        radius=sc(cat("r")), mass=sc(cat("mass")), inv_mass=sc(cat("inv_mass")), inv_inertia=sc(cat("inv_inertia")),
+        young=sc(cat("young")), tensile=sc(cat("tensile")), cohesion=sc(cat("cohesion")),
         clump_of=i32(clump), stiffness_ratio=params.stiffness_ratio,
         tan_friction=math.tan(math.radians(params.friction_angle_deg)), damping=params.damping,
         rest_overlap_memory=int(bool(params.rest_overlap_memory)),
         rolling_stiffness=params.rolling_stiffness_ratio if params.contact_moments else 0.0,
         rolling_strength=params.rolling_strength_ratio, max_speed=params.max_speed, skin=skin, bond_range=params.bond_range,
-        query_radius=query_radius, r_max=float(r.max()), n_clumps=len(clump_ids), clump_start=i32(start),
-        clump_members=i32(members), clump_offset=v2(offset), clump_mass=sc(c_mass), clump_inertia=sc(c_inertia),
+        query_radius=query_radius, r_max=r_max, n_clumps=n_clumps, clump_start=i32(start),
+        clump_members=i32(members), clump_offset=v2(cat("clump_offset")), clump_mass=sc(cat("clump_mass")),
+        clump_inertia=sc(cat("clump_inertia")),
+        n_worlds=n_worlds, world=i32(np.repeat(np.arange(n_worlds), counts)), world_start=world_start,
+        world_offset=offsets, world_depth=np.array([h["depth"] for h in hosts]), world_width=widths,
+        world_height=heights,
     )
     slots = n * m.max_contacts
     zeros_i = lambda: wp.zeros(slots, dtype=wp.int32, device=device)
@@ -185,21 +271,25 @@ def build_dem(x, y, r, clump, width, height, params: DemParams, device="cpu", pr
         contact_j=i32(np.full(slots, -1)), contact_state=zeros_i(), contact_rest=zeros_s(slots),
         contact_fs=zeros_s(slots), contact_fn=zeros_s(slots), contact_moment=zeros_s(slots), next_j=zeros_i(),
         next_state=zeros_i(), next_rest=zeros_s(slots), next_fs=zeros_s(slots), next_moment=zeros_s(slots),
-        clump_x=v2(c_x), clump_v=wp.zeros(len(clump_ids), dtype=prec.vec2, device=device),
-        clump_theta=zeros_s(len(clump_ids)), clump_omega=zeros_s(len(clump_ids)),
-        plate_y=sc([float(np.min(y - r)), float(np.max(y + r))]), plate_v=zeros_s(2), plate_force=zeros_s(2),
-        plate_force_sum=zeros_s(2),
+        clump_x=v2(c_x), clump_v=wp.zeros(n_clumps, dtype=prec.vec2, device=device),
+        clump_theta=zeros_s(n_clumps), clump_omega=zeros_s(n_clumps),
+        plate_y=sc(plate_y), plate_v=zeros_s(2 * n_worlds), plate_force=zeros_s(2 * n_worlds),
+        plate_force_sum=zeros_s(2 * n_worlds),
         errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(2),
     )
+    # hash cells of about one query radius over the tiled extent (the grid hashes, so a cap only
+    # puts more spheres in a cell)
     cell = max(query_radius, 1e-12)
-    dims = max(8, min(128, int(math.ceil(max(width, height) / cell)) + 2))
+    extent = float(max(offsets[:, 0].max() + widths.max(), offsets[:, 1].max() + heights.max()))
+    dims = max(8, min(2048, int(math.ceil(extent / cell)) + 2))
     d.grid = wp.HashGrid(dims, dims, 1, device=device, dtype=prec.scalar)
     d.grid.reserve(n)
     build_contacts(m, d, initial=True)
     check_errors(m, d)
     d.counters["bonds_initial"] = int(np.sum(d.contact_state.numpy() == CONTACT_BONDED))
-    d.counters["dt_critical"] = dt_crit
-    d.counters["dt_worst_case"] = dt_worst
+    d.counters["dt_critical"] = min(h["dt_crit"] for h in hosts)
+    d.counters["dt_worst_case"] = min(h["dt_worst"] for h in hosts)
+    d.counters["world_dt_critical"] = [h["dt_crit"] for h in hosts]
     return m, d
 
 

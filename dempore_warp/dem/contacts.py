@@ -38,6 +38,7 @@ def rebuild_contact_table(
     grid: wp.uint64,
     radius: wp.array(dtype=Any),
     clump_of: wp.array(dtype=wp.int32),
+    world: wp.array(dtype=wp.int32),
     max_contacts: int,
     skin: Any,
     bond_range: Any,
@@ -66,7 +67,7 @@ def rebuild_contact_table(
     count = int(0)
     kept_bonds = int(0)
     for j in wp.hash_grid_query(grid, points[i], query_radius):
-        if j > i and not (clump_of[i] >= 0 and clump_of[i] == clump_of[j]):
+        if j > i and world[j] == world[i] and not (clump_of[i] >= 0 and clump_of[i] == clump_of[j]):
             d = wp.length(x[j] - x[i])
             reach = ri + radius[j]
             # history of this pair in the old table
@@ -148,7 +149,7 @@ def build_contacts(m, d, initial: bool = False):
         rebuild_contact_table,
         m.n,
         inputs=[
-            wp.uint64(d.grid.id), m.radius, m.clump_of, m.max_contacts, p.s(m.skin), p.s(m.bond_range),
+            wp.uint64(d.grid.id), m.radius, m.clump_of, m.world, m.max_contacts, p.s(m.skin), p.s(m.bond_range),
             p.s(m.query_radius), int(initial), d.x, d.grid_points,
             d.contact_j, d.contact_state, d.contact_rest, d.contact_fs, d.contact_moment,
         ],

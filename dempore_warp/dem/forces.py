@@ -31,7 +31,7 @@ def zero_forces(
     i = wp.tid()
     force[i] = force[i] * type(torque[i])(0.0)
     torque[i] = type(torque[i])(0.0)
-    if i < 2:
+    if i < plate_force.shape[0]:
         plate_force[i] = type(torque[i])(0.0)
 
 
@@ -125,6 +125,7 @@ def plate_forces(
     # Model:
     radius: wp.array(dtype=Any),
     young: wp.array(dtype=Any),
+    world: wp.array(dtype=wp.int32),
     # Data in:
     x: wp.array(dtype=Any),
     plate_y: wp.array(dtype=Any),
@@ -134,28 +135,40 @@ def plate_forces(
     plate_force_sum: wp.array(dtype=Any),
 ):
     """Smooth rigid plates: normal force only, stiffness 2 E r (a sphere on a rigid wall).
-    ``plate_force_sum`` accumulates over steps, for time-averaged stresses."""
+    ``plate_force_sum`` accumulates over steps, for time-averaged stresses. A sphere meets the
+    plates of its own world only."""
     i = wp.tid()
+    bot = 2 * world[i]
+    top = bot + 1
     r = radius[i]
     k = type(r)(2.0) * young[i] * r
     y = x[i][1]
     f = force[i] * type(r)(0.0)
-    under = r - (y - plate_y[0])
+    under = r - (y - plate_y[bot])
     if under > type(r)(0.0):
         f = type(f)(type(r)(0.0), k * under)
-        wp.atomic_add(plate_force, 0, k * under)
-        wp.atomic_add(plate_force_sum, 0, k * under)
-    over = y + r - plate_y[1]
+        wp.atomic_add(plate_force, bot, k * under)
+        wp.atomic_add(plate_force_sum, bot, k * under)
+    over = y + r - plate_y[top]
     if over > type(r)(0.0):
         f = f + type(f)(type(r)(0.0), -k * over)
-        wp.atomic_add(plate_force, 1, k * over)
-        wp.atomic_add(plate_force_sum, 1, k * over)
+        wp.atomic_add(plate_force, top, k * over)
+        wp.atomic_add(plate_force_sum, top, k * over)
     wp.atomic_add(force, i, f)
 
 
 def compute_forces(m, d):
-    p = m.precision
     wp.launch(zero_forces, m.n, outputs=[d.force, d.torque, d.plate_force], device=m.device)
+    launch_contact_forces(m, d)
+    wp.launch(
+        plate_forces, m.n, inputs=[m.radius, m.young, m.world, d.x, d.plate_y], outputs=[d.force, d.plate_force, d.plate_force_sum],
+        device=m.device,
+    )
+
+
+def launch_contact_forces(m, d):
+    """The bond and contact law over every slot of the contact table (the DEM's heaviest kernel)."""
+    p = m.precision
     wp.launch(
         contact_forces,
         m.n * m.max_contacts,
@@ -166,9 +179,5 @@ def compute_forces(m, d):
             d.contact_moment,
         ],
         outputs=[d.contact_fn, d.force, d.torque],
-        device=m.device,
-    )
-    wp.launch(
-        plate_forces, m.n, inputs=[m.radius, m.young, d.x, d.plate_y], outputs=[d.force, d.plate_force, d.plate_force_sum],
         device=m.device,
     )

@@ -139,4 +139,4 @@ def integrate(m, d):
             outputs=[d.clump_x, d.clump_v, d.clump_theta, d.clump_omega, d.x, d.v, d.theta, d.omega],
             device=m.device,
         )
-    wp.launch(move_plates, 2, inputs=[dt], outputs=[d.plate_y, d.plate_v], device=m.device)
+    wp.launch(move_plates, 2 * m.n_worlds, inputs=[dt], outputs=[d.plate_y, d.plate_v], device=m.device)

@@ -66,6 +66,15 @@ class DemModel:
     clump_offset: object  # (m,) vec2, member centre in the clump's body frame, m
     clump_mass: object  # (n_clumps,) kg
     clump_inertia: object  # (n_clumps,) kg m^2 about z
+    # batched specimens ("worlds"): spheres of world k are world_start[k]:world_start[k+1], shifted
+    # by world_offset[k]; contacts never join two worlds; plates 2k (bottom) and 2k+1 (top) are theirs
+    n_worlds: int = 1
+    world: object = None  # (n,) int32 world of each sphere
+    world_start: object = None  # (n_worlds + 1,) host ints
+    world_offset: object = None  # (n_worlds, 2) host, m
+    world_depth: object = None  # (n_worlds,) host t_z, m
+    world_width: object = None  # (n_worlds,) host, m
+    world_height: object = None  # (n_worlds,) host, m
 
 
 @dataclass
@@ -97,11 +106,11 @@ class DemState:
     clump_v: object
     clump_theta: object
     clump_omega: object
-    # plates: index 0 bottom, 1 top; position of the plate face, velocity, force on the plate
-    plate_y: object  # (2,) m
-    plate_v: object  # (2,) m/s
-    plate_force: object  # (2,) N, compressive force the spheres exert on each plate (>= 0)
-    plate_force_sum: object  # (2,) N, plate_force summed over steps since the caller last zeroed it
+    # plates: index 2k bottom, 2k+1 top of world k; position of the plate face, velocity, force on it
+    plate_y: object  # (2 n_worlds,) m
+    plate_v: object  # (2 n_worlds,) m/s
+    plate_force: object  # (2 n_worlds,) N, compressive force the spheres exert on each plate (>= 0)
+    plate_force_sum: object  # (2 n_worlds,) N, plate_force summed over steps since the caller last zeroed it
     errors: object  # (N_ERRORS,) int32 flags
     max_disp: object  # (2,) scalar: max displacement since the last build (m), max speed (m/s)
     grid: object = None  # wp.HashGrid

@@ -55,7 +55,8 @@ def vp_capillary_pressure(m, net, sat):
 
 
 def uptake_time(t, absorbed, fraction):
-    """First time absorbed >= fraction x final, or None if the uptake had not levelled off."""
+    """First time absorbed >= fraction x final (linear between the two samples around the
+    crossing), or None if the uptake had not levelled off."""
     t, a = np.asarray(t), np.asarray(absorbed)
     if len(a) < 4 or a[-1] <= 0:
         return None
@@ -63,7 +64,11 @@ def uptake_time(t, absorbed, fraction):
     late[-3:] = True  # at least the last three samples
     if a[late].min() < 0.999 * a[-1]:  # still rising over the last tenth: not complete
         return None
-    return float(t[np.argmax(a >= fraction * a[-1])])
+    goal = fraction * a[-1]
+    k = int(np.argmax(a >= goal))
+    if k == 0 or a[k] == a[k - 1]:
+        return float(t[k])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (goal - a[k - 1]) / (a[k] - a[k - 1]))
 
 
 def _sorptivity_stage(cfg, packing, log):
@@ -78,7 +83,7 @@ def _sorptivity_stage(cfg, packing, log):
 
 def run_capillary(cfg, packing, log=print, checkpoint=None):
     """(summary, arrays for HDF5, coupled flow). ``checkpoint``: a checkpoint.Checkpointer."""
-    from ..coupling.coupled import CoupledFlow
+    from ..coupling.coupled import CoupledFlow, SkeletonLost
     from ..coupling.skeleton import Skeleton
 
     cc, mc = cfg.capillary, cfg.mechanics
@@ -90,10 +95,15 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     frame, inlet = load_frame(packing, cfg.load.direction, cc.inlet_side)
     depth = run_depth(cfg, frame)
     skel = None
-    if mc.mode != "none" or cfg.load.stress > 0:
+    if mc.mode != "none" or cfg.load.stress > 0 or cfg.load.flow_strain_rate > 0:
         skel = Skeleton(cfg, frame, chunk=mc.coupling_interval if mc.mode == "dynamic" else 100)
         if cfg.load.stress > 0:
             skel.preload(cfg.load.stress, cfg.load.strain_rate, log=log)
+        if cfg.load.flow_strain_rate > 0:
+            if mc.mode != "dynamic":
+                raise ValueError(f"config key 'load.flow_strain_rate': {cfg.load.flow_strain_rate:g} 1/s needs "
+                                 f"mechanics.mode: dynamic (the plates move in the DEM's time), got {mc.mode!r}")
+            skel.drive(cfg.load.flow_strain_rate)
     bc = {inlet: (cc.inlet_pressure, 1.0)}
     params = flow_params(cfg, bc, cc.initial_pressure, cc.initial_saturation)
 
@@ -161,7 +171,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     if k0 == 0:
         record(0)
     prog = Progress(len(sample_times), log=log, unit="sample")
-    status, last_ckpt = "completed", time.perf_counter()
+    status, last_ckpt, stop_reason = "completed", time.perf_counter(), None
     try:
         for k in range(k0, len(sample_times)):
             t = float(sample_times[k])
@@ -177,6 +187,9 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
     except KeyboardInterrupt:
         status = "interrupted"
         log(f"interrupted at t = {cf.fd.time:.4g} s: writing what was computed")
+    except SkeletonLost as e:
+        status, stop_reason = "skeleton_lost", str(e)
+        log(f"the run ends: {e}; writing what was computed")
     arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
     bal = cf.runner.mass_balance()
     t_full = uptake_time(curve["time_s"], curve["absorbed_m"], cc.uptake_complete) if status == "completed" else None
@@ -184,7 +197,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
         log(f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
             f"{cfg.flow.reynolds_limit:g} (not laminar)")
     summary = {
-        "test": "capillary", "status": status, "scheme": cfg.flow.scheme, "mechanics": mc.mode,
+        "test": "capillary", "status": status, "stop_reason": stop_reason, "scheme": cfg.flow.scheme,
+        "mechanics": mc.mode, "load_flow_strain_rate_per_s": cfg.load.flow_strain_rate,
         "load_stress_Pa": cfg.load.stress, "load_direction": cfg.load.direction, "inlet_side": cc.inlet_side,
         "initial_saturation": cc.initial_saturation, "inlet_pressure_Pa": cc.inlet_pressure,
         "sorptivity_mm_per_sqrt_min": hall[0]["sorptivity_mm_per_sqrt_min"] if hall else None,

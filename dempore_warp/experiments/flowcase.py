@@ -9,6 +9,10 @@ import time
 import numpy as np
 
 from ..flow import FlowParams, FlowRunner, ImplicitRunner, ImplicitSystem, stable_dt
+from ..flow import explicit as _explicit
+
+PRESSURE_BOUND = _explicit.PRESSURE_BOUND  # Pa: beyond it the run diverged
+check_state = _explicit.check_state  # stop with a message naming the step, the VP and the quantity
 
 
 def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowParams:
@@ -80,28 +84,6 @@ class SchemeRunner:
 
     def mass_balance(self):
         return self.r.mass_balance()
-
-
-PRESSURE_BOUND = 1e9  # Pa: ten times what concrete's pores can hold; beyond it the run diverged
-
-
-def check_state(m, d, where, pressure_bound=PRESSURE_BOUND):
-    """Stop with a message naming the VP and the quantity when the state is not physical."""
-    ml, mg = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy()
-    q = d.vp_pressure.numpy()
-    for name, a in (("pressure", q), ("liquid mass", ml), ("gas mass", mg)):
-        bad = ~np.isfinite(a)
-        if bad.any():
-            k = int(np.argmax(bad))
-            raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is {a[k]}")
-    if len(q) and np.abs(q).max() > pressure_bound:
-        k = int(np.argmax(np.abs(q)))
-        raise RuntimeError(f"flow diverged at {where}: pressure of VP {k} is {q[k] + m.p0:.4g} Pa, beyond "
-                           f"+-{pressure_bound:.3g} Pa")
-    for name, a in (("liquid mass", ml), ("gas mass", mg)):
-        if (a < 0).any():
-            k = int(np.argmin(a))
-            raise RuntimeError(f"flow diverged at {where}: {name} of VP {k} is negative ({a[k]:.3g} kg)")
 
 
 def max_reynolds(m, throat_liquid_rate):

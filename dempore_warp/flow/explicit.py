@@ -128,6 +128,60 @@ def stable_dt(m, d, safety=None, liquid=False):
     return safety / float(rate.max()) if rate.max() > 0.0 else float("inf")
 
 
+PRESSURE_BOUND = 1e9  # Pa: ten times what concrete's pores can hold; beyond it the run diverged
+
+
+class FlowDiverged(RuntimeError):
+    """The flow cannot be advanced: names the step, the time and the cause."""
+
+
+@wp.kernel
+def state_flags(
+    bound: Any,
+    # Data in:
+    q: wp.array(dtype=Any),
+    ml: wp.array(dtype=Any),
+    mg: wp.array(dtype=Any),
+    # Data out:
+    flags: wp.array(dtype=wp.int32),
+):
+    """flags[0]: a non-finite value, [1]: |q| > bound, [2]: a negative mass (any VP)."""
+    i = wp.tid()
+    zero = q[i] * type(q[i])(0.0)
+    if not (wp.isfinite(q[i]) and wp.isfinite(ml[i]) and wp.isfinite(mg[i])):
+        flags[0] = 1
+    elif wp.abs(q[i]) > bound:
+        flags[1] = 1
+    if ml[i] < zero or mg[i] < zero:
+        flags[2] = 1
+
+
+def check_state(m, d, where, pressure_bound=PRESSURE_BOUND):
+    """Stop with a FlowDiverged naming ``where``, the VP and the quantity when the state is not
+    physical: a non-finite pressure or mass, |gauge pressure| > pressure_bound, a negative mass.
+    A device reduction decides (three flags come back); the arrays are copied only to name the VP."""
+    flags = wp.zeros(3, dtype=wp.int32, device=m.device)
+    wp.launch(state_flags, m.n_pores, inputs=[m.precision.s(pressure_bound), d.vp_pressure, d.vp_liquid_mass,
+                                             d.vp_gas_mass], outputs=[flags], device=m.device)
+    if not flags.numpy().any():
+        return
+    ml, mg = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy()
+    q = d.vp_pressure.numpy()
+    for name, a in (("pressure", q), ("liquid mass", ml), ("gas mass", mg)):
+        bad = ~np.isfinite(a)
+        if bad.any():
+            k = int(np.argmax(bad))
+            raise FlowDiverged(f"flow diverged at {where}: {name} of VP {k} is {a[k]}")
+    if len(q) and np.abs(q).max() > pressure_bound:
+        k = int(np.argmax(np.abs(q)))
+        raise FlowDiverged(f"flow diverged at {where}: pressure of VP {k} is {q[k] + m.p0:.4g} Pa, beyond "
+                           f"+-{pressure_bound:.3g} Pa")
+    for name, a in (("liquid mass", ml), ("gas mass", mg)):
+        if (a < 0).any():
+            k = int(np.argmin(a))
+            raise FlowDiverged(f"flow diverged at {where}: {name} of VP {k} is negative ({a[k]:.3g} kg)")
+
+
 def mass_balance(m, d):
     """Per phase: stored now, stored at the reset, boundary in / out, clipped, and the relative
     error (stored - stored0 + out - in - clipped) / max(stored0 + in, tiny). kg, float64."""
@@ -157,10 +211,16 @@ class FlowRunner:
     With ``capture=True`` a block of ``chunk`` steps is recorded once as a graph (a CUDA graph on
     GPU, Warp's replay on CPU) and replayed; leftover steps replay a one-step graph. Changing dt
     drops the graphs (dt is baked into them).
+
+    With ``check=True`` (default) the state is checked on the host after every block of at most
+    ``chunk`` steps (``check_state``): a dt above the stability bound (an explicit_safety > 1)
+    makes the pressures oscillate and grow without bound, and the run stops with a FlowDiverged
+    naming the step, the VP and dt against the bound instead of carrying on with garbage (the
+    outflow limiter keeps the masses >= 0, so that garbage stays finite and conserved).
     """
 
-    def __init__(self, m, d, dt=None, chunk: int = 100, capture: bool = False):
-        self.m, self.d, self.chunk, self.capture = m, d, int(chunk), capture
+    def __init__(self, m, d, dt=None, chunk: int = 100, capture: bool = False, check: bool = True):
+        self.m, self.d, self.chunk, self.capture, self.check = m, d, int(chunk), capture, check
         self.dt = stable_dt(m, d) if dt is None else float(dt)
         self._graphs = {}
 
@@ -181,16 +241,31 @@ class FlowRunner:
 
     def advance(self, n: int = 1):
         m, d, n = self.m, self.d, int(n)
-        if not self.capture:
-            for _ in range(n):
-                explicit_step(m, d, self.dt)
-        else:
-            for _ in range(n // self.chunk):
+        while n > 0:
+            block = min(n, self.chunk)
+            if not self.capture:
+                for _ in range(block):
+                    explicit_step(m, d, self.dt)
+            elif block == self.chunk:
                 wp.capture_launch(self._graph(self.chunk))
-            for _ in range(n % self.chunk):
-                wp.capture_launch(self._graph(1))
-        d.step += n
-        d.time += n * self.dt
+            else:
+                for _ in range(block):
+                    wp.capture_launch(self._graph(1))
+            d.step += block
+            d.time += block * self.dt
+            n -= block
+            if self.check:
+                self._check(block)
+
+    def _check(self, block):
+        d = self.d
+        try:
+            check_state(self.m, d, f"explicit step {d.step}")
+        except FlowDiverged as exc:
+            bound = stable_dt(self.m, d, safety=1.0, liquid=True)  # geometry only: the state is garbage
+            raise FlowDiverged(f"{exc} (within the last {block} steps, t = {d.time:.6g} s); dt = {self.dt:.4g} s is "
+                               f"{self.dt / bound:.3g} x the liquid stability bound c_l V / sum G = {bound:.4g} s "
+                               f"(flow.explicit_safety <= 1 keeps dt within it)") from None
 
     def face_rates(self):
         """(liquid, gas) kg/s out of each VP through each face, from the current state (raw,

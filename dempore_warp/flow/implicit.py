@@ -18,7 +18,9 @@ Newton: the Jacobian is analytic (host, float64, scipy.sparse), rows scaled by r
 backtracking line search on the rms residual, scaled by the compressibilities of its base
 point (a trial's own scaling would reward a VP pushed to s = 1). Converged: every VP's
 residual, as a pressure error (volume fraction / (s c_l + (1 - s) / p)), below ``newton_tol`` x
-the pressure scale (1e-7: ~0.01 Pa). After ``max_newton`` iterations a residual below
+the pressure scale (1e-7: ~0.01 Pa), above the round-off floor of that residual (64 eps x
+its masses and the magnitudes of its fluxes: a VP at the volume floor, V ~ 0, cannot resolve
+its pressure better; its mass update stays conservative). After ``max_newton`` iterations a residual below
 ``accept_tol`` (runner: 1e3 Pa) is accepted, as is a residual that is still above 1e4 x that at
 iteration 8 rejected early; otherwise StepFailed (the runner halves dt). The kinks of the laws
 (upwind switches, meniscus thresholds, s clipped to [0, 1]) make the first iterations hop
@@ -40,17 +42,14 @@ import warp as wp
 from scipy.sparse.linalg import splu
 
 from .eos import update_pressure
-from .explicit import mass_balance, update_masses
+from .explicit import FlowDiverged, mass_balance, update_masses
 from .build import gas_density, liquid_density
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
 
 LINE_SEARCH = 6
 EARLY_CHECK, EARLY_FACTOR = 8, 1e4  # fail at iteration 8 if the residual is still > 1e4 x accept_tol
 DS_CHOP = 0.3  # largest saturation change of one Newton update
-
-
-class FlowDiverged(RuntimeError):
-    """The flow cannot be advanced: names the step, the time and the cause."""
+ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
 
 
 class StepFailed(Exception):
@@ -164,6 +163,13 @@ def _net_out(ws, Ft, Ff, n):
             + np.bincount(ws.fp, weights=Ff, minlength=n))
 
 
+def _net_abs(ws, Ft, Ff, n):
+    """Sum of the magnitudes of each VP's throat and face fluxes (the scale of its round-off)."""
+    a, b = np.abs(Ft), np.abs(Ff)
+    return (np.bincount(ws.ti, weights=a, minlength=n) + np.bincount(ws.tj, weights=a, minlength=n)
+            + np.bincount(ws.fp, weights=b, minlength=n))
+
+
 def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=15, accept_tol=0.0):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
@@ -188,21 +194,27 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
         rl, rg = ws.rho_l(q), ws.rho_g(q)
         Rl = (rl * s * V - ml0 + dt * _net_out(ws, lt[0], lf[0], n)) * scale_l
         Rg = (rg * (1.0 - s) * V - mg0 + dt * _net_out(ws, lt[5], lf[5], n)) * scale_g
-        return lt, lf, Rl, Rg, rl, rg
+        # the round-off floor of each residual: its masses and its channel fluxes carry ~eps relative
+        # error, which a VP of tiny V (the volume floor) turns into a large pressure error
+        Nl = ROUNDOFF * (rl * s * V + ml0 + dt * _net_abs(ws, lt[0], lf[0], n)) * scale_l
+        Ng = ROUNDOFF * (rg * (1.0 - s) * V + mg0 + dt * _net_abs(ws, lt[5], lf[5], n)) * scale_g
+        return lt, lf, Rl, Rg, rl, rg, np.maximum(Nl, Ng)
 
     def compress(q, s):
         s = np.clip(s, 0.0, 1.0)
         return m.c_l * s + (1.0 - s) / np.maximum(m.p0 + q, m.vacuum_floor)
 
-    def norm(Rl, Rg, C):
-        """(largest, rms) residual as a pressure error (Pa): volume fraction / compressibility C."""
+    def norm(Rl, Rg, C, noise=None):
+        """(largest, rms) residual as a pressure error (Pa): volume fraction / compressibility C.
+        With ``noise`` (the residuals' round-off floor), the largest is of what exceeds it."""
         if n == 0:
             return 0.0, 0.0
         e = np.maximum(np.abs(Rl), np.abs(Rg)) / C
-        return float(np.max(e)), float(np.sqrt(np.mean(e * e)))
+        big = e if noise is None else np.maximum(e - noise / C, 0.0)
+        return float(np.max(big)), float(np.sqrt(np.mean(e * e)))
 
-    lt, lf, Rl, Rg, rl, rg = evaluate(q, s)
-    err, l2 = norm(Rl, Rg, compress(q, s))
+    lt, lf, Rl, Rg, rl, rg, noise = evaluate(q, s)
+    err, l2 = norm(Rl, Rg, compress(q, s), noise)
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     idx = np.arange(n)
     for it in range(max_newton + 1):
@@ -252,8 +264,8 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
                 break
             lam *= 0.5
         q, s = qt, st
-        lt, lf, Rl, Rg, rl, rg = trial
-        err, l2 = norm(Rl, Rg, compress(q, s))
+        lt, lf, Rl, Rg, rl, rg, noise = trial
+        err, l2 = norm(Rl, Rg, compress(q, s), noise)
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
     fl_full = np.zeros(m.n_faces)

@@ -1,0 +1,168 @@
+"""Batched sweeps of the uniaxial test: many specimens (seeds x parameter values) in one model.
+
+``python -m dempore_warp sweep configs/uniaxial_mortar.yaml --seeds 1-64 [--param dem.tensile_strength=20e6,28e6]``
+
+Every combination of seed and parameter value is one specimen (one *world* of the batched DEM,
+``dem.build.build_dem_batch``): one kernel launch advances all of them, which is what fills a GPU
+with the paper's 400-sphere specimens. Only ``dem.build.PER_SPECIMEN_PARAMS`` may vary inside a
+batch; ``--batch K`` splits a large sweep into batches of at most K specimens. Writes
+``sweep.json`` (every specimen's summary and, per parameter value, the seed mean and standard
+deviation of the peak stress and Young's modulus) and ``sweep.csv``, atomically.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import io
+import itertools
+import os
+import time
+from pathlib import Path
+
+import numpy as np
+
+from .config import ConfigError, apply_override, config_from_dict
+from .dem.build import PER_SPECIMEN_PARAMS
+
+
+def parse_seeds(text):
+    """'1-8' -> [1..8]; '1,5,9' -> [1, 5, 9]; '1-4,10' -> [1, 2, 3, 4, 10]."""
+    seeds = []
+    for part in str(text).split(","):
+        a, sep, b = part.strip().partition("-")
+        try:
+            seeds += list(range(int(a), int(b) + 1)) if sep else [int(a)]
+        except ValueError:
+            raise ConfigError(f"--seeds {text!r}: expected integers like 1-8 or 1,5,9") from None
+    if not seeds or min(seeds) < 0:
+        raise ConfigError(f"--seeds {text!r}: expected non-negative integers like 1-8 or 1,5,9")
+    return seeds
+
+
+def parse_param(text):
+    """'dem.tensile_strength=20e6,28e6' -> ('dem.tensile_strength', [20e6, 28e6])."""
+    key, sep, values = str(text).partition("=")
+    key = key.strip()
+    if not sep or not key.startswith("dem.") or key[4:] not in PER_SPECIMEN_PARAMS or key[4:] in ("depth_rule",):
+        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of "
+                          + ", ".join(f"dem.{k}" for k in PER_SPECIMEN_PARAMS if k != "depth_rule")
+                          + " (the keys a batch may vary)")
+    try:
+        vals = [float(v) for v in values.split(",")]
+    except ValueError:
+        raise ConfigError(f"--param {text!r}: the values must be numbers") from None
+    return key, vals
+
+
+def batch_configs(raw, base_dir, seeds, param=None, overrides=()):
+    """One validated config per (parameter value, seed), in that order, and their labels."""
+    key, values = param if param else (None, [None])
+    cfgs, labels = [], []
+    for value, seed in itertools.product(values, seeds):
+        trial = copy.deepcopy(raw)
+        for item in overrides:
+            apply_override(trial, item)
+        apply_override(trial, f"specimen.seed={seed}")
+        if key:
+            apply_override(trial, f"{key}={value!r}")
+        cfg = config_from_dict(trial, base_dir=base_dir)
+        if cfg.test != "uniaxial":
+            raise ConfigError(f"config key 'test': sweep batches the uniaxial test, got {cfg.test!r} "
+                              f"(flow tests sweep network.ch as a list in their config)")
+        cfgs.append(cfg)
+        labels.append({"seed": seed, **({key: value} if key else {})})
+    return cfgs, labels
+
+
+def make_packings(specimen_cfgs, jobs=None):
+    """The packings of many specimen sections; generated in ``jobs`` processes (default: the
+    CPU count) when there are more than a few (a 400-sphere packing takes seconds)."""
+    from .driver import make_packing
+
+    keys = [repr(c) for c in specimen_cfgs]  # a parameter sweep repeats each seed's packing
+    unique = {k: c for k, c in zip(keys, specimen_cfgs)}
+    jobs = jobs or os.cpu_count() or 1
+    if len(unique) <= 2 or jobs == 1:
+        made = {k: make_packing(c) for k, c in unique.items()}
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        with ProcessPoolExecutor(min(jobs, len(unique)), mp_context=multiprocessing.get_context("spawn")) as pool:
+            made = dict(zip(unique, pool.map(make_packing, unique.values())))
+    return [made[k] for k in keys]
+
+
+def run_batched(cfgs, batch=None, log=print):
+    """Uniaxial summaries of ``cfgs``, ``batch`` specimens per batched model (None: all at once)."""
+    from .experiments.uniaxial import run_uniaxial_batch
+
+    size = len(cfgs) if not batch else int(batch)
+    out = []
+    for k in range(0, len(cfgs), size):
+        part = cfgs[k : k + size]
+        packings = make_packings([c.specimen for c in part])
+        res, _ = run_uniaxial_batch(part, packings, log=log, keep_snapshots=False)
+        out += [s for s, _, _ in res]
+    return out
+
+
+def seed_stats(rows, key=None):
+    """Mean and standard deviation over seeds of the peak stress and E, per parameter value."""
+    groups = {}
+    for r in rows:
+        groups.setdefault(r.get(key) if key else None, []).append(r)
+    stats = []
+    for value, rs in groups.items():
+        peaks = np.array([r["peak_stress_Pa"] for r in rs if r["peak_stress_Pa"] is not None], float)
+        emods = np.array([r["youngs_modulus_Pa"] for r in rs], float)
+        emods = emods[np.isfinite(emods)]
+        stats.append({**({key: value} if key else {}), "specimens": len(rs),
+                      "peak_stress_mean_Pa": float(peaks.mean()) if len(peaks) else None,
+                      "peak_stress_std_Pa": float(peaks.std(ddof=1)) if len(peaks) > 1 else None,
+                      "youngs_modulus_mean_Pa": float(emods.mean()) if len(emods) else None,
+                      "youngs_modulus_std_Pa": float(emods.std(ddof=1)) if len(emods) > 1 else None})
+    return stats
+
+
+def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, log=print):
+    """Run the sweep; write ``sweep.json`` and ``sweep.csv`` into ``out``; return the result dict."""
+    import yaml
+
+    from . import __version__
+    from .output import atomic_path, write_json
+    from .wp_runtime import resolve_device
+
+    raw = yaml.safe_load(Path(config_path).read_text()) or {}
+    cfgs, labels = batch_configs(raw, Path(config_path).parent, seeds, param, overrides)
+    for c in cfgs:
+        c.device = resolve_device(c.device)
+    out = Path(out) if out else Path("runs") / f"{cfgs[0].name}_sweep"
+    log(f"sweep: {len(cfgs)} specimens ({len(seeds)} seeds" + (f" x {len(param[1])} values of {param[0]}" if param else "")
+        + f") on {cfgs[0].device} -> {out}")
+    t0 = time.perf_counter()
+    summaries = run_batched(cfgs, batch, log=log)
+    wall = time.perf_counter() - t0
+    rows = [{**lab, "peak_stress_Pa": s["peak_stress_Pa"], "youngs_modulus_Pa": s["youngs_modulus_Pa"],
+             "strain_at_peak": s["strain_at_peak"], "broken_bonds_at_peak": s["broken_bonds_at_peak"],
+             "bonds_initial": s["bonds_initial"], "steps": s["steps"]} for lab, s in zip(labels, summaries)]
+    key = param[0] if param else None
+    result = {"config": str(config_path), "overrides": list(overrides), "device": cfgs[0].device,
+              "specimens": len(cfgs), "batch": batch or len(cfgs), "wall_time_s": wall,
+              "specimen_steps_per_s": sum(s["steps"] for s in summaries) / wall,
+              "stats": seed_stats(rows, key), "runs": rows, "dempore_warp_version": __version__}
+    write_json(out / "sweep.json", result)
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=list(rows[0]))
+    writer.writeheader()
+    writer.writerows(rows)
+    with atomic_path(out / "sweep.csv") as tmp:
+        tmp.write_text(buf.getvalue())
+    for st in result["stats"]:
+        what = f"{key} = {st[key]:g}: " if key else ""
+        sd = st["peak_stress_std_Pa"]
+        log(f"{what}peak {st['peak_stress_mean_Pa'] / 1e6:.2f}" + (f" +- {sd / 1e6:.2f}" if sd else "")
+            + f" MPa over {st['specimens']} specimens")
+    log(f"{len(cfgs)} specimens in {wall:.1f} s")
+    return result
