@@ -22,6 +22,8 @@ def _parser():
         s.add_argument("--quiet", action="store_true", help="no progress lines")
         if name == "run":
             s.add_argument("--resume", action="store_true", help="continue from the run folder's checkpoint.pkl")
+            s.add_argument("--jobs", type=int, default=1, metavar="N",
+                           help="suites: run the cases in N worker processes (default 1)")
     c = sub.add_parser("calibrate", help="find the value of a config key that hits a target (bracketing root finder)")
     c.add_argument("config", help="YAML config file")
     c.add_argument("--target", required=True, help="permeability=VALUE (m^2) or sorptivity=VALUE (mm/min^0.5)")
@@ -54,7 +56,7 @@ def main(argv=None):
         if is_suite(args.config):
             log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
             try:
-                run_suite(args.config, args.overrides, out=args.out, log=log)
+                run_suite(args.config, args.overrides, out=args.out, log=log, jobs=args.jobs, quiet=args.quiet)
                 return 0
             except ConfigError as e:
                 print(f"error: {args.config}: {e}", file=sys.stderr)
@@ -90,11 +92,28 @@ def main(argv=None):
         return 1
 
 
+def _logger(args):
+    return (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
+
+
+def _guarded(args, work):
+    """Run ``work()``; a bad config exits 2, a failed run 1, each with its message on stderr."""
+    try:
+        work()
+        return 0
+    except ConfigError as e:
+        print(f"error: {args.config}: {e}", file=sys.stderr)
+        return 2
+    except (ValueError, RuntimeError, FloatingPointError, OSError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+
+
 def _calibrate(args):
     from .calibrate import calibrate
+    from .sweep import parse_seeds
 
-    log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
-    try:
+    def work():
         bracket = None
         if args.bracket:
             try:
@@ -103,33 +122,21 @@ def _calibrate(args):
                 raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI") from None
             if len(bracket) != 2:
                 raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI")
-        from .sweep import parse_seeds
-
         seeds = parse_seeds(args.seeds) if args.seeds else None
-        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=log, seeds=seeds)
-        return 0
-    except ConfigError as e:
-        print(f"error: {args.config}: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, RuntimeError, FloatingPointError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=_logger(args),
+                  seeds=seeds)
+
+    return _guarded(args, work)
 
 
 def _sweep(args):
     from .sweep import parse_param, parse_seeds, sweep
 
-    log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
-    try:
+    def work():
         param = parse_param(args.param) if args.param else None
-        sweep(args.config, parse_seeds(args.seeds), param, args.overrides, args.out, args.batch, log=log)
-        return 0
-    except ConfigError as e:
-        print(f"error: {args.config}: {e}", file=sys.stderr)
-        return 2
-    except (ValueError, RuntimeError, FloatingPointError, OSError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        sweep(args.config, parse_seeds(args.seeds), param, args.overrides, args.out, args.batch, log=_logger(args))
+
+    return _guarded(args, work)
 
 
 if __name__ == "__main__":

@@ -254,6 +254,9 @@ class CapillaryConfig:
                                       "pressure zone; null = the inlet pressure", "Pa", gt=0)
     uptake_complete: float = opt(0.99, "time to full saturation: the absorbed liquid reaches this fraction of "
                                  "its final value (the trapped gas bounds it)", "1", gt=0, lt=1)
+    sorptivity_dt_max: float = opt(1.0, "flow.dt_max of the sorptivity stage: its S does not depend on it "
+                                   "(bench/tradeoff.py), and a small one costs Newton retries in the dry front",
+                                   "s", gt=0)
     sorptivity_test: bool = opt(True, "also run the sorptivity test (dry start, gas vented on the opposite "
                                 "face, the sorptivity section) on the same specimen: Hall's S of the summary")
     checkpoint_minutes: float = opt(5.0, "write a checkpoint at the first sample after this much wall time",

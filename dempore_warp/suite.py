@@ -11,7 +11,8 @@
         set: {capillary.sorptivity_test: false}
         variants: [{label: "3 % gas", set: {capillary.initial_saturation: 0.97}}, ...]
 
-``--set key=value`` on the command line applies to every case and variant (e.g. device=cuda:0).
+``--set key=value`` on the command line applies to every case and variant (e.g. device=cuda:0);
+``--jobs N`` runs the cases and variants in N worker processes (they are independent).
 Each case writes to ``<out>/<case name>/``; the report is ``<out>/report.md`` with every number
 next to the paper's (TARGETS.md) and the figures.
 """
@@ -51,9 +52,35 @@ def _load(base, entry, where, extra):
     return load_config(path, _overrides(entry.get("set")) + list(extra))
 
 
-def run_suite(path, overrides=(), out=None, log=print):
+def _run_job(job):
+    """One case in a worker process: its progress lines carry the case's name."""
     from .driver import run_case
 
+    cfg, title, quiet = job
+    print(f"{title}: started", flush=True)
+    return run_case(cfg, log=(lambda *a, **k: None) if quiet else
+                    (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
+
+
+def _run_all(jobs_list, jobs, log, quiet=False):
+    """run_case of every (config, title), in order in this process (jobs 1) or in ``jobs``
+    worker processes (the cases are independent); the summaries in the same order."""
+    from .driver import run_case
+
+    if jobs <= 1 or len(jobs_list) <= 1:
+        out = []
+        for cfg, title in jobs_list:
+            log(title)
+            out.append(run_case(cfg, log=log))
+        return out
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(jobs, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_run_job, [(cfg, title, quiet) for cfg, title in jobs_list]))
+
+
+def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False):
     path = Path(path)
     with open(path) as f:
         data = yaml.safe_load(f)
@@ -73,18 +100,20 @@ def run_suite(path, overrides=(), out=None, log=print):
                                                                      overrides)))
         scenes.append((sc, variants))
     t0 = time.perf_counter()
-    results = []
+    jobs_list = []
     for k, cfg in enumerate(cases):
         cfg.output.dir = str(out / cfg.name)
-        log(f"[{k + 1}/{len(cases)}] {cfg.name} ({cfg.test})")
-        results.append((cfg, run_case(cfg, log=log)))
-    scene_results = []
+        jobs_list.append((cfg, f"[{k + 1}/{len(cases)}] {cfg.name} ({cfg.test})"))
     for sc, variants in scenes:
-        runs = []
         for label, cfg in variants:
             cfg.output.dir = str(out / sc["name"] / "".join(ch if ch.isalnum() else "_" for ch in label))
-            log(f"scene {sc['name']}: {label}")
-            runs.append((label, cfg, run_case(cfg, log=log)))
+            jobs_list.append((cfg, f"scene {sc['name']}: {label}"))
+    summaries = _run_all(jobs_list, jobs, log, quiet)
+    results = [(cfg, summ) for (cfg, _), summ in zip(jobs_list[: len(cases)], summaries)]
+    scene_results, k = [], len(cases)
+    for sc, variants in scenes:
+        runs = [(label, cfg, summaries[k + j]) for j, (label, cfg) in enumerate(variants)]
+        k += len(variants)
         scene_results.append((sc, runs))
         _plot_scene(out / sc["name"], sc, runs)
     wall = time.perf_counter() - t0

@@ -37,6 +37,12 @@ def test_suite_runs_cases_and_scenes_and_writes_the_report(tmp_path):
     assert f"{s['pc_max_Pa'] / 1e6:.4g} MPa" in report
     assert f"{a[0]:.4g}, {a[1]:.4g} | yes" in report
     assert (out / "gas" / "comparison.png").stat().st_size > 1000
+    # the same suite in two worker processes: the same numbers, the same report rows
+    out2 = tmp_path / "out2"
+    assert main(["run", str(path), "--out", str(out2), "--quiet", "--jobs", "2"]) == 0
+    a2 = [json.loads((out2 / "gas" / v / "summary.json").read_text())["absorbed_final_mm"] for v in ("3__", "30__")]
+    assert a2 == a
+    assert f"{a[0]:.4g}, {a[1]:.4g} | yes" in (out2 / "report.md").read_text()
 
 
 def test_suite_refuses_a_bad_entry_before_any_work(tmp_path, capsys):

@@ -76,7 +76,8 @@ def _sorptivity_stage(cfg, packing, log):
 
     sub = dataclasses.replace(cfg, network=dataclasses.replace(
         cfg.network, inlet_side=cfg.capillary.inlet_side,
-        outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]))
+        outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]),
+        flow=dataclasses.replace(cfg.flow, dt_max=cfg.capillary.sorptivity_dt_max))
     summary, arrays, _ = run_sorptivity(sub, packing, log=log)
     return summary, arrays
 
