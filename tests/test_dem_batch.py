@@ -28,7 +28,9 @@ def _cfg(seed, *extra):
 
 @pytest.fixture(scope="module")
 def batch_and_singles():
-    cfgs = [_cfg(1), _cfg(2), _cfg(3, "dem.tensile_strength=14e6")]
+    agg = ["specimen.kind=aggregate", "specimen.aggregate_size=1.2e-3", "specimen.aggregate_spheres=5"]
+    # world 0 plain, worlds 1 and 2 with a rigid aggregate (clump ids and members shifted), world 2 weaker
+    cfgs = [_cfg(1), _cfg(2, *agg), _cfg(3, *agg, "dem.tensile_strength=14e6")]
     packs = [make_packing(c.specimen) for c in cfgs]
     singles = [run_uniaxial(c, p, log=lambda *a: None)[:2] for c, p in zip(cfgs, packs)]
     batch, md = run_uniaxial_batch(cfgs, packs, log=lambda *a: None)
@@ -36,8 +38,11 @@ def batch_and_singles():
 
 
 def test_each_world_follows_its_single_run_until_bonds_break(batch_and_singles):
-    singles, batch, _ = batch_and_singles
-    for (s_sum, s_curve), (b_sum, b_curve, _) in zip(singles, batch):
+    singles, batch, (m, _) = batch_and_singles
+    assert m.n_clumps == 2 and m.clump_of.numpy().max() == 1
+    # rtol: offsets cost a few bits of position; a rigid aggregate's frictional interface (stick-slip
+    # before any bond breaks) amplifies that round-off, an indexing error would be O(1)
+    for k, ((s_sum, s_curve), (b_sum, b_curve, _)) in enumerate(zip(singles, batch)):
         assert b_sum["bonds_initial"] == s_sum["bonds_initial"]
         assert b_sum["dt_s"] == s_sum["dt_s"]
         n = min(len(s_curve["step"]), len(b_curve["step"]))
@@ -45,7 +50,7 @@ def test_each_world_follows_its_single_run_until_bonds_break(batch_and_singles):
         assert len(intact) >= 5  # the elastic branch is compared, not just its first record
         k = intact[-1] + 1
         np.testing.assert_array_equal(b_curve["step"][:k], s_curve["step"][:k])
-        np.testing.assert_allclose(b_curve["stress"][:k], s_curve["stress"][:k], rtol=1e-6, atol=1e-3)  # offsets cost position bits
+        np.testing.assert_allclose(b_curve["stress"][:k], s_curve["stress"][:k], rtol=1e-6 if k == 0 else 1e-3, atol=1e-3)
         # after breakage: the same brittle specimen, peaks within the round-off chaos of small specimens
         assert b_sum["peak_stress_Pa"] == pytest.approx(s_sum["peak_stress_Pa"], rel=0.15)
     # the weaker bonds of world 2 give a lower peak than the same packing family at 28 MPa
