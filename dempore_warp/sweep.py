@@ -75,23 +75,31 @@ def batch_configs(raw, base_dir, seeds, param=None, overrides=()):
     return cfgs, labels
 
 
+_PACKINGS = {}  # repr(specimen section) -> Packing: calibration rounds re-use their seeds' packings
+_PACKINGS_MAX = 8192  # ~16 kB a 400-sphere packing
+
+
 def make_packings(specimen_cfgs, jobs=None):
     """The packings of many specimen sections; generated in ``jobs`` processes (default: the
-    CPU count) when there are more than a few (a 400-sphere packing takes seconds)."""
+    CPU count) when there are more than a few (a 400-sphere packing takes seconds), and kept for
+    the next call in this process (the packings are not modified by the runs)."""
     from .driver import make_packing
 
     keys = [repr(c) for c in specimen_cfgs]  # a parameter sweep repeats each seed's packing
-    unique = {k: c for k, c in zip(keys, specimen_cfgs)}
+    unique = {k: c for k, c in zip(keys, specimen_cfgs) if k not in _PACKINGS}
     jobs = jobs or os.cpu_count() or 1
     if len(unique) <= 2 or jobs == 1:
-        made = {k: make_packing(c) for k, c in unique.items()}
+        made = {k: make_packing(c) for k, c in unique.items()}  # (none when all were kept)
     else:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
         with ProcessPoolExecutor(min(jobs, len(unique)), mp_context=multiprocessing.get_context("spawn")) as pool:
             made = dict(zip(unique, pool.map(make_packing, unique.values())))
-    return [made[k] for k in keys]
+    if len(_PACKINGS) + len(made) > _PACKINGS_MAX:
+        _PACKINGS.clear()
+    _PACKINGS.update(made)
+    return [_PACKINGS[k] if k in _PACKINGS else made[k] for k in keys]
 
 
 def run_batched(cfgs, batch=None, log=print):
