@@ -15,7 +15,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import time
 
@@ -29,6 +28,9 @@ from dempore_warp.config import load_config  # noqa: E402
 from dempore_warp.dem.build import DemParams, SpecimenInput, build_dem_batch  # noqa: E402
 from dempore_warp.dem.step import DemRunner  # noqa: E402
 from dempore_warp.sweep import make_packings  # noqa: E402
+
+sys.path.insert(0, os.path.dirname(__file__))
+from dem import peak_memory_mb  # noqa: E402
 
 
 def bench(device, worlds, packings, cfg, precision, steps):
@@ -51,10 +53,7 @@ def bench(device, worlds, packings, cfg, precision, steps):
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     done = n_chunks * chunk
-    if str(device).startswith("cuda"):
-        peak_mb = wp.get_mempool_used_mem_high(device) / 2**20
-    else:
-        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = peak_memory_mb(device)
     return {"device": str(device), "worlds": worlds, "spheres": m.n, "precision": precision, "steps": done,
             "wall_s": round(wall, 4), "setup_s": round(setup, 2), "specimen_steps_per_s": worlds * done / wall,
             "particle_steps_per_s": m.n * done / wall, "peak_memory_mb": round(peak_mb, 1)}

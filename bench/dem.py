@@ -38,6 +38,15 @@ from dempore_warp.dem.step import DemRunner  # noqa: E402
 PEAK_GB_S = {"H100 80GB HBM3": 3350.0, "H100 PCIe": 2000.0, "H100 NVL": 3900.0, "H200": 4800.0}
 
 
+def peak_memory_mb(device):
+    """The CUDA mempool's high-water mark, or the process's peak RSS on the CPU (MiB)."""
+    import warp as wp
+
+    if str(device).startswith("cuda"):
+        return wp.get_mempool_used_mem_high(device) / 2**20
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
 def datasheet_peak(name):
     return next((v for k, v in PEAK_GB_S.items() if k in name), None)
 
@@ -112,10 +121,7 @@ def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
     steps = n_chunks * chunk
-    if str(device).startswith("cuda"):
-        peak_mb = wp.get_mempool_used_mem_high(device) / 2**20
-    else:
-        peak_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    peak_mb = peak_memory_mb(device)
     extra = {}
     if bandwidth and str(device).startswith("cuda"):
         gbs, ms = force_kernel_bandwidth(m, d)

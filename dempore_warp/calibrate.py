@@ -119,11 +119,11 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
     t0 = time.perf_counter()
     if name == "peak_stress":
-        from .dem.build import PER_SPECIMEN_PARAMS
+        from .dem.build import SWEEPABLE_PARAMS
 
-        if not param.startswith("dem.") or param[4:] not in PER_SPECIMEN_PARAMS:
+        if not param.startswith("dem.") or param[4:] not in SWEEPABLE_PARAMS:
             raise ConfigError(f"--param {param!r}: peak_stress calibrates a key a batch may vary: "
-                              + ", ".join(f"dem.{k}" for k in ("young_modulus", "tensile_strength", "cohesion", "density")))
+                              + ", ".join(f"dem.{k}" for k in SWEEPABLE_PARAMS))
         seeds = list(seeds) if seeds else [cfg0.specimen.seed]
         if cfg0.test != "uniaxial":
             raise ConfigError(f"--target {target!r}: needs a uniaxial config (test: uniaxial), got {cfg0.test!r}")

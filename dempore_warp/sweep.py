@@ -4,7 +4,7 @@
 
 Every combination of seed and parameter value is one specimen (one *world* of the batched DEM,
 ``dem.build.build_dem_batch``): one kernel launch advances all of them, which is what fills a GPU
-with the paper's 400-sphere specimens. Only ``dem.build.PER_SPECIMEN_PARAMS`` may vary inside a
+with the paper's 400-sphere specimens. Only ``dem.build.SWEEPABLE_PARAMS`` may vary inside a
 batch; ``--batch K`` splits a large sweep into batches of at most K specimens. Writes
 ``sweep.json`` (every specimen's summary and, per parameter value, the seed mean and standard
 deviation of the peak stress and Young's modulus) and ``sweep.csv``, atomically.
@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from .config import ConfigError, apply_override, config_from_dict
-from .dem.build import PER_SPECIMEN_PARAMS
+from .dem.build import SWEEPABLE_PARAMS
 
 
 def parse_seeds(text):
@@ -44,9 +44,9 @@ def parse_param(text):
     """'dem.tensile_strength=20e6,28e6' -> ('dem.tensile_strength', [20e6, 28e6])."""
     key, sep, values = str(text).partition("=")
     key = key.strip()
-    if not sep or not key.startswith("dem.") or key[4:] not in PER_SPECIMEN_PARAMS or key[4:] in ("depth_rule",):
+    if not sep or not key.startswith("dem.") or key[4:] not in SWEEPABLE_PARAMS:
         raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of "
-                          + ", ".join(f"dem.{k}" for k in PER_SPECIMEN_PARAMS if k != "depth_rule")
+                          + ", ".join(f"dem.{k}" for k in SWEEPABLE_PARAMS)
                           + " (the keys a batch may vary)")
     try:
         vals = [float(v) for v in values.split(",")]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..dem.build import DemParams, build_dem
-from ..dem.snapshot import bond_counts, contact_pairs
+from ..dem.snapshot import contact_pairs, world_bond_counts
 from ..dem.step import DemRunner
 from ..dem.types import CONTACT_BONDED, CONTACT_BROKEN
 from .geometry import ContactTable
@@ -160,4 +160,4 @@ class Skeleton:
         return ContactTable(c["i"], c["j"], c["fn"], c["state"] == CONTACT_BROKEN, self.m.n)
 
     def broken_bonds(self):
-        return bond_counts(self.m, self.d)[1]
+        return int(world_bond_counts(self.m, self.d)[0, 1])  # counted on the device

@@ -87,6 +87,9 @@ def worst_case_dt(r, mass, young, partners=MAX_CLOSE_PARTNERS):
 # DemParams fields a batch may vary from one specimen to the next (they become per-sphere arrays or
 # host-side numbers); every other field is one kernel constant shared by the whole batch
 PER_SPECIMEN_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth", "depth_rule", "dt")
+# the numeric ones a sweep or a batched calibration may set per specimen (not dt: the batch steps
+# at the smallest of its specimens' dt)
+SWEEPABLE_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth")
 
 
 @dataclass

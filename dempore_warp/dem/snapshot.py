@@ -46,12 +46,6 @@ def contact_pairs(m, d):
     }
 
 
-def bond_counts(m, d):
-    """(intact, broken) bonds created at t = 0."""
-    st = d.contact_state.numpy()
-    return int(np.sum(st == CONTACT_BONDED)), int(np.sum(st == CONTACT_BROKEN))
-
-
 def world_bond_counts(m, d):
     """(n_worlds, 2) int array: intact and broken bonds of each world, counted on the device."""
     counts = wp.zeros((m.n_worlds, 2), dtype=wp.int32, device=m.device)
