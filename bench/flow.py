@@ -8,8 +8,9 @@ Networks: the paper's mortar specimen (configs/uniaxial_mortar.yaml, seed 1), an
 grid of discs with open gaps (every channel actual) of about --vps VPs. Problem: saturated
 pressure diffusion (liquid at 4 MPa on the bottom, 1 MPa on top), the stiffest single-phase
 case. Explicit: captured graphs of 200 steps at 0.5 x the stability bound; one channel update =
-one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound
-(Newton + sparse LU on the host). Sorptivity: the whole case for the implicit scheme, and a
+one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound,
+Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative: Newton
+and BiCGSTAB iterations per step are reported). Sorptivity: the whole case for the implicit scheme, and a
 short window of the explicit scheme scaled to the case's duration (explicit needs ~1e-7 s steps).
 """
 
@@ -76,17 +77,28 @@ def bench_explicit(net, device, precision="float64", target_s=3.0):
             "dt_s": dt}
 
 
-def bench_implicit(net, device, steps=20):
+def bench_implicit(net, device, steps=20, solver="direct"):
+    """Fixed-dt implicit steps; solver: direct (host LU) or iterative (device BiCGSTAB)."""
+    wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
-    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt)
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver)
     r.advance(dt)  # warm up
+    its0, solves0 = (r.system.linear_iterations, r.system.linear_solves) if r.iterative else (0, 0)
+    wp.synchronize_device(device)
     t0 = time.perf_counter()
     r.advance(d.time + steps * dt)
+    wp.synchronize_device(device)
     wall = time.perf_counter() - t0
-    return {"scheme": "implicit", "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
-            "steps": r.steps - 1, "wall_s": wall, "steps_per_s": (r.steps - 1) / wall,
-            "channel_updates_per_s": (r.steps - 1) * m.n_throats / wall, "dt_s": dt}
+    n = r.steps - 1
+    row = {"scheme": "implicit", "solver": solver, "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
+           "steps": n, "wall_s": wall, "steps_per_s": n / wall, "ms_per_step": 1e3 * wall / max(n, 1),
+           "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries}
+    if r.iterative:
+        solves = r.system.linear_solves - solves0
+        row.update(newton_per_step=solves / max(n, 1),
+                   bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1))
+    return row
 
 
 def bench_sorptivity(device, explicit_window=2e-5):
@@ -118,6 +130,8 @@ def main():
     ap.add_argument("--device", action="append", default=None, help="cpu, cuda:0 (repeatable; default cpu + cuda:0 if present)")
     ap.add_argument("--vps", type=int, action="append", default=None, help="VPs of the grid network (repeatable)")
     ap.add_argument("--no-implicit", action="store_true", help="skip the implicit steps/s")
+    ap.add_argument("--linear-solver", action="append", choices=("direct", "iterative"), default=None,
+                    help="implicit: Newton's linear solve (repeatable; default iterative on cuda, direct on cpu)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -128,17 +142,26 @@ def main():
     for dev in devices:
         for name, net in nets:
             rows.append({"network": name, **bench_explicit(net, dev)})
-            if not args.no_implicit:
-                rows.append({"network": name, **bench_implicit(net, dev, steps=20 if net.n_pores < 1e5 else 5)})
+            if args.no_implicit:
+                continue
+            steps = 20 if net.n_pores < 1e5 else 5
+            for solver in args.linear_solver or (["iterative"] if dev.startswith("cuda") else ["direct"]):
+                if solver == "direct" and net.n_pores > 3e5:
+                    continue  # host LU: minutes a step
+                rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver)})
     sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if args.json:
         print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
         return
-    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>9} {'device':>7} {'steps/s':>10} {'channel-upd/s':>14} {'dt (s)':>9}")
+    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>18} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
+          f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
     for r in rows:
-        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {r['scheme']:>9} {r['device']:>7} "
-              f"{r['steps_per_s']:>10.3g} {r['channel_updates_per_s']:>14.3g} {r['dt_s']:>9.2g}")
+        scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "")
+        extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
+        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>18} {r['device']:>7} "
+              f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
+              f"{r['dt_s']:>9.2g}{extra}")
     for r in sorp:
         if "error" in r:
             print(f"sorptivity {r['scheme']} {r['device']}: error {r['error']}")

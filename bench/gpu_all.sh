@@ -3,15 +3,17 @@
 # under its own time limit, each stage's table saved as it finishes:
 #   bash bench/gpu_all.sh [OUTDIR]
 # DEM particle-steps/s at 1e4..1e6 spheres (float32, float64) with the force kernel's bandwidth;
-# batched 400-sphere specimens 1..4096; flow channel-updates/s at 1e4..1e6 VPs; the same on the
+# batched 400-sphere specimens 1..4096; flow channel-updates/s at 1e4..1e6 VPs and the implicit
+# step with the device Newton (BiCGSTAB); the same on the
 # CPU for the ratio; the coupled capillary case in every mechanics mode on cuda:0; with REPORT=1 the
 # mortar report (configs/paper_mortar.yaml) on cuda:0.
 set -uo pipefail
 out=${1:-${OUT:-/tmp/gpu_all}}
 mkdir -p "$out"
 export OPENBLAS_NUM_THREADS=1
-stage() {  # name, seconds, command...
+stage() {  # name, seconds, command... (STAGES="a b": only those)
   local name=$1 limit=$2; shift 2
+  [ -n "${STAGES:-}" ] && [[ " $STAGES " != *" $name "* ]] && return 0
   local t0=$(date +%s)
   echo "== $name (limit ${limit}s)"
   timeout "$limit" "$@" > "$out/$name.txt" 2>&1
@@ -22,8 +24,11 @@ stage() {  # name, seconds, command...
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
-stage flow_cuda 80 python3 bench/flow.py --device cuda:0 --vps 10000 --vps 100000 --vps 1000000 --no-implicit
+stage flow_cuda 200 python3 bench/flow.py --device cuda:0 --vps 10000 --vps 100000 --vps 1000000
 stage gpu_check 100 env DEVICES=cuda:0 bash bench/gpu_check.sh /tmp/gpu_check
 stage cpu_ratio 50 bash -c "python3 bench/dem.py --device cpu --n 10000 --n 100000 && python3 bench/batch.py --device cpu --worlds 1 --worlds 16 --steps 1000 --seeds 2 && python3 bench/flow.py --device cpu --vps 10000 --vps 100000 --no-implicit"
 [ "${REPORT:-0}" = 1 ] && stage mortar_report 300 python3 -m dempore_warp run configs/paper_mortar.yaml --set device=cuda:0 --out /tmp/paper_mortar --quiet
 cp /tmp/paper_mortar/report.md "$out/paper_mortar_report.md" 2>/dev/null || true
+# the whole report on cuda:0, its cases in 8 processes sharing the card (PAPER=1)
+[ "${PAPER:-0}" = 1 ] && stage paper_report 400 python3 -m dempore_warp run configs/paper.yaml --set device=cuda:0 --jobs 8 --out /tmp/paper --quiet
+cp /tmp/paper/report.md "$out/paper_report.md" 2>/dev/null || true

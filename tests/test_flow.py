@@ -31,6 +31,20 @@ def chain(n, h=1e-6, L=1e-4, V=1e-13, faces=()):
                     np.full(n - 1, L), faces)
 
 
+def mixed_state(net, seed=7, boundary=None):
+    """Flow on net from a random two-phase state (every regime somewhere: wet, dry, partly
+    filled VPs, menisci); liquid at 1.4e5 Pa on the bottom, gas at 1e5 Pa on top."""
+    m, d = build_flow(net, FlowParams(boundary=boundary or {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}))
+    rng = np.random.default_rng(seed)
+    s = rng.uniform(0.0, 1.0, m.n_pores)
+    s[rng.random(m.n_pores) < 0.2] = 1.0
+    s[rng.random(m.n_pores) < 0.2] = 0.0
+    pa = P0 + rng.uniform(0.0, 2e4, m.n_pores)
+    V = net.pore_volume
+    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    return m, d
+
+
 def conductance(h, L, mu, depth=DEPTH):
     return h ** 3 * depth / (12.0 * mu * L)
 
@@ -156,15 +170,7 @@ def test_mass_conservation_real_network():
     from dempore_warp.specimen import generate_specimen
 
     net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
-    bc = {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}
-    m, d = build_flow(net, FlowParams(boundary=bc))
-    rng = np.random.default_rng(7)
-    s = rng.uniform(0.0, 1.0, m.n_pores)
-    s[rng.random(m.n_pores) < 0.2] = 1.0
-    s[rng.random(m.n_pores) < 0.2] = 0.0
-    pa = P0 + rng.uniform(0.0, 2e4, m.n_pores)
-    V = net.pore_volume
-    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    m, d = mixed_state(net)
     r = FlowRunner(m, d, capture=True, chunk=100)  # dt from stable_dt of the initial state
     for _ in range(4):
         r.advance(100)

@@ -7,8 +7,8 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
-from dempore_warp.flow.build import gas_density, liquid_density, set_masses
-from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, make_net
+from dempore_warp.flow.build import liquid_density
+from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, make_net, mixed_state
 
 MU_L = 10.02e-4
 
@@ -39,17 +39,23 @@ def _steady_implicit(net, boundary, dt=1e-4, t_end=5e-4):
     return m, d, bl[side == BOTTOM].sum(), bl[side == TOP].sum(), r, steps
 
 
-def test_darcy_series_and_parallel():
-    L, dP = 1e-4, 1e3
-    bc = {"bottom": (P0 + dP, 1.0), "top": (P0, 1.0)}
+def series_case(L=1e-4, dP=1e3):
+    """Two VPs in series between a bottom and a top reservoir, three channels: (net, boundary,
+    dP, the closed-form liquid rate / rho_l(p_in))."""
     hs = [1.0e-6, 1.25e-6, 0.85e-6]
     G = [conductance(h, L, MU_L) for h in hs]
     V = 1e-13 * np.array([G[0] + G[1], G[1] + G[2]]) / G[0]
     net = make_net(V, [(0, 1)], [hs[1]], [L], faces=[(0, BOTTOM, hs[0], L), (1, TOP, hs[2], L)])
+    return net, {"bottom": (P0 + dP, 1.0), "top": (P0, 1.0)}, dP, dP / sum(1.0 / g for g in G)
+
+
+def test_darcy_series_and_parallel():
+    L = 1e-4
+    net, bc, dP, rate = series_case(L)
     m, d, q_in, q_out, r, steps = _steady_implicit(net, bc)
     assert steps == 5  # dt = 4e3 x the pressure relaxation time c_l V / G
     rho = liquid_density(m, P0 + dP)
-    closed = rho * dP / sum(1.0 / g for g in G)
+    closed = rho * rate
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
     bal = r.mass_balance()
     _assert_sane(d, bal)
@@ -189,15 +195,7 @@ def test_capillary_imbibition_implicit_vs_explicit():
 # ----------------------------------------------------------------------------- 5. conservation
 def test_mass_conservation_real_network(small_net):
     net = small_net
-    bc = {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}
-    m, d = build_flow(net, FlowParams(boundary=bc))
-    rng = np.random.default_rng(7)
-    s = rng.uniform(0.0, 1.0, m.n_pores)
-    s[rng.random(m.n_pores) < 0.2] = 1.0
-    s[rng.random(m.n_pores) < 0.2] = 0.0
-    pa = P0 + rng.uniform(0.0, 2e4, m.n_pores)
-    V = net.pore_volume
-    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    m, d = mixed_state(net)
     r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-9)
     for t in (1e-4, 1e-3, 2e-3):  # short: see the regime-switch step collapse in the report
         r.advance(t)

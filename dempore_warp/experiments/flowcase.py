@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from ..flow import FlowParams, FlowRunner, ImplicitRunner, ImplicitSystem, stable_dt
+from ..flow import FlowParams, FlowRunner, ImplicitRunner, stable_dt
 from ..flow import explicit as _explicit
 
 PRESSURE_BOUND = _explicit.PRESSURE_BOUND  # Pa: beyond it the run diverged
@@ -34,8 +34,12 @@ class SchemeRunner:
         fl = cfg.flow
         self.safety, self.liquid_bound = fl.explicit_safety, liquid_bound
         if self.scheme == "implicit":
+            solver = fl.linear_solver
+            if solver == "auto":
+                solver = "iterative" if str(m.device).startswith("cuda") else "direct"
             self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
-                                    dt_init=fl.dt_init if dt_init is None else dt_init, **implicit_options)
+                                    dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=solver,
+                                    linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter, **implicit_options)
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)
 
@@ -48,7 +52,7 @@ class SchemeRunner:
     def refresh_geometry(self):
         """The model's V, h, L changed in place (coupling): rebuild what depends on them."""
         if self.scheme == "implicit":
-            self.r.system = ImplicitSystem(self.m)
+            self.r.refresh_geometry()
         else:
             self.r.set_dt(self._explicit_dt())
 

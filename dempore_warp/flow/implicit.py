@@ -290,31 +290,75 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
     return q
 
 
+LINEAR_SOLVERS = ("direct", "iterative")
+
+
 class ImplicitRunner:
     """Advance the implicit flow to a target time with dt limited by the saturation change.
 
     ``advance(t_end)`` returns the number of accepted steps; ``steps`` / ``retries`` count all
     accepted / rejected steps so far; ``dt`` is the next trial step. Wet flags with hysteresis
     (module doc): a VP becomes wet at s >= s_wet and stays wet until s < s_dry.
+    ``linear_solver``: "direct" (Newton on the host, sparse LU, this module) or "iterative"
+    (Newton on the flow's device, BiCGSTAB with block Jacobi: newton_device.py; the step's
+    undo, saturation check and wet flags then stay on the device too).
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
-                 max_newton=15, newton_tol=1e-7, accept_tol=1e3):
+                 max_newton=15, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
+                 linear_maxiter=2000):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
+        if linear_solver not in LINEAR_SOLVERS:
+            raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
         self.s_dry, self.max_newton, self.newton_tol = float(s_dry), int(max_newton), float(newton_tol)
         self.accept_tol = float(accept_tol)
         self.m, self.d = m, d
         self.dt_max, self.ds_max, self.dt_min, self.grow = float(dt_max), float(ds_max), float(dt_min), float(grow)
         self.dt = float(dt_init) if dt_init is not None else self.dt_max
-        self.system = ImplicitSystem(m)
+        self.linear_solver, self.linear_tol, self.linear_maxiter = linear_solver, float(linear_tol), int(linear_maxiter)
+        self.iterative = linear_solver == "iterative"
         V = d.vp_volume.numpy().astype(np.float64)
         self.weight = np.minimum(V / V.mean(), 1.0) if len(V) else V
         self.steps = 0
         self.retries = 0
         self.last_failure = ""
         self._rejected = False
-        self.wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
+        wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
+        if self.iterative:
+            from .newton_device import DeviceSteps
+
+            self._dev = DeviceSteps(m, d, self.weight, wet)
+        else:
+            self._wet = wet
+        self.refresh_geometry()
+
+    def refresh_geometry(self):
+        """The model's V, h, L changed in place (coupling): rebuild the Newton's system."""
+        if self.iterative:
+            from .newton_device import DeviceSystem
+
+            self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
+                                       linear_maxiter=self.linear_maxiter)
+        else:
+            self.system = ImplicitSystem(self.m)
+
+    @property
+    def wet(self):
+        """Wet flags (host bool copy; checkpoints save and restore them)."""
+        return self._dev.wet.numpy() != 0 if self.iterative else self._wet
+
+    @wet.setter
+    def wet(self, flags):
+        if self.iterative:
+            self._dev.wet.assign(np.asarray(flags).astype(np.int32))
+        else:
+            self._wet = np.asarray(flags, dtype=bool)
+
+    @property
+    def linear_iterations(self):
+        """Iterations of the iterative linear solver so far (0 with the direct one)."""
+        return self.system.linear_iterations if self.iterative else 0
 
     def _save(self):
         d = self.d
@@ -326,28 +370,43 @@ class ImplicitRunner:
         for a, v in arrays:
             a.assign(v)
 
+    def _trial(self, dt):
+        """Take the Newton step; returns (ds, finite) or raises StepFailed (state untouched)."""
+        opts = dict(newton_tol=self.newton_tol, max_newton=self.max_newton, accept_tol=self.accept_tol)
+        if self.iterative:
+            from .newton_device import device_implicit_step
+
+            device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet, **opts)
+            return self._dev.change()
+        s0 = self._saved[0][3][1].astype(np.float64)
+        implicit_step(self.m, self.d, dt, self.system, wet=self._wet, **opts)
+        s1 = self.d.vp_saturation.numpy().astype(np.float64)
+        ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
+        return ds, bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
+
     def step(self, dt):
         """One trial step of dt with the saturation check; returns (accepted, ds)."""
-        saved = self._save()
-        s0 = saved[0][3][1].astype(np.float64)
+        dev = self._dev if self.iterative else None
+        self._saved = dev.save() if dev else self._save()
         try:
-            implicit_step(self.m, self.d, dt, self.system, wet=self.wet, newton_tol=self.newton_tol,
-                          max_newton=self.max_newton, accept_tol=self.accept_tol)
+            ds, finite = self._trial(dt)
         except StepFailed as exc:
             self.last_failure = str(exc)
             return False, float("inf")
-        s1 = self.d.vp_saturation.numpy().astype(np.float64)
-        ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
-        finite = bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
         ok = finite and (ds <= self.ds_max or dt <= self.dt_min)
         if not finite:
             self.last_failure = "non-finite pressure"
         elif not ok:
             self.last_failure = f"saturation change {ds:.3g} > ds_max {self.ds_max:g}"
-        if not ok:
-            self._restore(saved)
+        if not ok and dev:
+            dev.restore(self._saved)
+        elif not ok:
+            self._restore(self._saved)
+        elif dev:
+            dev.update_wet(self.s_dry)
         else:
-            self.wet = (s1 >= self.m.s_wet) | (self.wet & (s1 >= self.s_dry))
+            s1 = self.d.vp_saturation.numpy().astype(np.float64)
+            self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= self.s_dry))
         return bool(ok), ds
 
     def advance(self, t_end, callback=None):

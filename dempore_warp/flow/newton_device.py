@@ -1,0 +1,701 @@
+"""Implicit flow step on the flow's device (MODEL.md 6): the Newton of implicit.py, with every
+array on the device and an iterative linear solve (``flow.linear_solver: iterative``).
+
+Same unknowns, residuals, laws, scaling, update limits, line search and convergence tests as
+implicit.py (its module doc); what differs is where they run and how J dx = -R is solved:
+- the laws and their analytic partials are a Warp function (``phase_laws``, mirroring
+  ``ImplicitSystem.laws``), evaluated per throat and per boundary face;
+- J is a block-sparse matrix of 2 x 2 blocks (rows: liquid, gas mass balance; columns: q, s),
+  one diagonal block per VP and four per throat (i,i), (i,j), (j,i), (j,j); its topology is
+  built once per network (warp.sparse triplet map) and its values refilled in place;
+- BiCGSTAB (warp.optim.linear), right-preconditioned by the inverse of each VP's diagonal
+  block (block Jacobi, zero-safe), stops at a relative residual ``linear_tol`` or after
+  ``linear_maxiter`` iterations (inexact Newton: the line search and the outer residual test
+  are unchanged, and the mass update is conservative whatever the linear accuracy);
+- the norms of the residual (largest above its round-off floor, rms, rms at the base point's
+  scaling, largest |q|) are one strided reduction kernel; Newton reads those four numbers per
+  iteration and per line-search trial, nothing else crosses to the host.
+The Newton iterate is float64 whatever the state's precision, as on the host.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import warp as wp
+import warp.sparse as wsp
+from warp.optim.linear import LinearOperator, bicgstab
+
+from .eos import update_pressure
+from .explicit import update_masses
+from .fluxes import host_conductances, scatter_fluxes, zero_rates
+from .implicit import DS_CHOP, EARLY_CHECK, EARLY_FACTOR, LINE_SEARCH, ROUNDOFF, StepFailed
+
+wp.set_module_options({"enable_backward": False})
+
+vec5d = wp.types.vector(length=5, dtype=wp.float64)
+REDUCE_THREADS = 4096  # threads of the strided reductions (each sums a strided slice, then one atomic)
+
+
+@wp.struct
+class Laws:
+    """Constants of the channel laws and the EOS, float64 (gauge pressures)."""
+
+    rho0: wp.float64
+    c_l: wp.float64
+    p0: wp.float64
+    rt: wp.float64  # R T / M
+    mu_l: wp.float64
+    mu_g: wp.float64
+    pc_coef: wp.float64  # pc_prefactor * 4 sigma cos(theta); P_c = pc_coef / h
+    entry: wp.float64  # gas_entry_factor
+    qf: wp.float64  # vacuum floor, gauge
+    s_wet: wp.float64
+    roundoff: wp.float64
+
+
+@wp.func
+def rho_l(q: wp.float64, c: Laws):
+    return c.rho0 * wp.exp(c.c_l * q)
+
+
+@wp.func
+def rho_g(q: wp.float64, c: Laws):
+    return (c.p0 + wp.max(q, c.qf)) / c.rt
+
+
+@wp.func
+def drho_g(q: wp.float64, c: Laws):
+    d = wp.float64(0.0)
+    if q > c.qf:
+        d = wp.float64(1.0) / c.rt
+    return d
+
+
+@wp.func
+def inside(s: wp.float64):
+    return s > wp.float64(0.0) and s < wp.float64(1.0)
+
+
+@wp.func
+def compressibility(q: wp.float64, s: wp.float64, c: Laws):
+    """C = s c_l + (1 - s) / p: a residual (volume fraction) over C is a pressure error (Pa)."""
+    sc = wp.clamp(s, wp.float64(0.0), wp.float64(1.0))
+    return c.c_l * sc + (wp.float64(1.0) - sc) / wp.max(c.p0 + q, c.p0 + c.qf)
+
+
+@wp.func
+def phase_laws(qa: wp.float64, sa: wp.float64, qb: wp.float64, sb: wp.float64, wa: int, wb: int,
+               h: wp.float64, k: wp.float64, outside: int, c: Laws):
+    """Liquid and gas mass rates a -> b with their partials, each (F, dF/dqa, dF/dqb, dF/dsa,
+    dF/dsb); the branches of ImplicitSystem.laws."""
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    Kl = k / c.mu_l
+    Kg = k / c.mu_g
+    fl = vec5d()
+    fg = vec5d()
+    if wa == wb:  # both wet (liquid only) or neither (both phases), upwinded
+        dq = qa - qb
+        up_a = dq >= zero
+        q_up = qb
+        s_raw = sb
+        if up_a:
+            q_up = qa
+            s_raw = sa
+        s_up = wp.clamp(s_raw, zero, one)
+        ds_in = inside(s_raw) and wa == 0
+        rl = rho_l(q_up, c)
+        mob = one
+        if wa == 0:
+            mob = s_up
+        base = rl * Kl * mob
+        dup = c.c_l * rl * Kl * mob * dq
+        dsup = zero
+        if ds_in:
+            dsup = rl * Kl * dq
+        if up_a:
+            fl = vec5d(base * dq, base + dup, -base, dsup, zero)
+        else:
+            fl = vec5d(base * dq, base, -base + dup, zero, dsup)
+        if wa == 0:
+            rg = rho_g(q_up, c)
+            bg = rg * Kg * (one - s_up)
+            dupg = drho_g(q_up, c) * Kg * (one - s_up) * dq
+            dsg = zero
+            if ds_in:
+                dsg = -rg * Kg * dq
+            if up_a:
+                fg = vec5d(bg * dq, bg + dupg, -bg, dsg, zero)
+            else:
+                fg = vec5d(bg * dq, bg, -bg + dupg, zero, dsg)
+    else:  # meniscus: w the wet side, g the gas side
+        qw = qa
+        qg = qb
+        sw = sa
+        sg = sb
+        if wb != 0:
+            qw = qb
+            qg = qa
+            sw = sb
+            sg = sa
+        pc = c.pc_coef / h
+        pull = pc
+        if wa != 0 and outside != 0:
+            pull = zero
+        D = qw - qg + pull
+        if D > zero:  # liquid w -> g
+            swc = wp.clamp(sw, zero, one)
+            rlw = rho_l(qw, c)
+            F = rlw * Kl * swc * D
+            dqw = c.c_l * rlw * Kl * swc * D + rlw * Kl * swc
+            dqg = -rlw * Kl * swc
+            dsw = zero
+            if inside(sw):
+                dsw = rlw * Kl * D
+            if wa != 0:
+                fl = vec5d(F, dqw, dqg, dsw, zero)
+            else:
+                fl = vec5d(-F, -dqg, -dqw, zero, -dsw)
+        else:
+            E = qg - qw - c.entry * pc
+            if E > zero:  # gas g -> w
+                sgc = one - wp.clamp(sg, zero, one)
+                rgg = rho_g(qg, c)
+                G = rgg * Kg * sgc * E
+                dgg = drho_g(qg, c) * Kg * sgc * E + rgg * Kg * sgc
+                dgw = -rgg * Kg * sgc
+                dsg = zero
+                if inside(sg):
+                    dsg = -rgg * Kg * E
+                if wa != 0:  # a is w: a -> b = -(g -> w)
+                    fg = vec5d(-G, -dgw, -dgg, zero, -dsg)
+                else:
+                    fg = vec5d(G, dgg, dgw, dsg, zero)
+    return fl, fg
+
+
+@wp.func
+def block(sl: wp.float64, sg: wp.float64, fl: vec5d, fg: vec5d, side: int):
+    """Rows (liquid x sl, gas x sg), columns (q, s) of the partials w.r.t. side a (0) or b (1)."""
+    return wp.mat22d(sl * fl[1 + side], sl * fl[3 + side], sg * fg[1 + side], sg * fg[3 + side])
+
+
+@wp.kernel
+def vp_start(
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    V: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    jac: int,
+    # Data out:
+    net: wp.array(dtype=wp.vec4d),  # (out_l, out_g, |out_l|, |out_g|)
+    jscl: wp.array(dtype=wp.float64),
+    jscg: wp.array(dtype=wp.float64),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    """Zero the per-VP flow sums; with jac the rows' scales of J (as the residual's, over the
+    compressibility C: J dx = -R in pascals) and the accumulation block."""
+    i = wp.tid()
+    net[i] = wp.vec4d()
+    if jac != 0:
+        C = compressibility(q[i], s[i], c)
+        sl = scl[i] / C
+        sg = scg[i] / C
+        jscl[i] = sl
+        jscg[i] = sg
+        rl = rho_l(q[i], c)
+        rg = rho_g(q[i], c)
+        a = wp.mat22d(c.c_l * rl * s[i] * V[i] * sl, rl * V[i] * sl,
+                      drho_g(q[i], c) * (wp.float64(1.0) - s[i]) * V[i] * sg, -rg * V[i] * sg)
+        blocks[i] = a
+        diag[i] = a
+
+
+@wp.kernel
+def throat_eval(
+    # Model:
+    ti: wp.array(dtype=wp.int32),
+    tj: wp.array(dtype=wp.int32),
+    h: wp.array(dtype=wp.float64),
+    k: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    dt: wp.float64,
+    n: int,
+    jac: int,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    # Data out:
+    flux: wp.array(dtype=wp.vec2d),
+    net: wp.array(dtype=wp.vec4d),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    t = wp.tid()
+    i = int(ti[t])
+    j = int(tj[t])
+    fl, fg = phase_laws(q[i], s[i], q[j], s[j], wet[i], wet[j], h[t], k[t], 0, c)
+    flux[t] = wp.vec2d(fl[0], fg[0])
+    a = wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0]))
+    wp.atomic_add(net, i, a)
+    wp.atomic_add(net, j, wp.vec4d(-fl[0], -fg[0], a[2], a[3]))
+    if jac != 0:
+        ii = block(dt * scl[i], dt * scg[i], fl, fg, 0)
+        jj = block(-dt * scl[j], -dt * scg[j], fl, fg, 1)
+        blocks[n + 4 * t] = ii
+        blocks[n + 4 * t + 1] = block(dt * scl[i], dt * scg[i], fl, fg, 1)
+        blocks[n + 4 * t + 2] = block(-dt * scl[j], -dt * scg[j], fl, fg, 0)
+        blocks[n + 4 * t + 3] = jj
+        wp.atomic_add(diag, i, ii)
+        wp.atomic_add(diag, j, jj)
+
+
+@wp.kernel
+def face_eval(
+    # Model:
+    fp: wp.array(dtype=wp.int32),
+    fopen: wp.array(dtype=wp.int32),
+    h: wp.array(dtype=wp.float64),
+    k: wp.array(dtype=wp.float64),
+    fq: wp.array(dtype=wp.float64),
+    fs: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    dt: wp.float64,
+    off: int,
+    jac: int,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    # Data out:
+    flux: wp.array(dtype=wp.vec2d),
+    net: wp.array(dtype=wp.vec4d),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    f = wp.tid()
+    i = int(fp[f])
+    fl = vec5d()
+    fg = vec5d()
+    if fopen[f] != 0:
+        fwet = int(0)
+        if fs[f] >= c.s_wet:
+            fwet = 1
+        fl, fg = phase_laws(q[i], s[i], fq[f], fs[f], wet[i], fwet, h[f], k[f], 1, c)
+    flux[f] = wp.vec2d(fl[0], fg[0])
+    wp.atomic_add(net, i, wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0])))
+    if jac != 0:
+        b = block(dt * scl[i], dt * scg[i], fl, fg, 0)
+        blocks[off + f] = b
+        wp.atomic_add(diag, i, b)
+
+
+@wp.kernel
+def vp_residual(
+    # Model:
+    n: int,
+    stride: int,
+    c: Laws,
+    dt: wp.float64,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    V: wp.array(dtype=wp.float64),
+    ml0: wp.array(dtype=wp.float64),
+    mg0: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    net: wp.array(dtype=wp.vec4d),
+    c_base: wp.array(dtype=wp.float64),
+    # Data out:
+    rhs: wp.array(dtype=wp.vec2d),  # -(R_l, R_g) / C (Pa)
+    err: wp.array(dtype=wp.float64),  # max(|R_l|, |R_g|) / C (Pa)
+    c_now: wp.array(dtype=wp.float64),
+    norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|
+):
+    """Residuals, as pressure errors, and their norms (strided: one atomic per thread and norm)."""
+    tid = wp.tid()
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    big = zero
+    e2 = zero
+    b2 = zero
+    qmax = zero
+    for i in range(tid, n, stride):
+        rl = rho_l(q[i], c)
+        rg = rho_g(q[i], c)
+        o = net[i]
+        ml = rl * s[i] * V[i]
+        mg = rg * (one - s[i]) * V[i]
+        Rl = (ml - ml0[i] + dt * o[0]) * scl[i]
+        Rg = (mg - mg0[i] + dt * o[1]) * scg[i]
+        noise = wp.max(c.roundoff * (ml + ml0[i] + dt * o[2]) * scl[i],
+                       c.roundoff * (mg + mg0[i] + dt * o[3]) * scg[i])
+        C = compressibility(q[i], s[i], c)
+        r = wp.max(wp.abs(Rl), wp.abs(Rg))
+        e = r / C
+        rhs[i] = wp.vec2d(-Rl / C, -Rg / C)
+        err[i] = e
+        c_now[i] = C
+        big = wp.max(big, wp.max(e - noise / C, zero))
+        e2 += e * e
+        eb = r / c_base[i]
+        b2 += eb * eb
+        qmax = wp.max(qmax, wp.abs(q[i]))
+    wp.atomic_max(norms, 0, big)
+    wp.atomic_add(norms, 1, e2)
+    wp.atomic_add(norms, 2, b2)
+    wp.atomic_max(norms, 3, qmax)
+
+
+@wp.kernel
+def invert_blocks(diag: wp.array(dtype=wp.mat22d), inv: wp.array(dtype=wp.mat22d)):
+    """Block-Jacobi: inverse of each 2 x 2 diagonal block (identity where singular)."""
+    i = wp.tid()
+    a = diag[i]
+    det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    scale = wp.abs(a[0, 0] * a[1, 1]) + wp.abs(a[0, 1] * a[1, 0])
+    if wp.abs(det) > wp.float64(1e-14) * scale and scale > wp.float64(0.0):
+        inv[i] = wp.mat22d(a[1, 1] / det, -a[0, 1] / det, -a[1, 0] / det, a[0, 0] / det)
+    else:
+        inv[i] = wp.identity(n=2, dtype=wp.float64)
+
+
+@wp.kernel
+def apply_blocks(inv: wp.array(dtype=wp.mat22d), x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d),
+                 z: wp.array(dtype=wp.vec2d), alpha: wp.float64, beta: wp.float64):
+    i = wp.tid()
+    z[i] = alpha * (inv[i] * x[i]) + beta * y[i]
+
+
+@wp.kernel
+def newton_update(
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    dx: wp.array(dtype=wp.vec2d),
+    lam: wp.float64,
+    dq_max: wp.float64,
+    ds_max: wp.float64,
+    # Data out:
+    qt: wp.array(dtype=wp.float64),
+    st: wp.array(dtype=wp.float64),
+):
+    i = wp.tid()
+    d = dx[i]
+    qt[i] = q[i] + lam * wp.clamp(d[0], -dq_max, dq_max)
+    st[i] = wp.clamp(s[i] + lam * wp.clamp(d[1], -ds_max, ds_max), wp.float64(0.0), wp.float64(1.0))
+
+
+@wp.kernel
+def finite_check(n: int, stride: int, x: wp.array(dtype=wp.vec2d), bad: wp.array(dtype=wp.int32)):
+    tid = wp.tid()
+    b = int(0)
+    for i in range(tid, n, stride):
+        v = x[i]
+        if not (wp.isfinite(v[0]) and wp.isfinite(v[1])):
+            b = 1
+    if b != 0:
+        wp.atomic_max(bad, 0, 1)
+
+
+@wp.kernel
+def row_scales(V: wp.array(dtype=wp.float64), c: Laws, scl: wp.array(dtype=wp.float64),
+               scg: wp.array(dtype=wp.float64)):
+    """Rows of J and R scaled by 1 / (rho0 V) (liquid) and 1 / (rho_g(p0) V) (gas)."""
+    i = wp.tid()
+    scl[i] = wp.float64(1.0) / (c.rho0 * V[i])
+    scg[i] = wp.float64(1.0) / ((c.p0 / c.rt) * V[i])
+
+
+@wp.kernel
+def to_f64(src: wp.array(dtype=Any), dst: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    dst[i] = wp.float64(src[i])
+
+
+@wp.kernel
+def from_f64(src: wp.array(dtype=wp.float64), dst: wp.array(dtype=Any)):
+    i = wp.tid()
+    dst[i] = type(dst[i])(src[i])
+
+
+@wp.kernel
+def split_flux(src: wp.array(dtype=wp.vec2d), dst_l: wp.array(dtype=Any), dst_g: wp.array(dtype=Any)):
+    i = wp.tid()
+    v = src[i]
+    dst_l[i] = type(dst_l[i])(v[0])
+    dst_g[i] = type(dst_g[i])(v[1])
+
+
+class DeviceSystem:
+    """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
+    the work buffers. Rebuild it when V, h or L change (ImplicitRunner.refresh_geometry)."""
+
+    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=2000):
+        self.m = m
+        dev = m.device
+        n, nt, nf = m.n_pores, m.n_throats, m.n_faces
+        self.n, self.nt, self.nf = n, nt, nf
+        self.linear_tol, self.linear_maxiter = float(linear_tol), int(linear_maxiter)
+        f64 = wp.float64
+        tk, fk = host_conductances(m)
+        self.tk = wp.array(tk, dtype=f64, device=dev)
+        self.fk = wp.array(fk, dtype=f64, device=dev)
+        self.th = wp.array(m.throat_aperture.numpy().astype(np.float64), dtype=f64, device=dev)
+        self.fh = wp.array(m.face_aperture.numpy().astype(np.float64), dtype=f64, device=dev)
+        fq = m.face_pressure.numpy().astype(np.float64)
+        self.fq = wp.array(fq, dtype=f64, device=dev)
+        self.fs = wp.array(m.face_liquid_fraction.numpy().astype(np.float64), dtype=f64, device=dev)
+        open_ = m.face_open.numpy() != 0
+        self.fq_max = float(np.max(np.abs(fq[open_]))) if open_.any() else 0.0
+        c = Laws()
+        c.rho0, c.c_l, c.p0, c.rt = f64(m.rho0), f64(m.c_l), f64(m.p0), f64(m.rt_over_m)
+        c.mu_l, c.mu_g = f64(m.mu_l), f64(m.mu_g)
+        c.pc_coef = f64(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta)
+        c.entry, c.qf, c.s_wet = f64(m.gas_entry_factor), f64(m.vacuum_floor - m.p0), f64(m.s_wet)
+        c.roundoff = f64(ROUNDOFF)
+        self.laws = c
+        z = lambda shape, dtype=f64: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
+        self.V, self.ml0, self.mg0, self.scl, self.scg, self.jscl, self.jscg = (z(n) for _ in range(7))
+        self.q, self.s, self.qt, self.st = (z(n) for _ in range(4))
+        self.c_base, self.c_now, self.c_trial = z(n), z(n), z(n)
+        self.err, self.err_t = z(n), z(n)
+        self.net, self.net_t = z(n, wp.vec4d), z(n, wp.vec4d)
+        self.rhs, self.rhs_t, self.dx = z(n, wp.vec2d), z(n, wp.vec2d), z(n, wp.vec2d)
+        self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
+        self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
+        self.diag, self.inv = z(n, wp.mat22d), z(n, wp.mat22d)
+        self.norms = z(4)
+        self.bad = z(1, wp.int32)
+        self.nblocks = n + 4 * nt + nf
+        self.blocks = z(self.nblocks, wp.mat22d)
+        # J topology: VP diagonals, four blocks per throat, one diagonal block per face
+        ti = m.throat_i.numpy().astype(np.int32)
+        tj = m.throat_j.numpy().astype(np.int32)
+        fp = m.face_pore.numpy().astype(np.int32)
+        idx = np.arange(n, dtype=np.int32)
+        rows = np.concatenate([idx, np.stack([ti, ti, tj, tj], 1).ravel(), fp])
+        cols = np.concatenate([idx, np.stack([ti, tj, ti, tj], 1).ravel(), fp])
+        self.A = wsp.bsr_zeros(n, n, wp.mat22d, device=dev)
+        self.tmap = wsp.bsr_set_from_triplets(
+            self.A, wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev),
+            self.blocks, prune_numerical_zeros=False, build_mapping=True)
+        self.A.nnz_sync()
+        self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
+        # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance
+        self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
+        self.solver = bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=0.1 * newton_tol * m.p0,
+                               maxiter=self.linear_maxiter, M=self.M, check_every=10, run=False) if n else None
+        self.stride = max(1, min(n, REDUCE_THREADS))
+        self.linear_iterations = 0  # BiCGSTAB iterations so far
+        self.linear_solves = 0  # = Newton iterations so far
+
+    def _precondition(self, x, y, z, alpha, beta):
+        wp.launch(apply_blocks, self.n, inputs=[self.inv, x, y, z, wp.float64(alpha), wp.float64(beta)],
+                  device=self.m.device)
+
+    def load(self, d, dt):
+        """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
+        dev, n = self.m.device, self.n
+        for src, dst in ((d.vp_liquid_mass, self.ml0), (d.vp_gas_mass, self.mg0), (d.vp_pressure, self.q),
+                         (d.vp_saturation, self.s), (d.vp_volume, self.V)):
+            wp.launch(to_f64, n, inputs=[src], outputs=[dst], device=dev)
+        wp.launch(row_scales, n, inputs=[self.V, self.laws], outputs=[self.scl, self.scg], device=dev)
+        self.dt = wp.float64(dt)
+
+    def evaluate(self, q, s, wet, jac, out):
+        """Fluxes, residuals and norms at (q, s) into the buffer set ``out`` (0: current, 1:
+        trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms."""
+        m, dev, n, c, dt = self.m, self.m.device, self.n, self.laws, self.dt
+        net, tflux, fflux, rhs, err, c_now = ((self.net, self.tflux, self.fflux, self.rhs, self.err, self.c_now)
+                                             if out == 0 else
+                                             (self.net_t, self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
+        j = 1 if jac else 0
+        wp.launch(vp_start, n, inputs=[q, s, self.V, self.scl, self.scg, c, j],
+                  outputs=[net, self.jscl, self.jscg, self.blocks, self.diag], device=dev)
+        if self.nt:
+            wp.launch(throat_eval, self.nt, inputs=[m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt,
+                                                    n, j, q, s, wet],
+                      outputs=[tflux, net, self.blocks, self.diag], device=dev)
+        if self.nf:
+            wp.launch(face_eval, self.nf, inputs=[m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
+                                                  self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet],
+                      outputs=[fflux, net, self.blocks, self.diag], device=dev)
+        self.norms.zero_()
+        wp.launch(vp_residual, self.stride, inputs=[n, self.stride, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl,
+                                                     self.scg, net, self.c_base],
+                  outputs=[rhs, err, c_now, self.norms], device=dev)
+        if jac:
+            wp.launch(invert_blocks, n, inputs=[self.diag], outputs=[self.inv], device=dev)
+        v = self.norms.numpy()
+        return float(v[0]), float(np.sqrt(v[1] / max(n, 1))), float(np.sqrt(v[2] / max(n, 1))), float(v[3])
+
+    def swap(self):
+        """The trial becomes the current iterate."""
+        self.q, self.qt = self.qt, self.q
+        self.s, self.st = self.st, self.s
+        self.net, self.net_t = self.net_t, self.net
+        self.tflux, self.tflux_t = self.tflux_t, self.tflux
+        self.fflux, self.fflux_t = self.fflux_t, self.fflux
+        self.rhs, self.rhs_t = self.rhs_t, self.rhs
+        self.err, self.err_t = self.err_t, self.err
+        self.c_now, self.c_trial = self.c_trial, self.c_now
+
+    def solve(self):
+        """dx = J^-1 rhs (BiCGSTAB, block Jacobi); returns (iterations, relative residual)."""
+        wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
+        self.dx.zero_()
+        wp.copy(self.b, self.rhs)
+        it, res, atol = self.solver()
+        self.linear_iterations += int(it)
+        self.linear_solves += 1
+        self.bad.zero_()
+        wp.launch(finite_check, self.stride, inputs=[self.n, self.stride, self.dx], outputs=[self.bad],
+                  device=self.m.device)
+        if int(self.bad.numpy()[0]):
+            raise StepFailed("Newton: non-finite update (iterative linear solve)")
+        return int(it), float(res)
+
+
+def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, accept_tol=0.0):
+    """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
+    an int32 device array of the frozen wet flags. Raises StepFailed (state untouched)."""
+    n, dt = m.n_pores, float(dt)
+    dev = m.device
+    ws.load(d, dt)
+    # the base scaling of the first evaluation is its own (c_base is filled from c_now below)
+    big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+    wp.copy(ws.c_base, ws.c_now)
+    tol = newton_tol * (m.p0 + qmax if n else m.p0)
+    dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
+    jac_fresh = True
+    for it in range(max_newton + 1):
+        if big <= tol:
+            break
+        if it == EARLY_CHECK and big > EARLY_FACTOR * max(accept_tol, tol):
+            raise StepFailed(f"Newton: pressure residual {big:.3g} Pa after {it} iterations (not converging)")
+        if it == max_newton and big <= accept_tol:
+            break
+        if it == max_newton:
+            k = int(np.argmax(ws.err.numpy()))
+            raise StepFailed(f"Newton: pressure residual {big:.3g} Pa at VP {k} after {max_newton} iterations")
+        if not jac_fresh:
+            wp.copy(ws.c_base, ws.c_now)
+            big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+        ws.solve()
+        lam = 1.0
+        wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
+        for _ls in range(LINE_SEARCH):
+            wp.launch(newton_update, n, inputs=[ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max),
+                                                wp.float64(DS_CHOP)], outputs=[ws.qt, ws.st], device=dev)
+            big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, False, 1)
+            if l2_base < l2 or _ls == LINE_SEARCH - 1:
+                break
+            lam *= 0.5
+        ws.swap()
+        big, l2 = big_t, l2_t
+        jac_fresh = False
+    # conservative mass update from the fluxes at the converged state
+    wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
+    d.alpha_liquid.fill_(1.0)
+    d.alpha_gas.fill_(1.0)
+    if m.n_throats:
+        wp.launch(split_flux, m.n_throats, inputs=[ws.tflux], outputs=[d.throat_flux_liquid, d.throat_flux_gas],
+                  device=dev)
+    if m.n_faces:
+        wp.launch(split_flux, m.n_faces, inputs=[ws.fflux], outputs=[d.face_flux_liquid, d.face_flux_gas], device=dev)
+    scatter_fluxes(m, d, dt)
+    wp.launch(update_masses, n, inputs=[m.precision.s(dt), d.rate_liquid, d.rate_gas],
+              outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass], device=dev)
+    wp.launch(from_f64, n, inputs=[ws.q], outputs=[d.vp_pressure], device=dev)  # Newton guess for the EOS
+    update_pressure(m, d)
+    d.step += 1
+    d.time += dt
+
+
+@wp.kernel
+def saturation_change(
+    n: int,
+    stride: int,
+    s0: wp.array(dtype=Any),
+    s1: wp.array(dtype=Any),
+    p: wp.array(dtype=Any),
+    weight: wp.array(dtype=wp.float64),
+    # Data out:
+    ds: wp.array(dtype=wp.float64),  # largest |s1 - s0| x weight
+    bad: wp.array(dtype=wp.int32),  # 1 where a pressure is not finite
+):
+    tid = wp.tid()
+    m = wp.float64(0.0)
+    b = int(0)
+    for i in range(tid, n, stride):
+        m = wp.max(m, wp.abs(wp.float64(s1[i]) - wp.float64(s0[i])) * weight[i])
+        if not wp.isfinite(p[i]):
+            b = 1
+    wp.atomic_max(ds, 0, m)
+    if b != 0:
+        wp.atomic_max(bad, 0, 1)
+
+
+@wp.kernel
+def update_wet(s: wp.array(dtype=Any), s_wet: wp.float64, s_dry: wp.float64, wet: wp.array(dtype=wp.int32)):
+    """Wet flags with hysteresis: wet at s >= s_wet, staying wet until s < s_dry."""
+    i = wp.tid()
+    si = wp.float64(s[i])
+    w = int(0)
+    if si >= s_wet or (wet[i] != 0 and si >= s_dry):
+        w = 1
+    wet[i] = w
+
+
+class DeviceSteps:
+    """What ImplicitRunner needs around a device Newton step, kept on the device: a backup of
+    the state to undo a rejected step, the weighted saturation change, the wet flags."""
+
+    def __init__(self, m, d, weight, wet):
+        self.m, self.d = m, d
+        self.arrays = [d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation, d.boundary_mass, d.clipped_mass]
+        self.backup = [wp.empty_like(a) for a in self.arrays]
+        self.weight = wp.array(np.asarray(weight, dtype=np.float64), dtype=wp.float64, device=m.device)
+        self.wet = wp.array(np.asarray(wet).astype(np.int32), dtype=wp.int32, device=m.device)
+        self.out = wp.zeros(1, dtype=wp.float64, device=m.device)
+        self.bad = wp.zeros(1, dtype=wp.int32, device=m.device)
+        self.stride = max(1, min(m.n_pores, REDUCE_THREADS))
+
+    def save(self):
+        for b, a in zip(self.backup, self.arrays):
+            wp.copy(b, a)
+        return self.d.step, self.d.time
+
+    def restore(self, saved):
+        for b, a in zip(self.backup, self.arrays):
+            wp.copy(a, b)
+        self.d.step, self.d.time = saved
+
+    def change(self):
+        """(largest weighted saturation change since save(), all pressures finite)."""
+        n = self.m.n_pores
+        if n == 0:
+            return 0.0, True
+        self.out.zero_()
+        self.bad.zero_()
+        wp.launch(saturation_change, self.stride, inputs=[n, self.stride, self.backup[3], self.d.vp_saturation,
+                                                          self.d.vp_pressure, self.weight],
+                  outputs=[self.out, self.bad], device=self.m.device)
+        return float(self.out.numpy()[0]), not bool(self.bad.numpy()[0])
+
+    def update_wet(self, s_dry):
+        wp.launch(update_wet, self.m.n_pores, inputs=[self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry)],
+                  outputs=[self.wet], device=self.m.device)

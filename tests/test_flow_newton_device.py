@@ -1,0 +1,154 @@
+"""Oracle tests of the device Newton (flow/newton_device.py, ``flow.linear_solver: iterative``):
+the host Newton with sparse LU (implicit.py) is its independent reference; its Jacobian is
+checked against finite differences of its own residual; Darcy and the steady pressure against
+closed forms / a SciPy Laplacian; conservation with rejected steps (device undo)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import warp.sparse as wsp
+
+from dempore_warp.config import ConfigError, load_config
+from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow
+from dempore_warp.flow.build import liquid_density
+from dempore_warp.flow.implicit import StepFailed, implicit_step
+from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
+from test_flow import BOTTOM, P0, TOP, make_net, mixed_state
+from test_flow_implicit import _assert_sane, _reference_steady, series_case
+
+
+
+@pytest.fixture(scope="module")
+def small_net():
+    from dempore_warp.network import network_from_packing
+    from dempore_warp.specimen import generate_specimen
+
+    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+
+
+def _wet(m, d):
+    import warp as wp
+
+    return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
+
+
+def test_device_step_matches_host_step(small_net):
+    for dt in (1e-9, 1e-8):
+        m1, d1 = mixed_state(small_net)
+        m2, d2 = mixed_state(small_net)
+        implicit_step(m1, d1, dt)
+        ws = DeviceSystem(m2)
+        device_implicit_step(m2, d2, dt, ws, _wet(m2, d2))
+        assert ws.linear_solves >= 2  # Newton iterated
+        for name in ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation"):
+            a, b = getattr(d1, name).numpy(), getattr(d2, name).numpy()
+            assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name
+        np.testing.assert_allclose(d2.boundary_mass.numpy(), d1.boundary_mass.numpy(), rtol=1e-8, atol=1e-30)
+    # a step the host Newton cannot take is refused by the device one too (state untouched)
+    m1, d1 = mixed_state(small_net)
+    with pytest.raises(StepFailed):
+        implicit_step(m1, d1, 1e-6)
+    m2, d2 = mixed_state(small_net)
+    ml = d2.vp_liquid_mass.numpy().copy()
+    with pytest.raises(StepFailed):
+        device_implicit_step(m2, d2, 1e-6, DeviceSystem(m2), _wet(m2, d2))
+    assert np.array_equal(d2.vp_liquid_mass.numpy(), ml) and d2.step == 0
+
+
+def test_device_jacobian_is_the_residual_derivative(small_net):
+    """Each column of the assembled J (rows over C) against central differences of the residual."""
+    m, d = mixed_state(small_net, seed=3)
+    ws = DeviceSystem(m)
+    wet = _wet(m, d)
+    ws.load(d, 1e-8)
+    ws.evaluate(ws.q, ws.s, wet, True, 0)
+    wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
+    n = ws.n
+    off, col, val = ws.A.offsets.numpy(), ws.A.columns.numpy(), ws.A.values.numpy()
+    J = np.zeros((2 * n, 2 * n))
+    for r in range(n):
+        for k in range(off[r], off[r + 1]):
+            J[2 * r:2 * r + 2, 2 * col[k]:2 * col[k] + 2] += val[k]
+    C = ws.c_now.numpy().copy()
+    q0, s0 = ws.q.numpy().copy(), ws.s.numpy().copy()
+
+    def residual(q, s):  # R / C at the base point's C (J's rows are over that C)
+        ws.q.assign(q)
+        ws.s.assign(s)
+        ws.evaluate(ws.q, ws.s, wet, False, 0)
+        return -(ws.rhs.numpy() * (ws.c_now.numpy() / C)[:, None]).ravel()
+
+    sat = s0 * 1.0
+    checked = 0
+    for k in range(0, n, 7):
+        hq = 1.0  # Pa: R / C of a wet VP carries ~1e-6 Pa of round-off
+        dq = np.zeros(n)
+        dq[k] = hq
+        fd = (residual(q0 + dq, s0) - residual(q0 - dq, s0)) / (2 * hq)
+        assert np.max(np.abs(fd - J[:, 2 * k])) <= 1e-5 * np.max(np.abs(J[:, 2 * k])), k
+        if 1e-3 < sat[k] < 1 - 1e-3:
+            ds = np.zeros(n)
+            ds[k] = 1e-7
+            fd = (residual(q0, s0 + ds) - residual(q0, s0 - ds)) / 2e-7
+            assert np.max(np.abs(fd - J[:, 2 * k + 1])) <= 1e-4 * np.max(np.abs(J[:, 2 * k + 1])), k
+            checked += 1
+    assert checked >= 3
+
+
+def test_iterative_runner_darcy_series():
+    net, bc, dP, rate = series_case()
+    m, d = build_flow(net, FlowParams(boundary=bc, initial_pressure=P0))
+    r = ImplicitRunner(m, d, dt_max=1e-4, linear_solver="iterative")
+    assert r.advance(5e-4) == 5
+    bl, _ = r.face_rates()
+    side = m.face_side.numpy()
+    closed = liquid_density(m, P0 + dP) * rate
+    assert abs(bl[side == TOP].sum() / closed - 1) < 1e-6 and abs(-bl[side == BOTTOM].sum() / closed - 1) < 1e-6
+    _assert_sane(d, r.mass_balance())
+
+
+def test_iterative_runner_steady_pressure(small_net):
+    m, d = build_flow(small_net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+    r = ImplicitRunner(m, d, dt_max=1e-3, linear_solver="iterative")
+    r.advance(1e-2)
+    ref = _reference_steady(small_net, m, 4e6, 1e6, m.mu_l, weighted=True)
+    assert np.abs(d.vp_pressure.numpy() - ref).max() / np.abs(ref).max() < 1e-7
+    _assert_sane(d, r.mass_balance())
+
+
+def test_iterative_runner_conserves_and_follows_direct(small_net):
+    """Imbibition from a random state, with a failed Newton (dt_init too large) retried:
+    conserved to round-off, the same steps and state as the direct runner."""
+    runs = {}
+    for solver in ("direct", "iterative"):
+        m, d = mixed_state(small_net)
+        r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-6, linear_solver=solver)
+        r.advance(2e-4)
+        _assert_sane(d, r.mass_balance())
+        runs[solver] = (r.steps, r.retries, d.vp_saturation.numpy(), r.wet.copy())
+    (n1, k1, s1, w1), (n2, k2, s2, w2) = runs["direct"], runs["iterative"]
+    assert k1 > 0 and (n1, k1) == (n2, k2)
+    assert np.max(np.abs(s1 - s2)) < 1e-6 and np.array_equal(w1, w2)
+
+
+def test_iterative_runner_undoes_a_rejected_step(small_net):
+    m, d = mixed_state(small_net)
+    _, ds0 = ImplicitRunner(m, d, dt_max=1.0, ds_max=1.0).step(1e-8)  # the change of this step (direct)
+    m, d = mixed_state(small_net)
+    r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.5 * ds0, linear_solver="iterative")
+    arrays = (d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation, d.boundary_mass, d.clipped_mass)
+    before = [a.numpy().copy() for a in arrays]
+    ok, ds = r.step(1e-8)
+    assert not ok and abs(ds / ds0 - 1) < 1e-6 and "saturation change" in r.last_failure
+    assert all(np.array_equal(a.numpy(), b) for a, b in zip(arrays, before)) and d.step == 0 and d.time == 0.0
+    ok, ds = r.step(1e-12)
+    assert ok and 0.0 < ds <= 0.5 * ds0 and d.step == 1
+
+
+def test_linear_solver_key():
+    with pytest.raises(ConfigError, match="linear_solver"):
+        load_config(Path(__file__).parent.parent / "configs" / "sorptivity_mortar.yaml", overrides=["flow.linear_solver=lu"])
+    with pytest.raises(ValueError, match="linear_solver"):
+        m, d = build_flow(make_net(np.full(2, 1e-13)), FlowParams())
+        ImplicitRunner(m, d, dt_max=1.0, linear_solver="lu")
