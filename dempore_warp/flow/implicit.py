@@ -335,7 +335,9 @@ class ImplicitRunner:
 
     def refresh_geometry(self):
         """The model's V, h, L changed in place (coupling): rebuild the Newton's system."""
-        if self.iterative:
+        if self.iterative and getattr(self, "system", None) is not None:
+            self.system.refresh_geometry()  # same network: J's topology and the solver are kept
+        elif self.iterative:
             from .newton_device import DeviceSystem
 
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,

@@ -441,7 +441,7 @@ def split_flux(src: wp.array(dtype=wp.vec2d), dst_l: wp.array(dtype=Any), dst_g:
 
 class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
-    the work buffers. Rebuild it when V, h or L change (ImplicitRunner.refresh_geometry)."""
+    the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step)."""
 
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=2000):
         self.m = m
@@ -450,11 +450,9 @@ class DeviceSystem:
         self.n, self.nt, self.nf = n, nt, nf
         self.linear_tol, self.linear_maxiter = float(linear_tol), int(linear_maxiter)
         f64 = wp.float64
-        tk, fk = host_conductances(m)
-        self.tk = wp.array(tk, dtype=f64, device=dev)
-        self.fk = wp.array(fk, dtype=f64, device=dev)
-        self.th = wp.array(m.throat_aperture.numpy().astype(np.float64), dtype=f64, device=dev)
-        self.fh = wp.array(m.face_aperture.numpy().astype(np.float64), dtype=f64, device=dev)
+        self.tk, self.th = wp.zeros(nt, dtype=f64, device=dev), wp.zeros(nt, dtype=f64, device=dev)
+        self.fk, self.fh = wp.zeros(nf, dtype=f64, device=dev), wp.zeros(nf, dtype=f64, device=dev)
+        self.refresh_geometry()
         fq = m.face_pressure.numpy().astype(np.float64)
         self.fq = wp.array(fq, dtype=f64, device=dev)
         self.fs = wp.array(m.face_liquid_fraction.numpy().astype(np.float64), dtype=f64, device=dev)
@@ -501,6 +499,16 @@ class DeviceSystem:
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.linear_solves = 0  # = Newton iterations so far
+
+    def refresh_geometry(self):
+        """Apertures and conductances from the model (they change in place when the skeleton
+        moves; the topology, and with it J's, does not)."""
+        m = self.m
+        tk, fk = host_conductances(m)
+        self.tk.assign(tk)
+        self.fk.assign(fk)
+        self.th.assign(m.throat_aperture.numpy().astype(np.float64))
+        self.fh.assign(m.face_aperture.numpy().astype(np.float64))
 
     def _precondition(self, x, y, z, alpha, beta):
         wp.launch(apply_blocks, self.n, inputs=[self.inv, x, y, z, wp.float64(alpha), wp.float64(beta)],
