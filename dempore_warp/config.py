@@ -198,10 +198,11 @@ class FlowConfig:
     dt_max: float = opt(1.0, "implicit: largest time step", "s", gt=0)
     dt_init: float = opt(1e-6, "implicit: first time step", "s", gt=0)
     linear_solver: str = opt("auto", "implicit: Newton's linear solve: direct (host sparse LU), iterative (Newton on "
-                             "the device, BiCGSTAB + block Jacobi) or auto (iterative on cuda, direct on cpu)",
-                             choices=LINEAR_SOLVERS)
+                             "the device, BiCGSTAB + block Jacobi) or auto (iterative on cuda from 20000 VPs, "
+                             "else direct)", choices=LINEAR_SOLVERS)
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
-    linear_maxiter: int = opt(2000, "implicit, iterative: most BiCGSTAB iterations per Newton iteration", gt=0)
+    linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
+                              "host LU solves that iteration)", gt=0)
     explicit_safety: float = opt(0.5, "explicit: dt = this x the stability bound c V / sum G", "1", gt=0, le=1)
     s_wet: float = opt(0.999, "a VP is wet (liquid-filled) at saturation >= s_wet", "1", gt=0, le=1)
     gas_entry_factor: float = opt(1.0, "gas enters a wet VP when p_gas - p_wet > factor x P_c", "1", ge=0)

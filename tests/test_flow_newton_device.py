@@ -45,6 +45,13 @@ def test_device_step_matches_host_step(small_net):
             a, b = getattr(d1, name).numpy(), getattr(d2, name).numpy()
             assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name
         np.testing.assert_allclose(d2.boundary_mass.numpy(), d1.boundary_mass.numpy(), rtol=1e-8, atol=1e-30)
+    # BiCGSTAB cut to one iteration: every Newton iteration falls back to the host LU of J
+    m3, d3 = mixed_state(small_net)
+    ws = DeviceSystem(m3, linear_maxiter=1)
+    device_implicit_step(m3, d3, 1e-8, ws, _wet(m3, d3))
+    assert ws.fallbacks == ws.linear_solves >= 2
+    p1, p3 = d1.vp_pressure.numpy(), d3.vp_pressure.numpy()
+    assert np.max(np.abs(p1 - p3)) <= 1e-8 * np.max(np.abs(p1))
     # a step the host Newton cannot take is refused by the device one too (state untouched)
     m1, d1 = mixed_state(small_net)
     with pytest.raises(StepFailed):
@@ -144,6 +151,18 @@ def test_iterative_runner_undoes_a_rejected_step(small_net):
     assert all(np.array_equal(a.numpy(), b) for a, b in zip(arrays, before)) and d.step == 0 and d.time == 0.0
     ok, ds = r.step(1e-12)
     assert ok and 0.0 < ds <= 0.5 * ds0 and d.step == 1
+
+
+def test_auto_linear_solver():
+    from types import SimpleNamespace
+
+    from dempore_warp.flow.implicit import AUTO_ITERATIVE_MIN_VPS, pick_linear_solver
+
+    big, small = AUTO_ITERATIVE_MIN_VPS, AUTO_ITERATIVE_MIN_VPS - 1
+    assert pick_linear_solver("auto", SimpleNamespace(device="cuda:0", n_pores=big)) == "iterative"
+    assert pick_linear_solver("auto", SimpleNamespace(device="cuda:0", n_pores=small)) == "direct"
+    assert pick_linear_solver("auto", SimpleNamespace(device="cpu", n_pores=10 * big)) == "direct"
+    assert pick_linear_solver("iterative", SimpleNamespace(device="cpu", n_pores=2)) == "iterative"
 
 
 def test_linear_solver_key():

@@ -34,11 +34,8 @@ class SchemeRunner:
         fl = cfg.flow
         self.safety, self.liquid_bound = fl.explicit_safety, liquid_bound
         if self.scheme == "implicit":
-            solver = fl.linear_solver
-            if solver == "auto":
-                solver = "iterative" if str(m.device).startswith("cuda") else "direct"
             self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
-                                    dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=solver,
+                                    dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=fl.linear_solver,
                                     linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter, **implicit_options)
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)

@@ -291,6 +291,16 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
 
 
 LINEAR_SOLVERS = ("direct", "iterative")
+AUTO_ITERATIVE_MIN_VPS = 20_000  # linear_solver auto: iterative on cuda from this many VPs
+
+
+def pick_linear_solver(choice, m):
+    """``auto``: the device Newton on cuda for networks of AUTO_ITERATIVE_MIN_VPS VPs or more,
+    else the host LU (below that size the LU is a few ms, and BiCGSTAB with block Jacobi can
+    stall on the contrast of a steady saturated network, costing a host fallback anyway)."""
+    if choice != "auto":
+        return choice
+    return "iterative" if str(m.device).startswith("cuda") and m.n_pores >= AUTO_ITERATIVE_MIN_VPS else "direct"
 
 
 class ImplicitRunner:
@@ -299,18 +309,20 @@ class ImplicitRunner:
     ``advance(t_end)`` returns the number of accepted steps; ``steps`` / ``retries`` count all
     accepted / rejected steps so far; ``dt`` is the next trial step. Wet flags with hysteresis
     (module doc): a VP becomes wet at s >= s_wet and stays wet until s < s_dry.
-    ``linear_solver``: "direct" (Newton on the host, sparse LU, this module) or "iterative"
+    ``linear_solver``: "direct" (Newton on the host, sparse LU, this module), "iterative"
     (Newton on the flow's device, BiCGSTAB with block Jacobi: newton_device.py; the step's
-    undo, saturation check and wet flags then stay on the device too).
+    undo, saturation check and wet flags then stay on the device too) or "auto"
+    (``pick_linear_solver``).
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
                  max_newton=15, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=2000):
+                 linear_maxiter=500):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
+        linear_solver = pick_linear_solver(linear_solver, m)
         if linear_solver not in LINEAR_SOLVERS:
-            raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS}, got {linear_solver!r}")
+            raise ValueError(f"linear_solver must be one of {LINEAR_SOLVERS + ('auto',)}, got {linear_solver!r}")
         self.s_dry, self.max_newton, self.newton_tol = float(s_dry), int(max_newton), float(newton_tol)
         self.accept_tol = float(accept_tol)
         self.m, self.d = m, d

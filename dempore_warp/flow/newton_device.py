@@ -23,8 +23,10 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+import scipy.sparse as sp
 import warp as wp
 import warp.sparse as wsp
+from scipy.sparse.linalg import splu
 from warp.optim.linear import LinearOperator, bicgstab
 
 from .eos import update_pressure
@@ -399,6 +401,12 @@ def newton_update(
 
 
 @wp.kernel
+def scale_vec(x: wp.array(dtype=wp.vec2d), a: wp.float64, y: wp.array(dtype=wp.vec2d)):
+    i = wp.tid()
+    y[i] = a * x[i]
+
+
+@wp.kernel
 def finite_check(n: int, stride: int, x: wp.array(dtype=wp.vec2d), bad: wp.array(dtype=wp.int32)):
     tid = wp.tid()
     b = int(0)
@@ -443,7 +451,7 @@ class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
     the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step)."""
 
-    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=2000):
+    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500):
         self.m = m
         dev = m.device
         n, nt, nf = m.n_pores, m.n_throats, m.n_faces
@@ -490,15 +498,17 @@ class DeviceSystem:
         self.tmap = wsp.bsr_set_from_triplets(
             self.A, wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev),
             self.blocks, prune_numerical_zeros=False, build_mapping=True)
-        self.A.nnz_sync()
+        self.nnz = int(self.A.nnz_sync())
         self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
-        # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance
+        # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
-        self.solver = bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=0.1 * newton_tol * m.p0,
+        self.atol = 0.1 * newton_tol * m.p0
+        self.solver = bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
                                maxiter=self.linear_maxiter, M=self.M, check_every=10, run=False) if n else None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.linear_solves = 0  # = Newton iterations so far
+        self.fallbacks = 0  # of those, solved on the host because BiCGSTAB stalled
 
     def refresh_geometry(self):
         """Apertures and conductances from the model (they change in place when the skeleton
@@ -561,20 +571,41 @@ class DeviceSystem:
         self.err, self.err_t = self.err_t, self.err
         self.c_now, self.c_trial = self.c_trial, self.c_now
 
-    def solve(self):
-        """dx = J^-1 rhs (BiCGSTAB, block Jacobi); returns (iterations, relative residual)."""
+    def solve(self, tol):
+        """dx = J^-1 rhs by BiCGSTAB (block Jacobi) to linear_tol x |rhs| or a tenth of the
+        Newton tolerance ``tol`` (Pa); where BiCGSTAB stalls, by a sparse LU of J on the host
+        (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa)."""
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
         self.dx.zero_()
-        wp.copy(self.b, self.rhs)
+        # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
+        sigma = self.atol / (0.1 * tol)
+        wp.launch(scale_vec, self.n, inputs=[self.rhs, wp.float64(sigma)], outputs=[self.b], device=self.m.device)
         it, res, atol = self.solver()
         self.linear_iterations += int(it)
         self.linear_solves += 1
+        if not float(res) <= float(atol):
+            self.fallbacks += 1
+            self.dx.assign(self._host_solve())
+        else:
+            wp.launch(scale_vec, self.n, inputs=[self.dx, wp.float64(1.0 / sigma)], outputs=[self.dx],
+                      device=self.m.device)
         self.bad.zero_()
         wp.launch(finite_check, self.stride, inputs=[self.n, self.stride, self.dx], outputs=[self.bad],
                   device=self.m.device)
         if int(self.bad.numpy()[0]):
             raise StepFailed("Newton: non-finite update (iterative linear solve)")
-        return int(it), float(res)
+        return int(it), float(res) / sigma
+
+    def _host_solve(self):
+        """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""
+        A, n = self.A, self.n
+        J = sp.bsr_matrix((A.values.numpy()[:self.nnz], A.columns.numpy()[:self.nnz], A.offsets.numpy()),
+                          shape=(2 * n, 2 * n)).tocsc()
+        try:
+            x = splu(J, permc_spec="COLAMD").solve(self.rhs.numpy().reshape(-1))
+        except RuntimeError as exc:  # singular
+            raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
+        return x.reshape(n, 2)
 
 
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, accept_tol=0.0):
@@ -602,7 +633,7 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, acce
         if not jac_fresh:
             wp.copy(ws.c_base, ws.c_now)
             big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
-        ws.solve()
+        ws.solve(tol)
         lam = 1.0
         wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
         for _ls in range(LINE_SEARCH):
