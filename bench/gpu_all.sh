@@ -22,9 +22,9 @@ stage() {  # name, seconds, command... (STAGES="a b": only those)
   echo "== $name rc=$rc in $(( $(date +%s) - t0 )) s"
 }
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
+stage flow_cuda 280 python3 bench/flow.py --device cuda:0 --vps 10000 --vps 100000 --vps 1000000
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
-stage flow_cuda 200 python3 bench/flow.py --device cuda:0 --vps 10000 --vps 100000 --vps 1000000
 stage gpu_check 100 env DEVICES=cuda:0 bash bench/gpu_check.sh /tmp/gpu_check
 stage cpu_ratio 50 bash -c "python3 bench/dem.py --device cpu --n 10000 --n 100000 && python3 bench/batch.py --device cpu --worlds 1 --worlds 16 --steps 1000 --seeds 2 && python3 bench/flow.py --device cpu --vps 10000 --vps 100000 --no-implicit"
 [ "${REPORT:-0}" = 1 ] && stage mortar_report 300 python3 -m dempore_warp run configs/paper_mortar.yaml --set device=cuda:0 --out /tmp/paper_mortar --quiet

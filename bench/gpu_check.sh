@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # Run the coupled capillary case on cpu and cuda:0 in every mechanics mode (and the explicit flow
-# kernels on a short window) and print the numbers side by side: the GPU check of issue 4.
+# kernels on a short window, and quasi_static with the device Newton) and print the numbers side by side: the GPU check of issue 4.
 # Usage (on the GPU machine, from the project root): bash bench/gpu_check.sh [OUTDIR]
 set -uo pipefail
 out=${1:-/tmp/gpu_check}
@@ -11,6 +11,9 @@ for dev in ${DEVICES:-cpu cuda:0}; do
     python3 -m dempore_warp run configs/capillary_mortar.yaml --set device=$dev --set mechanics.mode=$mode \
       --set capillary.duration=2e-3 --set capillary.map_times=[2e-3] "${small[@]}" --out "$out/${mode}_${dev/:/}"
   done
+  python3 -m dempore_warp run configs/capillary_mortar.yaml --set device=$dev --set mechanics.mode=quasi_static \
+    --set flow.linear_solver=iterative --set capillary.duration=2e-3 --set capillary.map_times=[2e-3] "${small[@]}" \
+    --out "$out/quasi_static_iterative_${dev/:/}"
   python3 -m dempore_warp run configs/capillary_mortar.yaml --set device=$dev --set flow.scheme=explicit \
     --set capillary.duration=2e-6 --set capillary.map_times=[2e-6] "${small[@]}" --out "$out/explicit_${dev/:/}"
 done
