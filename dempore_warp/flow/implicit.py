@@ -20,7 +20,9 @@ point (a trial's own scaling would reward a VP pushed to s = 1). Converged: ever
 residual, as a pressure error (volume fraction / (s c_l + (1 - s) / p)), below ``newton_tol`` x
 the pressure scale (1e-7: ~0.01 Pa), above the round-off floor of that residual (64 eps x
 its masses and the magnitudes of its fluxes: a VP at the volume floor, V ~ 0, cannot resolve
-its pressure better; its mass update stays conservative). After ``max_newton`` iterations a residual below
+its pressure better; its mass update stays conservative). A residual below 100 x that tolerance
+that has not halved in 3 iterations is accepted (``stalled``: round-off of the fluxes across wide
+channels at a large dt, e.g. the steady network at ch = 20). After ``max_newton`` iterations a residual below
 ``accept_tol`` (runner: 1e3 Pa) is accepted, as is a residual that is still above 1e4 x that at
 iteration 8 rejected early; otherwise StepFailed (the runner halves dt). The kinks of the laws
 (upwind switches, meniscus thresholds, s clipped to [0, 1]) make the first iterations hop
@@ -50,6 +52,14 @@ LINE_SEARCH = 6
 EARLY_CHECK, EARLY_FACTOR = 8, 1e4  # fail at iteration 8 if the residual is still > 1e4 x accept_tol
 DS_CHOP = 0.3  # largest saturation change of one Newton update
 ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
+STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
+
+
+def stalled(history, tol):
+    """Newton has stopped making progress at a small residual (round-off of the fluxes across
+    wide channels at large dt): further iterations only repeat it, so the step is taken."""
+    return (len(history) > STALL_WINDOW and history[-1] <= STALL_TOL * tol
+            and history[-1] > 0.5 * history[-1 - STALL_WINDOW])
 
 
 class StepFailed(Exception):
@@ -217,8 +227,9 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
     err, l2 = norm(Rl, Rg, compress(q, s), noise)
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     idx = np.arange(n)
+    history = [err]
     for it in range(max_newton + 1):
-        if err <= tol:
+        if err <= tol or stalled(history, tol):
             break
         if it == EARLY_CHECK and err > EARLY_FACTOR * max(accept_tol, tol):
             raise StepFailed(f"Newton: pressure residual {err:.3g} Pa after {it} iterations (not converging)")
@@ -266,6 +277,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
         q, s = qt, st
         lt, lf, Rl, Rg, rl, rg, noise = trial
         err, l2 = norm(Rl, Rg, compress(q, s), noise)
+        history.append(err)
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
     fl_full = np.zeros(m.n_faces)

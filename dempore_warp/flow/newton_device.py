@@ -32,7 +32,7 @@ from warp.optim.linear import LinearOperator, bicgstab
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
-from .implicit import DS_CHOP, EARLY_CHECK, EARLY_FACTOR, LINE_SEARCH, ROUNDOFF, StepFailed
+from .implicit import DS_CHOP, EARLY_CHECK, EARLY_FACTOR, LINE_SEARCH, ROUNDOFF, StepFailed, stalled
 
 wp.set_module_options({"enable_backward": False})
 
@@ -620,8 +620,9 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, acce
     tol = newton_tol * (m.p0 + qmax if n else m.p0)
     dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
     jac_fresh = True
+    history = [big]
     for it in range(max_newton + 1):
-        if big <= tol:
+        if big <= tol or stalled(history, tol):
             break
         if it == EARLY_CHECK and big > EARLY_FACTOR * max(accept_tol, tol):
             raise StepFailed(f"Newton: pressure residual {big:.3g} Pa after {it} iterations (not converging)")
@@ -645,6 +646,7 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, acce
             lam *= 0.5
         ws.swap()
         big, l2 = big_t, l2_t
+        history.append(big)
         jac_fresh = False
     # conservative mass update from the fluxes at the converged state
     wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
