@@ -1,0 +1,342 @@
+"""The laws of the device Newton (newton_device.py) and its evaluation kernels: the channel
+laws of ImplicitSystem.laws (implicit.py) with their analytic partials as a Warp function, the
+fluxes, the blocks of J (rows liquid / gas, columns q / s, over the compressibility C so that
+J dx = -R is in pascals) and the residual norms of one Newton iterate. Float64 throughout."""
+
+from __future__ import annotations
+
+import warp as wp
+
+wp.set_module_options({"enable_backward": False})
+
+vec5d = wp.types.vector(length=5, dtype=wp.float64)
+
+
+@wp.struct
+class Laws:
+    """Constants of the channel laws and the EOS, float64 (gauge pressures)."""
+
+    rho0: wp.float64
+    c_l: wp.float64
+    p0: wp.float64
+    rt: wp.float64  # R T / M
+    mu_l: wp.float64
+    mu_g: wp.float64
+    pc_coef: wp.float64  # pc_prefactor * 4 sigma cos(theta); P_c = pc_coef / h
+    entry: wp.float64  # gas_entry_factor
+    qf: wp.float64  # vacuum floor, gauge
+    s_wet: wp.float64
+    roundoff: wp.float64
+
+
+@wp.func
+def rho_l(q: wp.float64, c: Laws):
+    return c.rho0 * wp.exp(c.c_l * q)
+
+
+@wp.func
+def rho_g(q: wp.float64, c: Laws):
+    return (c.p0 + wp.max(q, c.qf)) / c.rt
+
+
+@wp.func
+def drho_g(q: wp.float64, c: Laws):
+    d = wp.float64(0.0)
+    if q > c.qf:
+        d = wp.float64(1.0) / c.rt
+    return d
+
+
+@wp.func
+def inside(s: wp.float64):
+    return s > wp.float64(0.0) and s < wp.float64(1.0)
+
+
+@wp.func
+def compressibility(q: wp.float64, s: wp.float64, c: Laws):
+    """C = s c_l + (1 - s) / p: a residual (volume fraction) over C is a pressure error (Pa)."""
+    sc = wp.clamp(s, wp.float64(0.0), wp.float64(1.0))
+    return c.c_l * sc + (wp.float64(1.0) - sc) / wp.max(c.p0 + q, c.p0 + c.qf)
+
+
+@wp.func
+def phase_laws(qa: wp.float64, sa: wp.float64, qb: wp.float64, sb: wp.float64, wa: int, wb: int,
+               h: wp.float64, k: wp.float64, outside: int, c: Laws):
+    """Liquid and gas mass rates a -> b with their partials, each (F, dF/dqa, dF/dqb, dF/dsa,
+    dF/dsb); the branches of ImplicitSystem.laws."""
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    Kl = k / c.mu_l
+    Kg = k / c.mu_g
+    fl = vec5d()
+    fg = vec5d()
+    if wa == wb:  # both wet (liquid only) or neither (both phases), upwinded
+        dq = qa - qb
+        up_a = dq >= zero
+        q_up = qb
+        s_raw = sb
+        if up_a:
+            q_up = qa
+            s_raw = sa
+        s_up = wp.clamp(s_raw, zero, one)
+        ds_in = inside(s_raw) and wa == 0
+        rl = rho_l(q_up, c)
+        mob = one
+        if wa == 0:
+            mob = s_up
+        base = rl * Kl * mob
+        dup = c.c_l * rl * Kl * mob * dq
+        dsup = zero
+        if ds_in:
+            dsup = rl * Kl * dq
+        if up_a:
+            fl = vec5d(base * dq, base + dup, -base, dsup, zero)
+        else:
+            fl = vec5d(base * dq, base, -base + dup, zero, dsup)
+        if wa == 0:
+            rg = rho_g(q_up, c)
+            bg = rg * Kg * (one - s_up)
+            dupg = drho_g(q_up, c) * Kg * (one - s_up) * dq
+            dsg = zero
+            if ds_in:
+                dsg = -rg * Kg * dq
+            if up_a:
+                fg = vec5d(bg * dq, bg + dupg, -bg, dsg, zero)
+            else:
+                fg = vec5d(bg * dq, bg, -bg + dupg, zero, dsg)
+    else:  # meniscus: w the wet side, g the gas side
+        qw = qa
+        qg = qb
+        sw = sa
+        sg = sb
+        if wb != 0:
+            qw = qb
+            qg = qa
+            sw = sb
+            sg = sa
+        pc = c.pc_coef / h
+        pull = pc
+        if wa != 0 and outside != 0:
+            pull = zero
+        D = qw - qg + pull
+        if D > zero:  # liquid w -> g
+            swc = wp.clamp(sw, zero, one)
+            rlw = rho_l(qw, c)
+            F = rlw * Kl * swc * D
+            dqw = c.c_l * rlw * Kl * swc * D + rlw * Kl * swc
+            dqg = -rlw * Kl * swc
+            dsw = zero
+            if inside(sw):
+                dsw = rlw * Kl * D
+            if wa != 0:
+                fl = vec5d(F, dqw, dqg, dsw, zero)
+            else:
+                fl = vec5d(-F, -dqg, -dqw, zero, -dsw)
+        else:
+            E = qg - qw - c.entry * pc
+            if E > zero:  # gas g -> w
+                sgc = one - wp.clamp(sg, zero, one)
+                rgg = rho_g(qg, c)
+                G = rgg * Kg * sgc * E
+                dgg = drho_g(qg, c) * Kg * sgc * E + rgg * Kg * sgc
+                dgw = -rgg * Kg * sgc
+                dsg = zero
+                if inside(sg):
+                    dsg = -rgg * Kg * E
+                if wa != 0:  # a is w: a -> b = -(g -> w)
+                    fg = vec5d(-G, -dgw, -dgg, zero, -dsg)
+                else:
+                    fg = vec5d(G, dgg, dgw, dsg, zero)
+    return fl, fg
+
+
+@wp.func
+def block(sl: wp.float64, sg: wp.float64, fl: vec5d, fg: vec5d, side: int):
+    """Rows (liquid x sl, gas x sg), columns (q, s) of the partials w.r.t. side a (0) or b (1)."""
+    return wp.mat22d(sl * fl[1 + side], sl * fl[3 + side], sg * fg[1 + side], sg * fg[3 + side])
+
+
+@wp.kernel
+def vp_start(
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    V: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    jac: int,
+    # Data out:
+    net: wp.array(dtype=wp.vec4d),  # (out_l, out_g, |out_l|, |out_g|)
+    jscl: wp.array(dtype=wp.float64),
+    jscg: wp.array(dtype=wp.float64),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    """Zero the per-VP flow sums; with jac the rows' scales of J (as the residual's, over the
+    compressibility C: J dx = -R in pascals) and the accumulation block."""
+    i = wp.tid()
+    net[i] = wp.vec4d()
+    if jac != 0:
+        C = compressibility(q[i], s[i], c)
+        sl = scl[i] / C
+        sg = scg[i] / C
+        jscl[i] = sl
+        jscg[i] = sg
+        rl = rho_l(q[i], c)
+        rg = rho_g(q[i], c)
+        a = wp.mat22d(c.c_l * rl * s[i] * V[i] * sl, rl * V[i] * sl,
+                      drho_g(q[i], c) * (wp.float64(1.0) - s[i]) * V[i] * sg, -rg * V[i] * sg)
+        blocks[i] = a
+        diag[i] = a
+
+
+@wp.kernel
+def throat_eval(
+    # Model:
+    ti: wp.array(dtype=wp.int32),
+    tj: wp.array(dtype=wp.int32),
+    h: wp.array(dtype=wp.float64),
+    k: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    dt: wp.float64,
+    n: int,
+    jac: int,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    # Data out:
+    flux: wp.array(dtype=wp.vec2d),
+    net: wp.array(dtype=wp.vec4d),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    t = wp.tid()
+    i = int(ti[t])
+    j = int(tj[t])
+    fl, fg = phase_laws(q[i], s[i], q[j], s[j], wet[i], wet[j], h[t], k[t], 0, c)
+    flux[t] = wp.vec2d(fl[0], fg[0])
+    a = wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0]))
+    wp.atomic_add(net, i, a)
+    wp.atomic_add(net, j, wp.vec4d(-fl[0], -fg[0], a[2], a[3]))
+    if jac != 0:
+        ii = block(dt * scl[i], dt * scg[i], fl, fg, 0)
+        jj = block(-dt * scl[j], -dt * scg[j], fl, fg, 1)
+        blocks[n + 4 * t] = ii
+        blocks[n + 4 * t + 1] = block(dt * scl[i], dt * scg[i], fl, fg, 1)
+        blocks[n + 4 * t + 2] = block(-dt * scl[j], -dt * scg[j], fl, fg, 0)
+        blocks[n + 4 * t + 3] = jj
+        wp.atomic_add(diag, i, ii)
+        wp.atomic_add(diag, j, jj)
+
+
+@wp.kernel
+def face_eval(
+    # Model:
+    fp: wp.array(dtype=wp.int32),
+    fopen: wp.array(dtype=wp.int32),
+    h: wp.array(dtype=wp.float64),
+    k: wp.array(dtype=wp.float64),
+    fq: wp.array(dtype=wp.float64),
+    fs: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    c: Laws,
+    dt: wp.float64,
+    off: int,
+    jac: int,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    # Data out:
+    flux: wp.array(dtype=wp.vec2d),
+    net: wp.array(dtype=wp.vec4d),
+    blocks: wp.array(dtype=wp.mat22d),
+    diag: wp.array(dtype=wp.mat22d),
+):
+    f = wp.tid()
+    i = int(fp[f])
+    fl = vec5d()
+    fg = vec5d()
+    if fopen[f] != 0:
+        fwet = int(0)
+        if fs[f] >= c.s_wet:
+            fwet = 1
+        fl, fg = phase_laws(q[i], s[i], fq[f], fs[f], wet[i], fwet, h[f], k[f], 1, c)
+    flux[f] = wp.vec2d(fl[0], fg[0])
+    wp.atomic_add(net, i, wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0])))
+    if jac != 0:
+        b = block(dt * scl[i], dt * scg[i], fl, fg, 0)
+        blocks[off + f] = b
+        wp.atomic_add(diag, i, b)
+
+
+@wp.kernel
+def vp_residual(
+    # Model:
+    n: int,
+    stride: int,
+    c: Laws,
+    dt: wp.float64,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    V: wp.array(dtype=wp.float64),
+    ml0: wp.array(dtype=wp.float64),
+    mg0: wp.array(dtype=wp.float64),
+    scl: wp.array(dtype=wp.float64),
+    scg: wp.array(dtype=wp.float64),
+    net: wp.array(dtype=wp.vec4d),
+    c_base: wp.array(dtype=wp.float64),
+    # Data out:
+    rhs: wp.array(dtype=wp.vec2d),  # -(R_l, R_g) / C (Pa)
+    err: wp.array(dtype=wp.float64),  # max(|R_l|, |R_g|) / C (Pa)
+    c_now: wp.array(dtype=wp.float64),
+    norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|
+):
+    """Residuals, as pressure errors, and their norms (strided: one atomic per thread and norm)."""
+    tid = wp.tid()
+    zero = wp.float64(0.0)
+    one = wp.float64(1.0)
+    big = zero
+    e2 = zero
+    b2 = zero
+    qmax = zero
+    for i in range(tid, n, stride):
+        rl = rho_l(q[i], c)
+        rg = rho_g(q[i], c)
+        o = net[i]
+        ml = rl * s[i] * V[i]
+        mg = rg * (one - s[i]) * V[i]
+        Rl = (ml - ml0[i] + dt * o[0]) * scl[i]
+        Rg = (mg - mg0[i] + dt * o[1]) * scg[i]
+        noise = wp.max(c.roundoff * (ml + ml0[i] + dt * o[2]) * scl[i],
+                       c.roundoff * (mg + mg0[i] + dt * o[3]) * scg[i])
+        C = compressibility(q[i], s[i], c)
+        r = wp.max(wp.abs(Rl), wp.abs(Rg))
+        e = r / C
+        rhs[i] = wp.vec2d(-Rl / C, -Rg / C)
+        err[i] = e
+        c_now[i] = C
+        big = wp.max(big, wp.max(e - noise / C, zero))
+        e2 += e * e
+        eb = r / c_base[i]
+        b2 += eb * eb
+        qmax = wp.max(qmax, wp.abs(q[i]))
+    wp.atomic_max(norms, 0, big)
+    wp.atomic_add(norms, 1, e2)
+    wp.atomic_add(norms, 2, b2)
+    wp.atomic_max(norms, 3, qmax)
+
+
+@wp.kernel
+def row_scales(V: wp.array(dtype=wp.float64), c: Laws, scl: wp.array(dtype=wp.float64),
+               scg: wp.array(dtype=wp.float64)):
+    """Rows of J and R scaled by 1 / (rho0 V) (liquid) and 1 / (rho_g(p0) V) (gas)."""
+    i = wp.tid()
+    scl[i] = wp.float64(1.0) / (c.rho0 * V[i])
+    scg[i] = wp.float64(1.0) / ((c.p0 / c.rt) * V[i])
