@@ -55,6 +55,22 @@ ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's
 STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
 
 
+def newton_done(it, history, tol, max_newton, accept_tol, worst_vp):
+    """Whether Newton stops at iteration ``it`` with the residuals ``history`` (largest, Pa):
+    converged, stalled, or slow but acceptable at max_newton. Raises StepFailed where it cannot
+    converge (``worst_vp()``: the VP to name)."""
+    err = history[-1]
+    if err <= tol or stalled(history, tol):
+        return True
+    if it == EARLY_CHECK and err > EARLY_FACTOR * max(accept_tol, tol):
+        raise StepFailed(f"Newton: pressure residual {err:.3g} Pa after {it} iterations (not converging)")
+    if it == max_newton and err <= accept_tol:
+        return True  # slow (kinks of the laws) but small: the mass update is conservative regardless
+    if it == max_newton:
+        raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {worst_vp()} after {max_newton} iterations")
+    return False
+
+
 def stalled(history, tol):
     """Newton has stopped making progress at a small residual (round-off of the fluxes across
     wide channels at large dt): further iterations only repeat it, so the step is taken."""
@@ -229,15 +245,9 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
     idx = np.arange(n)
     history = [err]
     for it in range(max_newton + 1):
-        if err <= tol or stalled(history, tol):
+        if newton_done(it, history, tol, max_newton, accept_tol,
+                       lambda: int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))):
             break
-        if it == EARLY_CHECK and err > EARLY_FACTOR * max(accept_tol, tol):
-            raise StepFailed(f"Newton: pressure residual {err:.3g} Pa after {it} iterations (not converging)")
-        if it == max_newton and err <= accept_tol:
-            break  # slow (kinks of the laws) but small: the mass update is conservative regardless
-        if it == max_newton:
-            k = int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))
-            raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {k} after {max_newton} iterations")
         # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1)
         rows, cols, vals = [idx, idx, n + idx, n + idx], [idx, n + idx, idx, n + idx], \
             [m.c_l * rl * s * V * scale_l, rl * V * scale_l, ws.drho_g(q) * (1.0 - s) * V * scale_g, -rg * V * scale_g]

@@ -33,7 +33,7 @@ from warp.optim.linear import LinearOperator, bicgstab
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
-from .implicit import DS_CHOP, EARLY_CHECK, EARLY_FACTOR, LINE_SEARCH, ROUNDOFF, StepFailed, stalled
+from .implicit import DS_CHOP, LINE_SEARCH, ROUNDOFF, StepFailed, newton_done
 from .newton_laws import Laws, face_eval, row_scales, throat_eval, vp_residual, vp_start
 
 wp.set_module_options({"enable_backward": False})
@@ -293,15 +293,8 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, acce
     jac_fresh = True
     history = [big]
     for it in range(max_newton + 1):
-        if big <= tol or stalled(history, tol):
+        if newton_done(it, history, tol, max_newton, accept_tol, lambda: int(np.argmax(ws.err.numpy()))):
             break
-        if it == EARLY_CHECK and big > EARLY_FACTOR * max(accept_tol, tol):
-            raise StepFailed(f"Newton: pressure residual {big:.3g} Pa after {it} iterations (not converging)")
-        if it == max_newton and big <= accept_tol:
-            break
-        if it == max_newton:
-            k = int(np.argmax(ws.err.numpy()))
-            raise StepFailed(f"Newton: pressure residual {big:.3g} Pa at VP {k} after {max_newton} iterations")
         if not jac_fresh:
             wp.copy(ws.c_base, ws.c_now)
             big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
