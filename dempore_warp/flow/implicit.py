@@ -365,11 +365,12 @@ class ImplicitRunner:
             self._dev = DeviceSteps(m, d, self.weight, wet)
         else:
             self._wet = wet
+        self.system = None
         self.refresh_geometry()
 
     def refresh_geometry(self):
         """The model's V, h, L changed in place (coupling): rebuild the Newton's system."""
-        if self.iterative and getattr(self, "system", None) is not None:
+        if self.iterative and self.system is not None:
             self.system.refresh_geometry()  # same network: J's topology and the solver are kept
         elif self.iterative:
             from .newton_device import DeviceSystem

@@ -285,33 +285,27 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, acce
     n, dt = m.n_pores, float(dt)
     dev = m.device
     ws.load(d, dt)
-    # the base scaling of the first evaluation is its own (c_base is filled from c_now below)
     big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
-    wp.copy(ws.c_base, ws.c_now)
     tol = newton_tol * (m.p0 + qmax if n else m.p0)
     dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
-    jac_fresh = True
     history = [big]
     for it in range(max_newton + 1):
         if newton_done(it, history, tol, max_newton, accept_tol, lambda: int(np.argmax(ws.err.numpy()))):
             break
-        if not jac_fresh:
-            wp.copy(ws.c_base, ws.c_now)
-            big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
         ws.solve(tol)
         lam = 1.0
         wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
         for _ls in range(LINE_SEARCH):
             wp.launch(newton_update, n, inputs=[ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max),
                                                 wp.float64(DS_CHOP)], outputs=[ws.qt, ws.st], device=dev)
-            big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, False, 1)
+            # every trial also assembles J: the last one is the next iterate, whose J is then ready
+            big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
             if l2_base < l2 or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
         ws.swap()
         big, l2 = big_t, l2_t
         history.append(big)
-        jac_fresh = False
     # conservative mass update from the fluxes at the converged state
     wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
     d.alpha_liquid.fill_(1.0)
