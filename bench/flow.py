@@ -77,12 +77,15 @@ def bench_explicit(net, device, precision="float64", target_s=3.0):
             "dt_s": dt}
 
 
-def bench_implicit(net, device, steps=20, solver="direct"):
-    """Fixed-dt implicit steps; solver: direct (host LU) or iterative (device BiCGSTAB)."""
+def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg"):
+    """Fixed-dt implicit steps; solver: direct (host LU) or iterative (device BiCGSTAB,
+    preconditioned by block Jacobi or the aggregation AMG)."""
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
-    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver)
+    t0 = time.perf_counter()
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, preconditioner=preconditioner)
+    setup_s = time.perf_counter() - t0  # with the AMG hierarchy's setup (host, once per topology)
     r.advance(dt)  # warm up
     its0, solves0 = (r.system.linear_iterations, r.system.linear_solves) if r.iterative else (0, 0)
     wp.synchronize_device(device)
@@ -96,8 +99,11 @@ def bench_implicit(net, device, steps=20, solver="direct"):
            "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries}
     if r.iterative:
         solves = r.system.linear_solves - solves0
-        row.update(newton_per_step=solves / max(n, 1),
-                   bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1))
+        row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1),
+                   bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1),
+                   fallbacks=r.system.fallbacks, setup_s=setup_s)
+        if r.system.amg is not None:
+            row["amg_levels"] = r.system.amg.sizes
     return row
 
 
@@ -132,6 +138,8 @@ def main():
     ap.add_argument("--no-implicit", action="store_true", help="skip the implicit steps/s")
     ap.add_argument("--linear-solver", action="append", choices=("direct", "iterative"), default=None,
                     help="implicit: Newton's linear solve (repeatable; default iterative on cuda, direct on cpu)")
+    ap.add_argument("--preconditioner", action="append", choices=("jacobi", "amg"), default=None,
+                    help="implicit iterative: BiCGSTAB's preconditioner (repeatable; default amg)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -148,18 +156,23 @@ def main():
             for solver in args.linear_solver or (["iterative"] if dev.startswith("cuda") else ["direct"]):
                 if solver == "direct" and net.n_pores > 3e5:
                     continue  # host LU: minutes a step
-                rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver)})
+                for pc in (args.preconditioner or ["amg"]) if solver == "iterative" else ["amg"]:
+                    rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
+                                                                   preconditioner=pc)})
     sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if args.json:
         print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
         return
-    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>18} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
+    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>25} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
           f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
     for r in rows:
-        scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "")
+        scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
+            f"+{r['preconditioner']}" if "preconditioner" in r else "")
         extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
-        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>18} {r['device']:>7} "
+        if "amg_levels" in r:
+            extra += f"  AMG levels {r['amg_levels']} (setup {r['setup_s']:.2f} s)"
+        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>25} {r['device']:>7} "
               f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
               f"{r['dt_s']:>9.2g}{extra}")
     for r in sorp:

@@ -28,6 +28,7 @@ MECHANICS_MODES = ("none", "quasi_static", "dynamic")
 LOAD_DIRECTIONS = ("vertical", "horizontal")
 FLOW_SCHEMES = ("implicit", "explicit")
 LINEAR_SOLVERS = ("auto", "direct", "iterative")
+PRECONDITIONERS = ("amg", "jacobi")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
@@ -198,11 +199,16 @@ class FlowConfig:
     dt_max: float = opt(1.0, "implicit: largest time step", "s", gt=0)
     dt_init: float = opt(1e-6, "implicit: first time step", "s", gt=0)
     linear_solver: str = opt("auto", "implicit: Newton's linear solve: direct (host sparse LU), iterative (Newton on "
-                             "the device, BiCGSTAB + block Jacobi) or auto (iterative on cuda from 20000 VPs, "
+                             "the device, BiCGSTAB + flow.preconditioner) or auto (iterative on cuda from 20000 VPs, "
                              "else direct)", choices=LINEAR_SOLVERS)
+    preconditioner: str = opt("amg", "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
+                              "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
+                              choices=PRECONDITIONERS)
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
     linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
                               "host LU solves that iteration)", gt=0)
+    max_newton: int = opt(25, "implicit: Newton iterations of a step before it is retried at dt / 2 (the kinks of "
+                          "the capillary laws can take 10-30)", gt=0)
     explicit_safety: float = opt(0.5, "explicit: dt = this x the stability bound c V / sum G", "1", gt=0, le=1)
     s_wet: float = opt(0.999, "a VP is wet (liquid-filled) at saturation >= s_wet", "1", gt=0, le=1)
     gas_entry_factor: float = opt(1.0, "gas enters a wet VP when p_gas - p_wet > factor x P_c", "1", ge=0)

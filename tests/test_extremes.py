@@ -211,7 +211,10 @@ def test_sorptivity_from_0p1_kPa_to_50_MPa():
         s, arrays, (net, m, d) = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
         _assert_sane(d, s["mass_balance"])
         uptake = arrays["curve"]["absorbed_m"]
-        assert uptake[-1] > 0 and np.all(np.diff(uptake) >= -1e-12 * uptake[-1])
+        # monotone to what Newton promises: a step is accepted at a residual <= ACCEPT_TOL (Pa),
+        # which holds the stored liquid, ~ the uptake from a dry start, to c_l x that relative
+        slack = cfg.fluid.liquid_compressibility * ACCEPT_TOL * uptake[-1]
+        assert uptake[-1] > 0 and np.all(np.diff(uptake) >= -slack)
         pc_max = cfg.flow.pc_prefactor * PC_COEF / net.throat_aperture.min()
         _assert_between(d, 1e5 - pc_max - ACCEPT_TOL, p_in + pc_max + ACCEPT_TOL)
         finals.append(uptake[-1])

@@ -52,14 +52,14 @@ def test_device_step_matches_host_step(small_net):
     assert ws.fallbacks == ws.linear_solves >= 2
     p1, p3 = d1.vp_pressure.numpy(), d3.vp_pressure.numpy()
     assert np.max(np.abs(p1 - p3)) <= 1e-8 * np.max(np.abs(p1))
-    # a step the host Newton cannot take is refused by the device one too (state untouched)
+    # a step the host Newton cannot take in 4 iterations is refused by the device one too (state untouched)
     m1, d1 = mixed_state(small_net)
     with pytest.raises(StepFailed):
-        implicit_step(m1, d1, 1e-6)
+        implicit_step(m1, d1, 1e-6, max_newton=4)
     m2, d2 = mixed_state(small_net)
     ml = d2.vp_liquid_mass.numpy().copy()
     with pytest.raises(StepFailed):
-        device_implicit_step(m2, d2, 1e-6, DeviceSystem(m2), _wet(m2, d2))
+        device_implicit_step(m2, d2, 1e-6, DeviceSystem(m2), _wet(m2, d2), max_newton=4)
     assert np.array_equal(d2.vp_liquid_mass.numpy(), ml) and d2.step == 0
 
 
@@ -125,12 +125,12 @@ def test_iterative_runner_steady_pressure(small_net):
 
 
 def test_iterative_runner_conserves_and_follows_direct(small_net):
-    """Imbibition from a random state, with a failed Newton (dt_init too large) retried:
-    conserved to round-off, the same steps and state as the direct runner."""
+    """Imbibition from a random state, with a failed Newton (dt_init too large for 4 Newton
+    iterations) retried: conserved to round-off, the same steps and state as the direct runner."""
     runs = {}
     for solver in ("direct", "iterative"):
         m, d = mixed_state(small_net)
-        r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-6, linear_solver=solver)
+        r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-6, linear_solver=solver, max_newton=4)
         r.advance(2e-4)
         _assert_sane(d, r.mass_balance())
         runs[solver] = (r.steps, r.retries, d.vp_saturation.numpy(), r.wet.copy())

@@ -36,7 +36,9 @@ class SchemeRunner:
         if self.scheme == "implicit":
             self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
                                     dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=fl.linear_solver,
-                                    linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter, **implicit_options)
+                                    linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter,
+                                    preconditioner=fl.preconditioner,
+                                    **{"max_newton": fl.max_newton, **implicit_options})
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)
 

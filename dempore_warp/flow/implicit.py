@@ -23,11 +23,13 @@ its masses and the magnitudes of its fluxes: a VP at the volume floor, V ~ 0, ca
 its pressure better; its mass update stays conservative). A residual below 100 x that tolerance
 that has not halved in 3 iterations is accepted (``stalled``: round-off of the fluxes across wide
 channels at a large dt, e.g. the steady network at ch = 20). After ``max_newton`` iterations a residual below
-``accept_tol`` (runner: 1e3 Pa) is accepted, as is a residual that is still above 1e4 x that at
-iteration 8 rejected early; otherwise StepFailed (the runner halves dt). The kinks of the laws
-(upwind switches, meniscus thresholds, s clipped to [0, 1]) make the first iterations hop
-before Newton converges quadratically; freezing the upwind sides after a few iterations was
-tried and was slower.
+``accept_tol`` (runner: 1e3 Pa) is accepted; otherwise StepFailed (the runner halves dt). The
+kinks of the laws (upwind switches, meniscus thresholds, s clipped to [0, 1]) make the first
+iterations hop before Newton converges quadratically, at times only after 10-30 iterations:
+the runner allows 25 (``flow.max_newton``). An early rejection of steps still far off at
+iteration 8, and 15 iterations at most, cost twice the Newton iterations in the ITZ sorptivity
+stage (24,769 against 9,589): 64 of 66 steps it rejected would have converged. Freezing the
+upwind sides after a few iterations was tried and was slower.
 Mass update: the fluxes at the converged state, scattered pairwise (``scatter_fluxes``: what
 leaves one VP enters the other, boundary masses counted), then the EOS (``update_pressure``);
 mass is conserved to round-off whatever the Newton tolerance.
@@ -49,7 +51,6 @@ from .build import gas_density, liquid_density
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
 
 LINE_SEARCH = 6
-EARLY_CHECK, EARLY_FACTOR = 8, 1e4  # fail at iteration 8 if the residual is still > 1e4 x accept_tol
 DS_CHOP = 0.3  # largest saturation change of one Newton update
 ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
 STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
@@ -62,8 +63,6 @@ def newton_done(it, history, tol, max_newton, accept_tol, worst_vp):
     err = history[-1]
     if err <= tol or stalled(history, tol):
         return True
-    if it == EARLY_CHECK and err > EARLY_FACTOR * max(accept_tol, tol):
-        raise StepFailed(f"Newton: pressure residual {err:.3g} Pa after {it} iterations (not converging)")
     if it == max_newton and err <= accept_tol:
         return True  # slow (kinks of the laws) but small: the mass update is conservative regardless
     if it == max_newton:
@@ -100,6 +99,34 @@ class ImplicitSystem:
         self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
+        self._pattern = None
+
+    def jacobian_pattern(self):
+        """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
+        accumulation terms, each phase's throat terms (q then s columns), the face terms."""
+        n, ti, tj, fp = self.m.n_pores, self.ti, self.tj, self.fp
+        idx = np.arange(n)
+        rows, cols = [idx, idx, n + idx, n + idx], [idx, n + idx, idx, n + idx]
+        for r0 in (0, n):
+            for var in (0, n):
+                rows += [r0 + ti, r0 + ti, r0 + tj, r0 + tj]
+                cols += [var + ti, var + tj, var + ti, var + tj]
+        for r0 in (0, n):
+            rows += [r0 + fp, r0 + fp]
+            cols += [fp, n + fp]
+        return np.concatenate(rows), np.concatenate(cols)
+
+    def jacobian(self, vals):
+        """J (2n x 2n, CSC) from the values of jacobian_pattern's entries, duplicates summed.
+        The CSC structure and the map of each entry into it are built once per network."""
+        n2 = 2 * self.m.n_pores
+        if self._pattern is None:
+            rows, cols = self.jacobian_pattern()
+            keys, slot = np.unique(cols * n2 + rows, return_inverse=True)  # CSC order: by column, then row
+            indptr = np.searchsorted(keys // n2, np.arange(n2 + 1)).astype(np.int32)
+            self._pattern = (slot, (keys % n2).astype(np.int32), indptr, len(keys))
+        slot, indices, indptr, nnz = self._pattern
+        return sp.csc_matrix((np.bincount(slot, weights=vals, minlength=nnz), indices, indptr), shape=(n2, n2))
 
     # -- densities (gauge q) and their derivatives --
     def rho_l(self, q):
@@ -242,30 +269,24 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=1
     lt, lf, Rl, Rg, rl, rg, noise = evaluate(q, s)
     err, l2 = norm(Rl, Rg, compress(q, s), noise)
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
-    idx = np.arange(n)
     history = [err]
     for it in range(max_newton + 1):
         if newton_done(it, history, tol, max_newton, accept_tol,
                        lambda: int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))):
             break
-        # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1)
-        rows, cols, vals = [idx, idx, n + idx, n + idx], [idx, n + idx, idx, n + idx], \
-            [m.c_l * rl * s * V * scale_l, rl * V * scale_l, ws.drho_g(q) * (1.0 - s) * V * scale_g, -rg * V * scale_g]
+        # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1); the order of
+        # the blocks is that of ImplicitSystem.jacobian_pattern
+        vals = [m.c_l * rl * s * V * scale_l, rl * V * scale_l, ws.drho_g(q) * (1.0 - s) * V * scale_g,
+                -rg * V * scale_g]
         for ph, off, sc in ((lt, 0, scale_l), (lt, 5, scale_g)):
             _, dqa, dqb, dsa, dsb = ph[off:off + 5]
-            r0 = n if off else 0
-            for var, a, b in ((0, dqa, dqb), (n, dsa, dsb)):
-                # row i: +dt dF; row j: -dt dF; columns var + i (side a), var + j (side b)
-                rows += [r0 + ti, r0 + ti, r0 + tj, r0 + tj]
-                cols += [var + ti, var + tj, var + ti, var + tj]
+            for a, b in ((dqa, dqb), (dsa, dsb)):
+                # row i: +dt dF; row j: -dt dF; columns i (side a), j (side b)
                 vals += [dt * a * sc[ti], dt * b * sc[ti], -dt * a * sc[tj], -dt * b * sc[tj]]
         for off, sc in ((0, scale_l), (5, scale_g)):
             _, dqa, _, dsa, _ = lf[off:off + 5]
-            r0 = n if off else 0
-            rows += [r0 + fp, r0 + fp]
-            cols += [fp, n + fp]
             vals += [dt * dqa * sc[fp], dt * dsa * sc[fp]]
-        J = sp.csc_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(2 * n, 2 * n))
+        J = ws.jacobian(np.concatenate(vals))
         try:
             dx = splu(J, permc_spec="COLAMD").solve(-np.concatenate([Rl, Rg]))
         except RuntimeError as exc:  # singular
@@ -338,8 +359,8 @@ class ImplicitRunner:
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
-                 max_newton=15, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=500):
+                 max_newton=25, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
+                 linear_maxiter=500, preconditioner="amg"):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         linear_solver = pick_linear_solver(linear_solver, m)
@@ -351,6 +372,7 @@ class ImplicitRunner:
         self.dt_max, self.ds_max, self.dt_min, self.grow = float(dt_max), float(ds_max), float(dt_min), float(grow)
         self.dt = float(dt_init) if dt_init is not None else self.dt_max
         self.linear_solver, self.linear_tol, self.linear_maxiter = linear_solver, float(linear_tol), int(linear_maxiter)
+        self.preconditioner = preconditioner
         self.iterative = linear_solver == "iterative"
         V = d.vp_volume.numpy().astype(np.float64)
         self.weight = np.minimum(V / V.mean(), 1.0) if len(V) else V
@@ -376,7 +398,7 @@ class ImplicitRunner:
             from .newton_device import DeviceSystem
 
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
-                                       linear_maxiter=self.linear_maxiter)
+                                       linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner)
         else:
             self.system = ImplicitSystem(self.m)
 

@@ -9,7 +9,8 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
   one diagonal block per VP and four per throat (i,i), (i,j), (j,i), (j,j); its topology is
   built once per network (warp.sparse triplet map) and its values refilled in place;
 - BiCGSTAB (warp.optim.linear), right-preconditioned by the inverse of each VP's diagonal
-  block (block Jacobi, zero-safe), stops at a relative residual ``linear_tol`` or after
+  block (block Jacobi, zero-safe; or, with ``preconditioner="amg"``, by an aggregation AMG
+  V-cycle, amg.py), stops at a relative residual ``linear_tol`` or after
   ``linear_maxiter`` iterations (inexact Newton: the line search and the outer residual test
   are unchanged, and the mass update is conservative whatever the linear accuracy); where it
   stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
@@ -122,8 +123,13 @@ class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
     the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step)."""
 
-    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500):
+    PRECONDITIONERS = ("jacobi", "amg")
+
+    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi"):
+        if preconditioner not in self.PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {self.PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
+        self.preconditioner = preconditioner
         dev = m.device
         n, nt, nf = m.n_pores, m.n_throats, m.n_faces
         self.n, self.nt, self.nf = n, nt, nf
@@ -171,11 +177,18 @@ class DeviceSystem:
             self.blocks, prune_numerical_zeros=False, build_mapping=True)
         self.nnz = int(self.A.nnz_sync())
         self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
+        self.amg = None
+        if preconditioner == "amg" and n:
+            from .amg import AMGPreconditioner  # aggregation AMG (amg.py): setup once per topology
+
+            self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg))
+            self.M = self.amg.operator
+        self.check_every = 10 if self.amg is None else 2  # AMG converges in a few iterations: test more often
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
         self.solver = bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
-                               maxiter=self.linear_maxiter, M=self.M, check_every=10, run=False) if n else None
+                               maxiter=self.linear_maxiter, M=self.M, check_every=self.check_every, run=False) if n else None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.linear_solves = 0  # = Newton iterations so far
@@ -247,6 +260,8 @@ class DeviceSystem:
         Newton tolerance ``tol`` (Pa); where BiCGSTAB stalls, by a sparse LU of J on the host
         (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa)."""
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
+        if self.amg is not None:
+            self.amg.update()
         self.dx.zero_()
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         sigma = self.atol / (0.1 * tol)

@@ -1,0 +1,538 @@
+"""Aggregation AMG preconditioner for the device Newton's J (newton_device.py): a BSR matrix of
+2 x 2 blocks (rows: liquid, gas mass balance of a VP; columns: its q, s), non-symmetric.
+
+The hierarchy is built on S J, S undoing J's row scales (1 / (rho V C) per phase): its rows
+are mass balances, and summed over an aggregate they are the aggregate's mass balance. (On J
+itself, whose rows are over compressibilities orders of magnitude apart between liquid and gas
+VPs, the V-cycle was worse than block Jacobi on two-phase states.)
+
+Setup, once per topology, on the host: the VPs are grouped into aggregates by pairwise
+matching of the most strongly coupled neighbours (strength: the throat conductances), applied
+twice per level, level after level until the coarsest has at most ``coarse_size`` VPs. Only
+strong couplings are matched (``STRONG`` x the nodes' own coupling scale): on the jittered grid
+the wide diagonal gaps conduct ~100x more than the narrow ones, and merging across a narrow one
+in the same level as the wide ones left error modes that Jacobi cannot smooth (BiCGSTAB 29
+iterations instead of 7). Prolongation P is piecewise constant (the 2 x 2 identity from each VP
+to its aggregate), restriction P^T sums over the aggregate, so the Galerkin matrix P^T A P is the
+sum of the fine blocks that fall on each (aggregate, aggregate) pair: its topology, and the list
+of fine blocks behind each coarse block, are built here once.
+
+``update()`` (every Newton iteration, after J's values are set; device kernels only): S J, the
+coarse blocks as those sums, the inverse diagonal block of every level (smoother), and the dense
+inverse of the coarsest matrix (Gauss-Jordan with partial pivoting, one launch pair per column).
+
+``operator`` (a warp.optim.linear LinearOperator, z = alpha M^-1 x + beta y): one V-cycle on
+S J for S x, damped block-Jacobi pre/post smoothing, the coarse correction times
+``coarse_scale`` (1: over-correction measured worse here), the coarsest level solved by its
+dense inverse. The residual is fused with the restriction and the prolongation with the first
+post sweep; the apply allocates nothing and never reads back to the host (graph-capturable).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+import warp as wp
+from warp.optim.linear import LinearOperator
+
+wp.set_module_options({"enable_backward": False})
+
+MATCH_ROUNDS = 12  # handshake rounds of one pairwise matching
+DENSE_MAX = 64  # coarsest VPs solved by a dense inverse (2 x 2 per VP); above, by Jacobi sweeps
+COARSE_SWEEPS = 30  # Jacobi sweeps of a coarsest level too big for the dense inverse
+STRONG = 0.1  # a coupling is strong from this fraction of its nodes' coupling scale
+
+
+# ----------------------------------------------------------------------------- kernels
+@wp.func
+def safe_inverse(a: wp.mat22d):
+    """Inverse of a 2 x 2 block, identity where singular (as the block Jacobi of newton_device)."""
+    det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
+    scale = wp.abs(a[0, 0] * a[1, 1]) + wp.abs(a[0, 1] * a[1, 0])
+    if wp.abs(det) > wp.float64(1e-14) * scale and scale > wp.float64(0.0):
+        return wp.mat22d(a[1, 1] / det, -a[0, 1] / det, -a[1, 0] / det, a[0, 0] / det)
+    return wp.identity(n=2, dtype=wp.float64)
+
+
+@wp.kernel
+def diag_inverse(
+    # Level in:
+    diag_pos: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    # out:
+    inv: wp.array(dtype=wp.mat22d),
+):
+    i = wp.tid()
+    inv[i] = safe_inverse(values[diag_pos[i]])
+
+
+@wp.kernel
+def scale_rows(
+    offsets: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    row_l: wp.array(dtype=wp.float64),
+    row_g: wp.array(dtype=wp.float64),
+    # out:
+    scale: wp.array(dtype=wp.mat22d),
+    scaled: wp.array(dtype=wp.mat22d),
+):
+    """S A, S = diag(1 / row_l, 1 / row_g) per block row (1 where a scale is 0)."""
+    i = wp.tid()
+    a = wp.float64(1.0)
+    g = wp.float64(1.0)
+    if row_l[i] != wp.float64(0.0):
+        a = wp.float64(1.0) / row_l[i]
+    if row_g[i] != wp.float64(0.0):
+        g = wp.float64(1.0) / row_g[i]
+    d = wp.mat22d(a, wp.float64(0.0), wp.float64(0.0), g)
+    scale[i] = d
+    for k in range(offsets[i], offsets[i + 1]):
+        scaled[k] = d * values[k]
+
+
+@wp.kernel
+def apply_inverse(inv: wp.array(dtype=wp.mat22d), x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d)):
+    i = wp.tid()
+    y[i] = inv[i] * x[i]
+
+
+@wp.kernel
+def galerkin_sum(
+    # Topology in (coarse block k = sum of fine blocks fine_of[start[k]:start[k + 1]]):
+    start: wp.array(dtype=wp.int32),
+    fine_of: wp.array(dtype=wp.int32),
+    fine_values: wp.array(dtype=wp.mat22d),
+    # out:
+    coarse_values: wp.array(dtype=wp.mat22d),
+):
+    k = wp.tid()
+    acc = wp.mat22d()
+    for t in range(start[k], start[k + 1]):
+        acc += fine_values[fine_of[t]]
+    coarse_values[k] = acc
+
+
+@wp.kernel
+def jacobi_first(inv: wp.array(dtype=wp.mat22d), b: wp.array(dtype=wp.vec2d), omega: wp.float64,
+                 u: wp.array(dtype=wp.vec2d)):
+    """First sweep from u = 0: u = omega D^-1 b."""
+    i = wp.tid()
+    u[i] = omega * (inv[i] * b[i])
+
+
+@wp.kernel
+def jacobi_sweep(
+    # Level in:
+    offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    inv: wp.array(dtype=wp.mat22d),
+    b: wp.array(dtype=wp.vec2d),
+    u: wp.array(dtype=wp.vec2d),
+    omega: wp.float64,
+    # out:
+    u_out: wp.array(dtype=wp.vec2d),
+):
+    i = wp.tid()
+    r = b[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        r -= values[k] * u[columns[k]]
+    u_out[i] = u[i] + omega * (inv[i] * r)
+
+
+@wp.kernel
+def restrict_residual(
+    # Aggregates in (members of aggregate c: members[first[c]:first[c + 1]]):
+    first: wp.array(dtype=wp.int32),
+    members: wp.array(dtype=wp.int32),
+    # Level in:
+    offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    b: wp.array(dtype=wp.vec2d),
+    u: wp.array(dtype=wp.vec2d),
+    # out (coarse right-hand side):
+    bc: wp.array(dtype=wp.vec2d),
+):
+    """bc = P^T (b - A u), a gather over each aggregate's members (no atomics)."""
+    c = wp.tid()
+    acc = wp.vec2d()
+    for t in range(first[c], first[c + 1]):
+        i = members[t]
+        r = b[i]
+        for k in range(offsets[i], offsets[i + 1]):
+            r -= values[k] * u[columns[k]]
+        acc += r
+    bc[c] = acc
+
+
+@wp.kernel
+def prolong_sweep(
+    # Level in:
+    offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    inv: wp.array(dtype=wp.mat22d),
+    agg: wp.array(dtype=wp.int32),
+    b: wp.array(dtype=wp.vec2d),
+    u: wp.array(dtype=wp.vec2d),
+    e: wp.array(dtype=wp.vec2d),  # coarse correction
+    scale: wp.float64,
+    omega: wp.float64,
+    # out:
+    u_out: wp.array(dtype=wp.vec2d),
+):
+    """u' = u + scale P e, then one Jacobi sweep on u' (u' is formed on the fly)."""
+    i = wp.tid()
+    r = b[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        j = columns[k]
+        r -= values[k] * (u[j] + scale * e[agg[j]])
+    u_out[i] = u[i] + scale * e[agg[i]] + omega * (inv[i] * r)
+
+
+@wp.kernel
+def axpby(x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d), alpha: wp.float64, beta: wp.float64,
+          z: wp.array(dtype=wp.vec2d)):
+    i = wp.tid()
+    z[i] = alpha * x[i] + beta * y[i]
+
+
+@wp.kernel
+def dense_fill(
+    offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=wp.mat22d),
+    n2: int,
+    # out (row-major n2 x n2; dense zeroed, eye the identity):
+    dense: wp.array(dtype=wp.float64),
+    eye: wp.array(dtype=wp.float64),
+):
+    i = wp.tid()
+    for c in range(2):
+        for j in range(n2):
+            dense[(2 * i + c) * n2 + j] = wp.float64(0.0)
+            eye[(2 * i + c) * n2 + j] = wp.float64(0.0)
+        eye[(2 * i + c) * n2 + 2 * i + c] = wp.float64(1.0)
+    for k in range(offsets[i], offsets[i + 1]):
+        j = columns[k]
+        v = values[k]
+        for a in range(2):
+            for c in range(2):
+                dense[(2 * i + a) * n2 + 2 * j + c] += v[a, c]
+
+
+@wp.kernel
+def gj_pivot(k: int, n2: int, dense: wp.array(dtype=wp.float64), inv: wp.array(dtype=wp.float64),
+             factor: wp.array(dtype=wp.float64)):
+    """Gauss-Jordan column k, serial part: partial pivot, row swap, pivot row normalised, the
+    column's elimination factors saved (a zero pivot is replaced by 1: that unknown is then
+    left uncorrected rather than blown up)."""
+    p = k
+    big = wp.abs(dense[k * n2 + k])
+    for i in range(k + 1, n2):
+        a = wp.abs(dense[i * n2 + k])
+        if a > big:
+            big = a
+            p = i
+    if p != k:
+        for j in range(n2):
+            t = dense[k * n2 + j]
+            dense[k * n2 + j] = dense[p * n2 + j]
+            dense[p * n2 + j] = t
+            t = inv[k * n2 + j]
+            inv[k * n2 + j] = inv[p * n2 + j]
+            inv[p * n2 + j] = t
+    piv = dense[k * n2 + k]
+    if not (wp.abs(piv) > wp.float64(0.0)):
+        piv = wp.float64(1.0)
+    for j in range(n2):
+        dense[k * n2 + j] = dense[k * n2 + j] / piv
+        inv[k * n2 + j] = inv[k * n2 + j] / piv
+    for i in range(n2):
+        factor[i] = dense[i * n2 + k]
+    factor[k] = wp.float64(0.0)
+
+
+@wp.kernel
+def gj_eliminate(k: int, n2: int, factor: wp.array(dtype=wp.float64), dense: wp.array(dtype=wp.float64),
+                 inv: wp.array(dtype=wp.float64)):
+    i, j = wp.tid()
+    f = factor[i]
+    dense[i * n2 + j] = dense[i * n2 + j] - f * dense[k * n2 + j]
+    inv[i * n2 + j] = inv[i * n2 + j] - f * inv[k * n2 + j]
+
+
+@wp.kernel
+def dense_apply(n2: int, inv: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.vec2d), u: wp.array(dtype=wp.vec2d)):
+    i = wp.tid()
+    u0 = wp.float64(0.0)
+    u1 = wp.float64(0.0)
+    for j in range(n2 // 2):
+        bj = b[j]
+        u0 += inv[(2 * i) * n2 + 2 * j] * bj[0] + inv[(2 * i) * n2 + 2 * j + 1] * bj[1]
+        u1 += inv[(2 * i + 1) * n2 + 2 * j] * bj[0] + inv[(2 * i + 1) * n2 + 2 * j + 1] * bj[1]
+    u[i] = wp.vec2d(u0, u1)
+
+
+# ----------------------------------------------------------------------------- host setup
+def pairwise_match(W, ref=None, theta=STRONG, seed=0):
+    """Aggregate labels (0..nc-1) of a handshake matching on the symmetric weight matrix W
+    (CSR, no diagonal): each free node proposes to its strongest free neighbour, mutual
+    proposals pair up, for MATCH_ROUNDS rounds; a node left over joins its strongest
+    neighbour's pair, or stays alone. Only strong couplings count: w_ab >= theta x min(ref_a,
+    ref_b), ref the nodes' coupling scale (default their row sums). Returns (labels, nc)."""
+    W = sp.csr_matrix(W)
+    W.sum_duplicates()
+    n = W.shape[0]
+    indptr, cols = W.indptr, W.indices
+    rows = np.repeat(np.arange(n), np.diff(indptr))
+    ref = np.asarray(W.sum(axis=1)).ravel() if ref is None else np.asarray(ref, dtype=np.float64)
+    # symmetric tie-break jitter (grids have many equal weights)
+    lo, hi = np.minimum(rows, cols).astype(np.int64), np.maximum(rows, cols).astype(np.int64)
+    jitter = ((lo * 2654435761 + hi * 40503 + seed * 97) % 1000003) / 1000003.0
+    strong = W.data >= theta * np.minimum(ref[rows], ref[cols])
+    w = np.where(strong & (W.data > 0), W.data * (1.0 + 1e-6 * jitter), -1.0)
+    label = np.full(n, -1, dtype=np.int64)
+    nc = 0
+    nonempty = np.flatnonzero(np.diff(indptr) > 0)
+
+    def strongest(mask):
+        """Per row, the neighbour of largest weight among entries where mask holds (-1: none)."""
+        ww = np.where(mask & (w > 0), w, -1.0)
+        order = np.lexsort((-ww, rows))  # rows ascending, weight descending within a row
+        firsts = order[indptr[nonempty]]
+        best = np.full(n, -1, dtype=np.int64)
+        ok = ww[firsts] > 0
+        best[nonempty[ok]] = cols[firsts[ok]]
+        return best
+
+    for _ in range(MATCH_ROUNDS):
+        free = label < 0
+        best = strongest(free[rows] & free[cols])
+        i = np.flatnonzero(free & (best >= 0))
+        pair = i[(best[best[i]] == i) & (i < best[i])]
+        if not len(pair):
+            break
+        label[pair] = nc + np.arange(len(pair))
+        label[best[pair]] = label[pair]
+        nc += len(pair)
+    free = label < 0
+    best = strongest(free[rows] & ~free[cols])  # a leftover joins its strongest matched neighbour
+    join = np.flatnonzero(free & (best >= 0))
+    label[join] = label[best[join]]
+    alone = np.flatnonzero(label < 0)
+    label[alone] = nc + np.arange(len(alone))
+    return label, nc + len(alone)
+
+
+def coarse_graph(W, label, nc):
+    """P^T W P without its diagonal (the weights between aggregates)."""
+    n = W.shape[0]
+    P = sp.csr_matrix((np.ones(n), (np.arange(n), label)), shape=(n, nc))
+    C = (P.T @ W @ P).tocsr()
+    C.setdiag(0.0)
+    C.eliminate_zeros()
+    return C
+
+
+def aggregate_levels(W, coarse_size=DENSE_MAX, min_ratio=1.5, max_levels=20):
+    """Labels fine VP -> aggregate of each level (two pairwise matchings a level) until the
+    coarsest has at most coarse_size VPs or coarsening stalls (fewer than min_ratio x)."""
+    labels = []
+    n = W.shape[0]
+    while n > coarse_size and len(labels) < max_levels:
+        ref = np.asarray(W.sum(axis=1)).ravel()
+        l1, n1 = pairwise_match(W, ref, seed=2 * len(labels))
+        W1 = coarse_graph(W, l1, n1)
+        # the second matching judges strength on this level's scale: pairs tied by a coupling much
+        # weaker than their members' own are not merged (Jacobi on this level could not smooth
+        # the error between them)
+        ref1 = np.zeros(n1)
+        np.maximum.at(ref1, l1, ref)
+        l2, n2 = pairwise_match(W1, ref1, seed=2 * len(labels) + 1)
+        if n2 * min_ratio > n:
+            break
+        lab = l2[l1]
+        labels.append(lab)
+        W = coarse_graph(W, lab, n2)
+        n = n2
+    return labels
+
+
+def galerkin_topology(offsets, columns, label, nc):
+    """Coarse CSR (offsets, columns) of P^T A P and, per coarse block, the fine blocks summed
+    into it (start, fine_of); the coarse diagonal positions."""
+    n = len(offsets) - 1
+    rows = np.repeat(np.arange(n), np.diff(offsets))
+    key = label[rows].astype(np.int64) * nc + label[columns[:offsets[-1]]]
+    uniq, which = np.unique(key, return_inverse=True)
+    crow, ccol = uniq // nc, uniq % nc
+    coff = np.concatenate([[0], np.cumsum(np.bincount(crow, minlength=nc))])
+    fine_of = np.argsort(which, kind="stable")
+    start = np.concatenate([[0], np.cumsum(np.bincount(which, minlength=len(uniq)))])
+    return coff, ccol, start, fine_of
+
+
+def diagonal_positions(offsets, columns):
+    n = len(offsets) - 1
+    rows = np.repeat(np.arange(n), np.diff(offsets))
+    k = np.flatnonzero(columns[:offsets[-1]] == rows)
+    pos = np.full(n, -1, dtype=np.int64)
+    pos[rows[k]] = k
+    if np.any(pos < 0):
+        raise ValueError("AMG: a row of J has no diagonal block")
+    return pos
+
+
+class Level:
+    """One level's matrix (CSR of 2 x 2 blocks), smoother inverse and work vectors; the
+    aggregates to the next level."""
+
+    def __init__(self, n, offsets, columns, values, diag_pos, dev):
+        i32 = lambda a: wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=dev)  # noqa: E731
+        self.n = n
+        self.offsets, self.columns, self.values = offsets, columns, values  # device arrays
+        self.diag_pos = i32(diag_pos)
+        self.inv = wp.zeros(n, dtype=wp.mat22d, device=dev)
+        self.b, self.u, self.u2 = (wp.zeros(n, dtype=wp.vec2d, device=dev) for _ in range(3))
+        self.i32 = i32
+
+
+class AMGPreconditioner:
+    """Aggregation AMG of the BSR matrix ``A`` (topology fixed from now on), coupling strength
+    ``weights`` on the VP pairs (ti, tj) (host arrays); ``row_scales``: device arrays (l, g) by
+    which A's two rows of each VP were multiplied (the hierarchy is built on A with those undone,
+    read at each update). ``update()`` after A's values change;
+    ``operator`` is M^-1 as a LinearOperator. ``omega``: Jacobi damping; ``sweeps``: pre and post
+    sweeps per level; ``coarse_scale``: factor on the coarse correction."""
+
+    def __init__(self, A, ti, tj, weights, row_scales=None, omega=0.8, sweeps=1, coarse_scale=1.0,
+                 coarse_size=DENSE_MAX):
+        dev = A.device
+        self.A, self.dev = A, dev
+        self.omega, self.sweeps, self.coarse_scale = float(omega), int(sweeps), float(coarse_scale)
+        n = A.nrow
+        ti, tj = np.asarray(ti, dtype=np.int64), np.asarray(tj, dtype=np.int64)
+        w = np.abs(np.asarray(weights, dtype=np.float64))
+        keep = ti != tj
+        W = sp.coo_matrix((np.concatenate([w[keep], w[keep]]), (np.concatenate([ti[keep], tj[keep]]),
+                                                              np.concatenate([tj[keep], ti[keep]]))),
+                          shape=(n, n)).tocsr()
+        self.labels = aggregate_levels(W, coarse_size=coarse_size)
+        nnz = int(A.nnz_sync())
+        off = A.offsets.numpy()[:n + 1].astype(np.int64)
+        col = A.columns.numpy()[:nnz].astype(np.int64)
+        # the hierarchy is that of S A, S undoing J's row scales (newton_device: rows over rho V C):
+        # summed over an aggregate, S A's rows are the aggregate's mass balances; J's own rows, over
+        # C (liquid vs gas: orders of magnitude apart), gave a coarse operator that made BiCGSTAB
+        # 10x slower than block Jacobi on two-phase states (measured)
+        self.row_l, self.row_g = row_scales if row_scales is not None else (None, None)
+        self.ones = wp.ones(n, dtype=wp.float64, device=dev)
+        self.row_scale = wp.zeros(n, dtype=wp.mat22d, device=dev)
+        lev = Level(n, A.offsets, A.columns, wp.zeros(nnz, dtype=wp.mat22d, device=dev),
+                    diagonal_positions(off, col), dev)
+        self.levels = [lev]
+        self.maps = []  # per level transition: (start, fine_of) device arrays
+        for lab in self.labels:
+            nc = int(lab.max()) + 1
+            coff, ccol, start, fine_of = galerkin_topology(off, col, lab, nc)
+            i32 = lev.i32
+            order = np.argsort(lab, kind="stable")
+            first = np.concatenate([[0], np.cumsum(np.bincount(lab, minlength=nc))])
+            lev.agg, lev.first, lev.members = i32(lab), i32(first), i32(order)
+            self.maps.append((i32(start), i32(fine_of)))
+            nxt = Level(nc, i32(coff), i32(ccol), wp.zeros(len(ccol), dtype=wp.mat22d, device=dev),
+                        diagonal_positions(coff, ccol), dev)
+            self.levels.append(nxt)
+            lev, off, col = nxt, coff, ccol
+        last = self.levels[-1]
+        self.dense = last.n <= DENSE_MAX
+        if self.dense:
+            n2 = 2 * last.n
+            self.n2 = n2
+            self.dmat = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
+            self.dinv = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
+            self.factor = wp.zeros(n2, dtype=wp.float64, device=dev)
+        self.operator = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self.matvec)
+        self._graph, self._updates = None, 0
+
+    @property
+    def sizes(self):
+        return [lev.n for lev in self.levels]
+
+    def update(self):
+        """Coarse matrices, smoother inverses and the coarsest inverse from A's current values.
+        On cuda the launches (2 per column of the dense inverse among them) are captured in a
+        graph at the second call and replayed from then on (the arrays never move)."""
+        if self._graph is not None:
+            wp.capture_launch(self._graph)
+            return
+        if self.dev.is_cuda and self._updates:
+            with wp.ScopedCapture(device=self.dev, force_module_load=False) as capture:
+                self._update_launches()
+            self._graph = capture.graph
+            wp.capture_launch(self._graph)
+        else:
+            self._update_launches()
+        self._updates += 1
+
+    def _update_launches(self):
+        dev, top = self.dev, self.levels[0]
+        row_l = self.row_l if self.row_l is not None else self.ones
+        row_g = self.row_g if self.row_g is not None else self.ones
+        wp.launch(scale_rows, top.n, inputs=[self.A.offsets, self.A.values, row_l, row_g],
+                  outputs=[self.row_scale, top.values], device=dev)
+        for lev, nxt, (start, fine_of) in zip(self.levels, self.levels[1:], self.maps):
+            wp.launch(galerkin_sum, nxt.values.shape[0], inputs=[start, fine_of, lev.values], outputs=[nxt.values],
+                      device=dev)
+        for lev in self.levels:
+            wp.launch(diag_inverse, lev.n, inputs=[lev.diag_pos, lev.values], outputs=[lev.inv], device=dev)
+        if self.dense:
+            last, n2 = self.levels[-1], self.n2
+            wp.launch(dense_fill, last.n, inputs=[last.offsets, last.columns, last.values, n2],
+                      outputs=[self.dmat, self.dinv], device=dev)
+            for k in range(n2):
+                wp.launch(gj_pivot, 1, inputs=[k, n2, self.dmat, self.dinv, self.factor], device=dev)
+                wp.launch(gj_eliminate, (n2, n2), inputs=[k, n2, self.factor, self.dmat, self.dinv], device=dev)
+
+    def _cycle(self, l, b):
+        """V-cycle on level l for right-hand side b from u = 0; returns the array holding u."""
+        dev, lev, om = self.dev, self.levels[l], wp.float64(self.omega)
+        if l == len(self.levels) - 1:
+            if self.dense:
+                wp.launch(dense_apply, lev.n, inputs=[self.n2, self.dinv, b], outputs=[lev.u], device=dev)
+                return lev.u
+            u, v = lev.u, lev.u2
+            wp.launch(jacobi_first, lev.n, inputs=[lev.inv, b, om], outputs=[u], device=dev)
+            for _ in range(COARSE_SWEEPS - 1):
+                wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+                          outputs=[v], device=dev)
+                u, v = v, u
+            return u
+        u, v = lev.u, lev.u2
+        wp.launch(jacobi_first, lev.n, inputs=[lev.inv, b, om], outputs=[u], device=dev)
+        for _ in range(self.sweeps - 1):
+            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+                      outputs=[v], device=dev)
+            u, v = v, u
+        nxt = self.levels[l + 1]
+        wp.launch(restrict_residual, nxt.n, inputs=[lev.first, lev.members, lev.offsets, lev.columns, lev.values, b, u],
+                  outputs=[nxt.b], device=dev)
+        e = self._cycle(l + 1, nxt.b)
+        wp.launch(prolong_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, lev.agg, b, u, e,
+                                                wp.float64(self.coarse_scale), om], outputs=[v], device=dev)
+        u, v = v, u
+        for _ in range(self.sweeps - 1):
+            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+                      outputs=[v], device=dev)
+            u, v = v, u
+        return u
+
+    def matvec(self, x, y, z, alpha, beta):
+        """z = alpha M^-1 x + beta y (M^-1: one V-cycle on S A for S x)."""
+        top = self.levels[0]
+        wp.launch(apply_inverse, top.n, inputs=[self.row_scale, x], outputs=[top.b], device=self.dev)
+        u = self._cycle(0, top.b)
+        wp.launch(axpby, self.levels[0].n, inputs=[u, y, wp.float64(alpha), wp.float64(beta)], outputs=[z],
+                  device=self.dev)

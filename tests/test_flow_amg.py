@@ -1,0 +1,179 @@
+"""Oracle tests of the aggregation AMG preconditioner (flow/amg.py) of the device Newton: the
+Galerkin matrices against P^T A P computed by SciPy from the aggregate labels, the aggregates
+against the definition of a partition into connected sets, the preconditioned BiCGSTAB against
+SciPy's sparse LU of the same J, and a whole implicit step against the block-Jacobi one."""
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import warp as wp
+import warp.sparse as wsp
+from scipy.sparse.csgraph import connected_components
+from scipy.sparse.linalg import spsolve
+
+from dempore_warp.flow import FlowParams, build_flow, stable_dt
+from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
+from dempore_warp.network import build_network
+from test_flow import mixed_state
+
+SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+
+
+def grid_network(n_vps, r=2.5e-4, seed=0):
+    """About n_vps VPs: a jittered square grid of discs with open gaps (as bench/flow.py)."""
+    rng = np.random.default_rng(seed)
+    side = max(int(np.sqrt(n_vps / 2.0)), 3)
+    a = 2.2 * r
+    jj, ii = np.divmod(np.arange(side * side), side)
+    x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)
+
+
+@pytest.fixture(scope="module")
+def grid():
+    return grid_network(3000)
+
+
+def _wet(m, d):
+    return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
+
+
+def _assembled(m, d, dt, preconditioner="amg"):
+    """DeviceSystem with J assembled at the state d (and the AMG updated)."""
+    ws = DeviceSystem(m, preconditioner=preconditioner)
+    ws.load(d, dt)
+    ws.evaluate(ws.q, ws.s, _wet(m, d), True, 0)
+    wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
+    if ws.amg is not None:
+        ws.amg.update()
+    return ws
+
+
+def _csr(level):
+    """A level's matrix (or J itself, a warp BSR) as SciPy CSR of scalars (2 n x 2 n)."""
+    n = level.nrow if hasattr(level, "nrow") else level.n
+    off = level.offsets.numpy()[:n + 1]
+    return sp.bsr_matrix((level.values.numpy()[:off[-1]], level.columns.numpy()[:off[-1]], off),
+                         shape=(2 * n, 2 * n)).tocsr()
+
+
+def _prolongation(label):
+    n, nc = len(label), int(label.max()) + 1
+    return sp.kron(sp.csr_matrix((np.ones(n), (np.arange(n), label)), shape=(n, nc)), sp.identity(2)).tocsr()
+
+
+def test_galerkin_matrices_are_pt_a_p(grid):
+    m, d = mixed_state(grid)  # two-phase: J non-symmetric, every block populated somewhere
+    ws = _assembled(m, d, 1e-8)
+    amg = ws.amg
+    assert len(amg.levels) >= 3
+    # the finest level is J with its row scales undone (mass balances in kg/s)
+    S = sp.diags(1.0 / np.stack([ws.jscl.numpy(), ws.jscg.numpy()], 1).ravel())
+    J = _csr(ws.A)
+    assert abs(_csr(amg.levels[0]) - S @ J).max() <= 1e-12 * abs(S @ J).max()
+    for lev, nxt, label in zip(amg.levels, amg.levels[1:], amg.labels):
+        A, P = _csr(lev), _prolongation(label)
+        ref = (P.T @ A @ P).toarray()
+        got = _csr(nxt).toarray()
+        assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
+        # the smoother's inverses are those of the coarse diagonal blocks
+        diag = np.stack([ref[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i in range(nxt.n)])
+        inv = nxt.inv.numpy()
+        ok = np.abs(np.linalg.det(diag)) > 1e-10 * np.abs(diag).max(axis=(1, 2)) ** 2
+        ref_inv = np.linalg.inv(diag[ok])
+        err = np.abs(inv[ok] - ref_inv).max(axis=(1, 2)) / np.abs(ref_inv).max(axis=(1, 2))
+        assert ok.sum() > nxt.n // 2 and err.max() <= 1e-9
+
+
+def test_aggregates_partition_into_connected_sets(grid):
+    m, _ = build_flow(grid, FlowParams(boundary=SATURATED))
+    ws = DeviceSystem(m, preconditioner="amg")
+    ti, tj = m.throat_i.numpy(), m.throat_j.numpy()
+    n = m.n_pores
+    G = sp.coo_matrix((np.ones(len(ti)), (ti, tj)), shape=(n, n)).tocsr()
+    sizes = [n]
+    for label in ws.amg.labels:
+        nc = int(label.max()) + 1
+        assert label.shape == (G.shape[0],) and label.min() == 0
+        counts = np.bincount(label, minlength=nc)
+        assert counts.min() >= 1 and counts.sum() == G.shape[0]  # each VP in exactly one, none empty
+        # connected: the graph keeping only the edges inside aggregates has one component per aggregate
+        Gc = G.tocoo()
+        inside = label[Gc.row] == label[Gc.col]
+        Gi = sp.coo_matrix((np.ones(inside.sum()), (Gc.row[inside], Gc.col[inside])), shape=G.shape)
+        ncomp, comp = connected_components(Gi, directed=False)
+        assert ncomp == nc
+        P = sp.csr_matrix((np.ones(len(label)), (np.arange(len(label)), label)), shape=(len(label), nc))
+        G = (P.T @ G @ P).tocsr()  # the next level's graph
+        sizes.append(nc)
+    assert sizes == ws.amg.sizes and sizes[-1] <= 128 and all(b < a for a, b in zip(sizes, sizes[1:]))
+
+
+def test_amg_bicgstab_matches_sparse_lu(grid):
+    m, d = mixed_state(grid)
+    ws = _assembled(m, d, 1e-8)
+    n = ws.n
+    J = _csr(ws.A)
+    assert abs(J - J.T).max() > 1e-6 * abs(J).max()  # upwinded mobilities: non-symmetric
+    tol = 1e-7 * m.p0
+    it, res = ws.solve(tol)
+    assert ws.fallbacks == 0 and 0 < it < 100
+    rhs = ws.rhs.numpy().reshape(-1)
+    ref = spsolve(J.tocsc(), rhs).reshape(n, 2)
+    dx = ws.dx.numpy()
+    assert np.linalg.norm(J @ dx.reshape(-1) - rhs) <= 1.01 * max(ws.linear_tol * np.linalg.norm(rhs), 0.1 * tol)
+    for c in range(2):  # pressures and saturations, each to the solver's accuracy
+        err = np.abs(dx[:, c] - ref[:, c]).max()
+        assert err <= 1e-4 * np.abs(ref[:, c]).max() + 1e-12, c
+
+
+def test_amg_cuts_bicgstab_iterations():
+    m, d = build_flow(grid_network(1500), FlowParams(boundary=SATURATED))
+    dt = 1000.0 * stable_dt(m, d, safety=0.5)
+    its = {}
+    for pc in ("jacobi", "amg"):
+        ws = _assembled(m, d, dt, pc)
+        its[pc], _ = ws.solve(1e-7 * m.p0)
+        assert ws.fallbacks == 0
+    assert its["amg"] * 5 <= its["jacobi"], its  # measured: 6 against 70
+
+
+def test_amg_step_matches_jacobi_step(grid):
+    states = {}
+    for pc in ("jacobi", "amg"):
+        m, d = mixed_state(grid)
+        ws = DeviceSystem(m, preconditioner=pc)
+        device_implicit_step(m, d, 1e-5, ws, _wet(m, d))
+        assert ws.linear_solves >= 3 and ws.fallbacks == 0
+        states[pc] = [getattr(d, k).numpy().copy() for k in ("vp_liquid_mass", "vp_gas_mass", "vp_pressure",
+                                                              "vp_saturation")]
+    for a, b in zip(states["jacobi"], states["amg"]):
+        assert np.max(np.abs(a - b)) <= 1e-7 * np.max(np.abs(a))
+
+
+def test_unknown_preconditioner():
+    m, _ = build_flow(grid_network(50), FlowParams(boundary=SATURATED))
+    with pytest.raises(ValueError, match="preconditioner"):
+        DeviceSystem(m, preconditioner="ilu")
+
+
+def test_amg_apply_replays_from_a_captured_graph(grid):
+    """The apply allocates nothing and never syncs: a graph captured once replays it exactly."""
+    m, d = mixed_state(grid)
+    ws = _assembled(m, d, 1e-8)
+    n, dev = ws.n, m.device
+    rng = np.random.default_rng(1)
+    x = wp.array(rng.standard_normal((n, 2)), dtype=wp.vec2d, device=dev)
+    y = wp.array(rng.standard_normal((n, 2)), dtype=wp.vec2d, device=dev)
+    z_eager, z_graph = wp.zeros_like(x), wp.zeros_like(x)
+    ws.amg.matvec(x, y, z_eager, 0.5, 2.0)
+    with wp.ScopedCapture(device=dev) as cap:
+        ws.amg.matvec(x, y, z_graph, 0.5, 2.0)
+    z_graph.zero_()
+    wp.capture_launch(cap.graph)
+    assert np.array_equal(z_graph.numpy(), z_eager.numpy())
+    # z = 0.5 M^-1 x + 2 y, and M^-1 is linear
+    z1 = wp.zeros_like(x)
+    ws.amg.matvec(x, y, z1, 1.0, 0.0)
+    np.testing.assert_allclose(z_eager.numpy(), 0.5 * z1.numpy() + 2.0 * y.numpy(), rtol=1e-12, atol=1e-12 * np.abs(z1.numpy()).max())
