@@ -9,8 +9,9 @@ grid of discs with open gaps (every channel actual) of about --vps VPs. Problem:
 pressure diffusion (liquid at 4 MPa on the bottom, 1 MPa on top), the stiffest single-phase
 case. Explicit: captured graphs of 200 steps at 0.5 x the stability bound; one channel update =
 one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound,
-Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative: Newton
-and BiCGSTAB iterations per step are reported). Sorptivity: the whole case for the implicit scheme, and a
+Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative, with
+--preconditioner amg (default) or jacobi: Newton and BiCGSTAB iterations per step are reported,
+and the AMG levels with the runner's setup time). Sorptivity: the whole case for the implicit scheme, and a
 short window of the explicit scheme scaled to the case's duration (explicit needs ~1e-7 s steps).
 """
 
@@ -26,13 +27,12 @@ import tempfile
 import time
 
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
-import numpy as np  # noqa: E402
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, ROOT)
 from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt  # noqa: E402
-from dempore_warp.network import build_network  # noqa: E402
+from dempore_warp.network import grid_network  # noqa: E402
 
 BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
 
@@ -45,15 +45,6 @@ def paper_network():
     return make_network(cfg, make_packing(cfg.specimen))
 
 
-def grid_network(n_vps, r=2.5e-4, seed=0):
-    """About n_vps VPs: a jittered square grid of discs (gaps ~0.2 r), n_vps / 2 discs."""
-    rng = np.random.default_rng(seed)
-    side = max(int(np.sqrt(n_vps / 2.0)), 3)
-    a = 2.2 * r
-    jj, ii = np.divmod(np.arange(side * side), side)
-    x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
-    y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
-    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)
 
 
 def bench_explicit(net, device, precision="float64", target_s=3.0):

@@ -438,3 +438,15 @@ def to_openpnm(net: PoreNetwork, viscosity, inlet_side=BOTTOM, outlet_side=TOP) 
 def save_npz(net: PoreNetwork, path, viscosity, inlet_side=BOTTOM, outlet_side=TOP) -> None:
     """np.savez of to_openpnm(net, ...) (keys with dots, e.g. "throat.conns")."""
     np.savez(path, **to_openpnm(net, viscosity, inlet_side, outlet_side))
+
+
+def grid_network(n_vps, r=2.5e-4, seed=0):
+    """A benchmark network of about n_vps VPs: a jittered square grid of n_vps / 2 equal discs
+    of radius r, 2.2 r apart (open gaps of ~0.2 r, so every channel is actual)."""
+    rng = np.random.default_rng(seed)
+    side = max(int(np.sqrt(n_vps / 2.0)), 3)
+    a = 2.2 * r
+    jj, ii = np.divmod(np.arange(side * side), side)
+    x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
+    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)

@@ -13,21 +13,12 @@ from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import FlowParams, build_flow, stable_dt
 from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
-from dempore_warp.network import build_network
+from dempore_warp.network import grid_network
 from test_flow import mixed_state
 
 SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
 
 
-def grid_network(n_vps, r=2.5e-4, seed=0):
-    """About n_vps VPs: a jittered square grid of discs with open gaps (as bench/flow.py)."""
-    rng = np.random.default_rng(seed)
-    side = max(int(np.sqrt(n_vps / 2.0)), 3)
-    a = 2.2 * r
-    jj, ii = np.divmod(np.arange(side * side), side)
-    x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
-    y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
-    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)
 
 
 @pytest.fixture(scope="module")
