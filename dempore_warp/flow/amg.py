@@ -390,13 +390,15 @@ class Level:
     aggregates to the next level."""
 
     def __init__(self, n, offsets, columns, values, diag_pos, dev):
-        i32 = lambda a: wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=dev)  # noqa: E731
         self.n = n
         self.offsets, self.columns, self.values = offsets, columns, values  # device arrays
-        self.diag_pos = i32(diag_pos)
+        self.diag_pos = _i32(diag_pos, dev)
         self.inv = wp.zeros(n, dtype=wp.mat22d, device=dev)
         self.b, self.u, self.u2 = (wp.zeros(n, dtype=wp.vec2d, device=dev) for _ in range(3))
-        self.i32 = i32
+
+
+def _i32(a, dev):
+    return wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=dev)
 
 
 class AMGPreconditioner:
@@ -437,7 +439,7 @@ class AMGPreconditioner:
         for lab in self.labels:
             nc = int(lab.max()) + 1
             coff, ccol, start, fine_of = galerkin_topology(off, col, lab, nc)
-            i32 = lev.i32
+            i32 = lambda a: _i32(a, dev)  # noqa: E731
             order = np.argsort(lab, kind="stable")
             first = np.concatenate([[0], np.cumsum(np.bincount(lab, minlength=nc))])
             lev.agg, lev.first, lev.members = i32(lab), i32(first), i32(order)

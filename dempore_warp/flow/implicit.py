@@ -84,7 +84,7 @@ class StepFailed(Exception):
 class ImplicitSystem:
     """Host copies of the network geometry and the constants of the channel laws."""
 
-    def __init__(self, m):
+    def __init__(self, m, pattern=None):
         self.m = m
         self.ti = m.throat_i.numpy().astype(np.int64)
         self.tj = m.throat_j.numpy().astype(np.int64)
@@ -99,7 +99,7 @@ class ImplicitSystem:
         self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
-        self._pattern = None
+        self._pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -353,7 +353,8 @@ class ImplicitRunner:
     accepted / rejected steps so far; ``dt`` is the next trial step. Wet flags with hysteresis
     (module doc): a VP becomes wet at s >= s_wet and stays wet until s < s_dry.
     ``linear_solver``: "direct" (Newton on the host, sparse LU, this module), "iterative"
-    (Newton on the flow's device, BiCGSTAB with block Jacobi: newton_device.py; the step's
+    (Newton on the flow's device, BiCGSTAB with ``preconditioner`` amg or jacobi:
+    newton_device.py; the step's
     undo, saturation check and wet flags then stay on the device too) or "auto"
     (``pick_linear_solver``).
     """
@@ -400,7 +401,7 @@ class ImplicitRunner:
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
                                        linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner)
         else:
-            self.system = ImplicitSystem(self.m)
+            self.system = ImplicitSystem(self.m, pattern=self.system._pattern if self.system is not None else None)
 
     @property
     def wet(self):

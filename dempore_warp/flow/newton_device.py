@@ -31,6 +31,7 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 from warp.optim.linear import LinearOperator, bicgstab
 
+from .amg import AMGPreconditioner, safe_inverse
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
@@ -46,13 +47,7 @@ REDUCE_THREADS = 4096  # threads of the strided reductions (each sums a strided 
 def invert_blocks(diag: wp.array(dtype=wp.mat22d), inv: wp.array(dtype=wp.mat22d)):
     """Block-Jacobi: inverse of each 2 x 2 diagonal block (identity where singular)."""
     i = wp.tid()
-    a = diag[i]
-    det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    scale = wp.abs(a[0, 0] * a[1, 1]) + wp.abs(a[0, 1] * a[1, 0])
-    if wp.abs(det) > wp.float64(1e-14) * scale and scale > wp.float64(0.0):
-        inv[i] = wp.mat22d(a[1, 1] / det, -a[0, 1] / det, -a[1, 0] / det, a[0, 0] / det)
-    else:
-        inv[i] = wp.identity(n=2, dtype=wp.float64)
+    inv[i] = safe_inverse(diag[i])
 
 
 @wp.kernel
@@ -179,8 +174,6 @@ class DeviceSystem:
         self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
         self.amg = None
         if preconditioner == "amg" and n:
-            from .amg import AMGPreconditioner  # aggregation AMG (amg.py): setup once per topology
-
             self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg))
             self.M = self.amg.operator
         self.check_every = 10 if self.amg is None else 2  # AMG converges in a few iterations: test more often
@@ -239,7 +232,7 @@ class DeviceSystem:
         wp.launch(vp_residual, self.stride, inputs=[n, self.stride, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl,
                                                      self.scg, net, self.c_base],
                   outputs=[rhs, err, c_now, self.norms], device=dev)
-        if jac:
+        if jac and self.amg is None:  # the block-Jacobi preconditioner (the AMG has its own inverses)
             wp.launch(invert_blocks, n, inputs=[self.diag], outputs=[self.inv], device=dev)
         v = self.norms.numpy()
         return float(v[0]), float(np.sqrt(v[1] / max(n, 1))), float(np.sqrt(v[2] / max(n, 1))), float(v[3])
