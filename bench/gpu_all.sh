@@ -22,7 +22,7 @@ stage() {  # name, seconds, command... (STAGES="a b": only those)
   echo "== $name rc=$rc in $(( $(date +%s) - t0 )) s"
 }
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
-stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative --preconditioner amg --preconditioner jacobi
+stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative ${FLOW_PC:---preconditioner amg --preconditioner jacobi}
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
 stage gpu_check 100 env DEVICES=cuda:0 bash bench/gpu_check.sh /tmp/gpu_check
@@ -31,8 +31,8 @@ stage cpu_ratio 50 bash -c "python3 bench/dem.py --device cpu --n 10000 --n 1000
 cp /tmp/paper_mortar/report.md "$out/paper_mortar_report.md" 2>/dev/null || true
 # the whole report (PAPER=1): its cases and scene variants in JOBS (16) processes, on cuda:0 sharing
 # the card, then (PAPER_CPU=1) on the machine's CPU cores for the comparison; no VTK (no pyvista there)
-[ "${PAPER:-0}" = 1 ] && stage paper_report 590 python3 -m dempore_warp run configs/paper.yaml --set device=cuda:0 --set output.vtk=false --jobs "${JOBS:-16}" --out /tmp/paper --quiet
-[ "${PAPER_CPU:-0}" = 1 ] && stage paper_report_cpu 590 python3 -m dempore_warp run configs/paper.yaml --set device=cpu --set output.vtk=false --jobs "${JOBS:-16}" --out /tmp/paper_cpu --quiet
+[ "${PAPER:-0}" = 1 ] && stage paper_report ${PAPER_LIMIT:-590} python3 -m dempore_warp run configs/paper.yaml --set device=cuda:0 --set output.vtk=false --jobs "${JOBS:-16}" --out /tmp/paper --quiet
+[ "${PAPER_CPU:-0}" = 1 ] && stage paper_report_cpu ${PAPER_LIMIT:-590} python3 -m dempore_warp run configs/paper.yaml --set device=cpu --set output.vtk=false --jobs "${JOBS:-16}" --out /tmp/paper_cpu --quiet
 for d in paper paper_cpu; do
   cp /tmp/$d/report.md "$out/${d}_report.md" 2>/dev/null || true
   cp /tmp/$d/suite_summary.json "$out/${d}_suite_summary.json" 2>/dev/null || true

@@ -204,3 +204,36 @@ def test_mass_conservation_real_network(small_net):
         assert bal["liquid"]["clipped"] <= 1e-14 * bal["liquid"]["stored"]
     assert bal["liquid"]["inflow"] > 0 and bal["gas"]["outflow"] > 0
     assert r.steps > 0
+
+
+# ----------------------------------------------------------------------------- 6. frozen wet flags
+def drain_case():
+    """Gas at 0.3 MPa on top - C (gas) - A (tiny, wet) - B (wet) - liquid at 0.1 MPa below: gas
+    enters A across the meniscus C-A and pushes A's liquid into B, faster than one step of
+    1e-3 s. Returns (m, d, wet flags frozen for the step: A and B wet)."""
+    from dempore_warp.flow.build import gas_density, set_masses
+
+    V = np.array([1e-13, 1e-16, 1e-13])
+    net = make_net(V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4],
+                   faces=[(0, TOP, 1e-5, 1e-4), (2, BOTTOM, 1e-6, 1e-4)])
+    m, d = build_flow(net, FlowParams(boundary={"bottom": (P0, 1.0), "top": (P0 + 2e5, 0.0)}))
+    s = np.array([0.0, 1.0, 1.0])
+    pa = np.array([P0 + 2e5, P0 + 1e5, P0])
+    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    return m, d, np.array([False, True, True])
+
+
+def test_frozen_wet_vp_that_empties_stops_draining():
+    """A VP kept wet for the step (frozen flags) empties within it: the liquid between two wet
+    VPs carries the donor's s, so its outflow vanishes at s = 0 and Newton converges (with a
+    mobility of 1 it kept draining at s = 0: Newton stuck, StepFailed)."""
+    from dempore_warp.flow.explicit import mass_balance
+    from dempore_warp.flow.implicit import implicit_step
+
+    m, d, wet = drain_case()
+    ml0 = d.vp_liquid_mass.numpy().copy()
+    implicit_step(m, d, 1e-3, wet=wet)
+    s = d.vp_saturation.numpy()
+    assert s[1] < 0.05  # A emptied within the step (gas in, its liquid pushed into B)
+    assert d.vp_liquid_mass.numpy()[1] < 0.05 * ml0[1]
+    _assert_sane(d, mass_balance(m, d), tol=1e-12)

@@ -15,7 +15,7 @@ from dempore_warp.flow.build import liquid_density
 from dempore_warp.flow.implicit import StepFailed, implicit_step
 from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
 from test_flow import BOTTOM, P0, TOP, make_net, mixed_state
-from test_flow_implicit import _assert_sane, _reference_steady, series_case
+from test_flow_implicit import _assert_sane, _reference_steady, drain_case, series_case
 
 
 
@@ -63,11 +63,16 @@ def test_device_step_matches_host_step(small_net):
     assert np.array_equal(d2.vp_liquid_mass.numpy(), ml) and d2.step == 0
 
 
-def test_device_jacobian_is_the_residual_derivative(small_net):
-    """Each column of the assembled J (rows over C) against central differences of the residual."""
+@pytest.mark.parametrize("all_wet", [False, True])
+def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
+    """Each column of the assembled J (rows over C) against central differences of the residual;
+    with ``all_wet`` every VP is flagged wet (frozen flags), so the liquid between two wet VPs
+    of s in (0, 1) is checked in s too."""
+    import warp as wp
+
     m, d = mixed_state(small_net, seed=3)
     ws = DeviceSystem(m)
-    wet = _wet(m, d)
+    wet = wp.array(np.ones(m.n_pores, np.int32), dtype=wp.int32) if all_wet else _wet(m, d)
     ws.load(d, 1e-8)
     ws.evaluate(ws.q, ws.s, wet, True, 0)
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
@@ -171,3 +176,18 @@ def test_linear_solver_key():
     with pytest.raises(ValueError, match="linear_solver"):
         m, d = build_flow(make_net(np.full(2, 1e-13)), FlowParams())
         ImplicitRunner(m, d, dt_max=1.0, linear_solver="lu")
+
+
+def test_device_frozen_wet_vp_that_empties():
+    """The drain case of test_flow_implicit (a wet-flagged VP emptied within the step) on the
+    device Newton: converges, and gives the host Newton's step."""
+    import warp as wp
+
+    m1, d1, wet = drain_case()
+    implicit_step(m1, d1, 1e-3, wet=wet)
+    m2, d2, _ = drain_case()
+    device_implicit_step(m2, d2, 1e-3, DeviceSystem(m2), wp.array(wet.astype(np.int32), dtype=wp.int32))
+    for name in ("vp_liquid_mass", "vp_gas_mass", "vp_saturation"):
+        a, b = getattr(d1, name).numpy(), getattr(d2, name).numpy()
+        assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name
+    assert d2.vp_saturation.numpy()[1] < 0.05

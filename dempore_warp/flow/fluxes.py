@@ -4,7 +4,8 @@ Per channel of aperture h, length L (Poiseuille between plates, times the depth 
     M_phase = rho_phase * k / mu_phase * dP,   k = h^3 t_z / (12 L)   (kg/s)
 with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturation):
 - wet side: s >= s_wet. A reservoir has s = its liquid fraction, p = its pressure.
-- both wet: liquid only, dP = p_a - p_b, density of the upstream side.
+- both wet: liquid only, dP = p_a - p_b, density and liquid content s of the upstream side
+  (s >= s_wet: a factor 1 - 1e-3 at most; 1 in a saturated network) [C].
 - meniscus (exactly one side wet): P_c = pc_prefactor * 2 sigma cos(theta) / (h / 2).
   D = p_wet - p_gas + P_c. D > 0: liquid flows wet -> gas side, driven by D, upstream (wet)
   liquid density, times the wet side's s. Otherwise gas enters the wet side only when p_gas -
@@ -12,8 +13,11 @@ with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturati
   gas density of the gas side, times its gas fraction 1 - s. Else pinned (no flow). With
   gas_entry_factor = 1 (default) the two thresholds coincide, as MODEL.md 4 states them; > 1
   opens a pinned band. [C] The donor's content factors (s of a wet side, >= s_wet, 1 for a
-  liquid reservoir; 1 - s of a gas side) make every outflow vanish as its donor empties, as the
-  two-phase rule below does: the implicit scheme then needs no limiter (implicit.py).
+  liquid reservoir; 1 - s of a gas side; s of the upstream side between two wet VPs) make every
+  outflow vanish as its donor empties, as the two-phase rule below does: the implicit scheme then
+  needs no limiter (implicit.py), even where a VP it keeps wet for a step (frozen wet flags)
+  empties within it. With a factor 1 between two wet VPs instead, such a VP (a tiny one at the
+  volume floor) kept draining at s = 0: 96 Newton failures in the ITZ sorptivity stage, 20 with s.
   Boundary faces [C]: a liquid reservoir draws into a gas-holding VP with P_c (imbibition), and
   gas from a gas reservoir enters a wet VP only above the entry pressure, but a wet VP at a gas
   reservoir (the specimen's outer surface) loses liquid only by p_wet - p_res > 0: no capillary
@@ -57,9 +61,11 @@ def channel_rates(
     if wa and wb:
         dp = pa - pb
         q_up = pa
+        s_up = sa
         if dp < zero:
             q_up = pb
-        ml = liquid_density(q_up, rho0, c_l) * k / mu_l * dp
+            s_up = sb
+        ml = liquid_density(q_up, rho0, c_l) * k * wp.clamp(s_up, zero, one) / mu_l * dp
     elif wa or wb:
         pc = pc_coef / h
         p_wet = pa

@@ -29,7 +29,14 @@ iterations hop before Newton converges quadratically, at times only after 10-30 
 the runner allows 25 (``flow.max_newton``). An early rejection of steps still far off at
 iteration 8, and 15 iterations at most, cost twice the Newton iterations in the ITZ sorptivity
 stage (24,769 against 9,589): 64 of 66 steps it rejected would have converged. Freezing the
-upwind sides after a few iterations was tried and was slower.
+upwind sides after a few iterations was tried and was slower. So was a warm start (Newton's
+first iterate extrapolated in time from the last step, x + dt/dt_prev (x - x_prev)): in the ITZ
+case over 10 s it took 11,493 Newton iterations (11,269 extrapolating s only) against 9,960, and
+in the saturated diffusion of bench/flow.py its first residual was 3-8x larger (the stiff modes
+have relaxed within a step: their past change does not continue). Reusing a step's LU as the
+preconditioner of GMRES (a refactorization only when GMRES needs more than 6-10 iterations) was
+slower too: J changes too much between iterations, 7 of 10 solves needed the refactorization.
+SuperLU's own knobs (relax 1, panel 1: 15 % faster on saved Js) gave no gain over a whole case.
 Mass update: the fluxes at the converged state, scattered pairwise (``scatter_fluxes``: what
 leaves one VP enters the other, boundary masses counted), then the EOS (``update_pressure``);
 mass is conserved to round-off whatever the Newton tolerance.
@@ -154,13 +161,13 @@ class ImplicitSystem:
         drl_up, drg_up = m.c_l * rl_up, self.drho_g(q_up)
         both, none = wa & wb, ~wa & ~wb
         men = wa ^ wb
-        # both wet / neither wet: F = rho(q_up) K mob(s_up) dq
-        mob_l = np.where(both, 1.0, s_up)
+        # both wet / neither wet: F = rho(q_up) K s_up dq (the donor's liquid content, fluxes.py)
+        mob_l = s_up
         Fl = np.where(both | none, rl_up * Kl * mob_l * dq, z)
         dFl_dup = np.where(both | none, drl_up * Kl * mob_l * dq, z)  # d/dq of the upwind side
         dFl_dqa = np.where(both | none, rl_up * Kl * mob_l, z) + np.where(up_a, dFl_dup, z)
         dFl_dqb = -np.where(both | none, rl_up * Kl * mob_l, z) + np.where(up_a, z, dFl_dup)
-        dFl_dsup = np.where(none & ds_in, rl_up * Kl * dq, z)
+        dFl_dsup = np.where((both | none) & ds_in, rl_up * Kl * dq, z)
         dFl_dsa = np.where(up_a, dFl_dsup, z)
         dFl_dsb = np.where(up_a, z, dFl_dsup)
         mob_g = 1.0 - s_up

@@ -79,11 +79,9 @@ def phase_laws(qa: wp.float64, sa: wp.float64, qb: wp.float64, sb: wp.float64, w
             q_up = qa
             s_raw = sa
         s_up = wp.clamp(s_raw, zero, one)
-        ds_in = inside(s_raw) and wa == 0
+        ds_in = inside(s_raw)
         rl = rho_l(q_up, c)
-        mob = one
-        if wa == 0:
-            mob = s_up
+        mob = s_up  # the donor's liquid content (fluxes.py), wet or not
         base = rl * Kl * mob
         dup = c.c_l * rl * Kl * mob * dq
         dsup = zero
