@@ -6,7 +6,8 @@
 # batched 400-sphere specimens 1..4096; flow channel-updates/s at 1e4..1e6 VPs and the implicit
 # step with the device Newton (BiCGSTAB); the same on the
 # CPU for the ratio; the coupled capillary case in every mechanics mode on cuda:0; with REPORT=1 the
-# mortar report (configs/paper_mortar.yaml) on cuda:0.
+# mortar report (configs/paper_mortar.yaml) on cuda:0. FLOW_VPS / FLOW_PC narrow the flow stage
+# (sizes, preconditioners), PAPER_LIMIT is the whole report's limit (s).
 set -uo pipefail
 out=${1:-${OUT:-/tmp/gpu_all}}
 mkdir -p "$out"
