@@ -5,7 +5,7 @@ Per channel of aperture h, length L (Poiseuille between plates, times the depth 
 with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturation):
 - wet side: s >= s_wet. A reservoir has s = its liquid fraction, p = its pressure.
 - both wet: liquid only, dP = p_a - p_b, density and liquid content s of the upstream side
-  (s >= s_wet: a factor 1 - 1e-3 at most; 1 in a saturated network) [C].
+  (s >= s_wet here: a factor >= 0.999; 1 in a saturated network) [C].
 - meniscus (exactly one side wet): P_c = pc_prefactor * 2 sigma cos(theta) / (h / 2).
   D = p_wet - p_gas + P_c. D > 0: liquid flows wet -> gas side, driven by D, upstream (wet)
   liquid density, times the wet side's s. Otherwise gas enters the wet side only when p_gas -
