@@ -31,6 +31,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, ROOT)
 from dempore_warp import wp_runtime  # noqa: E402
+from dempore_warp.config import PRECONDITIONERS  # noqa: E402
 from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
 
@@ -43,8 +44,6 @@ def paper_network():
 
     cfg = load_config(os.path.join(ROOT, "configs", "uniaxial_mortar.yaml"))
     return make_network(cfg, make_packing(cfg.specimen))
-
-
 
 
 def bench_explicit(net, device, precision="float64", target_s=3.0):
@@ -129,7 +128,7 @@ def main():
     ap.add_argument("--no-implicit", action="store_true", help="skip the implicit steps/s")
     ap.add_argument("--linear-solver", action="append", choices=("direct", "iterative"), default=None,
                     help="implicit: Newton's linear solve (repeatable; default iterative on cuda, direct on cpu)")
-    ap.add_argument("--preconditioner", action="append", choices=("jacobi", "amg"), default=None,
+    ap.add_argument("--preconditioner", action="append", choices=PRECONDITIONERS, default=None,
                     help="implicit iterative: BiCGSTAB's preconditioner (repeatable; default amg)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")

@@ -61,6 +61,7 @@ LINE_SEARCH = 6
 DS_CHOP = 0.3  # largest saturation change of one Newton update
 ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
 STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
+MAX_NEWTON = 25  # Newton iterations of a step (module doc; config flow.max_newton has the same default)
 
 
 def newton_done(it, history, tol, max_newton, accept_tol, worst_vp):
@@ -106,7 +107,7 @@ class ImplicitSystem:
         self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
-        self._pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
+        self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -127,12 +128,12 @@ class ImplicitSystem:
         """J (2n x 2n, CSC) from the values of jacobian_pattern's entries, duplicates summed.
         The CSC structure and the map of each entry into it are built once per network."""
         n2 = 2 * self.m.n_pores
-        if self._pattern is None:
+        if self.pattern is None:
             rows, cols = self.jacobian_pattern()
             keys, slot = np.unique(cols * n2 + rows, return_inverse=True)  # CSC order: by column, then row
             indptr = np.searchsorted(keys // n2, np.arange(n2 + 1)).astype(np.int32)
-            self._pattern = (slot, (keys % n2).astype(np.int32), indptr, len(keys))
-        slot, indices, indptr, nnz = self._pattern
+            self.pattern = (slot, (keys % n2).astype(np.int32), indptr, len(keys))
+        slot, indices, indptr, nnz = self.pattern
         return sp.csc_matrix((np.bincount(slot, weights=vals, minlength=nnz), indices, indptr), shape=(n2, n2))
 
     # -- densities (gauge q) and their derivatives --
@@ -230,7 +231,7 @@ def _net_abs(ws, Ft, Ff, n):
             + np.bincount(ws.fp, weights=b, minlength=n))
 
 
-def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=15, accept_tol=0.0):
+def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
     masses. Raises StepFailed (state untouched) when Newton does not converge."""
@@ -367,7 +368,7 @@ class ImplicitRunner:
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
-                 max_newton=25, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
+                 max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
                  linear_maxiter=500, preconditioner="amg"):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
@@ -408,7 +409,7 @@ class ImplicitRunner:
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
                                        linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner)
         else:
-            self.system = ImplicitSystem(self.m, pattern=self.system._pattern if self.system is not None else None)
+            self.system = ImplicitSystem(self.m, pattern=self.system.pattern if self.system is not None else None)
 
     @property
     def wet(self):

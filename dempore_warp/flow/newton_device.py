@@ -31,11 +31,12 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 from warp.optim.linear import LinearOperator, bicgstab
 
+from ..config import PRECONDITIONERS
 from .amg import AMGPreconditioner, safe_inverse
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
-from .implicit import DS_CHOP, LINE_SEARCH, ROUNDOFF, StepFailed, newton_done
+from .implicit import DS_CHOP, LINE_SEARCH, MAX_NEWTON, ROUNDOFF, StepFailed, newton_done
 from .newton_laws import Laws, face_eval, row_scales, throat_eval, vp_residual, vp_start
 
 wp.set_module_options({"enable_backward": False})
@@ -118,11 +119,9 @@ class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
     the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step)."""
 
-    PRECONDITIONERS = ("jacobi", "amg")
-
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi"):
-        if preconditioner not in self.PRECONDITIONERS:
-            raise ValueError(f"preconditioner must be one of {self.PRECONDITIONERS}, got {preconditioner!r}")
+        if preconditioner not in PRECONDITIONERS:
+            raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
         self.preconditioner = preconditioner
         dev = m.device
@@ -287,7 +286,7 @@ class DeviceSystem:
         return x.reshape(n, 2)
 
 
-def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=15, accept_tol=0.0):
+def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0):
     """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
     an int32 device array of the frozen wet flags. Raises StepFailed (state untouched)."""
     n, dt = m.n_pores, float(dt)
