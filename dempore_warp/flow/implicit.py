@@ -36,7 +36,19 @@ in the saturated diffusion of bench/flow.py its first residual was 3-8x larger (
 have relaxed within a step: their past change does not continue). Reusing a step's LU as the
 preconditioner of GMRES (a refactorization only when GMRES needs more than 6-10 iterations) was
 slower too: J changes too much between iterations, 7 of 10 solves needed the refactorization.
-SuperLU's own knobs (relax 1, panel 1: 15 % faster on saved Js) gave no gain over a whole case.
+SuperLU's own knobs (relax 1, panel 1: 15 % faster on saved Js) gave no gain over a whole case;
+nor did other orderings (COLAMD 3.9 ms a factorization of the aggregate's 1,700 unknowns,
+MMD_ATA 5.7, MMD_AT_PLUS_A 10.5, interleaved (q, s) unknowns 5.7, RCM + natural 5.7).
+Wet flags at the new state where a VP dries (a VP flagged wet that ends the solve below s_dry
+loses its flag, and the step is solved again) were tried against the aggregate's ping-pong pair
+(README). In a four-VP model of that pair the bubble then settles where Boyle and Young-Laplace
+put it (to 1e-6), while the frozen flags swap every step. But over the capillary stages (90 s,
+936 steps each) the LU solves went 1,085 -> 9,072 (mortar), 8,407 -> 3,572 (aggregate) and
+1,313 -> 2,216 (ITZ), because a VP at s = 1 next to a bubble is demoted, solved again, and
+turns wet again at the step's end, every step. Demoting only after a first solve of >= 6
+iterations and holding a demoted VP dry for 30 steps gave 1,477 / 4,630 / 2,107 solves
+(8 / 23 / 13 s against 6.5 / 47 / 8.6 s), and it moved the mortar sorptivity by 2.3 %
+(0.3947 -> 0.3857): a heuristic that changes a calibrated result, so not taken.
 Mass update: the fluxes at the converged state, scattered pairwise (``scatter_fluxes``: what
 leaves one VP enters the other, boundary masses counted), then the EOS (``update_pressure``);
 mass is conserved to round-off whatever the Newton tolerance.
