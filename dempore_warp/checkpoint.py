@@ -53,6 +53,7 @@ class Checkpointer:
             "geometry": {a: getattr(fm, a).numpy().copy() for a in _FLOW_GEOMETRY},
             "flow_scalars": (fd.initial_mass, fd.step, fd.time),
             "wet": getattr(r.r, "wet", None),
+            "warm_history": getattr(r.r, "warm_history", None),
         }
         if cf.skel is not None:
             d = cf.skel.d
@@ -82,6 +83,8 @@ class Checkpointer:
         cf.runner = cf.make_runner(cf.fm, cf.fd, dt_init=data["dt"])
         if data["wet"] is not None:
             cf.runner.r.wet = np.asarray(data["wet"])
+        if data.get("warm_history") is not None:
+            cf.runner.r.warm_history = data["warm_history"]
         cf._steps0, cf._retries0 = data["steps"] - cf.runner.steps, data["retries"] - cf.runner.retries
         cf.counters = data["counters"]
         if cf.skel is not None and "coupling" in data:

@@ -237,3 +237,48 @@ def test_frozen_wet_vp_that_empties_stops_draining():
     assert s[1] < 0.05  # A emptied within the step (gas in, its liquid pushed into B)
     assert d.vp_liquid_mass.numpy()[1] < 0.05 * ml0[1]
     _assert_sane(d, mass_balance(m, d), tol=1e-12)
+
+
+# ----------------------------------------------------------------------------- 7. flags that swap every step
+def bubble_pair_case():
+    """W1 - X - Y - W2: two small VPs joined by a wide channel (entry pressure P_w), each tied by a
+    narrow one (P_n > P_w) to a wet VP fed by liquid at P0 + 4e4 Pa. The narrow menisci compress
+    the gas bubble of Y and push it across the wide channel into X, which drains within a step
+    while Y fills: with the flags frozen for a step, X and Y swap flags every step (the
+    aggregate's ping-pong pair, README)."""
+    from dempore_warp.flow.build import gas_density, set_masses
+
+    V = np.array([1e-12, 2e-13, 2e-13, 1e-12])
+    hn, hw, L, qR = 1.4e-6, 4.6e-6, 1e-4, 4e4
+    net = make_net(V, [(0, 1), (1, 2), (2, 3)], [hn, hw, hn], [L, L, L],
+                   faces=[(0, BOTTOM, 1e-5, L), (3, BOTTOM, 1e-5, L)])
+    m, d = build_flow(net, FlowParams(boundary={"bottom": (P0 + qR, 1.0)}))
+    s = np.array([1.0, 1.0, 0.8, 1.0])
+    pa = np.full(4, P0 + qR)
+    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    return m, d
+
+
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_warm_start_of_swapping_flags_keeps_the_solution(solver):
+    """Where a VP's flags are back to those of two steps back, Newton starts from that VP's
+    state at the start of the last step: the same steps (flags, dt) and the same states to
+    Newton's tolerance, in under half the Newton iterations (without it each step starts from
+    the swapped state, ~1e5 Pa off)."""
+    runs = {}
+    for warm in (False, True):
+        m, d = bubble_pair_case()
+        r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver, warm_start=warm)
+        flags, states = [], []
+        for _ in range(20):
+            r.advance(d.time + 0.01)
+            flags.append(r.wet.copy())
+            states.append(np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()]))
+        _assert_sane(d, r.mass_balance(), tol=1e-12)
+        runs[warm] = (np.array(flags), np.array(states), r.newton_iterations, r.steps)
+    (f0, x0, it0, n0), (f1, x1, it1, n1) = runs[False], runs[True]
+    assert np.all(f0[1:, 1:3] != f0[:-1, 1:3])  # X and Y swap flags every step
+    assert np.array_equal(f0, f1) and n0 == n1 == 20
+    assert np.allclose(x1[:, :4], x0[:, :4], rtol=1e-6, atol=1e-2)  # pressures (Pa)
+    assert np.allclose(x1[:, 4:], x0[:, 4:], atol=1e-6)  # saturations
+    assert it1 < 0.5 * it0, (it0, it1)

@@ -33,7 +33,9 @@ upwind sides after a few iterations was tried and was slower. So was a warm star
 first iterate extrapolated in time from the last step, x + dt/dt_prev (x - x_prev)): in the ITZ
 case over 10 s it took 11,493 Newton iterations (11,269 extrapolating s only) against 9,960, and
 in the saturated diffusion of bench/flow.py its first residual was 3-8x larger (the stiff modes
-have relaxed within a step: their past change does not continue). Reusing a step's LU as the
+have relaxed within a step: their past change does not continue). What is kept is a warm start
+of flags that swap every step (``ImplicitRunner``'s ``warm_start``): a VP whose flags are back to
+those of two steps back starts Newton from its state at the start of the last step. Reusing a step's LU as the
 preconditioner of GMRES (a refactorization only when GMRES needs more than 6-10 iterations) was
 slower too: J changes too much between iterations, 7 of 10 solves needed the refactorization.
 SuperLU's own knobs (relax 1, panel 1: 15 % faster on saved Js) gave no gain over a whole case;
@@ -120,6 +122,7 @@ class ImplicitSystem:
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
         self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
+        self.newton_iterations = 0  # of the last implicit_step
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -243,10 +246,13 @@ def _net_abs(ws, Ft, Ff, n):
             + np.bincount(ws.fp, weights=b, minlength=n))
 
 
-def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0):
+def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
+                  guess=None):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
-    masses. Raises StepFailed (state untouched) when Newton does not converge."""
+    masses. Raises StepFailed (state untouched) when Newton does not converge. ``guess``: Newton's
+    first iterate (q, s) (host arrays; default the state's); ``system.newton_iterations`` counts
+    the iterations taken."""
     ws = system if system is not None else ImplicitSystem(m)
     n, dt = m.n_pores, float(dt)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
@@ -256,6 +262,8 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     s = d.vp_saturation.numpy().astype(np.float64)
     V = d.vp_volume.numpy().astype(np.float64)
     wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
+    if guess is not None:
+        q, s = np.asarray(guess[0], dtype=np.float64), np.asarray(guess[1], dtype=np.float64)
     f_wet = ws.fs >= m.s_wet
     scale_l = 1.0 / (m.rho0 * V)
     scale_g = 1.0 / (((m.p0 + 0.0) / m.rt_over_m) * V)
@@ -329,6 +337,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
         lt, lf, Rl, Rg, rl, rg, noise = trial
         err, l2 = norm(Rl, Rg, compress(q, s), noise)
         history.append(err)
+    ws.newton_iterations = len(history) - 1
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
     fl_full = np.zeros(m.n_faces)
@@ -377,11 +386,17 @@ class ImplicitRunner:
     newton_device.py; the step's
     undo, saturation check and wet flags then stay on the device too) or "auto"
     (``pick_linear_solver``).
+    ``warm_start``: where a VP's flags return to those of two steps back (W_k+1 = W_k-1 != W_k:
+    a pair whose flags swap every step, README), Newton starts there from that VP's state at
+    the start of step k, which is close to where it ends: the swapped state of the step before.
+    The flags, laws and tolerance are unchanged, so the step ends at the same solution to
+    Newton's tolerance (the aggregate's capillary stage: 4,032 Newton iterations against 8,407,
+    every summary number the same to 9 digits).
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
                  max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=500, preconditioner="amg"):
+                 linear_maxiter=500, preconditioner="amg", warm_start=True):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         linear_solver = pick_linear_solver(linear_solver, m)
@@ -399,6 +414,10 @@ class ImplicitRunner:
         self.weight = np.minimum(V / V.mean(), 1.0) if len(V) else V
         self.steps = 0
         self.retries = 0
+        self.newton_iterations = 0  # of every trial step
+        self.warm_start = bool(warm_start)
+        self.warm_starts = 0  # trials whose Newton started from two steps back at some VPs (host LU only)
+        self._history = None  # host LU: (flags of step k-1, of step k, q and s at step k's start)
         self.last_failure = ""
         self._rejected = False
         wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
@@ -456,10 +475,15 @@ class ImplicitRunner:
         if self.iterative:
             from .newton_device import device_implicit_step
 
-            device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet, **opts)
+            device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
+                                 warm=self._dev.warm_arrays() if self.warm_start else None, **opts)
+            self.newton_iterations += self.system.newton_iterations
             return self._dev.change()
         s0 = self._saved[0][3][1].astype(np.float64)
-        implicit_step(self.m, self.d, dt, self.system, wet=self._wet, **opts)
+        try:
+            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=self._guess(s0), **opts)
+        finally:
+            self.newton_iterations += self.system.newton_iterations
         s1 = self.d.vp_saturation.numpy().astype(np.float64)
         ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
         return ds, bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
@@ -483,11 +507,43 @@ class ImplicitRunner:
         elif not ok:
             self._restore(self._saved)
         elif dev:
+            dev.remember()
             dev.update_wet(self.s_dry)
         else:
             s1 = self.d.vp_saturation.numpy().astype(np.float64)
+            arrays = self._saved[0]
+            self._history = (None if self._history is None else self._history[1], self._wet.copy(),
+                             arrays[2][1].astype(np.float64), arrays[3][1].astype(np.float64))
             self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= self.s_dry))
         return bool(ok), ds
+
+    def _guess(self, s0):
+        """Newton's first iterate for the host step (warm_start), or None (the state)."""
+        h = self._history
+        if not self.warm_start or h is None or h[0] is None or len(h[0]) != len(s0):
+            return None
+        back = (h[0] == self._wet) & (h[1] != self._wet)
+        if not back.any():
+            return None
+        q = self._saved[0][2][1].astype(np.float64)
+        s = s0.copy()
+        q[back], s[back] = h[2][back], h[3][back]
+        self.warm_starts += 1
+        return q, s
+
+    @property
+    def warm_history(self):
+        """What the warm start remembers (host arrays; checkpoints save and restore it)."""
+        if self.iterative:
+            return self._dev.history()
+        return self._history
+
+    @warm_history.setter
+    def warm_history(self, h):
+        if self.iterative:
+            self._dev.set_history(h)
+        else:
+            self._history = None if h is None else tuple(None if a is None else np.asarray(a) for a in h)
 
     def advance(self, t_end, callback=None):
         """Advance to t_end; callback() (if given) is called after every trial step (progress)."""

@@ -183,6 +183,7 @@ class DeviceSystem:
                                maxiter=self.linear_maxiter, M=self.M, check_every=self.check_every, run=False) if n else None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
+        self.newton_iterations = 0  # of the last device_implicit_step
         self.linear_solves = 0  # = Newton iterations so far
         self.fallbacks = 0  # of those, solved on the host because BiCGSTAB stalled
 
@@ -286,12 +287,16 @@ class DeviceSystem:
         return x.reshape(n, 2)
 
 
-def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0):
+def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None):
     """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
-    an int32 device array of the frozen wet flags. Raises StepFailed (state untouched)."""
+    an int32 device array of the frozen wet flags. Raises StepFailed (state untouched).
+    ``warm``: (flags of step k-1, of step k, q, s at step k's start) device arrays, Newton's
+    first iterate at the VPs whose flags are back to step k-1's (ImplicitRunner's warm_start)."""
     n, dt = m.n_pores, float(dt)
     dev = m.device
     ws.load(d, dt)
+    if warm is not None and n:
+        wp.launch(warm_start, n, inputs=[*warm, wet], outputs=[ws.q, ws.s], device=dev)
     big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
     tol = newton_tol * (m.p0 + qmax if n else m.p0)
     dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
@@ -313,6 +318,7 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         ws.swap()
         big, l2 = big_t, l2_t
         history.append(big)
+    ws.newton_iterations = len(history) - 1
     # conservative mass update from the fluxes at the converged state
     wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
     d.alpha_liquid.fill_(1.0)
@@ -366,6 +372,18 @@ def update_wet(s: wp.array(dtype=Any), s_wet: wp.float64, s_dry: wp.float64, wet
     wet[i] = w
 
 
+@wp.kernel
+def warm_start(wet_before: wp.array(dtype=wp.int32), wet_last: wp.array(dtype=wp.int32),
+               q_last: wp.array(dtype=wp.float64), s_last: wp.array(dtype=wp.float64),
+               wet: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float64), s: wp.array(dtype=wp.float64)):
+    """Newton's first iterate: a VP whose flags are back to those of two steps back starts
+    from its state at the start of the last step (ImplicitRunner's warm_start)."""
+    i = wp.tid()
+    if wet[i] == wet_before[i] and wet[i] != wet_last[i]:
+        q[i] = q_last[i]
+        s[i] = s_last[i]
+
+
 class DeviceSteps:
     """What ImplicitRunner needs around a device Newton step, kept on the device: a backup of
     the state to undo a rejected step, the weighted saturation change, the wet flags."""
@@ -379,6 +397,11 @@ class DeviceSteps:
         self.out = wp.zeros(1, dtype=wp.float64, device=m.device)
         self.bad = wp.zeros(1, dtype=wp.int32, device=m.device)
         self.stride = max(1, min(m.n_pores, REDUCE_THREADS))
+        # warm start: flags of steps k-1 and k, q and s at step k's start; remembered steps (0, 1, 2)
+        self.h_wet = [wp.zeros_like(self.wet), wp.zeros_like(self.wet)]
+        self.h_q = wp.zeros(m.n_pores, dtype=wp.float64, device=m.device)
+        self.h_s = wp.zeros(m.n_pores, dtype=wp.float64, device=m.device)
+        self.h_count = 0
 
     def save(self):
         for b, a in zip(self.backup, self.arrays):
@@ -401,6 +424,40 @@ class DeviceSteps:
                                                           self.d.vp_pressure, self.weight],
                   outputs=[self.out, self.bad], device=self.m.device)
         return float(self.out.numpy()[0]), not bool(self.bad.numpy()[0])
+
+    def remember(self):
+        """After an accepted step (before its flags are updated): keep its flags and start."""
+        if self.m.n_pores == 0:
+            return
+        self.h_wet.reverse()  # the older buffer takes this step's flags
+        wp.copy(self.h_wet[1], self.wet)
+        wp.launch(to_f64, self.m.n_pores, inputs=[self.backup[2]], outputs=[self.h_q], device=self.m.device)
+        wp.launch(to_f64, self.m.n_pores, inputs=[self.backup[3]], outputs=[self.h_s], device=self.m.device)
+        self.h_count = min(self.h_count + 1, 2)
+
+    def warm_arrays(self):
+        """device_implicit_step's ``warm`` (None until two steps are remembered)."""
+        return (self.h_wet[0], self.h_wet[1], self.h_q, self.h_s) if self.h_count >= 2 else None
+
+    def history(self):
+        """Host copies, as ImplicitRunner.warm_history: (flags k-1 or None, flags k, q, s) or None."""
+        if self.h_count == 0:
+            return None
+        older = self.h_wet[0].numpy() != 0 if self.h_count >= 2 else None
+        return older, self.h_wet[1].numpy() != 0, self.h_q.numpy().copy(), self.h_s.numpy().copy()
+
+    def set_history(self, h):
+        self.h_count = 0
+        if h is None:
+            return
+        older, last, q, s = h
+        self.h_wet[1].assign(np.asarray(last).astype(np.int32))
+        self.h_q.assign(np.asarray(q, dtype=np.float64))
+        self.h_s.assign(np.asarray(s, dtype=np.float64))
+        self.h_count = 1
+        if older is not None:
+            self.h_wet[0].assign(np.asarray(older).astype(np.int32))
+            self.h_count = 2
 
     def update_wet(self, s_dry):
         wp.launch(update_wet, self.m.n_pores, inputs=[self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry)],
