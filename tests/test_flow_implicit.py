@@ -282,3 +282,35 @@ def test_warm_start_of_swapping_flags_keeps_the_solution(solver):
     assert np.allclose(x1[:, :4], x0[:, :4], rtol=1e-6, atol=1e-2)  # pressures (Pa)
     assert np.allclose(x1[:, 4:], x0[:, 4:], atol=1e-6)  # saturations
     assert it1 < 0.5 * it0, (it0, it1)
+
+
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_warm_start_memory_restores(solver):
+    """A runner rebuilt from a checkpoint's state, flags and warm_history continues as the
+    uninterrupted one (to round-off); without the history its Newton path differs."""
+    def run(m, d, r, t_end):
+        while d.time < t_end - 1e-12:
+            r.advance(d.time + 0.01)
+        return np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()])
+
+    m, d = bubble_pair_case()
+    r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver)
+    run(m, d, r, 0.1)
+    names = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
+    saved = {k: getattr(d, k).numpy().copy() for k in names}
+    saved_time, saved_step, wet, hist, dt = d.time, d.step, r.wet.copy(), r.warm_history, r.dt
+    full = run(m, d, r, 0.2)
+    for restore in (True, False):
+        m2, d2 = bubble_pair_case()
+        for k in names:
+            getattr(d2, k).assign(saved[k])
+        d2.time, d2.step = saved_time, saved_step
+        r2 = ImplicitRunner(m2, d2, dt_max=0.01, ds_max=0.2, linear_solver=solver)
+        r2.dt, r2.wet = dt, wet
+        if restore:
+            r2.warm_history = hist
+        resumed = run(m2, d2, r2, 0.2)
+        if restore:
+            assert np.allclose(resumed, full, rtol=1e-12, atol=1e-9)
+        else:
+            assert not np.allclose(resumed, full, rtol=1e-12, atol=1e-9)
