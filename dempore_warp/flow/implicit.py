@@ -122,7 +122,7 @@ class ImplicitSystem:
         self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
         self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
-        self.newton_iterations = 0  # of the last implicit_step
+        self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -178,11 +178,10 @@ class ImplicitSystem:
         both, none = wa & wb, ~wa & ~wb
         men = wa ^ wb
         # both wet / neither wet: F = rho(q_up) K s_up dq (the donor's liquid content, fluxes.py)
-        mob_l = s_up
-        Fl = np.where(both | none, rl_up * Kl * mob_l * dq, z)
-        dFl_dup = np.where(both | none, drl_up * Kl * mob_l * dq, z)  # d/dq of the upwind side
-        dFl_dqa = np.where(both | none, rl_up * Kl * mob_l, z) + np.where(up_a, dFl_dup, z)
-        dFl_dqb = -np.where(both | none, rl_up * Kl * mob_l, z) + np.where(up_a, z, dFl_dup)
+        Fl = np.where(both | none, rl_up * Kl * s_up * dq, z)
+        dFl_dup = np.where(both | none, drl_up * Kl * s_up * dq, z)  # d/dq of the upwind side
+        dFl_dqa = np.where(both | none, rl_up * Kl * s_up, z) + np.where(up_a, dFl_dup, z)
+        dFl_dqb = -np.where(both | none, rl_up * Kl * s_up, z) + np.where(up_a, z, dFl_dup)
         dFl_dsup = np.where((both | none) & ds_in, rl_up * Kl * dq, z)
         dFl_dsa = np.where(up_a, dFl_dsup, z)
         dFl_dsb = np.where(up_a, z, dFl_dsup)
@@ -299,6 +298,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     history = [err]
     for it in range(max_newton + 1):
+        ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
         if newton_done(it, history, tol, max_newton, accept_tol,
                        lambda: int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))):
             break
@@ -337,7 +337,6 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
         lt, lf, Rl, Rg, rl, rg, noise = trial
         err, l2 = norm(Rl, Rg, compress(q, s), noise)
         history.append(err)
-    ws.newton_iterations = len(history) - 1
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
     fl_full = np.zeros(m.n_faces)
@@ -416,7 +415,6 @@ class ImplicitRunner:
         self.retries = 0
         self.newton_iterations = 0  # of every trial step
         self.warm_start = bool(warm_start)
-        self.warm_starts = 0  # trials whose Newton started from two steps back at some VPs (host LU only)
         self._history = None  # host LU: (flags of step k-1, of step k, q and s at step k's start)
         self.last_failure = ""
         self._rejected = False
@@ -475,9 +473,11 @@ class ImplicitRunner:
         if self.iterative:
             from .newton_device import device_implicit_step
 
-            device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
-                                 warm=self._dev.warm_arrays() if self.warm_start else None, **opts)
-            self.newton_iterations += self.system.newton_iterations
+            try:
+                device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
+                                     warm=self._dev.warm_arrays() if self.warm_start else None, **opts)
+            finally:
+                self.newton_iterations += self.system.newton_iterations
             return self._dev.change()
         s0 = self._saved[0][3][1].astype(np.float64)
         try:
@@ -520,7 +520,7 @@ class ImplicitRunner:
     def _guess(self, s0):
         """Newton's first iterate for the host step (warm_start), or None (the state)."""
         h = self._history
-        if not self.warm_start or h is None or h[0] is None or len(h[0]) != len(s0):
+        if not self.warm_start or h is None or h[0] is None:
             return None
         back = (h[0] == self._wet) & (h[1] != self._wet)
         if not back.any():
@@ -528,7 +528,6 @@ class ImplicitRunner:
         q = self._saved[0][2][1].astype(np.float64)
         s = s0.copy()
         q[back], s[back] = h[2][back], h[3][back]
-        self.warm_starts += 1
         return q, s
 
     @property

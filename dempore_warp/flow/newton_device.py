@@ -183,7 +183,7 @@ class DeviceSystem:
                                maxiter=self.linear_maxiter, M=self.M, check_every=self.check_every, run=False) if n else None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
-        self.newton_iterations = 0  # of the last device_implicit_step
+        self.newton_iterations = 0  # of the last device_implicit_step (the iterations it did, failed or not)
         self.linear_solves = 0  # = Newton iterations so far
         self.fallbacks = 0  # of those, solved on the host because BiCGSTAB stalled
 
@@ -302,6 +302,7 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
     dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
     history = [big]
     for it in range(max_newton + 1):
+        ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
         if newton_done(it, history, tol, max_newton, accept_tol, lambda: int(np.argmax(ws.err.numpy()))):
             break
         ws.solve(tol)
@@ -318,7 +319,6 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         ws.swap()
         big, l2 = big_t, l2_t
         history.append(big)
-    ws.newton_iterations = len(history) - 1
     # conservative mass update from the fluxes at the converged state
     wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
     d.alpha_liquid.fill_(1.0)
