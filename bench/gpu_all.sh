@@ -4,7 +4,7 @@
 #   bash bench/gpu_all.sh [OUTDIR]
 # DEM particle-steps/s at 1e4..1e6 spheres (float32, float64) with the force kernel's bandwidth;
 # batched 400-sphere specimens 1..4096; flow channel-updates/s at 1e4..1e6 VPs and the implicit
-# step with the device Newton (BiCGSTAB); the same on the
+# step with the device Newton (BiCGSTAB), and where its time goes (bench/flow_timing.py); the same on the
 # CPU for the ratio; the coupled capillary case in every mechanics mode on cuda:0; with REPORT=1 the
 # mortar report (configs/paper_mortar.yaml) on cuda:0. FLOW_VPS / FLOW_PC narrow the flow stage
 # (sizes, preconditioners), PAPER_LIMIT is the whole report's limit (s).
@@ -24,6 +24,8 @@ stage() {  # name, seconds, command... (STAGES="a b": only those)
 }
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
 stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative ${FLOW_PC:---preconditioner amg --preconditioner jacobi}
+# where the implicit step's time goes: the device loop (one captured solve) against warp.optim.linear's own
+stage flow_timing 240 python3 bench/flow_timing.py --vps 10000 --vps 1000000
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
 stage gpu_check 100 env DEVICES=cuda:0 bash bench/gpu_check.sh /tmp/gpu_check

@@ -16,7 +16,9 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
   stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
 - the norms of the residual (largest above its round-off floor, rms, rms at the base point's
   scaling, largest |q|) are one strided reduction kernel; Newton reads those four numbers per
-  iteration and per line-search trial, nothing else crosses to the host.
+  iteration and per line-search trial; a linear solve reads back its iteration count,
+  residual and tolerance (with the device loop of ``DeviceSystem`` once, at its end: the whole
+  solve is one captured graph; else every few BiCGSTAB iterations). Nothing else crosses.
 The Newton iterate is float64 whatever the state's precision, as on the host.
 """
 
@@ -117,9 +119,13 @@ def split_flux(src: wp.array(dtype=wp.vec2d), dst_l: wp.array(dtype=Any), dst_g:
 
 class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
-    the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step)."""
+    the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step).
+    ``device_loop``: BiCGSTAB's convergence test on the device, the whole solve one captured
+    graph (None: where the CUDA driver supports conditional graph nodes; False: tested on the
+    host every few iterations, as warp.optim.linear does, for comparison)."""
 
-    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi"):
+    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
+                 device_loop=None):
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
@@ -175,12 +181,17 @@ class DeviceSystem:
         if preconditioner == "amg" and n:
             self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg))
             self.M = self.amg.operator
-        self.check_every = 10 if self.amg is None else 2  # AMG converges in a few iterations: test more often
+        # convergence test: on the device where the driver has conditional graph nodes (the whole
+        # solve is then one graph, captured once, replayed per Newton iteration: _run_solver),
+        # else on the host every few iterations (AMG converges in a few: test more often)
+        supported = bool(wp.get_device(dev).is_cuda and wp.is_conditional_graph_supported())
+        self.device_loop = supported if device_loop is None else bool(device_loop) and supported
+        self.check_every = 0 if self.device_loop else (10 if self.amg is None else 2)
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
-        self.solver = bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
-                               maxiter=self.linear_maxiter, M=self.M, check_every=self.check_every, run=False) if n else None
+        self.solver = self._make_solver() if n else None
+        self._solve_graph, self._solve_out = None, None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.newton_iterations = 0  # of the last device_implicit_step (the iterations it did, failed or not)
@@ -259,7 +270,7 @@ class DeviceSystem:
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         sigma = self.atol / (0.1 * tol)
         wp.launch(scale_vec, self.n, inputs=[self.rhs, wp.float64(sigma)], outputs=[self.b], device=self.m.device)
-        it, res, atol = self.solver()
+        it, res, atol = self._run_solver()
         self.linear_iterations += int(it)
         self.linear_solves += 1
         if not float(res) <= float(atol):
@@ -274,6 +285,46 @@ class DeviceSystem:
         if int(self.bad.numpy()[0]):
             raise StepFailed("Newton: non-finite update (iterative linear solve)")
         return int(it), float(res) / sigma
+
+    def _make_solver(self):
+        return bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=self.atol, maxiter=self.linear_maxiter,
+                        M=self.M, check_every=self.check_every, run=False)
+
+    def _run_solver(self):
+        """BiCGSTAB on b into dx from dx = 0: (iterations, residual, tolerance).
+        With the device loop, the first call runs Warp's own (it loads the modules), and the
+        second captures the whole solve (set-up, the conditional loop) in a graph kept from then
+        on, since warp.optim.linear otherwise runs one iteration uncaptured and captures a new
+        graph at every call, which costs more than the few iterations the AMG needs. The arrays
+        never move, so the graph stays valid. That second call checks itself: its graph's dx
+        must be Warp's own solve's to 1e-9 (relative) in the same iterations, else (or where the
+        driver cannot capture it) Warp's own loop with host checks is used from then on."""
+        if not self.device_loop:
+            return self.solver()
+        if self._solve_graph is None and self._solve_out is not None:
+            try:
+                with wp.ScopedCapture(device=self.m.device, force_module_load=False) as capture:
+                    self._solve_out = self.solver()
+                wp.capture_launch(capture.graph)
+                it, dx = int(self._solve_out[0].numpy()[0]), self.dx.numpy()
+                self.dx.zero_()
+                ref = self.solver()
+                ok = int(ref[0].numpy()[0]) == it and np.allclose(self.dx.numpy(), dx, rtol=1e-9,
+                                                                  atol=1e-9 * float(np.abs(dx).max()))
+            except Exception:  # a driver that cannot capture it
+                ok = False
+            if not ok:  # Warp's own loop, tested on the host every few iterations
+                self.device_loop, self.check_every = False, 10 if self.amg is None else 2
+                self.solver = self._make_solver()
+                self.dx.zero_()
+                return self.solver()
+            self._solve_graph, self._solve_out = capture.graph, ref
+        elif self._solve_graph is not None:
+            wp.capture_launch(self._solve_graph)
+        else:
+            self._solve_out = self.solver()
+        it, r2, a2 = self._solve_out  # device arrays: iterations, |r|^2, tolerance^2
+        return int(it.numpy()[0]), float(np.sqrt(r2.numpy()[0])), float(np.sqrt(a2.numpy()[0]))
 
     def _host_solve(self):
         """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""

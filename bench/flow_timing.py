@@ -1,0 +1,86 @@
+"""Where the time of one implicit step goes on the GPU (device Newton, BiCGSTAB + AMG or Jacobi).
+
+    python bench/flow_timing.py --vps 10000 --vps 1000000 [--preconditioner amg] [--steps 5]
+
+The bench problem of bench/flow.py (saturated pressure diffusion on a jittered grid, dt = 1000 x
+the explicit bound). For each network and solve loop (device: BiCGSTAB's convergence test on
+the device and the whole solve one captured graph, the default where the driver supports
+conditional graph nodes; host: the test on the host every few iterations, warp.optim.linear's
+own loop, which captures a new graph at each solve), it prints the wall time per step and,
+from Warp's activity timing (wp.timing_begin) over the same steps, the GPU time per step by
+activity (kernels launched one by one, graph replays, copies), largest first. Wall minus the
+GPU's busy time is the host's share (launches, captures, read-backs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import os
+import sys
+import time
+
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
+from dempore_warp import wp_runtime  # noqa: E402
+from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt  # noqa: E402
+from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
+from dempore_warp.network import grid_network  # noqa: E402
+
+BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+
+
+def run(net, device, preconditioner, device_loop, steps):
+    wp = wp_runtime.init_warp()
+    m, d = build_flow(net, FlowParams(boundary=BC), device=device)
+    dt = 1000.0 * stable_dt(m, d, safety=0.5)
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner=preconditioner)
+    r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
+                            preconditioner=preconditioner, device_loop=device_loop)
+    r.advance(3 * dt)  # warm up: modules, the AMG update graph, the solve graph
+    wp.synchronize_device(device)
+    t0, n0, it0 = time.perf_counter(), r.steps, r.system.linear_iterations
+    newton0 = r.system.linear_solves
+    r.advance(d.time + steps * dt)
+    wp.synchronize_device(device)
+    wall = (time.perf_counter() - t0) / (r.steps - n0)
+    newton = (r.system.linear_solves - newton0) / (r.steps - n0)
+    bicg = (r.system.linear_iterations - it0) / max(r.system.linear_solves - newton0, 1)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    k0 = r.steps
+    r.advance(d.time + steps * dt)
+    results = wp.timing_end()
+    k = r.steps - k0
+    by = collections.defaultdict(lambda: [0.0, 0])
+    for x in results:
+        key = x.name if len(x.name) < 60 else x.name[:57] + "..."
+        by[key][0] += x.elapsed / k
+        by[key][1] += 1
+    busy = sum(v[0] for v in by.values())
+    loop = "device" if r.system.device_loop else "host"
+    print(f"\n{net.n_pores} VPs, {preconditioner}, {loop} loop: {1e3 * wall:.2f} ms/step wall, GPU busy "
+          f"{busy:.2f} ms/step (timed run), {newton:.2f} Newton/step, {bicg:.2f} BiCGSTAB/Newton")
+    for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[:14]:
+        print(f"  {ms:9.3f} ms/step  {cnt / k:7.1f} x/step  {name}")
+    return wall
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--vps", type=int, action="append", default=None)
+    ap.add_argument("--preconditioner", action="append", default=None, choices=("amg", "jacobi"))
+    ap.add_argument("--steps", type=int, default=5)
+    args = ap.parse_args()
+    for n in args.vps or [10_000, 1_000_000]:
+        net = grid_network(n)
+        for pc in args.preconditioner or ["amg"]:
+            for loop in (None, False):
+                try:
+                    run(net, args.device, pc, loop, args.steps)
+                except Exception as exc:  # report and go on with the other loop
+                    print(f"\n{net.n_pores} VPs, {pc}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
+
+
+if __name__ == "__main__":
+    main()
