@@ -64,6 +64,43 @@ def test_device_step_matches_host_step(small_net):
 
 
 @pytest.mark.parametrize("all_wet", [False, True])
+def _device_loop(ws):
+    """Switch a DeviceSystem to its device loop (BiCGSTAB's test on the device, the solve one
+    captured graph) on the CPU too: there Warp runs every one of linear_maxiter iterations
+    (no-ops once converged), which exercises the capture, the replay and the self-check."""
+    ws.device_loop, ws.check_every = True, 0
+    ws.solver = ws._make_solver()
+    return ws
+
+
+def test_device_loop_replays_one_captured_solve(small_net):
+    m1, d1 = mixed_state(small_net)
+    implicit_step(m1, d1, 1e-8)
+    ref = {k: getattr(d1, k).numpy() for k in ("vp_pressure", "vp_saturation", "vp_liquid_mass")}
+    m2, d2 = mixed_state(small_net)
+    ws = _device_loop(DeviceSystem(m2, linear_maxiter=100))
+    device_implicit_step(m2, d2, 1e-8, ws, _wet(m2, d2))
+    assert ws.linear_solves >= 3 and ws.device_loop and ws._solve_graph is not None  # checked, kept, replayed
+    for k, a in ref.items():
+        assert np.max(np.abs(getattr(d2, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
+    # a solve that cannot be captured (or whose graph disagrees) falls back to Warp's own loop
+    m3, d3 = mixed_state(small_net)
+    ws = _device_loop(DeviceSystem(m3, linear_maxiter=100))
+    own, calls = ws.solver, []
+
+    def flaky():
+        calls.append(1)
+        if len(calls) == 2:
+            raise RuntimeError("no capture")
+        return own()
+
+    ws.solver = flaky
+    device_implicit_step(m3, d3, 1e-8, ws, _wet(m3, d3))
+    assert not ws.device_loop and ws.check_every == 10 and ws._solve_graph is None
+    for k, a in ref.items():
+        assert np.max(np.abs(getattr(d3, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
+
+
 def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
     """Each column of the assembled J (rows over C) against central differences of the residual;
     with ``all_wet`` every VP is flagged wet (frozen flags), so the liquid between two wet VPs
