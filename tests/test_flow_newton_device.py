@@ -63,7 +63,6 @@ def test_device_step_matches_host_step(small_net):
     assert np.array_equal(d2.vp_liquid_mass.numpy(), ml) and d2.step == 0
 
 
-@pytest.mark.parametrize("all_wet", [False, True])
 def _device_loop(ws):
     """Switch a DeviceSystem to its device loop (BiCGSTAB's test on the device, the solve one
     captured graph) on the CPU too: there Warp runs every one of linear_maxiter iterations
@@ -101,6 +100,7 @@ def test_device_loop_replays_one_captured_solve(small_net):
         assert np.max(np.abs(getattr(d3, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
 
 
+@pytest.mark.parametrize("all_wet", [False, True])
 def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
     """Each column of the assembled J (rows over C) against central differences of the residual;
     with ``all_wet`` every VP is flagged wet (frozen flags), so the liquid between two wet VPs
