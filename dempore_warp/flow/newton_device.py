@@ -186,7 +186,8 @@ class DeviceSystem:
         # else on the host every few iterations (AMG converges in a few: test more often)
         supported = bool(wp.get_device(dev).is_cuda and wp.is_conditional_graph_supported())
         self.device_loop = supported if device_loop is None else bool(device_loop) and supported
-        self.check_every = 0 if self.device_loop else (10 if self.amg is None else 2)
+        self.host_check_every = 10 if self.amg is None else 2
+        self.check_every = 0 if self.device_loop else self.host_check_every
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
@@ -314,7 +315,7 @@ class DeviceSystem:
             except Exception:  # a driver that cannot capture it
                 ok = False
             if not ok:  # Warp's own loop, tested on the host every few iterations
-                self.device_loop, self.check_every = False, 10 if self.amg is None else 2
+                self.device_loop, self.check_every = False, self.host_check_every
                 self.solver = self._make_solver()
                 self.dx.zero_()
                 return self.solver()
