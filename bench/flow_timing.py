@@ -34,7 +34,8 @@ def run(net, device, preconditioner, device_loop, steps):
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
-    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner=preconditioner)
+    # the runner's own system is replaced by one with the loop asked for (jacobi: no AMG set-up for nothing)
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
     r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
                             preconditioner=preconditioner, device_loop=device_loop)
     r.advance(3 * dt)  # warm up: modules, the AMG update graph, the solve graph
