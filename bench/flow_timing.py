@@ -26,8 +26,7 @@ from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt  # noqa: E402
 from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
-
-BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+from flow import BC  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
 def run(net, device, preconditioner, device_loop, steps):
