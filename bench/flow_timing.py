@@ -6,9 +6,12 @@ The bench problem of bench/flow.py (saturated pressure diffusion on a jittered g
 the explicit bound). For each network and solve loop (device: BiCGSTAB's convergence test on
 the device and the whole solve one captured graph, the default where the driver supports
 conditional graph nodes; host: the test on the host every few iterations, warp.optim.linear's
-own loop, which captures a new graph at each solve), it prints the wall time per step and,
+own loop, which captures a new graph at each solve), and with the AMG also the device loop
+with the float32 fine level (flow.amg_precision) and with a coarsest level of at most 16 VPs
+(64 by default: the dense inverse of the coarsest level costs 4 launches per VP), it prints the wall time per step and,
 from Warp's activity timing (wp.timing_begin) over the same steps, the GPU time per step by
-activity (kernels launched one by one, graph replays, copies), largest first. Wall minus the
+activity (kernels launched one by one, graph replays, copies), largest first. With --kernels
+also a run with no graphs at all (every kernel launched on its own): GPU time per kernel. Wall minus the
 GPU's busy time is the host's share (launches, captures, read-backs).
 """
 
@@ -24,19 +27,28 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt  # noqa: E402
+from dempore_warp.flow import amg  # noqa: E402
 from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
+from warp.optim.linear import bicgstab  # noqa: E402
 from flow import BC  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
-def run(net, device, preconditioner, device_loop, steps):
+def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64"):
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     # the runner's own system is replaced by one with the loop asked for (jacobi: no AMG set-up for nothing)
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
     r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
-                            preconditioner=preconditioner, device_loop=device_loop)
+                            preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision)
+    if kernels:  # every launch on its own (no graphs): GPU time per kernel
+        sysm = r.system
+        sysm.solver = bicgstab(sysm.A, sysm.b, sysm.dx, tol=sysm.linear_tol, atol=sysm.atol,
+                               maxiter=sysm.linear_maxiter, M=sysm.M, check_every=sysm.host_check_every,
+                               use_cuda_graph=False, run=False)
+        if sysm.amg is not None:
+            sysm.amg.update = sysm.amg._update_launches
     r.advance(3 * dt)  # warm up: modules, the AMG update graph, the solve graph
     wp.synchronize_device(device)
     t0, n0, it0 = time.perf_counter(), r.steps, r.system.linear_iterations
@@ -57,10 +69,12 @@ def run(net, device, preconditioner, device_loop, steps):
         by[key][0] += x.elapsed / k
         by[key][1] += 1
     busy = sum(v[0] for v in by.values())
-    loop = "device" if r.system.device_loop else "host"
+    loop = "no graphs, host" if kernels else "device" if r.system.device_loop else "host"
+    if r.system.amg is not None:
+        preconditioner = f"amg {precision} ({len(r.system.amg.levels)} levels, coarsest {r.system.amg.sizes[-1]} VPs)"
     print(f"\n{net.n_pores} VPs, {preconditioner}, {loop} loop: {1e3 * wall:.2f} ms/step wall, GPU busy "
           f"{busy:.2f} ms/step (timed run), {newton:.2f} Newton/step, {bicg:.2f} BiCGSTAB/Newton")
-    for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[:14]:
+    for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[:24 if kernels else 14]:
         print(f"  {ms:9.3f} ms/step  {cnt / k:7.1f} x/step  {name}")
     return wall
 
@@ -71,16 +85,23 @@ def main():
     ap.add_argument("--vps", type=int, action="append", default=None)
     ap.add_argument("--preconditioner", action="append", default=None, choices=("amg", "jacobi"))
     ap.add_argument("--steps", type=int, default=5)
+    ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     args = ap.parse_args()
     for n in args.vps or [10_000, 1_000_000]:
         net = grid_network(n)
         for pc in args.preconditioner or ["amg"]:
-            for loop in (None, False):
+            variants = [(None, False, "float64", 64), (False, False, "float64", 64)]  # device loop, host loop
+            if pc == "amg":  # the float32 fine level, and a coarsest level of at most 16 VPs
+                variants += [(None, False, "float32", 64), (None, False, "float32", 16)]
+            if args.kernels:
+                variants.append((False, True, "float32" if pc == "amg" else "float64", 64))
+            for loop, kern, prec, coarse in variants:
+                amg.DENSE_MAX = coarse
                 try:
-                    run(net, args.device, pc, loop, args.steps)
-                except Exception as exc:  # report and go on with the other loop
-                    print(f"\n{net.n_pores} VPs, {pc}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
-
+                    run(net, args.device, pc, loop, args.steps, kern, prec)
+                except Exception as exc:  # report and go on with the other variants
+                    print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
+            amg.DENSE_MAX = 64
 
 if __name__ == "__main__":
     main()

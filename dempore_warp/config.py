@@ -29,6 +29,7 @@ LOAD_DIRECTIONS = ("vertical", "horizontal")
 FLOW_SCHEMES = ("implicit", "explicit")
 LINEAR_SOLVERS = ("auto", "direct", "iterative")
 PRECONDITIONERS = ("amg", "jacobi")
+AMG_PRECISIONS = ("float64", "float32")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
@@ -204,6 +205,9 @@ class FlowConfig:
     preconditioner: str = opt("amg", "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
                               "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
                               choices=PRECONDITIONERS)
+    amg_precision: str = opt("float64", "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
+                             "(float32: half its matrix traffic; the Krylov solve and Newton stay float64)",
+                             choices=AMG_PRECISIONS)
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
     linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
                               "host LU solves that iteration)", gt=0)

@@ -30,9 +30,9 @@ def _wet(m, d):
     return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
 
 
-def _assembled(m, d, dt, preconditioner="amg"):
+def _assembled(m, d, dt, preconditioner="amg", amg_precision="float64"):
     """DeviceSystem with J assembled at the state d (and the AMG updated)."""
-    ws = DeviceSystem(m, preconditioner=preconditioner)
+    ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision=amg_precision)
     ws.load(d, dt)
     ws.evaluate(ws.q, ws.s, _wet(m, d), True, 0)
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
@@ -117,6 +117,41 @@ def test_amg_bicgstab_matches_sparse_lu(grid):
     for c in range(2):  # pressures and saturations, each to the solver's accuracy
         err = np.abs(dx[:, c] - ref[:, c]).max()
         assert err <= 1e-4 * np.abs(ref[:, c]).max() + 1e-12, c
+
+
+def test_float32_fine_level_is_the_rounded_float64_one(grid):
+    """flow.amg_precision float32: the V-cycle reads the fine level's blocks and smoother inverses
+    rounded to float32 (its coarse levels, BiCGSTAB and Newton stay float64). The rounded copies
+    are those of the float64 hierarchy, the V-cycle moves by about float32's precision (so the copy
+    is what it reads), and the preconditioned solve matches SciPy's LU as the float64 one does."""
+    m, d = mixed_state(grid)
+    ws = {p: _assembled(m, d, 1e-8, amg_precision=p) for p in ("float64", "float32")}
+    top64, top32 = ws["float64"].amg.levels[0], ws["float32"].amg.levels[0]
+    assert top32.sv.dtype == wp.mat22f and top64.sv is top64.values
+    nnz = top64.values.shape[0]
+    assert np.array_equal(top32.sv.numpy()[:nnz], top64.values.numpy()[:nnz].astype(np.float32))
+    assert np.array_equal(top32.sinv.numpy(), top64.inv.numpy().astype(np.float32))
+    rng = np.random.default_rng(3)
+    x = wp.array(rng.standard_normal((ws["float64"].n, 2)), dtype=wp.vec2d)
+    y = wp.zeros_like(x)
+    z = {}
+    for p, w in ws.items():
+        z[p] = wp.zeros_like(x)
+        w.amg.matvec(x, y, z[p], 1.0, 0.0)
+    a, b = z["float64"].numpy(), z["float32"].numpy()
+    rel = np.abs(a - b).max() / np.abs(a).max()
+    assert 1e-10 < rel < 1e-2, rel  # measured 2.3e-4: cancellations in the two-phase blocks amplify the rounding
+    J = _csr(ws["float32"].A)
+    rhs = ws["float32"].rhs.numpy().reshape(-1)
+    ref = spsolve(J.tocsc(), rhs).reshape(-1, 2)
+    its = {}
+    for p, w in ws.items():
+        its[p], _ = w.solve(1e-7 * m.p0)
+        assert w.fallbacks == 0
+        dx = w.dx.numpy()
+        for c in range(2):
+            assert np.abs(dx[:, c] - ref[:, c]).max() <= 1e-4 * np.abs(ref[:, c]).max() + 1e-12, (p, c)
+    assert abs(its["float32"] - its["float64"]) <= 1, its
 
 
 def test_amg_cuts_bicgstab_iterations():

@@ -45,11 +45,12 @@ def test_device_step_matches_host_step(small_net):
             a, b = getattr(d1, name).numpy(), getattr(d2, name).numpy()
             assert np.max(np.abs(a - b)) <= 1e-8 * np.max(np.abs(a)), name
         np.testing.assert_allclose(d2.boundary_mass.numpy(), d1.boundary_mass.numpy(), rtol=1e-8, atol=1e-30)
-    # BiCGSTAB cut to one iteration: every Newton iteration falls back to the host LU of J
+    # BiCGSTAB cut to one iteration: the Newton iterations it cannot solve fall back to the host LU
+    # of J (all but the last, whose right-hand side is near round-off: one iteration may meet it)
     m3, d3 = mixed_state(small_net)
     ws = DeviceSystem(m3, linear_maxiter=1)
     device_implicit_step(m3, d3, 1e-8, ws, _wet(m3, d3))
-    assert ws.fallbacks == ws.linear_solves >= 2
+    assert ws.fallbacks >= max(2, ws.linear_solves - 1)
     p1, p3 = d1.vp_pressure.numpy(), d3.vp_pressure.numpy()
     assert np.max(np.abs(p1 - p3)) <= 1e-8 * np.max(np.abs(p1))
     # a step the host Newton cannot take in 4 iterations is refused by the device one too (state untouched)

@@ -37,7 +37,7 @@ class SchemeRunner:
             self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
                                     dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=fl.linear_solver,
                                     linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter,
-                                    preconditioner=fl.preconditioner,
+                                    preconditioner=fl.preconditioner, amg_precision=fl.amg_precision,
                                     **{"max_newton": fl.max_newton, **implicit_options})
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)

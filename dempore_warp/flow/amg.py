@@ -30,6 +30,8 @@ post sweep; the apply allocates nothing and never reads back to the host (graph-
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import scipy.sparse as sp
 import warp as wp
@@ -112,12 +114,25 @@ def galerkin_sum(
     coarse_values[k] = acc
 
 
+@wp.func
+def as64(a: Any):
+    """A 2 x 2 block of a level's values (float64, or float32 on the float32 fine level) in float64."""
+    return wp.mat22d(wp.float64(a[0, 0]), wp.float64(a[0, 1]), wp.float64(a[1, 0]), wp.float64(a[1, 1]))
+
+
 @wp.kernel
-def jacobi_first(inv: wp.array(dtype=wp.mat22d), b: wp.array(dtype=wp.vec2d), omega: wp.float64,
+def to_f32_blocks(src: wp.array(dtype=wp.mat22d), dst: wp.array(dtype=wp.mat22f)):
+    i = wp.tid()
+    a = src[i]
+    dst[i] = wp.mat22f(wp.float32(a[0, 0]), wp.float32(a[0, 1]), wp.float32(a[1, 0]), wp.float32(a[1, 1]))
+
+
+@wp.kernel
+def jacobi_first(inv: wp.array(dtype=Any), b: wp.array(dtype=wp.vec2d), omega: wp.float64,
                  u: wp.array(dtype=wp.vec2d)):
     """First sweep from u = 0: u = omega D^-1 b."""
     i = wp.tid()
-    u[i] = omega * (inv[i] * b[i])
+    u[i] = omega * (as64(inv[i]) * b[i])
 
 
 @wp.kernel
@@ -125,8 +140,8 @@ def jacobi_sweep(
     # Level in:
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
-    inv: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
+    inv: wp.array(dtype=Any),
     b: wp.array(dtype=wp.vec2d),
     u: wp.array(dtype=wp.vec2d),
     omega: wp.float64,
@@ -136,8 +151,8 @@ def jacobi_sweep(
     i = wp.tid()
     r = b[i]
     for k in range(offsets[i], offsets[i + 1]):
-        r -= values[k] * u[columns[k]]
-    u_out[i] = u[i] + omega * (inv[i] * r)
+        r -= as64(values[k]) * u[columns[k]]
+    u_out[i] = u[i] + omega * (as64(inv[i]) * r)
 
 
 @wp.kernel
@@ -148,7 +163,7 @@ def restrict_residual(
     # Level in:
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
     b: wp.array(dtype=wp.vec2d),
     u: wp.array(dtype=wp.vec2d),
     # out (coarse right-hand side):
@@ -161,7 +176,7 @@ def restrict_residual(
         i = members[t]
         r = b[i]
         for k in range(offsets[i], offsets[i + 1]):
-            r -= values[k] * u[columns[k]]
+            r -= as64(values[k]) * u[columns[k]]
         acc += r
     bc[c] = acc
 
@@ -171,8 +186,8 @@ def prolong_sweep(
     # Level in:
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
-    inv: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
+    inv: wp.array(dtype=Any),
     agg: wp.array(dtype=wp.int32),
     b: wp.array(dtype=wp.vec2d),
     u: wp.array(dtype=wp.vec2d),
@@ -187,8 +202,8 @@ def prolong_sweep(
     r = b[i]
     for k in range(offsets[i], offsets[i + 1]):
         j = columns[k]
-        r -= values[k] * (u[j] + scale * e[agg[j]])
-    u_out[i] = u[i] + scale * e[agg[i]] + omega * (inv[i] * r)
+        r -= as64(values[k]) * (u[j] + scale * e[agg[j]])
+    u_out[i] = u[i] + scale * e[agg[i]] + omega * (as64(inv[i]) * r)
 
 
 @wp.kernel
@@ -394,6 +409,7 @@ class Level:
         self.offsets, self.columns, self.values = offsets, columns, values  # device arrays
         self.diag_pos = _i32(diag_pos, dev)
         self.inv = wp.zeros(n, dtype=wp.mat22d, device=dev)
+        self.sv, self.sinv = self.values, self.inv  # what the V-cycle reads (float32 copies: fine level)
         self.b, self.u, self.u2 = (wp.zeros(n, dtype=wp.vec2d, device=dev) for _ in range(3))
 
 
@@ -410,8 +426,11 @@ class AMGPreconditioner:
     sweeps per level; ``coarse_scale``: factor on the coarse correction."""
 
     def __init__(self, A, ti, tj, weights, row_scales=None, omega=0.8, sweeps=1, coarse_scale=1.0,
-                 coarse_size=DENSE_MAX):
+                 coarse_size=None, precision="float64"):
+        if precision not in ("float64", "float32"):
+            raise ValueError(f"AMG precision must be float64 or float32, got {precision!r}")
         dev = A.device
+        self.precision = precision
         self.A, self.dev = A, dev
         self.omega, self.sweeps, self.coarse_scale = float(omega), int(sweeps), float(coarse_scale)
         n = A.nrow
@@ -421,6 +440,7 @@ class AMGPreconditioner:
         W = sp.coo_matrix((np.concatenate([w[keep], w[keep]]), (np.concatenate([ti[keep], tj[keep]]),
                                                               np.concatenate([tj[keep], ti[keep]]))),
                           shape=(n, n)).tocsr()
+        coarse_size = DENSE_MAX if coarse_size is None else int(coarse_size)
         self.labels = aggregate_levels(W, coarse_size=coarse_size)
         nnz = int(A.nnz_sync())
         off = A.offsets.numpy()[:n + 1].astype(np.int64)
@@ -448,6 +468,10 @@ class AMGPreconditioner:
                         diagonal_positions(coff, ccol), dev)
             self.levels.append(nxt)
             lev, off, col = nxt, coff, ccol
+        top = self.levels[0]
+        if precision == "float32":  # the V-cycle reads the fine level's blocks in float32 (half the traffic)
+            top.sv = wp.zeros(nnz, dtype=wp.mat22f, device=dev)
+            top.sinv = wp.zeros(n, dtype=wp.mat22f, device=dev)
         last = self.levels[-1]
         self.dense = last.n <= DENSE_MAX
         if self.dense:
@@ -490,6 +514,9 @@ class AMGPreconditioner:
                       device=dev)
         for lev in self.levels:
             wp.launch(diag_inverse, lev.n, inputs=[lev.diag_pos, lev.values], outputs=[lev.inv], device=dev)
+        if top.sv is not top.values:
+            wp.launch(to_f32_blocks, top.values.shape[0], inputs=[top.values], outputs=[top.sv], device=dev)
+            wp.launch(to_f32_blocks, top.n, inputs=[top.inv], outputs=[top.sinv], device=dev)
         if self.dense:
             last, n2 = self.levels[-1], self.n2
             wp.launch(dense_fill, last.n, inputs=[last.offsets, last.columns, last.values, n2],
@@ -506,27 +533,27 @@ class AMGPreconditioner:
                 wp.launch(dense_apply, lev.n, inputs=[self.n2, self.dinv, b], outputs=[lev.u], device=dev)
                 return lev.u
             u, v = lev.u, lev.u2
-            wp.launch(jacobi_first, lev.n, inputs=[lev.inv, b, om], outputs=[u], device=dev)
+            wp.launch(jacobi_first, lev.n, inputs=[lev.sinv, b, om], outputs=[u], device=dev)
             for _ in range(COARSE_SWEEPS - 1):
-                wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+                wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
                           outputs=[v], device=dev)
                 u, v = v, u
             return u
         u, v = lev.u, lev.u2
-        wp.launch(jacobi_first, lev.n, inputs=[lev.inv, b, om], outputs=[u], device=dev)
+        wp.launch(jacobi_first, lev.n, inputs=[lev.sinv, b, om], outputs=[u], device=dev)
         for _ in range(self.sweeps - 1):
-            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
                       outputs=[v], device=dev)
             u, v = v, u
         nxt = self.levels[l + 1]
-        wp.launch(restrict_residual, nxt.n, inputs=[lev.first, lev.members, lev.offsets, lev.columns, lev.values, b, u],
+        wp.launch(restrict_residual, nxt.n, inputs=[lev.first, lev.members, lev.offsets, lev.columns, lev.sv, b, u],
                   outputs=[nxt.b], device=dev)
         e = self._cycle(l + 1, nxt.b)
-        wp.launch(prolong_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, lev.agg, b, u, e,
+        wp.launch(prolong_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,
                                                 wp.float64(self.coarse_scale), om], outputs=[v], device=dev)
         u, v = v, u
         for _ in range(self.sweeps - 1):
-            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.values, lev.inv, b, u, om],
+            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
                       outputs=[v], device=dev)
             u, v = v, u
         return u

@@ -125,7 +125,7 @@ class DeviceSystem:
     host every few iterations, as warp.optim.linear does, for comparison)."""
 
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
-                 device_loop=None):
+                 device_loop=None, amg_precision="float64"):
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
@@ -179,7 +179,8 @@ class DeviceSystem:
         self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
         self.amg = None
         if preconditioner == "amg" and n:
-            self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg))
+            self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg),
+                                         precision=amg_precision)
             self.M = self.amg.operator
         # convergence test: on the device where the driver has conditional graph nodes (the whole
         # solve is then one graph, captured once, replayed per Newton iteration: _run_solver),
