@@ -5,10 +5,10 @@
 The bench problem of bench/flow.py (saturated pressure diffusion on a jittered grid, dt = 1000 x
 the explicit bound). For each network and solve loop (device: BiCGSTAB's convergence test on
 the device and the whole solve one captured graph, the default where the driver supports
-conditional graph nodes; host: the test on the host every few iterations, warp.optim.linear's
-own loop, which captures a new graph at each solve), and with the AMG also the device loop
-with the float32 fine level (flow.amg_precision) and with a coarsest level of at most 16 VPs
-(64 by default: the dense inverse of the coarsest level costs 4 launches per VP), it prints the wall time per step and,
+conditional graph nodes; host: the test on the host every few iterations, the same
+loop of flow/bicgstab.py launched from Python), and with the AMG also the device loop with the
+float32 fine level (flow.amg_precision), and with a coarsest level of at most 64 VPs (16 by
+default: the dense inverse of the coarsest level costs 4 launches per VP), it prints the wall time per step and,
 from Warp's activity timing (wp.timing_begin) over the same steps, the GPU time per step by
 activity (kernels launched one by one, graph replays, copies), largest first. With --kernels
 also a run with no graphs at all (every kernel launched on its own): GPU time per kernel. Wall minus the
@@ -30,7 +30,6 @@ from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt 
 from dempore_warp.flow import amg  # noqa: E402
 from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
-from warp.optim.linear import bicgstab  # noqa: E402
 from flow import BC  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
@@ -42,13 +41,8 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
     r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
                             preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision)
-    if kernels:  # every launch on its own (no graphs): GPU time per kernel
-        sysm = r.system
-        sysm.solver = bicgstab(sysm.A, sysm.b, sysm.dx, tol=sysm.linear_tol, atol=sysm.atol,
-                               maxiter=sysm.linear_maxiter, M=sysm.M, check_every=sysm.host_check_every,
-                               use_cuda_graph=False, run=False)
-        if sysm.amg is not None:
-            sysm.amg.update = sysm.amg._update_launches
+    if kernels and r.system.amg is not None:  # every launch on its own (no graphs): GPU time per kernel
+        r.system.amg.update = r.system.amg._update_launches
     r.advance(3 * dt)  # warm up: modules, the AMG update graph, the solve graph
     wp.synchronize_device(device)
     t0, n0, it0 = time.perf_counter(), r.steps, r.system.linear_iterations
@@ -90,18 +84,18 @@ def main():
     for n in args.vps or [10_000, 1_000_000]:
         net = grid_network(n)
         for pc in args.preconditioner or ["amg"]:
-            variants = [(None, False, "float64", 64), (False, False, "float64", 64)]  # device loop, host loop
+            variants = [(None, False, "float64", 16), (False, False, "float64", 16)]  # device loop, host loop
             if pc == "amg":  # the float32 fine level, and a coarsest level of at most 16 VPs
-                variants += [(None, False, "float32", 64), (None, False, "float32", 16)]
+                variants += [(None, False, "float32", 16), (None, False, "float32", 64)]
             if args.kernels:
-                variants.append((False, True, "float32" if pc == "amg" else "float64", 64))
+                variants.append((False, True, "float32" if pc == "amg" else "float64", 16))
             for loop, kern, prec, coarse in variants:
                 amg.DENSE_MAX = coarse
                 try:
                     run(net, args.device, pc, loop, args.steps, kern, prec)
                 except Exception as exc:  # report and go on with the other variants
                     print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
-            amg.DENSE_MAX = 64
+            amg.DENSE_MAX = 16
 
 if __name__ == "__main__":
     main()

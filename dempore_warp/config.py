@@ -200,7 +200,7 @@ class FlowConfig:
     dt_max: float = opt(1.0, "implicit: largest time step", "s", gt=0)
     dt_init: float = opt(1e-6, "implicit: first time step", "s", gt=0)
     linear_solver: str = opt("auto", "implicit: Newton's linear solve: direct (host sparse LU), iterative (Newton on "
-                             "the device, BiCGSTAB + flow.preconditioner) or auto (iterative on cuda from 20000 VPs, "
+                             "the device, BiCGSTAB + flow.preconditioner) or auto (iterative from 20000 VPs, "
                              "else direct)", choices=LINEAR_SOLVERS)
     preconditioner: str = opt("amg", "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
                               "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",

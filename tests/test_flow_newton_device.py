@@ -66,9 +66,9 @@ def test_device_step_matches_host_step(small_net):
 
 def _device_loop(ws):
     """Switch a DeviceSystem to its device loop (BiCGSTAB's test on the device, the solve one
-    captured graph) on the CPU too: there Warp runs every one of linear_maxiter iterations
+    captured graph) on the CPU too: there every one of linear_maxiter iterations is launched
     (no-ops once converged), which exercises the capture, the replay and the self-check."""
-    ws.device_loop, ws.check_every = True, 0
+    ws.device_loop = True
     ws.solver = ws._make_solver()
     return ws
 
@@ -80,13 +80,13 @@ def test_device_loop_replays_one_captured_solve(small_net):
     m2, d2 = mixed_state(small_net)
     ws = _device_loop(DeviceSystem(m2, linear_maxiter=100))
     device_implicit_step(m2, d2, 1e-8, ws, _wet(m2, d2))
-    assert ws.linear_solves >= 3 and ws.device_loop and ws._solve_graph is not None  # checked, kept, replayed
+    assert ws.linear_solves >= 3 and ws.device_loop and ws.solver.graph is not None  # checked, kept, replayed
     for k, a in ref.items():
         assert np.max(np.abs(getattr(d2, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
-    # a solve that cannot be captured (or whose graph disagrees) falls back to Warp's own loop
+    # a solve that cannot be captured (or whose graph disagrees) falls back to the host loop
     m3, d3 = mixed_state(small_net)
     ws = _device_loop(DeviceSystem(m3, linear_maxiter=100))
-    own, calls = ws.solver, []
+    own, calls = ws.solver.solve, []
 
     def flaky():
         calls.append(1)
@@ -94,9 +94,9 @@ def test_device_loop_replays_one_captured_solve(small_net):
             raise RuntimeError("no capture")
         return own()
 
-    ws.solver = flaky
+    ws.solver.solve = flaky
     device_implicit_step(m3, d3, 1e-8, ws, _wet(m3, d3))
-    assert not ws.device_loop and ws.check_every == 10 and ws._solve_graph is None
+    assert not ws.device_loop and not ws.solver.device_loop and ws.solver.graph is None and len(calls) == 2
     for k, a in ref.items():
         assert np.max(np.abs(getattr(d3, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
 
@@ -204,7 +204,8 @@ def test_auto_linear_solver():
     big, small = AUTO_ITERATIVE_MIN_VPS, AUTO_ITERATIVE_MIN_VPS - 1
     assert pick_linear_solver("auto", SimpleNamespace(device="cuda:0", n_pores=big)) == "iterative"
     assert pick_linear_solver("auto", SimpleNamespace(device="cuda:0", n_pores=small)) == "direct"
-    assert pick_linear_solver("auto", SimpleNamespace(device="cpu", n_pores=10 * big)) == "direct"
+    assert pick_linear_solver("auto", SimpleNamespace(device="cpu", n_pores=big)) == "iterative"
+    assert pick_linear_solver("auto", SimpleNamespace(device="cpu", n_pores=small)) == "direct"
     assert pick_linear_solver("iterative", SimpleNamespace(device="cpu", n_pores=2)) == "iterative"
 
 

@@ -21,7 +21,7 @@ of fine blocks behind each coarse block, are built here once.
 coarse blocks as those sums, the inverse diagonal block of every level (smoother), and the dense
 inverse of the coarsest matrix (Gauss-Jordan with partial pivoting, one launch pair per column).
 
-``operator`` (a warp.optim.linear LinearOperator, z = alpha M^-1 x + beta y): one V-cycle on
+``matvec(x, y, z, alpha, beta)`` (z = alpha M^-1 x + beta y): one V-cycle on
 S J for S x, damped block-Jacobi pre/post smoothing, the coarse correction times
 ``coarse_scale`` (1: over-correction measured worse here), the coarsest level solved by its
 dense inverse. The residual is fused with the restriction and the prolongation with the first
@@ -35,12 +35,13 @@ from typing import Any
 import numpy as np
 import scipy.sparse as sp
 import warp as wp
-from warp.optim.linear import LinearOperator
 
 wp.set_module_options({"enable_backward": False})
 
 MATCH_ROUNDS = 12  # handshake rounds of one pairwise matching
-DENSE_MAX = 64  # coarsest VPs solved by a dense inverse (2 x 2 per VP); above, by Jacobi sweeps
+DENSE_MAX = 16  # coarsest VPs solved by a dense inverse (2 x 2 per VP); above, by Jacobi sweeps. Its
+# update costs 4 launches per VP (Gauss-Jordan, 2 per column): 16 against 64 gave the same BiCGSTAB
+# iterations at 1e4 and 1e5 VPs with one level more, and a step 14 % faster on the CPU at 1e4 (bench/flow_timing.py)
 COARSE_SWEEPS = 30  # Jacobi sweeps of a coarsest level too big for the dense inverse
 STRONG = 0.1  # a coupling is strong from this fraction of its nodes' coupling scale
 
@@ -422,7 +423,7 @@ class AMGPreconditioner:
     ``weights`` on the VP pairs (ti, tj) (host arrays); ``row_scales``: device arrays (l, g) by
     which A's two rows of each VP were multiplied (the hierarchy is built on A with those undone,
     read at each update). ``update()`` after A's values change;
-    ``operator`` is M^-1 as a LinearOperator. ``omega``: Jacobi damping; ``sweeps``: pre and post
+    ``matvec`` applies M^-1. ``omega``: Jacobi damping; ``sweeps``: pre and post
     sweeps per level; ``coarse_scale``: factor on the coarse correction."""
 
     def __init__(self, A, ti, tj, weights, row_scales=None, omega=0.8, sweeps=1, coarse_scale=1.0,
@@ -480,7 +481,6 @@ class AMGPreconditioner:
             self.dmat = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
             self.dinv = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
             self.factor = wp.zeros(n2, dtype=wp.float64, device=dev)
-        self.operator = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self.matvec)
         self._graph, self._updates = None, 0
 
     @property

@@ -362,16 +362,19 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
 
 
 LINEAR_SOLVERS = ("direct", "iterative")
-AUTO_ITERATIVE_MIN_VPS = 20_000  # linear_solver auto: iterative on cuda from this many VPs
+AUTO_ITERATIVE_MIN_VPS = 20_000  # linear_solver auto: iterative from this many VPs
 
 
 def pick_linear_solver(choice, m):
-    """``auto``: the device Newton on cuda for networks of AUTO_ITERATIVE_MIN_VPS VPs or more,
-    else the host LU (below that size the LU is a few ms, and BiCGSTAB with block Jacobi can
-    stall on the contrast of a steady saturated network, costing a host fallback anyway)."""
+    """``auto``: the device Newton (BiCGSTAB + the flow's preconditioner) for networks of
+    AUTO_ITERATIVE_MIN_VPS VPs or more, on cuda and on the CPU, else the host LU (below that
+    size the LU is a few ms, and BiCGSTAB with block Jacobi can stall on the contrast of a
+    steady saturated network, costing a host fallback anyway). On the 2-core CPU the
+    iterative step of bench/flow.py took 106 ms against the LU's 257 ms at 1e4 VPs, 1.19 s
+    against 10.7 s at 1e5 (47 against 17.9 ms at the paper's 870: the paper's cases keep the LU)."""
     if choice != "auto":
         return choice
-    return "iterative" if str(m.device).startswith("cuda") and m.n_pores >= AUTO_ITERATIVE_MIN_VPS else "direct"
+    return "iterative" if m.n_pores >= AUTO_ITERATIVE_MIN_VPS else "direct"
 
 
 class ImplicitRunner:

@@ -31,10 +31,10 @@ import scipy.sparse as sp
 import warp as wp
 import warp.sparse as wsp
 from scipy.sparse.linalg import splu
-from warp.optim.linear import LinearOperator, bicgstab
 
 from ..config import PRECONDITIONERS
 from .amg import AMGPreconditioner, safe_inverse
+from .bicgstab import BiCGSTAB
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
@@ -122,7 +122,7 @@ class DeviceSystem:
     the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step).
     ``device_loop``: BiCGSTAB's convergence test on the device, the whole solve one captured
     graph (None: where the CUDA driver supports conditional graph nodes; False: tested on the
-    host every few iterations, as warp.optim.linear does, for comparison)."""
+    host every few iterations, for comparison; bicgstab.py)."""
 
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
                  device_loop=None, amg_precision="float64"):
@@ -176,24 +176,20 @@ class DeviceSystem:
             self.A, wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev),
             self.blocks, prune_numerical_zeros=False, build_mapping=True)
         self.nnz = int(self.A.nnz_sync())
-        self.M = LinearOperator(shape=(n, n), dtype=wp.vec2d, device=dev, matvec=self._precondition)
         self.amg = None
         if preconditioner == "amg" and n:
             self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg),
                                          precision=amg_precision)
-            self.M = self.amg.operator
         # convergence test: on the device where the driver has conditional graph nodes (the whole
         # solve is then one graph, captured once, replayed per Newton iteration: _run_solver),
         # else on the host every few iterations (AMG converges in a few: test more often)
         supported = bool(wp.get_device(dev).is_cuda and wp.is_conditional_graph_supported())
         self.device_loop = supported if device_loop is None else bool(device_loop) and supported
         self.host_check_every = 10 if self.amg is None else 2
-        self.check_every = 0 if self.device_loop else self.host_check_every
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
         self.solver = self._make_solver() if n else None
-        self._solve_graph, self._solve_out = None, None
         self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.newton_iterations = 0  # of the last device_implicit_step (the iterations it did, failed or not)
@@ -210,9 +206,13 @@ class DeviceSystem:
         self.th.assign(m.throat_aperture.numpy().astype(np.float64))
         self.fh.assign(m.face_aperture.numpy().astype(np.float64))
 
-    def _precondition(self, x, y, z, alpha, beta):
-        wp.launch(apply_blocks, self.n, inputs=[self.inv, x, y, z, wp.float64(alpha), wp.float64(beta)],
-                  device=self.m.device)
+    def _precondition(self, x, z):
+        """z = M^-1 x (block Jacobi or one AMG V-cycle)."""
+        if self.amg is not None:
+            self.amg.matvec(x, z, z, 1.0, 0.0)
+        else:
+            wp.launch(apply_blocks, self.n, inputs=[self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)],
+                      device=self.m.device)
 
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
@@ -289,44 +289,31 @@ class DeviceSystem:
         return int(it), float(res) / sigma
 
     def _make_solver(self):
-        return bicgstab(self.A, self.b, self.dx, tol=self.linear_tol, atol=self.atol, maxiter=self.linear_maxiter,
-                        M=self.M, check_every=self.check_every, run=False)
+        return BiCGSTAB(self.A, self._precondition, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
+                        maxiter=self.linear_maxiter, device_loop=self.device_loop, check_every=self.host_check_every)
 
     def _run_solver(self):
-        """BiCGSTAB on b into dx from dx = 0: (iterations, residual, tolerance).
-        With the device loop, the first call runs Warp's own (it loads the modules), and the
-        second captures the whole solve (set-up, the conditional loop) in a graph kept from then
-        on, since warp.optim.linear otherwise runs one iteration uncaptured and captures a new
-        graph at every call, which costs more than the few iterations the AMG needs. The arrays
-        never move, so the graph stays valid. That second call checks itself: its graph's dx
-        must be Warp's own solve's to 1e-9 (relative) in the same iterations, else (or where the
-        driver cannot capture it) Warp's own loop with host checks is used from then on."""
-        if not self.device_loop:
-            return self.solver()
-        if self._solve_graph is None and self._solve_out is not None:
+        """BiCGSTAB on b into dx from dx = 0: (iterations, residual, threshold). With the device
+        loop, the call that captures the solve's graph (the second) checks itself: the graph's dx
+        must be the host loop's to 1e-9 (relative) in the same iterations, else (or where the
+        driver cannot capture it) the host loop is used from then on."""
+        sv = self.solver
+        if sv.device_loop and sv.graph is None and sv.calls >= 1:
             try:
-                with wp.ScopedCapture(device=self.m.device, force_module_load=False) as capture:
-                    self._solve_out = self.solver()
-                wp.capture_launch(capture.graph)
-                it, dx = int(self._solve_out[0].numpy()[0]), self.dx.numpy()
-                self.dx.zero_()
-                ref = self.solver()
-                ok = int(ref[0].numpy()[0]) == it and np.allclose(self.dx.numpy(), dx, rtol=1e-9,
-                                                                  atol=1e-9 * float(np.abs(dx).max()))
+                sv.solve()  # captures the graph, replays it
+                it, dx = int(sv.iterations.numpy()[0]), self.dx.numpy()
+                sv.host_loop()
+                ok = int(sv.iterations.numpy()[0]) == it and np.allclose(self.dx.numpy(), dx, rtol=1e-9,
+                                                                         atol=1e-9 * float(np.abs(dx).max()))
             except Exception:  # a driver that cannot capture it
                 ok = False
-            if not ok:  # Warp's own loop, tested on the host every few iterations
-                self.device_loop, self.check_every = False, self.host_check_every
-                self.solver = self._make_solver()
-                self.dx.zero_()
-                return self.solver()
-            self._solve_graph, self._solve_out = capture.graph, ref
-        elif self._solve_graph is not None:
-            wp.capture_launch(self._solve_graph)
+            if not ok:
+                self.device_loop = False
+                self.solver = sv = self._make_solver()
+                sv.solve()
         else:
-            self._solve_out = self.solver()
-        it, r2, a2 = self._solve_out  # device arrays: iterations, |r|^2, tolerance^2
-        return int(it.numpy()[0]), float(np.sqrt(r2.numpy()[0])), float(np.sqrt(a2.numpy()[0]))
+            sv.solve()
+        return int(sv.iterations.numpy()[0]), float(np.sqrt(sv.r2.numpy()[0])), float(np.sqrt(sv.tol2.numpy()[0]))
 
     def _host_solve(self):
         """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""
