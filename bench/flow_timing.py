@@ -80,6 +80,7 @@ def main():
     ap.add_argument("--preconditioner", action="append", default=None, choices=("amg", "jacobi"))
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
+    ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
     args = ap.parse_args()
     for n in args.vps or [10_000, 1_000_000]:
         net = grid_network(n)
@@ -89,6 +90,8 @@ def main():
                 variants += [(None, False, "float32", 16), (None, False, "float32", 64)]
             if args.kernels:
                 variants.append((False, True, "float32" if pc == "amg" else "float64", 16))
+            if args.device_loop_only:
+                variants = [v for v in variants if v[0] is None and v[3] == 16]
             for loop, kern, prec, coarse in variants:
                 amg.DENSE_MAX = coarse
                 try:
