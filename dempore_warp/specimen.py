@@ -38,6 +38,8 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 from scipy.spatial import cKDTree
 
+from .blas import single_thread
+
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
 KINDS = ("mortar", "aggregate", "itz")
 _COLUMNS = ("x", "y", "r", "phase", "clump")
@@ -279,7 +281,17 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
                       itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20) -> Packing:
     """Generate a specimen (method: module docstring). kind: "mortar", "aggregate" or "itz";
     lengths in metres; porosity / itz_porosity: 2D void fractions of the mortar region / ITZ
-    annulus. Mortar count: n_spheres x (mortar-region area / box area)."""
+    annulus. Mortar count: n_spheres x (mortar-region area / box area). With one BLAS thread
+    (blas.py): the same seed gives the same specimen on any number of cores."""
+    with single_thread():
+        return _generate_specimen(kind, seed=seed, width=width, height=height, n_spheres=n_spheres, d_min=d_min,
+                                  d_max=d_max, porosity=porosity, aggregate_spheres=aggregate_spheres,
+                                  aggregate_size=aggregate_size, itz_layers=itz_layers, itz_d=itz_d,
+                                  itz_porosity=itz_porosity)
+
+
+def _generate_specimen(kind, *, seed, width, height, n_spheres, d_min, d_max, porosity, aggregate_spheres,
+                       aggregate_size, itz_layers, itz_d, itz_porosity):
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,

@@ -234,3 +234,27 @@ def test_discs_inside_box_with_flat_faces(specs, name):
 def test_generation_time(specs):
     for name, (_, cpu) in specs.items():
         assert cpu < 15.0, (name, cpu)      # target < 5 s; generous against a busy machine
+
+
+def test_same_specimen_whatever_the_blas_threads():
+    """The relaxation's L-BFGS-B calls OpenBLAS, whose sums change order with its thread count
+    (two threads gave another packing, and 61.9 against 66.6 MPa for the mortar's peak): the
+    specimen is generated with one BLAS thread (blas.py), the same in a process whose
+    environment asks for two, and the caller's thread count is restored after."""
+    import os
+    import subprocess
+    import sys
+
+    from dempore_warp import blas
+
+    code = ("import numpy as np; from dempore_warp.specimen import generate_specimen; "
+            "p = generate_specimen('mortar', seed=1); "
+            "print(repr(np.round(np.concatenate([p.x, p.y, p.r]), 15).tolist()))")
+    env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    two = np.array(eval(out.stdout.strip().splitlines()[-1]))
+    before = blas.threads()
+    p = generate_specimen("mortar", seed=1)  # the paper's size: a smaller one did not show it
+    assert blas.threads() == before and len(before) >= 1
+    one = np.round(np.concatenate([p.x, p.y, p.r]), 15)
+    assert np.array_equal(one, two)

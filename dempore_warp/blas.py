@@ -1,0 +1,74 @@
+"""One BLAS thread while a result must not depend on the machine's core count.
+
+The specimen's overlap relaxation (specimen.py, SciPy's L-BFGS-B with its box bounds) calls the
+OpenBLAS that NumPy and SciPy bundle, and with more than one BLAS thread its sums run in another
+order: the relaxation, which is chaotic, then ends in another packing, and every number of a
+run moves (measured: the mortar's peak stress 66.6 MPa with one thread, 61.9 MPa with two, on
+the same 2-core machine). ``single_thread()`` sets every loaded OpenBLAS to one thread for the
+duration of a block, then back, by its own ``*_set_num_threads`` entry (found in the libraries
+this process has mapped; Linux). Where none can be found (another OS or BLAS), it does nothing:
+OPENBLAS_NUM_THREADS=1 in the environment gives the same result there.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import importlib
+
+_PREFIXES = ("scipy_openblas", "openblas")
+_SUFFIXES = ("64_", "")
+_found = None
+
+
+def _openblas_libraries():
+    """(get, set) function pairs of every OpenBLAS mapped into this process."""
+    global _found
+    if _found is not None:
+        return _found
+    paths = set()
+    try:
+        with open("/proc/self/maps") as f:
+            paths = {line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line}
+    except OSError:
+        pass
+    pairs = []
+    for path in sorted(paths):
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for pre in _PREFIXES:
+            for suf in _SUFFIXES:
+                get = getattr(lib, f"{pre}_get_num_threads{suf}", None)
+                put = getattr(lib, f"{pre}_set_num_threads{suf}", None)
+                if get is not None and put is not None:
+                    get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
+                    pairs.append((get, put))
+                    break
+            else:
+                continue
+            break
+    _found = pairs
+    return pairs
+
+
+def threads():
+    """The thread count of each OpenBLAS found (empty where none is)."""
+    return [get() for get, _ in _openblas_libraries()]
+
+
+@contextlib.contextmanager
+def single_thread():
+    """Every loaded OpenBLAS at one thread inside the block (restored after)."""
+    for mod in ("numpy", "scipy.optimize"):  # their OpenBLAS libraries mapped before the search
+        importlib.import_module(mod)
+    pairs = _openblas_libraries()
+    before = [get() for get, _ in pairs]
+    for _, put in pairs:
+        put(1)
+    try:
+        yield
+    finally:
+        for (_, put), n in zip(pairs, before):
+            put(n)
