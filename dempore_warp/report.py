@@ -17,7 +17,8 @@ WHY = {
     "T2": "one seed is chaotic at the peak (+-10 %); the 10-seed means meet the order (69.7 > 63.7 > 53.6 MPa).",
     "T4": "dense 2D packings have no percolating path of actual channels: kappa is set by the virtual "
           "channels at h0, and ch only opens the few actual channels in series with them.",
-    "T5": "as T4: kappa grows 3.6x over ch = 1-20 at p = 20 %, the paper's ~1000x needs open throats.",
+    "T5": "as T4: kappa grows 3x over ch = 1-6 at p = 20 %, the paper's ~1000x needs open throats; a run still "
+          "unsteady at permeability.max_time (ch = 20 there: its wide channels reach Re ~ 50) gives no kappa.",
     "T6": "the ITZ's 4e-15 m^2 is out of reach: on the p = 20 % packing kappa saturates at 1.5e-15 m^2 for "
           "h0 up to 10 um (calibrate), for the reason of T4.",
     "T9": "the ITZ channels are narrower than the mortar's (h = gamma g of its open gaps against h0) and its "
@@ -83,13 +84,20 @@ def write_report(path, results, scene_results, wall):
         if cfg.test != "permeability":
             continue
         ks = {r["ch"]: r["permeability_m2"] for r in s["permeability_m2"]}
+        # a run still unsteady at permeability.max_time: its kappa (from the outflow) is no result
+        unsteady = {r["ch"]: r for r in s.get("runs", []) if not r.get("steady", True)}
         p = round(cfg.specimen.porosity, 2)
         ends = {0.05: ("T4", 2e-17, 3.8e-14), 0.2: ("T5", 2e-16, 2e-13)}.get(p)
         if ends:
             for ch, ref in ((1.0, ends[1]), (20.0, ends[2])):
                 if ch in ks:
-                    rows.append((ends[0], f"kappa, p = {p:g}, ch = {ch:g}", f"{ref:g} m²", "x3",
-                                 _fmt(ks[ch], " m²"), _yes(ref / 3 <= ks[ch] <= 3 * ref)))
+                    text = _fmt(ks[ch], " m²")
+                    if ch in unsteady:
+                        u = unsteady[ch]
+                        text += (f" (not steady at {_fmt(u.get('simulated_time_s'))} s: inflow "
+                                 f"{_fmt(u.get('inflow_kg_per_s'))}, outflow {_fmt(u.get('outflow_kg_per_s'))} kg/s)")
+                    rows.append((ends[0], f"kappa, p = {p:g}, ch = {ch:g}", f"{ref:g} m²", "x3", text,
+                                 _yes(ref / 3 <= ks[ch] <= 3 * ref and ch not in unsteady)))
         if 1.0 in ks:
             ref, what = (4e-16, "mortar") if p == 0.05 else (4e-15, "ITZ")
             rows.append(("T6", f"kappa chosen for {what} (ch = 1)", f"{ref:g} m²", "10 %", _fmt(ks[1.0], " m²"),

@@ -2,6 +2,7 @@
 comparison plot and order check, and report.md's table against values read back from the runs."""
 
 import json
+from pathlib import Path
 
 import yaml
 
@@ -51,3 +52,26 @@ def test_suite_refuses_a_bad_entry_before_any_work(tmp_path, capsys):
     assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
     assert "cases[0].config" in capsys.readouterr().err
     assert not (tmp_path / "o").exists()
+
+
+def test_report_flags_a_permeability_run_that_never_got_steady(tmp_path):
+    """A Darcy run still unsteady at permeability.max_time (its outflow may even be negative,
+    as for p = 20 %, ch = 20 with NumPy 2.4 / SciPy 1.17) is shown as such and never 'met'."""
+    from dempore_warp.config import load_config
+    from dempore_warp.report import write_report
+
+    cfg = load_config(Path(__file__).parent.parent / "configs" / "permeability_p20.yaml")
+    cfg.output.dir = str(tmp_path / "permeability_p20")  # where the suite puts a case (its figures)
+    runs = [{"ch": 1.0, "permeability_m2": 1.6e-16, "steady": True},
+            {"ch": 20.0, "permeability_m2": 4e-13, "steady": False, "simulated_time_s": 10.0,
+             "inflow_kg_per_s": 5.1e-7, "outflow_kg_per_s": -3.8e-7}]
+    summary = {"test": "permeability", "status": "completed", "runs": runs,
+               "permeability_m2": [{k: r[k] for k in ("ch", "permeability_m2")} for r in runs]}
+    path = tmp_path / "report.md"
+    write_report(path, [(cfg, summary)], [], 1.0)
+    rows = [line for line in path.read_text().splitlines() if line.startswith("| T5")]
+    ch1 = next(r for r in rows if "ch = 1 " in r)
+    ch20 = next(r for r in rows if "ch = 20" in r)
+    assert "not steady" not in ch1 and ch1.rstrip(" |").endswith("yes")
+    # 4e-13 is inside T5's band (2e-13 x3), but the run never got steady: not met
+    assert "not steady at 10 s" in ch20 and "-3.8e-07" in ch20 and ch20.rstrip(" |").endswith("no")
