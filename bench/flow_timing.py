@@ -82,23 +82,25 @@ def main():
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
     args = ap.parse_args()
+    default_coarse = amg.DENSE_MAX
     for n in args.vps or [10_000, 1_000_000]:
         net = grid_network(n)
         for pc in args.preconditioner or ["amg"]:
-            variants = [(None, False, "float64", 16), (False, False, "float64", 16)]  # device loop, host loop
-            if pc == "amg":  # the float32 fine level, and a coarsest level of at most 16 VPs
-                variants += [(None, False, "float32", 16), (None, False, "float32", 64)]
+            c = default_coarse
+            variants = [(None, False, "float64", c), (False, False, "float64", c)]  # device loop, host loop
+            if pc == "amg":  # the float32 fine level, and a coarsest level of at most 64 VPs
+                variants += [(None, False, "float32", c), (None, False, "float32", 64)]
             if args.kernels:
-                variants.append((False, True, "float32" if pc == "amg" else "float64", 16))
+                variants.append((False, True, "float32" if pc == "amg" else "float64", c))
             if args.device_loop_only:
-                variants = [v for v in variants if v[0] is None and v[3] == 16]
+                variants = [v for v in variants if v[0] is None and v[3] == c]
             for loop, kern, prec, coarse in variants:
                 amg.DENSE_MAX = coarse
                 try:
                     run(net, args.device, pc, loop, args.steps, kern, prec)
                 except Exception as exc:  # report and go on with the other variants
                     print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
-            amg.DENSE_MAX = 16
+            amg.DENSE_MAX = default_coarse
 
 if __name__ == "__main__":
     main()

@@ -32,23 +32,18 @@ def _openblas_libraries():
             paths = {line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line}
     except OSError:
         pass
+    names = [f"{pre}_%s_num_threads{suf}" for pre in _PREFIXES for suf in _SUFFIXES]
     pairs = []
     for path in sorted(paths):
         try:
             lib = ctypes.CDLL(path)
         except OSError:
             continue
-        for pre in _PREFIXES:
-            for suf in _SUFFIXES:
-                get = getattr(lib, f"{pre}_get_num_threads{suf}", None)
-                put = getattr(lib, f"{pre}_set_num_threads{suf}", None)
-                if get is not None and put is not None:
-                    get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
-                    pairs.append((get, put))
-                    break
-            else:
-                continue
-            break
+        name = next((nm for nm in names if hasattr(lib, nm % "get") and hasattr(lib, nm % "set")), None)
+        if name is not None:
+            get, put = getattr(lib, name % "get"), getattr(lib, name % "set")
+            get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
+            pairs.append((get, put))
     _found = pairs
     return pairs
 

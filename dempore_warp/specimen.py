@@ -204,9 +204,10 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-5, maxiter=4000):
 
     lb = np.column_stack([r, r]).ravel()
     ub = np.column_stack([W - r, H - r]).ravel()
-    res = minimize(fun, np.clip(xy.ravel(), lb, ub), jac=True, method="L-BFGS-B",
-                   bounds=Bounds(lb, ub),
-                   options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-15, "maxcor": 20})
+    with single_thread():  # L-BFGS-B's BLAS sums follow the thread count, and the packing with them
+        res = minimize(fun, np.clip(xy.ravel(), lb, ub), jac=True, method="L-BFGS-B",
+                       bounds=Bounds(lb, ub),
+                       options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-15, "maxcor": 20})
     return res.x.reshape(m, 2), int(res.nit)
 
 
@@ -281,17 +282,8 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
                       itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20) -> Packing:
     """Generate a specimen (method: module docstring). kind: "mortar", "aggregate" or "itz";
     lengths in metres; porosity / itz_porosity: 2D void fractions of the mortar region / ITZ
-    annulus. Mortar count: n_spheres x (mortar-region area / box area). With one BLAS thread
-    (blas.py): the same seed gives the same specimen on any number of cores."""
-    with single_thread():
-        return _generate_specimen(kind, seed=seed, width=width, height=height, n_spheres=n_spheres, d_min=d_min,
-                                  d_max=d_max, porosity=porosity, aggregate_spheres=aggregate_spheres,
-                                  aggregate_size=aggregate_size, itz_layers=itz_layers, itz_d=itz_d,
-                                  itz_porosity=itz_porosity)
-
-
-def _generate_specimen(kind, *, seed, width, height, n_spheres, d_min, d_max, porosity, aggregate_spheres,
-                       aggregate_size, itz_layers, itz_d, itz_porosity):
+    annulus. Mortar count: n_spheres x (mortar-region area / box area). The relaxations run
+    with one BLAS thread (blas.py): the same seed gives the same specimen on any number of cores."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,

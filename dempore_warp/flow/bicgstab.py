@@ -27,7 +27,6 @@ Newton iteration on an H100 at any network size, issue 5), and whose tiled dot p
 
 from __future__ import annotations
 
-import numpy as np
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -202,7 +201,7 @@ class BiCGSTAB:
         self.r, self.r0, self.p, self.v, self.s, self.t, self.y, self.zz = (z() for _ in range(8))
         self.sc = wp.zeros(N_SCALARS, dtype=wp.float64, device=dev)
         self.state = wp.zeros(2, dtype=wp.int32, device=dev)  # iterations, continue flag
-        self.iterations = wp.zeros(1, dtype=wp.int32, device=dev)
+        self.iterations = self.state[0:1]
         self.r2 = wp.zeros(1, dtype=wp.float64, device=dev)
         self.tol2 = wp.zeros(1, dtype=wp.float64, device=dev)
         self.block = CUDA_BLOCK if dev.is_cuda else 1
@@ -234,16 +233,12 @@ class BiCGSTAB:
         wp.launch(end_iteration, 1, inputs=[self.maxiter], outputs=[self.sc, self.state, self.r2, self.tol2],
                   device=dev)
 
-    def _finish(self):
-        wp.copy(self.iterations, self.state, count=1)
-
     def host_loop(self):
         self._start()
         for k in range(self.maxiter):
             self._iteration()
             if (k + 1) % self.check_every == 0 and not int(self.state.numpy()[1]):
                 break
-        self._finish()
 
     def _device_launches(self):
         self._start()
@@ -252,7 +247,6 @@ class BiCGSTAB:
         else:  # (tests) every iteration launched; those after the stop are no-ops
             for _ in range(self.maxiter):
                 self._iteration()
-        self._finish()
 
     def solve(self):
         """One solve from x = 0; returns (iterations, |r|^2, threshold^2) device arrays.
@@ -272,13 +266,3 @@ class BiCGSTAB:
             self.host_loop()
         return self.iterations, self.r2, self.tol2
 
-
-def residual_norm(A, x, b):
-    """|b - A x| on the host (tests and checks)."""
-    import scipy.sparse as sp
-
-    n = int(A.nrow)
-    nnz = int(A.nnz_sync())
-    J = sp.bsr_matrix((A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[:n + 1]),
-                      shape=(2 * n, 2 * n))
-    return float(np.linalg.norm(b.numpy().reshape(-1) - J @ x.numpy().reshape(-1)))
