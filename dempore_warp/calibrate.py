@@ -6,7 +6,10 @@
 ``--target peak_stress=57e6 --param dem.tensile_strength --seeds 1-16`` calibrates the DEM on
 the seed mean of the uniaxial peak with batched specimens (:func:`calibrate_batched`): each round
 runs a log-spaced scan of the bracket for all seeds as one batched model, keeps the interval
-where the mean crosses the target, and the last round interpolates in log-log. The metric of the config's specimen is evaluated at trial
+where the mean crosses the target, and the last round interpolates in log-log.
+``--target permeability=4e-16 --param network.h0 --seeds 1-16`` does the same for the
+geometric mean over seeds of kappa, every (value, seed) one steady Darcy run of one batched
+flow model (``sweep.FLOW_SWEEPABLE`` keys). The metric of the config's specimen is evaluated at trial
 values of the parameter, and a bracketing root finder (scipy ``brentq``) solves
 log(metric(x)) = log(target) in log x. The bracket is ``--bracket LO,HI`` or a default around
 the start value; when the target is not bracketed, a log-spaced scan of the bracket looks for a
@@ -30,6 +33,7 @@ from .config import ConfigError, apply_override, config_from_dict, config_to_dic
 METRICS = {"permeability": "permeability_m2 of one steady Darcy run",
            "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test",
            "peak_stress": "peak_stress_Pa of the uniaxial test, the mean over --seeds (batched specimens)"}
+BATCH_METRIC = {"peak_stress": "peak_stress_Pa", "permeability": "permeability_m2"}  # with --seeds
 DEFAULT_BRACKET = {"network.ch": (0.25, 100.0)}
 
 
@@ -55,26 +59,33 @@ def _get(d, dotted):
     return node
 
 
-def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan=8, rounds=3, rtol=1e-3):
-    """Seed-mean uniaxial peak = goal by rounds of batched scans; returns (x, metric at the
-    nearest evaluation, evaluations [(x, mean)])."""
+def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan=8, rounds=3, rtol=1e-3,
+                      metric="peak_stress"):
+    """Seed mean of ``metric`` (the uniaxial peak: arithmetic; the permeability: geometric) = goal
+    by rounds of batched scans; returns (x, evaluations [(x, mean)])."""
     from .sweep import batch_configs, run_batched
 
+    field = BATCH_METRIC[metric]
     evals = []
     for k in range(rounds):
         xs = np.geomspace(lo, hi, scan)
         cfgs, _ = batch_configs(raw, base_dir, seeds, (param, [float(x) for x in xs]))
         summ = run_batched(cfgs, log=lambda *a, **kw: None)
-        peaks = np.array([s["peak_stress_Pa"] or np.nan for s in summ], float).reshape(len(xs), len(seeds))
-        means = np.nanmean(peaks, axis=1)
+        vals = np.array([s[field] or np.nan for s in summ], float).reshape(len(xs), len(seeds))
+        if metric == "permeability":
+            vals[vals <= 0] = np.nan  # an unsteady run's outflow may be negative
+            means = np.exp(np.nanmean(np.log(vals), axis=1))
+        else:
+            means = np.nanmean(vals, axis=1)
         evals += list(zip(xs.tolist(), means.tolist()))
+        show = (lambda v: f"{v / 1e6:.2f} MPa") if metric == "peak_stress" else (lambda v: f"{v:.4g}")
         log(f"  round {k + 1}: {len(cfgs)} specimens in one batch; {param} "
-            + ", ".join(f"{x:.4g}: {v / 1e6:.2f} MPa" for x, v in zip(xs, means)))
+            + ", ".join(f"{x:.4g}: {show(v)}" for x, v in zip(xs, means)))
         g = np.log(means) - math.log(goal)
         cross = np.flatnonzero(np.isfinite(g[:-1]) & np.isfinite(g[1:]) & (g[:-1] * g[1:] <= 0))
         if not len(cross):
-            raise RuntimeError(f"calibrate: peak_stress = {goal:g} Pa is not reached for {param} in [{lo:g}, {hi:g}]: "
-                               f"the seed mean spans {np.nanmin(means):.4g} .. {np.nanmax(means):.4g} Pa; try "
+            raise RuntimeError(f"calibrate: {metric} = {goal:g} is not reached for {param} in [{lo:g}, {hi:g}]: "
+                               f"the seed mean spans {np.nanmin(means):.4g} .. {np.nanmax(means):.4g}; try "
                                f"another --param or --bracket")
         i = int(cross[0])
         lo, hi, g_lo, g_hi = xs[i], xs[i + 1], g[i], g[i + 1]
@@ -118,18 +129,21 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     if not 0 < lo < hi:
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
     t0 = time.perf_counter()
-    if name == "peak_stress":
-        from .dem.build import SWEEPABLE_PARAMS
+    if name == "peak_stress" or (name == "permeability" and seeds):
+        from .sweep import _keys
 
-        if not param.startswith("dem.") or param[4:] not in SWEEPABLE_PARAMS:
-            raise ConfigError(f"--param {param!r}: peak_stress calibrates a key a batch may vary: "
-                              + ", ".join(f"dem.{k}" for k in SWEEPABLE_PARAMS))
+        test = "uniaxial" if name == "peak_stress" else "permeability"
+        if param not in _keys(test):
+            raise ConfigError(f"--param {param!r}: {name} calibrates a key a batch may vary: " + ", ".join(_keys(test)))
         seeds = list(seeds) if seeds else [cfg0.specimen.seed]
-        if cfg0.test != "uniaxial":
-            raise ConfigError(f"--target {target!r}: needs a uniaxial config (test: uniaxial), got {cfg0.test!r}")
-        x, evals = calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=log, rtol=rtol)
+        if cfg0.test != test:
+            raise ConfigError(f"--target {target!r}: needs a {test} config (test: {test}), got {cfg0.test!r}")
+        x, evals = calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=log, rtol=rtol, metric=name)
+        mean = "mean" if name == "peak_stress" else "geometric mean"
         return _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0, out, log,
-                                 extra=f" (mean over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)")
+                                 extra=f" ({mean} over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)")
+    if seeds:
+        raise ConfigError(f"--seeds: {name} is calibrated on one specimen (batched: peak_stress, permeability)")
     from .driver import make_packing
 
     packing = make_packing(cfg0.specimen)

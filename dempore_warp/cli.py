@@ -31,12 +31,14 @@ def _parser():
     c.add_argument("--bracket", default=None, metavar="LO,HI", help="search interval of the parameter")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     c.add_argument("--out", default=None, help="calibrated YAML (default CONFIG.calibrated.yaml next to CONFIG)")
-    c.add_argument("--seeds", default=None, help="peak_stress: seeds whose mean is calibrated, e.g. 1-16 (batched)")
+    c.add_argument("--seeds", default=None, help="peak_stress, permeability: seeds whose mean is calibrated, e.g. 1-16 (batched)")
     c.add_argument("--quiet", action="store_true", help="no progress lines")
-    w = sub.add_parser("sweep", help="uniaxial test over seeds (and a DEM parameter) as one batched model")
-    w.add_argument("config", help="YAML config file of a uniaxial case")
+    w = sub.add_parser("sweep", help="uniaxial or permeability test over seeds (and a DEM or network parameter) "
+                                     "as one batched model")
+    w.add_argument("config", help="YAML config file of a uniaxial or permeability case")
     w.add_argument("--seeds", default="1-8", help="seeds, e.g. 1-64 or 1,5,9 (default 1-8)")
-    w.add_argument("--param", default=None, metavar="dem.KEY=V1,V2", help="values of a per-specimen DEM key")
+    w.add_argument("--param", default=None, metavar="KEY=V1,V2",
+                   help="values of a per-specimen key: dem.* (uniaxial) or network.* (permeability)")
     w.add_argument("--batch", type=int, default=None, help="specimens per batched model (default all)")
     w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     w.add_argument("--out", default=None, help="output folder (default runs/<name>_sweep)")

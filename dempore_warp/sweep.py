@@ -1,13 +1,17 @@
-"""Batched sweeps of the uniaxial test: many specimens (seeds x parameter values) in one model.
+"""Batched sweeps: many specimens (seeds x parameter values) in one model.
 
 ``python -m dempore_warp sweep configs/uniaxial_mortar.yaml --seeds 1-64 [--param dem.tensile_strength=20e6,28e6]``
+``python -m dempore_warp sweep configs/permeability_p05.yaml --seeds 1-64 [--param network.h0=1e-6,2e-6]``
 
-Every combination of seed and parameter value is one specimen (one *world* of the batched DEM,
-``dem.build.build_dem_batch``): one kernel launch advances all of them, which is what fills a GPU
-with the paper's 400-sphere specimens. Only ``dem.build.SWEEPABLE_PARAMS`` may vary inside a
-batch; ``--batch K`` splits a large sweep into batches of at most K specimens. Writes
-``sweep.json`` (every specimen's summary and, per parameter value, the seed mean and standard
-deviation of the peak stress and Young's modulus) and ``sweep.csv``, atomically.
+Every combination of seed and parameter value is one specimen. The uniaxial test: one *world*
+of the batched DEM (``dem.build.build_dem_batch``), where only ``dem.build.SWEEPABLE_PARAMS``
+may vary. The permeability test: one part of a flow model that is the disjoint union of the
+specimens' networks (``network_union.py``), where the specimen and the keys of
+``FLOW_SWEEPABLE`` (the network's geometry) may vary. Either way one kernel launch advances all
+of them, which is what fills a GPU with the paper's 400-sphere specimens. ``--batch K`` splits a
+large sweep into batches of at most K specimens. Writes ``sweep.json`` (every specimen's summary
+and, per parameter value, the seed mean and standard deviation of the peak stress and Young's
+modulus, or of the permeability and its geometric mean) and ``sweep.csv``, atomically.
 """
 
 from __future__ import annotations
@@ -24,6 +28,15 @@ import numpy as np
 
 from .config import ConfigError, apply_override, config_from_dict
 from .dem.build import SWEEPABLE_PARAMS
+
+# network keys a batched permeability run may vary per specimen: geometry only (network_union.py)
+FLOW_SWEEPABLE = ("ch", "h0", "gamma", "beta", "h_inf", "contact_gap", "itz_h0", "itz_contact_gap")
+BATCHED_TESTS = {"uniaxial": ("dem", SWEEPABLE_PARAMS), "permeability": ("network", FLOW_SWEEPABLE)}
+
+
+def _keys(test=None):
+    tests = [test] if test else list(BATCHED_TESTS)
+    return [f"{BATCHED_TESTS[t][0]}.{k}" for t in tests for k in BATCHED_TESTS[t][1]]
 
 
 def parse_seeds(text):
@@ -44,9 +57,8 @@ def parse_param(text):
     """'dem.tensile_strength=20e6,28e6' -> ('dem.tensile_strength', [20e6, 28e6])."""
     key, sep, values = str(text).partition("=")
     key = key.strip()
-    if not sep or not key.startswith("dem.") or key[4:] not in SWEEPABLE_PARAMS:
-        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of "
-                          + ", ".join(f"dem.{k}" for k in SWEEPABLE_PARAMS)
+    if not sep or key not in _keys():
+        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of " + ", ".join(_keys())
                           + " (the keys a batch may vary)")
     try:
         vals = [float(v) for v in values.split(",")]
@@ -67,9 +79,14 @@ def batch_configs(raw, base_dir, seeds, param=None, overrides=()):
         if key:
             apply_override(trial, f"{key}={value!r}")
         cfg = config_from_dict(trial, base_dir=base_dir)
-        if cfg.test != "uniaxial":
-            raise ConfigError(f"config key 'test': sweep batches the uniaxial test, got {cfg.test!r} "
-                              f"(flow tests sweep network.ch as a list in their config)")
+        if cfg.test not in BATCHED_TESTS:
+            raise ConfigError(f"config key 'test': sweep batches the {' and '.join(BATCHED_TESTS)} tests, got "
+                              f"{cfg.test!r}")
+        if key and key not in _keys(cfg.test):
+            raise ConfigError(f"--param {key}: the {cfg.test} test batches " + ", ".join(_keys(cfg.test)))
+        if cfg.test == "permeability" and isinstance(cfg.network.ch, list) and len(cfg.network.ch) > 1:
+            raise ConfigError(f"config key 'network.ch': the sweep {cfg.network.ch} in the config; a batched sweep "
+                              f"takes one value a specimen (--param network.ch=... or --set network.ch=...)")
         cfgs.append(cfg)
         labels.append({"seed": seed, **({key: value} if key else {})})
     return cfgs, labels
@@ -103,7 +120,10 @@ def make_packings(specimen_cfgs, jobs=None):
 
 
 def run_batched(cfgs, batch=None, log=print):
-    """Uniaxial summaries of ``cfgs``, ``batch`` specimens per batched model (None: all at once)."""
+    """Summaries of ``cfgs`` (all of one test: uniaxial, or one steady Darcy run each), ``batch``
+    specimens per batched model (None: all at once)."""
+    from .driver import single_ch
+    from .experiments.permeability import steady_permeability_batch
     from .experiments.uniaxial import run_uniaxial_batch
 
     size = len(cfgs) if not batch else int(batch)
@@ -111,18 +131,32 @@ def run_batched(cfgs, batch=None, log=print):
     for k in range(0, len(cfgs), size):
         part = cfgs[k : k + size]
         packings = make_packings([c.specimen for c in part])
-        res, _ = run_uniaxial_batch(part, packings, log=log, keep_snapshots=False)
-        out += [s for s, _, _ in res]
+        if part[0].test == "permeability":
+            res, _, _ = steady_permeability_batch(part, packings, [single_ch(c) for c in part], log=log)
+            out += res
+        else:
+            res, _ = run_uniaxial_batch(part, packings, log=log, keep_snapshots=False)
+            out += [s for s, _, _ in res]
     return out
 
 
 def seed_stats(rows, key=None):
-    """Mean and standard deviation over seeds of the peak stress and E, per parameter value."""
+    """Mean and standard deviation over seeds of the peak stress and E (or of the permeability,
+    with its geometric mean), per parameter value."""
     groups = {}
     for r in rows:
         groups.setdefault(r.get(key) if key else None, []).append(r)
     stats = []
     for value, rs in groups.items():
+        if "permeability_m2" in rs[0]:
+            k = np.array([r["permeability_m2"] for r in rs], float)
+            ok = k[np.isfinite(k) & (k > 0)]
+            stats.append({**({key: value} if key else {}), "specimens": len(rs),
+                          "steady": sum(bool(r["steady"]) for r in rs),
+                          "permeability_mean_m2": float(k.mean()),
+                          "permeability_std_m2": float(k.std(ddof=1)) if len(k) > 1 else None,
+                          "permeability_geomean_m2": float(np.exp(np.log(ok).mean())) if len(ok) else None})
+            continue
         peaks = np.array([r["peak_stress_Pa"] for r in rs if r["peak_stress_Pa"] is not None], float)
         emods = np.array([r["youngs_modulus_Pa"] for r in rs], float)
         emods = emods[np.isfinite(emods)]
@@ -152,9 +186,10 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
     t0 = time.perf_counter()
     summaries = run_batched(cfgs, batch, log=log)
     wall = time.perf_counter() - t0
-    rows = [{**lab, "peak_stress_Pa": s["peak_stress_Pa"], "youngs_modulus_Pa": s["youngs_modulus_Pa"],
-             "strain_at_peak": s["strain_at_peak"], "broken_bonds_at_peak": s["broken_bonds_at_peak"],
-             "bonds_initial": s["bonds_initial"], "steps": s["steps"]} for lab, s in zip(labels, summaries)]
+    fields = (("permeability_m2", "flow_rate_m3_per_s", "steady", "steady_mismatch", "max_reynolds", "steps")
+              if cfgs[0].test == "permeability" else
+              ("peak_stress_Pa", "youngs_modulus_Pa", "strain_at_peak", "broken_bonds_at_peak", "bonds_initial", "steps"))
+    rows = [{**lab, **{f: s[f] for f in fields}} for lab, s in zip(labels, summaries)]
     key = param[0] if param else None
     result = {"config": str(config_path), "overrides": list(overrides), "device": cfgs[0].device,
               "specimens": len(cfgs), "batch": batch or len(cfgs), "wall_time_s": wall,
@@ -169,6 +204,12 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
         tmp.write_text(buf.getvalue())
     for st in result["stats"]:
         what = f"{key} = {st[key]:g}: " if key else ""
+        if "permeability_mean_m2" in st:
+            sd = st["permeability_std_m2"]
+            log(f"{what}kappa {st['permeability_mean_m2']:.4g}" + (f" +- {sd:.2g}" if sd else "")
+                + f" m^2 (geometric mean {st['permeability_geomean_m2']:.4g}) over {st['specimens']} specimens, "
+                + f"{st['steady']} steady")
+            continue
         sd = st["peak_stress_std_Pa"]
         log(f"{what}peak {st['peak_stress_mean_Pa'] / 1e6:.2f}" + (f" +- {sd / 1e6:.2f}" if sd else "")
             + f" MPa over {st['specimens']} specimens")

@@ -125,3 +125,86 @@ def test_calibrate_recovers_a_known_h0(tmp_path):
         calibrate(base, "permeability=1e-30", param="network.h0", bracket=(1e-6, 3.25e-6), out=tmp_path / "x.yaml",
                   log=lambda *a: None)
     assert not (tmp_path / "x.yaml").exists()
+
+
+def test_batched_permeability_is_each_specimens_own_run():
+    """Three specimens (two seeds of different depth t_z, two aperture factors) as one flow model
+    (the disjoint union of their networks): each one's kappa is its own incompressible Laplacian
+    kappa (scipy, its own network and t_z) and its own single run's, and the union's conductances
+    are each world's own."""
+    from dempore_warp.experiments.permeability import steady_permeability_batch
+    from dempore_warp.network import hydraulic_conductance
+    from dempore_warp.network_union import union_networks
+
+    cfgs = [_cfg("configs/permeability_p05.yaml", [f"specimen.seed={s}"]) for s in (1, 2, 2)]
+    chs = [2.0, 2.0, 6.0]
+    packs = [make_packing(c.specimen) for c in cfgs]
+    nets = [make_network(c, p, ch=ch) for c, p, ch in zip(cfgs, packs, chs)]
+    assert nets[0].depth != nets[1].depth  # t_z follows each seed's mean radius
+    un = union_networks(nets)
+    mu = cfgs[0].fluid.liquid_viscosity
+    G, Gf = hydraulic_conductance(un.net, mu)
+    for k, net in enumerate(nets):
+        g, gf = hydraulic_conductance(net, mu)
+        np.testing.assert_allclose(G[un.throat_world == k], g, rtol=1e-14)
+        np.testing.assert_allclose(Gf[un.face_world == k], gf, rtol=1e-14)
+    # no channel joins two worlds
+    assert np.all(un.pore_world[un.net.throat_conns[:, 0]] == un.pore_world[un.net.throat_conns[:, 1]])
+    res, _, _ = steady_permeability_batch(cfgs, packs, chs, log=lambda *a: None)
+    kappas = [r["permeability_m2"] for r in res]
+    assert kappas[2] > 1.05 * kappas[1]  # ch matters (+11 %): the worlds are not copies of one another
+    for k, (cfg, pack, ch, net) in enumerate(zip(cfgs, packs, chs, nets)):
+        assert res[k]["steady"] and res[k]["batch_specimens"] == 3
+        assert kappas[k] == pytest.approx(_laplacian_kappa(net, mu), rel=1e-3)
+        alone, _ = steady_permeability(cfg, pack, ch, log=lambda *a: None)
+        assert kappas[k] == pytest.approx(alone["permeability_m2"], rel=3e-4)  # both steady to 1e-4
+    assert abs(res[0]["mass_balance_rel_error"]) < 1e-10
+
+
+def test_batched_permeability_refuses_specimens_that_differ_in_the_fluid():
+    from dempore_warp.experiments.permeability import steady_permeability_batch
+
+    cfgs = [_cfg("configs/permeability_p05.yaml"), _cfg("configs/permeability_p05.yaml", ["fluid.liquid_viscosity=2e-3"])]
+    with pytest.raises(ValueError, match="'fluid'.*specimen 1"):
+        steady_permeability_batch(cfgs, [make_packing(c.specimen) for c in cfgs], [1.0, 1.0], log=lambda *a: None)
+
+
+def test_permeability_sweep_and_seed_mean_calibration_run_batched(tmp_path, capsys):
+    """`sweep` over seeds x network.h0 on a permeability config: one batched flow model whose
+    rows are each specimen's own Laplacian kappa; `calibrate --seeds` recovers the h0 whose
+    geometric seed mean of kappa (from single runs) is its target."""
+    from dempore_warp.sweep import batch_configs, run_batched
+
+    base = tmp_path / "perm.yaml"
+    raw = yaml.safe_load(open("configs/permeability_p05.yaml"))
+    raw["specimen"].update(width=0.003, height=0.003, n_spheres=30)
+    raw["network"]["ch"] = 1.0
+    base.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "sweep"
+    assert main(["sweep", str(base), "--seeds", "1-2", "--param", "network.h0=1e-6,2e-6", "--quiet",
+                 "--out", str(out)]) == 0
+    res = json.loads((out / "sweep.json").read_text())
+    assert [(r["network.h0"], r["seed"]) for r in res["runs"]] == [(1e-6, 1), (1e-6, 2), (2e-6, 1), (2e-6, 2)]
+    cfgs, _ = batch_configs(raw, ".", [1, 2], ("network.h0", [1e-6, 2e-6]))
+    for r, cfg in zip(res["runs"], cfgs):
+        assert r["steady"]
+        ref = _laplacian_kappa(make_network(cfg, make_packing(cfg.specimen), ch=1.0), cfg.fluid.liquid_viscosity)
+        assert r["permeability_m2"] == pytest.approx(ref, rel=1e-3)
+    for st, h0 in zip(res["stats"], (1e-6, 2e-6)):
+        ks = [r["permeability_m2"] for r in res["runs"] if r["network.h0"] == h0]
+        assert st["permeability_mean_m2"] == pytest.approx(np.mean(ks), rel=1e-12)
+        assert st["permeability_geomean_m2"] == pytest.approx(np.sqrt(ks[0] * ks[1]), rel=1e-12)
+    assert (out / "sweep.csv").read_text().count("\n") == 5
+    # a DEM key is not a permeability batch's
+    assert main(["sweep", str(base), "--seeds", "1-2", "--param", "dem.tensile_strength=1e6", "--quiet",
+                 "--out", str(out)]) == 2
+    assert "network.h0" in capsys.readouterr().err
+
+    singles = [steady_permeability(c, make_packing(c.specimen), 1.0, log=lambda *a: None)[0]["permeability_m2"]
+               for c in batch_configs(raw, ".", [1, 2], ("network.h0", [1.7e-6]))[0]]
+    goal = float(np.sqrt(singles[0] * singles[1]))
+    cal = calibrate(base, f"permeability={goal!r}", param="network.h0", bracket=(1e-6, 3.25e-6),
+                    out=tmp_path / "cal.yaml", log=lambda *a: None, seeds=[1, 2])
+    assert cal["value"] == pytest.approx(1.7e-6, rel=3e-3)
+    assert "geometric mean over seeds 1..2" in (tmp_path / "cal.yaml").read_text()
+    assert len(run_batched(cfgs[:2], batch=1, log=lambda *a: None)) == 2  # --batch 1: one model each

@@ -20,7 +20,8 @@ from ..flow.build import initial_state, liquid_density
 from ..driver import make_network
 from ..flow import build_flow
 from ..network import SIDE_NAMES, hydraulic_conductance
-from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
+from ..network_union import union_networks
+from .flowcase import SchemeRunner, Timer, check_state, flow_params
 
 
 def steady_guess(net, m, faces, picard=3):
@@ -49,58 +50,107 @@ def steady_guess(net, m, faces, picard=3):
 
 def steady_permeability(cfg, packing, ch, log=print):
     """One steady Darcy run at aperture factor ch: a result dict and the final (net, m, d)."""
+    res, _, (net, m, d) = steady_permeability_batch([cfg], [packing], [ch], log=log)
+    return res[0], (net, m, d)
+
+
+# the keys whose values the worlds of one batch share (FlowModel scalars, boundary conditions,
+# solver options); only the specimen and network geometry may differ (network_union.py)
+SHARED_SECTIONS = ("device", "precision", "fluid", "flow", "permeability", "network.inlet_side",
+                   "network.outlet_side")
+
+
+def _check_shared(cfgs):
+    def get(cfg, dotted):
+        node = cfg
+        for k in dotted.split("."):
+            node = getattr(node, k)
+        return node
+
+    for key in SHARED_SECTIONS:
+        first = get(cfgs[0], key)
+        for k, c in enumerate(cfgs[1:], 1):
+            if get(c, key) != first:
+                raise ValueError(f"config key {key!r}: the specimens of one batched flow run share it, but "
+                                 f"specimen {k} has {get(c, key)!r} and specimen 0 {first!r}")
+
+
+def steady_permeability_batch(cfgs, packings, chs, log=print):
+    """Steady Darcy runs of many specimens in one flow model (the disjoint union of their networks,
+    network_union.py): one result dict per specimen, the union, and the final (union net, m, d).
+    ``chs``: each specimen's aperture factor. The run goes on until every specimen is steady."""
+    _check_shared(cfgs)
+    cfg = cfgs[0]
     pc = cfg.permeability
     inlet, outlet = cfg.network.inlet_side, cfg.network.outlet_side
-    net = make_network(cfg, packing, ch=ch)
+    un = union_networks([make_network(c, pk, ch=ch) for c, pk, ch in zip(cfgs, packings, chs)])
+    net, W = un.net, un.n_worlds
     bc = {inlet: (pc.inlet_pressure, 1.0), outlet: (pc.outlet_pressure, 1.0)}
     m, d = build_flow(net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device,
                       precision=cfg.precision)
     side = m.face_side.numpy()
     i_in, i_out = SIDE_NAMES.index(inlet), SIDE_NAMES.index(outlet)
-    if not (side == i_in).any() or not (side == i_out).any():
-        raise ValueError(f"permeability: the network has no boundary face on the {inlet} or {outlet} side")
+    on_in, on_out = un.per_world(side == i_in, "face"), un.per_world(side == i_out, "face")
+    if not (on_in.all() and on_out.all()):
+        k = int(np.flatnonzero((on_in == 0) | (on_out == 0))[0])
+        raise ValueError(f"permeability: the network{f' of specimen {k}' if W > 1 else ''} has no boundary face "
+                         f"on the {inlet} or {outlet} side")
     initial_state(m, d, steady_guess(net, m, {i_in: pc.inlet_pressure, i_out: pc.outlet_pressure}), 1.0)
     runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_newton=30)
-    # time scale: the slowest pressure diffusion over the specimen ~ c_l V_total / G_eff
-    tau = cfg.fluid.liquid_compressibility * float(net.pore_volume.sum()) / max(
-        float(np.median(hydraulic_conductance(net, cfg.fluid.liquid_viscosity)[0])), 1e-300)
+    # time scale: the slowest pressure diffusion over a specimen ~ c_l V_total / G_eff (the quickest one's)
+    tau = min(cfg.fluid.liquid_compressibility * float(w.pore_volume.sum()) / max(
+        float(np.median(hydraulic_conductance(w, cfg.fluid.liquid_viscosity)[0])), 1e-300) for w in un.worlds)
     t_check = max(min(tau, pc.max_time / 100.0), 1e-12)
     timer = Timer()
-    prev, q_out, q_in, checks, steady = None, 0.0, 0.0, 0, True
+    prev, checks = None, 0
+    steady = np.ones(W, dtype=bool)
     while True:
         runner.advance_to(d.time + t_check)
-        check_state(m, d, f"permeability ch={ch}, t = {d.time:.4g} s")
+        check_state(m, d, f"permeability ch={chs[0] if W == 1 else list(chs)}, t = {d.time:.4g} s")
         fl, _ = runner.face_rates()
-        q_out = float(fl[side == i_out].sum())
-        q_in = float(-fl[side == i_in].sum())
+        q_out = un.per_world(fl, "face", mask=side == i_out)
+        q_in = -un.per_world(fl, "face", mask=side == i_in)
         checks += 1
-        rel = abs(q_in - q_out) / max(abs(q_out), 1e-300)
-        change = abs(q_out - prev) / max(abs(q_out), 1e-300) if prev is not None else np.inf
-        if q_out > 0 and rel < pc.steady_tol and change < pc.steady_tol:
+        rel = np.abs(q_in - q_out) / np.maximum(np.abs(q_out), 1e-300)
+        change = np.abs(q_out - prev) / np.maximum(np.abs(q_out), 1e-300) if prev is not None else np.full(W, np.inf)
+        done = (q_out > 0) & (rel < pc.steady_tol) & (change < pc.steady_tol)
+        if done.all():
             break
         if d.time >= pc.max_time:
-            log(f"warning: permeability ch={ch}: not steady after {d.time:.4g} s (permeability.max_time): "
-                f"inflow {q_in:.4g} vs outflow {q_out:.4g} kg/s; kappa from the outflow, flagged steady = false")
-            steady = False
+            for k in np.flatnonzero(~done):
+                log(f"warning: permeability ch={chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: not steady after "
+                    f"{d.time:.4g} s (permeability.max_time): inflow {q_in[k]:.4g} vs outflow {q_out[k]:.4g} kg/s; "
+                    f"kappa from the outflow, flagged steady = false")
+            steady = done
             break
         prev = q_out
         t_check = min(2.0 * t_check, pc.max_time / 20.0)
     rho_out = float(liquid_density(m, pc.outlet_pressure))
-    Q = q_out / rho_out
-    along = net.height if inlet in ("bottom", "top") else net.width
-    across = net.width if inlet in ("bottom", "top") else net.height
-    kappa = cfg.fluid.liquid_viscosity * Q * along / (across * net.depth * (pc.inlet_pressure - pc.outlet_pressure))
     tl, _ = runner.throat_rates()
     bal = runner.mass_balance()
-    res = {"ch": float(ch), "permeability_m2": float(kappa), "flow_rate_m3_per_s": float(Q),
-           "inflow_kg_per_s": q_in, "outflow_kg_per_s": q_out, "steady_mismatch": rel, "steady": steady,
-           "simulated_time_s": float(d.time), "steps": int(runner.steps), "retries": int(runner.retries),
-           "max_reynolds": max_reynolds(m, tl),
-           "mass_balance_rel_error": float(bal["liquid"]["relative_error"]), "wall_time_s": timer(),
-           "n_actual_channels": int((~net.throat_virtual).sum()), "n_virtual_channels": int(net.throat_virtual.sum())}
-    log(f"  ch = {ch:g}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, {res['steps']} steps, "
-        f"t = {d.time:.3g} s, mass balance {res['mass_balance_rel_error']:.1e}, {res['wall_time_s']:.1f} s")
-    return res, (net, m, d)
+    wall = timer()
+    results = []
+    for k, w in enumerate(un.worlds):
+        Q = q_out[k] / rho_out
+        along = w.height if inlet in ("bottom", "top") else w.width
+        across = w.width if inlet in ("bottom", "top") else w.height
+        kappa = cfg.fluid.liquid_viscosity * Q * along / (across * w.depth * (pc.inlet_pressure - pc.outlet_pressure))
+        mine = un.throat_world == k
+        re = float(np.max(2.0 * np.abs(tl[mine]) / (m.mu_l * w.depth))) if mine.any() else 0.0
+        res = {"ch": float(chs[k]), "permeability_m2": float(kappa), "flow_rate_m3_per_s": float(Q),
+               "inflow_kg_per_s": float(q_in[k]), "outflow_kg_per_s": float(q_out[k]),
+               "steady_mismatch": float(rel[k]), "steady": bool(steady[k]),
+               "simulated_time_s": float(d.time), "steps": int(runner.steps), "retries": int(runner.retries),
+               "max_reynolds": re,
+               "mass_balance_rel_error": float(bal["liquid"]["relative_error"]), "wall_time_s": wall,
+               "n_actual_channels": int((~w.throat_virtual).sum()), "n_virtual_channels": int(w.throat_virtual.sum())}
+        if W > 1:  # the mass balance and the wall time are the batch's
+            res["batch_specimens"] = W
+        results.append(res)
+        log(f"  ch = {chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, "
+            f"{res['steps']} steps, t = {d.time:.3g} s, mass balance {res['mass_balance_rel_error']:.1e}, "
+            f"{wall:.1f} s")
+    return results, un, (net, m, d)
 
 
 def run_permeability(cfg, packing, log=print):
