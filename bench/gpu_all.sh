@@ -3,7 +3,7 @@
 # under its own time limit, each stage's table saved as it finishes:
 #   bash bench/gpu_all.sh [OUTDIR]
 # DEM particle-steps/s at 1e4..1e6 spheres (float32, float64) with the force kernel's bandwidth;
-# batched 400-sphere specimens 1..4096; flow channel-updates/s at 1e4..1e6 VPs and the implicit
+# batched 400-sphere specimens 1..4096; batched Darcy runs of 1..256 specimens (bench/flow_batch.py); flow channel-updates/s at 1e4..1e6 VPs and the implicit
 # step with the device Newton (BiCGSTAB), and where its time goes (bench/flow_timing.py); the same on the
 # CPU for the ratio; the coupled capillary case in every mechanics mode on cuda:0; with REPORT=1 the
 # mortar report (configs/paper_mortar.yaml) on cuda:0. FLOW_VPS / FLOW_PC narrow the flow stage
@@ -28,6 +28,7 @@ stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 1000
 stage flow_timing 300 python3 bench/flow_timing.py --vps 10000 --vps 1000000 --kernels
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
+stage flow_batch_cuda 150 python3 bench/flow_batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 64 --worlds 256
 stage gpu_check 100 env DEVICES=cuda:0 bash bench/gpu_check.sh /tmp/gpu_check
 stage cpu_ratio 50 bash -c "python3 bench/dem.py --device cpu --n 10000 --n 100000 && python3 bench/batch.py --device cpu --worlds 1 --worlds 16 --steps 1000 --seeds 2 && python3 bench/flow.py --device cpu --vps 10000 --vps 100000 --no-implicit"
 [ "${REPORT:-0}" = 1 ] && stage mortar_report 300 python3 -m dempore_warp run configs/paper_mortar.yaml --set device=cuda:0 --out /tmp/paper_mortar --quiet
