@@ -17,8 +17,8 @@ WHY = {
     "T2": "one seed is chaotic at the peak (+-10 %); the 10-seed means meet the order (69.7 > 63.7 > 53.6 MPa).",
     "T4": "dense 2D packings have no percolating path of actual channels: kappa is set by the virtual "
           "channels at h0, and ch only opens the few actual channels in series with them.",
-    "T5": "as T4: kappa grows 3x over ch = 1-6 at p = 20 %, the paper's ~1000x needs open throats; a run still "
-          "unsteady at permeability.max_time (ch = 20 there: its wide channels reach Re ~ 50) gives no kappa.",
+    "T5": "as T4: kappa grows 3x over ch = 1-6 and 4.3x to ch = 20 at p = 20 %; the paper's ~1000x needs open "
+          "throats. A run still unsteady at permeability.max_time gives no kappa.",
     "T6": "the ITZ's 4e-15 m^2 is out of reach: on the p = 20 % packing kappa saturates at 1.5e-15 m^2 for "
           "h0 up to 10 um (calibrate), for the reason of T4.",
     "T9": "the ITZ channels are narrower than the mortar's (h = gamma g of its open gaps against h0) and its "

@@ -208,3 +208,18 @@ def test_permeability_sweep_and_seed_mean_calibration_run_batched(tmp_path, caps
     assert cal["value"] == pytest.approx(1.7e-6, rel=3e-3)
     assert "geometric mean over seeds 1..2" in (tmp_path / "cal.yaml").read_text()
     assert len(run_batched(cfgs[:2], batch=1, log=lambda *a: None)) == 2  # --batch 1: one model each
+
+
+def test_permeability_with_wide_channels_is_steady_at_its_laplacian_kappa():
+    """The paper's p = 20 % specimen at ch = 20 (apertures up to 0.16 mm): its rates are those the
+    steps applied. Re-evaluated at the state after a step, they carried Newton's residual times
+    a huge conductance: the run never got steady (outflow -3.8e-7 kg/s, Re 51 after 10 s)."""
+    cfg = load_config("configs/permeability_p20.yaml", ["network.ch=20"])
+    packing = make_packing(cfg.specimen)
+    net = make_network(cfg, packing, ch=20.0)
+    assert net.throat_aperture.max() > 1e-4
+    res, _ = steady_permeability(cfg, packing, 20.0, log=lambda *a: None)
+    assert res["steady"] and res["simulated_time_s"] < 0.1
+    assert res["permeability_m2"] == pytest.approx(_laplacian_kappa(net, cfg.fluid.liquid_viscosity), rel=1e-3)
+    # Re = 2 |M| / (mu t_z) of the steady flow: the whole flow through one channel bounds it
+    assert res["max_reynolds"] <= 2 * res["outflow_kg_per_s"] / (cfg.fluid.liquid_viscosity * net.depth) * 1.001

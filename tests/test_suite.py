@@ -55,8 +55,9 @@ def test_suite_refuses_a_bad_entry_before_any_work(tmp_path, capsys):
 
 
 def test_report_flags_a_permeability_run_that_never_got_steady(tmp_path):
-    """A Darcy run still unsteady at permeability.max_time (its outflow may even be negative,
-    as for p = 20 %, ch = 20 with NumPy 2.4 / SciPy 1.17) is shown as such and never 'met'."""
+    """A Darcy run still unsteady at permeability.max_time (its outflow may even be negative, as
+    p = 20 %, ch = 20 was when its rates were re-evaluated at the state) is shown as such and never
+    'met'."""
     from dempore_warp.config import load_config
     from dempore_warp.report import write_report
 

@@ -85,6 +85,14 @@ class SchemeRunner:
     def throat_rates(self):
         return self.r.throat_rates()
 
+    def step_rates(self):
+        """(throat liquid, throat gas, face liquid, face gas) kg/s of the flow as stepped: implicit,
+        those the last step applied (``ImplicitRunner.step_rates``); explicit, the raw fluxes of
+        the current state (what its next step applies)."""
+        if self.scheme == "implicit":
+            return self.r.step_rates()
+        return (*self.r.throat_rates(), *self.r.face_rates())
+
     def mass_balance(self):
         return self.r.mass_balance()
 

@@ -6,7 +6,12 @@ flow runs to steady state; then, per depth t_z,
     kappa = mu Q L / (A dP),  A = (side length) x t_z,  L = distance between the two sides,
 Q = steady volumetric outflow (the outlet's mass rate / rho_l at the outlet pressure). One run
 per value of ``network.ch`` (a number or a sweep list). Steady: the inflow and outflow rates
-agree to ``steady_tol`` and changed by less than that since the last check.
+agree to ``steady_tol`` and changed by less than that since the last check. The rates are those
+the steps applied (their conservative mass update's, at Newton's converged state), not fluxes
+re-evaluated at the state after the step: across the wide channels of a large ch (h ~ 0.1 mm at
+p = 20 %, ch = 20) the latter carry Newton's residual times a huge conductance, more than the
+whole flow (the p = 20 %, ch = 20 run never got steady that way: an outflow of -3.8e-7 kg/s and a
+channel Reynolds number of 51 after 10 s, where it is steady at 6.6 ms with Re ~ 2).
 """
 
 from __future__ import annotations
@@ -107,7 +112,7 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
     while True:
         runner.advance_to(d.time + t_check)
         check_state(m, d, f"permeability ch={chs[0] if W == 1 else list(chs)}, t = {d.time:.4g} s")
-        fl, _ = runner.face_rates()
+        _, _, fl, _ = runner.step_rates()  # the fluxes the steps applied (not those re-evaluated at the state)
         q_out = un.per_world(fl, "face", mask=side == i_out)
         q_in = -un.per_world(fl, "face", mask=side == i_in)
         checks += 1
@@ -126,7 +131,7 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
         prev = q_out
         t_check = min(2.0 * t_check, pc.max_time / 20.0)
     rho_out = float(liquid_density(m, pc.outlet_pressure))
-    tl, _ = runner.throat_rates()
+    tl = runner.step_rates()[0]
     bal = runner.mass_balance()
     wall = timer()
     results = []

@@ -583,5 +583,15 @@ class ImplicitRunner:
         raw_fluxes(self.m, self.d)
         return self.d.throat_flux_liquid.numpy().copy(), self.d.throat_flux_gas.numpy().copy()
 
+    def step_rates(self):
+        """(throat liquid, throat gas, face liquid, face gas) kg/s of the last step: the fluxes its
+        conservative mass update applied, at Newton's converged state. The raw fluxes of the
+        state after the step (``face_rates``) differ from them by Newton's residual times the
+        conductances, which across wide channels (h ~ 0.1 mm at ch = 20) outweighs the whole
+        flow: use these for the rates the run actually had."""
+        d = self.d
+        return tuple(a.numpy().astype(np.float64) for a in (d.throat_flux_liquid, d.throat_flux_gas,
+                                                             d.face_flux_liquid, d.face_flux_gas))
+
     def mass_balance(self):
         return mass_balance(self.m, self.d)
