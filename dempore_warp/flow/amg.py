@@ -24,8 +24,9 @@ inverse of the coarsest matrix (Gauss-Jordan with partial pivoting, one launch p
 ``matvec(x, y, z, alpha, beta)`` (z = alpha M^-1 x + beta y): one V-cycle on
 S J for S x, damped block-Jacobi pre/post smoothing, the coarse correction times
 ``coarse_scale`` (1: over-correction measured worse here), the coarsest level solved by its
-dense inverse. The residual is fused with the restriction and the prolongation with the first
-post sweep; the apply allocates nothing and never reads back to the host (graph-capturable).
+dense inverse. The residual is one pass over the rows and its restriction a gather over the
+aggregates; the prolongation is fused with the first post sweep; the apply allocates nothing and
+never reads back to the host (graph-capturable).
 """
 
 from __future__ import annotations
@@ -157,28 +158,38 @@ def jacobi_sweep(
 
 
 @wp.kernel
-def restrict_residual(
-    # Aggregates in (members of aggregate c: members[first[c]:first[c + 1]]):
-    first: wp.array(dtype=wp.int32),
-    members: wp.array(dtype=wp.int32),
+def level_residual(
     # Level in:
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
     values: wp.array(dtype=Any),
     b: wp.array(dtype=wp.vec2d),
     u: wp.array(dtype=wp.vec2d),
+    # out:
+    r: wp.array(dtype=wp.vec2d),
+):
+    """r = b - A u, one thread per row (consecutive threads read consecutive rows)."""
+    i = wp.tid()
+    acc = b[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        acc -= as64(values[k]) * u[columns[k]]
+    r[i] = acc
+
+
+@wp.kernel
+def restrict_sum(
+    # Aggregates in (members of aggregate c: members[first[c]:first[c + 1]]):
+    first: wp.array(dtype=wp.int32),
+    members: wp.array(dtype=wp.int32),
+    r: wp.array(dtype=wp.vec2d),
     # out (coarse right-hand side):
     bc: wp.array(dtype=wp.vec2d),
 ):
-    """bc = P^T (b - A u), a gather over each aggregate's members (no atomics)."""
+    """bc = P^T r, a gather over each aggregate's members (no atomics: deterministic)."""
     c = wp.tid()
     acc = wp.vec2d()
     for t in range(first[c], first[c + 1]):
-        i = members[t]
-        r = b[i]
-        for k in range(offsets[i], offsets[i + 1]):
-            r -= as64(values[k]) * u[columns[k]]
-        acc += r
+        acc += r[members[t]]
     bc[c] = acc
 
 
@@ -546,8 +557,11 @@ class AMGPreconditioner:
                       outputs=[v], device=dev)
             u, v = v, u
         nxt = self.levels[l + 1]
-        wp.launch(restrict_residual, nxt.n, inputs=[lev.first, lev.members, lev.offsets, lev.columns, lev.sv, b, u],
-                  outputs=[nxt.b], device=dev)
+        # the residual into the free work vector v, then its sums over the aggregates. (One kernel
+        # per aggregate that formed its members' residuals itself read the rows out of order: on
+        # an H200 at 1e6 VPs it took 12 of a step's 29 ms of GPU time, 2.3x the prolongation.)
+        wp.launch(level_residual, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, b, u], outputs=[v], device=dev)
+        wp.launch(restrict_sum, nxt.n, inputs=[lev.first, lev.members, v], outputs=[nxt.b], device=dev)
         e = self._cycle(l + 1, nxt.b)
         wp.launch(prolong_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,
                                                 wp.float64(self.coarse_scale), om], outputs=[v], device=dev)
