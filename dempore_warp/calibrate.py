@@ -130,11 +130,12 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
     t0 = time.perf_counter()
     if name == "peak_stress" or (name == "permeability" and seeds):
-        from .sweep import _keys
+        from .sweep import batch_keys
 
         test = "uniaxial" if name == "peak_stress" else "permeability"
-        if param not in _keys(test):
-            raise ConfigError(f"--param {param!r}: {name} calibrates a key a batch may vary: " + ", ".join(_keys(test)))
+        if param not in batch_keys(test):
+            raise ConfigError(f"--param {param!r}: {name} calibrates a key a batch may vary: "
+                              + ", ".join(batch_keys(test)))
         seeds = list(seeds) if seeds else [cfg0.specimen.seed]
         if cfg0.test != test:
             raise ConfigError(f"--target {target!r}: needs a {test} config (test: {test}), got {cfg0.test!r}")

@@ -34,7 +34,8 @@ FLOW_SWEEPABLE = ("ch", "h0", "gamma", "beta", "h_inf", "contact_gap", "itz_h0",
 BATCHED_TESTS = {"uniaxial": ("dem", SWEEPABLE_PARAMS), "permeability": ("network", FLOW_SWEEPABLE)}
 
 
-def _keys(test=None):
+def batch_keys(test=None):
+    """The config keys a batch may vary per specimen ('dem.tensile_strength', ...), of one test or all."""
     tests = [test] if test else list(BATCHED_TESTS)
     return [f"{BATCHED_TESTS[t][0]}.{k}" for t in tests for k in BATCHED_TESTS[t][1]]
 
@@ -57,8 +58,8 @@ def parse_param(text):
     """'dem.tensile_strength=20e6,28e6' -> ('dem.tensile_strength', [20e6, 28e6])."""
     key, sep, values = str(text).partition("=")
     key = key.strip()
-    if not sep or key not in _keys():
-        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of " + ", ".join(_keys())
+    if not sep or key not in batch_keys():
+        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY one of " + ", ".join(batch_keys())
                           + " (the keys a batch may vary)")
     try:
         vals = [float(v) for v in values.split(",")]
@@ -82,8 +83,8 @@ def batch_configs(raw, base_dir, seeds, param=None, overrides=()):
         if cfg.test not in BATCHED_TESTS:
             raise ConfigError(f"config key 'test': sweep batches the {' and '.join(BATCHED_TESTS)} tests, got "
                               f"{cfg.test!r}")
-        if key and key not in _keys(cfg.test):
-            raise ConfigError(f"--param {key}: the {cfg.test} test batches " + ", ".join(_keys(cfg.test)))
+        if key and key not in batch_keys(cfg.test):
+            raise ConfigError(f"--param {key}: the {cfg.test} test batches " + ", ".join(batch_keys(cfg.test)))
         if cfg.test == "permeability" and isinstance(cfg.network.ch, list) and len(cfg.network.ch) > 1:
             raise ConfigError(f"config key 'network.ch': the sweep {cfg.network.ch} in the config; a batched sweep "
                               f"takes one value a specimen (--param network.ch=... or --set network.ch=...)")
