@@ -142,7 +142,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None):
         m, fd, net = cf.fm, cf.fd, cf.net
         sat = fd.vp_saturation.numpy().astype(np.float64)
         q = fd.vp_pressure.numpy().astype(np.float64)
-        tl, tg = cf.runner.throat_rates()
+        tl, tg = cf.runner.applied_throat_rates()  # as stepped (flowcase.SchemeRunner.step_rates)
         pcs = active_menisci(m, net, sat)
         pc_now = float(pcs.max()) if len(pcs) else 0.0
         stats["pc_max"] = max(stats["pc_max"], pc_now)

@@ -93,6 +93,11 @@ class SchemeRunner:
             return self.r.step_rates()
         return (*self.r.throat_rates(), *self.r.face_rates())
 
+    def applied_throat_rates(self):
+        """(liquid, gas) channel rates kg/s of the flow as stepped (``step_rates``); before this
+        runner's first step (a new run, a rebuilt network) the raw rates of the state."""
+        return self.step_rates()[:2] if self.steps > 0 else self.throat_rates()
+
     def mass_balance(self):
         return self.r.mass_balance()
 
