@@ -91,7 +91,8 @@ class SchemeRunner:
         the current state (what its next step applies)."""
         if self.scheme == "implicit":
             return self.r.step_rates()
-        return (*self.r.throat_rates(), *self.r.face_rates())
+        self.r.face_rates()  # one raw evaluation fills the throat and face arrays
+        return self.d.flux_rates()
 
     def applied_throat_rates(self):
         """(liquid, gas) channel rates kg/s of the flow as stepped (``step_rates``); before this

@@ -107,7 +107,7 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
         float(np.median(hydraulic_conductance(w, cfg.fluid.liquid_viscosity)[0])), 1e-300) for w in un.worlds)
     t_check = max(min(tau, pc.max_time / 100.0), 1e-12)
     timer = Timer()
-    prev, checks = None, 0
+    prev = None
     steady = np.ones(W, dtype=bool)
     while True:
         runner.advance_to(d.time + t_check)
@@ -115,7 +115,6 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
         _, _, fl, _ = runner.step_rates()  # the fluxes the steps applied (not those re-evaluated at the state)
         q_out = un.per_world(fl, "face", mask=side == i_out)
         q_in = -un.per_world(fl, "face", mask=side == i_in)
-        checks += 1
         rel = np.abs(q_in - q_out) / np.maximum(np.abs(q_out), 1e-300)
         change = np.abs(q_out - prev) / np.maximum(np.abs(q_out), 1e-300) if prev is not None else np.full(W, np.inf)
         done = (q_out > 0) & (rel < pc.steady_tol) & (change < pc.steady_tol)

@@ -442,7 +442,6 @@ class AMGPreconditioner:
         if precision not in ("float64", "float32"):
             raise ValueError(f"AMG precision must be float64 or float32, got {precision!r}")
         dev = A.device
-        self.precision = precision
         self.A, self.dev = A, dev
         self.omega, self.sweeps, self.coarse_scale = float(omega), int(sweeps), float(coarse_scale)
         n = A.nrow

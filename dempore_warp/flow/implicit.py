@@ -589,9 +589,7 @@ class ImplicitRunner:
         state after the step (``face_rates``) differ from them by Newton's residual times the
         conductances, which across wide channels (h ~ 0.1 mm at ch = 20) outweighs the whole
         flow: use these for the rates the run actually had."""
-        d = self.d
-        return tuple(a.numpy().astype(np.float64) for a in (d.throat_flux_liquid, d.throat_flux_gas,
-                                                             d.face_flux_liquid, d.face_flux_gas))
+        return self.d.flux_rates()
 
     def mass_balance(self):
         return mass_balance(self.m, self.d)
