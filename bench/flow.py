@@ -36,6 +36,7 @@ from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow
 from dempore_warp.network import grid_network  # noqa: E402
 
 BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+WARMUP = 5  # implicit steps before the timed ones
 
 
 def paper_network():
@@ -67,24 +68,27 @@ def bench_explicit(net, device, precision="float64", target_s=3.0):
             "dt_s": dt}
 
 
-def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg"):
-    """Fixed-dt implicit steps; solver: direct (host LU) or iterative (device BiCGSTAB,
-    preconditioned by block Jacobi or the aggregation AMG)."""
+def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg", warmup=WARMUP, predictor="auto"):
+    """Fixed-dt implicit steps after ``warmup`` steps (compilation, captures, and the first
+    steps after the boundary pressures are switched on, which no predictor foresees); solver:
+    direct (host LU) or iterative (device BiCGSTAB, preconditioned by block Jacobi or the
+    aggregation AMG); predictor: ImplicitRunner's."""
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     t0 = time.perf_counter()
-    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, preconditioner=preconditioner)
+    r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, preconditioner=preconditioner,
+                       predictor=predictor)
     setup_s = time.perf_counter() - t0  # with the AMG hierarchy's setup (host, once per topology)
-    r.advance(dt)  # warm up
+    r.advance(warmup * dt)
     its0, solves0 = (r.system.linear_iterations, r.system.linear_solves) if r.iterative else (0, 0)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
     r.advance(d.time + steps * dt)
     wp.synchronize_device(device)
     wall = time.perf_counter() - t0
-    n = r.steps - 1
-    row = {"scheme": "implicit", "solver": solver, "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
+    n = r.steps - warmup
+    row = {"scheme": "implicit", "solver": solver, "predictor": r.predictor, "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
            "steps": n, "wall_s": wall, "steps_per_s": n / wall, "ms_per_step": 1e3 * wall / max(n, 1),
            "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries}
     if r.iterative:
@@ -130,6 +134,8 @@ def main():
                     help="implicit: Newton's linear solve (repeatable; default iterative on cuda, direct on cpu)")
     ap.add_argument("--preconditioner", action="append", choices=PRECONDITIONERS, default=None,
                     help="implicit iterative: BiCGSTAB's preconditioner (repeatable; default amg)")
+    ap.add_argument("--predictor", action="append", choices=("auto", "none", "linear"), default=None,
+                    help="implicit: Newton's first pressure (repeatable; default auto: linear with iterative)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -147,22 +153,24 @@ def main():
                 if solver == "direct" and net.n_pores > 3e5:
                     continue  # host LU: minutes a step
                 for pc in (args.preconditioner or ["amg"]) if solver == "iterative" else ["amg"]:
-                    rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
-                                                                   preconditioner=pc)})
+                    for pred in args.predictor or ["auto"]:
+                        rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
+                                                                       preconditioner=pc, predictor=pred)})
     sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if args.json:
         print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
         return
-    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>25} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
+    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>37} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
           f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
     for r in rows:
         scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
-            f"+{r['preconditioner']}" if "preconditioner" in r else "")
+            f"+{r['preconditioner']}" if "preconditioner" in r else "") + (
+            f" pred={r['predictor']}" if "predictor" in r else "")
         extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
         if "amg_levels" in r:
             extra += f"  AMG levels {r['amg_levels']} (setup {r['setup_s']:.2f} s)"
-        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>25} {r['device']:>7} "
+        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>37} {r['device']:>7} "
               f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
               f"{r['dt_s']:>9.2g}{extra}")
     for r in sorp:

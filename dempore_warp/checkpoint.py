@@ -54,6 +54,7 @@ class Checkpointer:
             "flow_scalars": (fd.initial_mass, fd.step, fd.time),
             "wet": getattr(r.r, "wet", None),
             "warm_history": getattr(r.r, "warm_history", None),
+            "last_dt": getattr(r.r, "last_dt", None),
         }
         if cf.skel is not None:
             d = cf.skel.d
@@ -85,6 +86,8 @@ class Checkpointer:
             cf.runner.r.wet = np.asarray(data["wet"])
         if data.get("warm_history") is not None:
             cf.runner.r.warm_history = data["warm_history"]
+        if data.get("last_dt") is not None:
+            cf.runner.r.last_dt = data["last_dt"]
         cf._steps0, cf._retries0 = data["steps"] - cf.runner.steps, data["retries"] - cf.runner.retries
         cf.counters = data["counters"]
         if cf.skel is not None and "coupling" in data:

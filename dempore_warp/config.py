@@ -30,6 +30,7 @@ FLOW_SCHEMES = ("implicit", "explicit")
 LINEAR_SOLVERS = ("auto", "direct", "iterative")
 PRECONDITIONERS = ("amg", "jacobi")
 AMG_PRECISIONS = ("float64", "float32")
+PREDICTORS = ("auto", "none", "linear")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
@@ -208,6 +209,9 @@ class FlowConfig:
     amg_precision: str = opt("float64", "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
                              "(float32: half its matrix traffic; the Krylov solve and Newton stay float64)",
                              choices=AMG_PRECISIONS)
+    predictor: str = opt("auto", "implicit: Newton's first pressure: linear (extrapolated in time from the last "
+                         "step, where the VP's wet flag held), none (the state at the step's start) or auto (linear "
+                         "with the iterative solver, none with the direct one)", choices=PREDICTORS)
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
     linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
                               "host LU solves that iteration)", gt=0)

@@ -287,18 +287,21 @@ def test_warm_start_of_swapping_flags_keeps_the_solution(solver):
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
 def test_warm_start_memory_restores(solver):
     """A runner rebuilt from a checkpoint's state, flags and warm_history continues as the
-    uninterrupted one (to round-off); without the history its Newton path differs."""
+    uninterrupted one (to round-off); without the history its Newton path differs (its first
+    steps end elsewhere within Newton's tolerance)."""
     def run(m, d, r, t_end):
+        states = []
         while d.time < t_end - 1e-12:
             r.advance(d.time + 0.01)
-        return np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()])
+            states.append(np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()]))
+        return np.array(states)
 
     m, d = bubble_pair_case()
     r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver)
     run(m, d, r, 0.1)
     names = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
     saved = {k: getattr(d, k).numpy().copy() for k in names}
-    saved_time, saved_step, wet, hist, dt = d.time, d.step, r.wet.copy(), r.warm_history, r.dt
+    saved_time, saved_step, wet, hist, dt, last_dt = d.time, d.step, r.wet.copy(), r.warm_history, r.dt, r.last_dt
     full = run(m, d, r, 0.2)
     for restore in (True, False):
         m2, d2 = bubble_pair_case()
@@ -308,9 +311,146 @@ def test_warm_start_memory_restores(solver):
         r2 = ImplicitRunner(m2, d2, dt_max=0.01, ds_max=0.2, linear_solver=solver)
         r2.dt, r2.wet = dt, wet
         if restore:
-            r2.warm_history = hist
+            r2.warm_history, r2.last_dt = hist, last_dt
         resumed = run(m2, d2, r2, 0.2)
         if restore:
             assert np.allclose(resumed, full, rtol=1e-12, atol=1e-9)
         else:
             assert not np.allclose(resumed, full, rtol=1e-12, atol=1e-9)
+
+
+# ----------------------------------------------------------------------------- 8. the linear predictor
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver):
+    """Saturated pressure diffusion on a 2,000-VP grid (bench/flow.py's problem, dt = 1000 x
+    the explicit bound): Newton started from the pressure extrapolated in time ends at the same
+    pressures to Newton's tolerance (1e-7 x 4.1 MPa ~ 0.4 Pa), conserves mass to round-off, and
+    takes fewer iterations (measured 21 against 26 over 15 steps)."""
+    from dempore_warp.network import grid_network
+
+    net = grid_network(2000)
+    runs = {}
+    for pred in ("none", "linear"):
+        m, d = build_flow(net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+        dt = 1000.0 * stable_dt(m, d, safety=0.5)
+        r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, predictor=pred)
+        assert r.predictor == pred
+        ps = []
+        for _ in range(15):
+            r.advance(d.time + dt)
+            ps.append(d.vp_pressure.numpy().astype(np.float64))
+        _assert_sane(d, r.mass_balance(), tol=1e-12)
+        runs[pred] = (np.array(ps), r.newton_iterations, r.steps)
+        assert (r.system.predicted_starts >= 10) if pred == "linear" else r.system.predicted_starts == 0
+    (p0, it0, n0), (p1, it1, n1) = runs["none"], runs["linear"]
+    assert n0 == n1 == 15
+    assert np.abs(p1 - p0).max() < 1.0, np.abs(p1 - p0).max()
+    assert it1 <= 0.85 * it0, (it0, it1)
+
+
+def test_linear_predictor_memory_restores():
+    """A runner rebuilt after 6 steps from the state, flags, warm_history and last_dt (what a
+    checkpoint keeps) continues as the uninterrupted one, bitwise; without last_dt its next
+    step starts unpredicted and ends elsewhere (within Newton's tolerance)."""
+    from dempore_warp.network import grid_network
+
+    net = grid_network(600)
+    names = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
+
+    def make():
+        m, d = build_flow(net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+        dt = 1000.0 * stable_dt(m, d, safety=0.5)
+        return m, d, dt, ImplicitRunner(m, d, dt_max=dt, dt_init=dt, predictor="linear")
+
+    def run(d, r, dt, k):
+        out = []
+        for _ in range(k):
+            r.advance(d.time + dt)
+            out.append(d.vp_pressure.numpy().copy())
+        return np.array(out)
+
+    m, d, dt, r = make()
+    run(d, r, dt, 6)
+    saved = {k: getattr(d, k).numpy().copy() for k in names}
+    keep = (d.time, d.step, r.wet.copy(), r.warm_history, r.dt, r.last_dt)
+    full = run(d, r, dt, 4)
+    for restore_dt in (True, False):
+        m2, d2, dt2, r2 = make()
+        for k in names:
+            getattr(d2, k).assign(saved[k])
+        d2.time, d2.step, r2.wet, r2.warm_history, r2.dt = keep[:5]
+        if restore_dt:
+            r2.last_dt = keep[5]
+        resumed = run(d2, r2, dt2, 4)
+        assert np.array_equal(resumed, full) == restore_dt
+
+
+@pytest.mark.parametrize("solver", ["direct", "iterative"])
+def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch):
+    """Newton's two candidate starts, as each step forms them, against numpy: the state with
+    the warm start (where the flags are back to two steps back: q, s at the last step's start),
+    and the predicted one, that plus dt / dt_last x (q - q at the last step's start) where the
+    VP's flag held over that step (the bubble pair: its flags swap every step, its wet VPs hold
+    theirs; steps of 4 and 10 ms in turn). (Here the state is always the better start: the
+    bubble's modes relax within a step.)"""
+    from dempore_warp.flow import implicit, newton_device
+
+    m, d = bubble_pair_case()
+    r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver, predictor="linear")
+    seen = []  # (expected base, expected prediction or None, base, prediction or None)
+
+    def expected(dt):
+        q = d.vp_pressure.numpy().astype(np.float64)
+        h = r.warm_history
+        if h is None:
+            return q, None
+        older, last, q_last, _ = h
+        wet, base = r.wet, q.copy()
+        if older is not None:
+            back = (older == wet) & (last != wet)
+            base[back] = q_last[back]
+        if r.last_dt is None:
+            return base, None
+        held = last == wet
+        pred = base.copy()
+        pred[held] += min(dt / r.last_dt, implicit.PREDICT_MAX) * (q - q_last)[held]
+        return base, pred
+
+    if solver == "direct":
+        real = implicit.implicit_step
+
+        def spy(m_, d_, dt, *a, guess=None, predicted=None, **k):
+            q = guess[0] if guess is not None else d_.vp_pressure.numpy().astype(np.float64)
+            seen.append((*expected(dt), np.array(q), None if predicted is None else np.array(predicted[0])))
+            return real(m_, d_, dt, *a, guess=guess, predicted=predicted, **k)
+
+        monkeypatch.setattr(implicit, "implicit_step", spy)
+    else:
+        real = newton_device.device_implicit_step
+
+        def spy(m_, d_, dt, ws, *a, predict=None, **k):
+            exp = expected(dt)
+            qs = []
+            ev = ws.evaluate
+
+            def evaluate(q, *b, **kk):
+                qs.append(q.numpy().copy())
+                return ev(q, *b, **kk)
+
+            ws.evaluate = evaluate
+            try:
+                return real(m_, d_, dt, ws, *a, predict=predict, **k)
+            finally:
+                del ws.evaluate
+                seen.append((*exp, qs[0], qs[1] if predict is not None else None))
+
+        monkeypatch.setattr(newton_device, "device_implicit_step", spy)
+    for k in range(8):
+        r.advance(d.time + (0.01 if k % 2 else 0.004))  # dt / dt_last: 2.5, 0.4, ...
+    assert len(seen) >= 8 and sum(p is not None for _, p, _, _ in seen) >= 6
+    for eb, ep, base, pred in seen:
+        assert np.allclose(base, eb, rtol=1e-12, atol=1e-6)
+        assert (pred is None) == (ep is None)
+        if pred is not None:
+            assert np.allclose(pred, ep, rtol=1e-12, atol=1e-6)
+    assert max(np.abs(ep - eb).max() for eb, ep, _, _ in seen if ep is not None) > 1.0  # Pa: it moved

@@ -29,11 +29,16 @@ iterations hop before Newton converges quadratically, at times only after 10-30 
 the runner allows 25 (``flow.max_newton``). An early rejection of steps still far off at
 iteration 8, and 15 iterations at most, cost twice the Newton iterations in the ITZ sorptivity
 stage (24,769 against 9,589): 64 of 66 steps it rejected would have converged. Freezing the
-upwind sides after a few iterations was tried and was slower. So was a warm start (Newton's
-first iterate extrapolated in time from the last step, x + dt/dt_prev (x - x_prev)): in the ITZ
-case over 10 s it took 11,493 Newton iterations (11,269 extrapolating s only) against 9,960, and
-in the saturated diffusion of bench/flow.py its first residual was 3-8x larger (the stiff modes
-have relaxed within a step: their past change does not continue). What is kept is a warm start
+upwind sides after a few iterations was tried and was slower. So was, on the paper's
+capillary cases, Newton's first iterate extrapolated in time from the last step,
+x + dt/dt_prev (x - x_prev): in the ITZ case over 10 s it took 11,493 Newton iterations (11,269
+extrapolating s only) against 9,960. Extrapolating the pressure only, where the VP's flag held
+(``ImplicitRunner``'s ``predictor``), pays on the saturated diffusion of bench/flow.py once its
+first steps are past: Newton iterations a step 1.0 against 1.35 at 1e4 VPs, 1.5 against 2.0 at
+1e5 (iterative), 1.5 against 2.0 on the paper's network (host LU), the pressures the same to
+0.3 Pa; in the first steps after the boundary pressures switch on, the past change does not
+continue (step 2's first residual 6x larger). So ``predictor: auto`` extrapolates on the
+iterative path (the large networks) and keeps the paper cases' LU path as it was calibrated. What is kept is a warm start
 of flags that swap every step (``ImplicitRunner``'s ``warm_start``): a VP whose flags are back to
 those of two steps back starts Newton from its state at the start of the last step. Reusing a step's LU as the
 preconditioner of GMRES (a refactorization only when GMRES needs more than 6-10 iterations) was
@@ -66,6 +71,7 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
 
+from ..config import PREDICTORS
 from .eos import update_pressure
 from .explicit import FlowDiverged, mass_balance, update_masses
 from .build import gas_density, liquid_density
@@ -75,6 +81,7 @@ LINE_SEARCH = 6
 DS_CHOP = 0.3  # largest saturation change of one Newton update
 ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
 STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
+PREDICT_MAX = 4.0  # largest dt / dt_last of the linear predictor (a step after one cut short by an output time)
 MAX_NEWTON = 25  # Newton iterations of a step (module doc; config flow.max_newton has the same default)
 
 
@@ -123,6 +130,7 @@ class ImplicitSystem:
         self.qf = m.vacuum_floor - m.p0
         self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
         self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
+        self.predicted_starts = 0  # implicit_steps that started from the predicted iterate
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -246,12 +254,13 @@ def _net_abs(ws, Ft, Ff, n):
 
 
 def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
-                  guess=None):
+                  guess=None, predicted=None):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
     masses. Raises StepFailed (state untouched) when Newton does not converge. ``guess``: Newton's
-    first iterate (q, s) (host arrays; default the state's); ``system.newton_iterations`` counts
-    the iterations taken."""
+    first iterate (q, s) (host arrays; default the state's); ``predicted``: another (q, s), the
+    first iterate instead where its largest residual is smaller (ImplicitRunner's predictor);
+    ``system.newton_iterations`` counts the iterations taken."""
     ws = system if system is not None else ImplicitSystem(m)
     n, dt = m.n_pores, float(dt)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
@@ -295,6 +304,13 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
 
     lt, lf, Rl, Rg, rl, rg, noise = evaluate(q, s)
     err, l2 = norm(Rl, Rg, compress(q, s), noise)
+    if predicted is not None:
+        qp, sp_ = np.asarray(predicted[0], dtype=np.float64), np.asarray(predicted[1], dtype=np.float64)
+        cand = evaluate(qp, sp_)
+        err_p, l2_p = norm(cand[2], cand[3], compress(qp, sp_), cand[6])
+        if err_p < err:
+            q, s, (lt, lf, Rl, Rg, rl, rg, noise), err, l2 = qp, sp_, cand, err_p, l2_p
+            ws.predicted_starts += 1
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     history = [err]
     for it in range(max_newton + 1):
@@ -377,6 +393,19 @@ def pick_linear_solver(choice, m):
     return "iterative" if m.n_pores >= AUTO_ITERATIVE_MIN_VPS else "direct"
 
 
+def pick_predictor(choice, linear_solver):
+    """``auto``: linear with the iterative solver (the large networks, whose slow modes carry a
+    step's change into the next: one Newton iteration a step instead of two in bench/flow.py's
+    diffusion at 1e4 VPs), none with the host LU (the paper's 870-VP networks, where the stiff
+    modes relax within a step and the ITZ capillary case took more Newton iterations with it:
+    module doc; it also keeps their calibrated Newton paths)."""
+    if choice not in PREDICTORS:
+        raise ValueError(f"predictor must be one of {PREDICTORS}, got {choice!r}")
+    if choice != "auto":
+        return choice
+    return "linear" if linear_solver == "iterative" else "none"
+
+
 class ImplicitRunner:
     """Advance the implicit flow to a target time with dt limited by the saturation change.
 
@@ -394,11 +423,20 @@ class ImplicitRunner:
     The flags, laws and tolerance are unchanged, so the step ends at the same solution to
     Newton's tolerance (the aggregate's capillary stage: 4,032 Newton iterations against 8,407,
     every summary number the same to 9 digits).
+    ``predictor``: Newton's first pressure, "linear": extrapolated in time from the last accepted
+    step, q + min(dt / dt_last, PREDICT_MAX) (q - q_last_start), at the VPs whose wet flag held
+    over that step (the others, and s, start from the state), where that start's largest
+    residual is below the state's (a mode that relaxed within the last step would be pushed
+    past its end: a steady network); "none": the state; "auto":
+    linear with the iterative solver, none with the host LU (``pick_predictor``). Same laws and
+    tolerance: the step ends at the same solution to Newton's tolerance, from a closer start
+    where the transient is smooth over a step (module doc).
     """
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
                  max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float64"):
+                 linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float64",
+                 predictor="auto"):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         linear_solver = pick_linear_solver(linear_solver, m)
@@ -412,6 +450,8 @@ class ImplicitRunner:
         self.linear_solver, self.linear_tol, self.linear_maxiter = linear_solver, float(linear_tol), int(linear_maxiter)
         self.preconditioner, self.amg_precision = preconditioner, amg_precision
         self.iterative = linear_solver == "iterative"
+        self.predictor = pick_predictor(predictor, linear_solver)
+        self.last_dt = None  # dt of the last accepted step (the predictor's; checkpoints keep it)
         V = d.vp_volume.numpy().astype(np.float64)
         self.weight = np.minimum(V / V.mean(), 1.0) if len(V) else V
         self.steps = 0
@@ -479,13 +519,15 @@ class ImplicitRunner:
 
             try:
                 device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
-                                     warm=self._dev.warm_arrays() if self.warm_start else None, **opts)
+                                     warm=self._dev.warm_arrays() if self.warm_start else None,
+                                     predict=self._dev.predict_arrays(self._predict_ratio(dt)), **opts)
             finally:
                 self.newton_iterations += self.system.newton_iterations
             return self._dev.change()
         s0 = self._saved[0][3][1].astype(np.float64)
+        guess, predicted = self._guess(s0, dt)
         try:
-            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=self._guess(s0), **opts)
+            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=guess, predicted=predicted, **opts)
         finally:
             self.newton_iterations += self.system.newton_iterations
         s1 = self.d.vp_saturation.numpy().astype(np.float64)
@@ -519,20 +561,36 @@ class ImplicitRunner:
             self._history = (None if self._history is None else self._history[1], self._wet.copy(),
                              arrays[2][1].astype(np.float64), arrays[3][1].astype(np.float64))
             self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= self.s_dry))
+        if ok:
+            self.last_dt = float(dt)
         return bool(ok), ds
 
-    def _guess(self, s0):
-        """Newton's first iterate for the host step (warm_start), or None (the state)."""
+    def _predict_ratio(self, dt):
+        """dt / dt_last of the linear predictor (capped), or None (no predictor, or no step yet)."""
+        if self.predictor != "linear" or not self.last_dt:
+            return None
+        return min(float(dt) / self.last_dt, PREDICT_MAX)
+
+    def _guess(self, s0, dt):
+        """Newton's first iterates for the host step: (the state with the warm start, or None:
+        the state; the predictor's, or None)."""
         h = self._history
-        if not self.warm_start or h is None or h[0] is None:
-            return None
-        back = (h[0] == self._wet) & (h[1] != self._wet)
-        if not back.any():
-            return None
+        if h is None:
+            return None, None
+        ratio = self._predict_ratio(dt)
+        back = (h[0] == self._wet) & (h[1] != self._wet) if self.warm_start and h[0] is not None else None
         q = self._saved[0][2][1].astype(np.float64)
         s = s0.copy()
-        q[back], s[back] = h[2][back], h[3][back]
-        return q, s
+        guess = None
+        if back is not None and back.any():
+            q[back], s[back] = h[2][back], h[3][back]
+            guess = q, s
+        if ratio is None:
+            return guess, None
+        held = h[1] == self._wet
+        qp = q.copy()
+        qp[held] += ratio * (q[held] - h[2][held])
+        return guess, (qp, s)
 
     @property
     def warm_history(self):

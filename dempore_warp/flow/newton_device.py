@@ -194,6 +194,7 @@ class DeviceSystem:
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.newton_iterations = 0  # of the last device_implicit_step (the iterations it did, failed or not)
         self.linear_solves = 0  # = Newton iterations so far
+        self.predicted_starts = 0  # steps that started Newton from the predictor's iterate
         self.fallbacks = 0  # of those, solved on the host because BiCGSTAB stalled
 
     def refresh_geometry(self):
@@ -327,17 +328,35 @@ class DeviceSystem:
         return x.reshape(n, 2)
 
 
-def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None):
+def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
+                         predict=None):
     """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
     an int32 device array of the frozen wet flags. Raises StepFailed (state untouched).
     ``warm``: (flags of step k-1, of step k, q, s at step k's start) device arrays, Newton's
-    first iterate at the VPs whose flags are back to step k-1's (ImplicitRunner's warm_start)."""
+    first iterate at the VPs whose flags are back to step k-1's (ImplicitRunner's warm_start);
+    then ``predict``: (flags of step k, q at step k's start, dt / dt_k), Newton's first pressure
+    extrapolated where the flags held, taken where its largest residual is the smaller
+    (ImplicitRunner's predictor)."""
     n, dt = m.n_pores, float(dt)
     dev = m.device
     ws.load(d, dt)
     if warm is not None and n:
         wp.launch(warm_start, n, inputs=[*warm, wet], outputs=[ws.q, ws.s], device=dev)
-    big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+    if predict is not None and n:
+        # the predicted start in the trial buffers; taken where its largest residual is smaller
+        wet_last, q_last, ratio = predict
+        wp.copy(ws.qt, ws.q)
+        wp.copy(ws.st, ws.s)
+        wp.launch(predict_pressure, n, inputs=[wet_last, q_last, wet, wp.float64(ratio)], outputs=[ws.qt], device=dev)
+        big0 = ws.evaluate(ws.q, ws.s, wet, False, 0)[0]
+        big, l2, _, qmax = ws.evaluate(ws.qt, ws.st, wet, True, 1)
+        if big < big0:
+            ws.swap()
+            ws.predicted_starts += 1
+        else:
+            big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+    else:
+        big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
     tol = newton_tol * (m.p0 + qmax if n else m.p0)
     dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
     history = [big]
@@ -424,6 +443,15 @@ def warm_start(wet_before: wp.array(dtype=wp.int32), wet_last: wp.array(dtype=wp
         s[i] = s_last[i]
 
 
+@wp.kernel
+def predict_pressure(wet_last: wp.array(dtype=wp.int32), q_last: wp.array(dtype=wp.float64),
+                     wet: wp.array(dtype=wp.int32), ratio: wp.float64, q: wp.array(dtype=wp.float64)):
+    """Newton's first pressure extrapolated from the last step, where the VP's flag held."""
+    i = wp.tid()
+    if wet[i] == wet_last[i]:
+        q[i] = q[i] + ratio * (q[i] - q_last[i])
+
+
 class DeviceSteps:
     """What ImplicitRunner needs around a device Newton step, kept on the device: a backup of
     the state to undo a rejected step, the weighted saturation change, the wet flags."""
@@ -478,6 +506,10 @@ class DeviceSteps:
     def warm_arrays(self):
         """device_implicit_step's ``warm`` (None until two steps are remembered)."""
         return (self.h_wet[0], self.h_wet[1], self.h_q, self.h_s) if self.h_count >= 2 else None
+
+    def predict_arrays(self, ratio):
+        """device_implicit_step's ``predict`` for dt / dt_k = ratio (None: no predictor or no step yet)."""
+        return None if ratio is None or self.h_count < 1 else (self.h_wet[1], self.h_q, ratio)
 
     def history(self):
         """Host copies, as ImplicitRunner.warm_history: (flags k-1 or None, flags k, q, s) or None."""
