@@ -12,7 +12,8 @@ default: the dense inverse of the coarsest level costs 4 launches per VP), it pr
 from Warp's activity timing (wp.timing_begin) over the same steps, the GPU time per step by
 activity (kernels launched one by one, graph replays, copies), largest first. With --kernels
 also a run with no graphs at all (every kernel launched on its own): GPU time per kernel. Wall minus the
-GPU's busy time is the host's share (launches, captures, read-backs).
+GPU's busy time is the host's share (launches, captures, read-backs); --profile N prints
+Python's profile of the device loop's steps (its N largest entries by own time).
 """
 
 from __future__ import annotations
@@ -30,10 +31,10 @@ from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt 
 from dempore_warp.flow import amg  # noqa: E402
 from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
-from flow import BC  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
+from flow import BC, WARMUP  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
-def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64"):
+def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64", profile=0):
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
@@ -43,7 +44,7 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
                             preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision)
     if kernels and r.system.amg is not None:  # every launch on its own (no graphs): GPU time per kernel
         r.system.amg.update = r.system.amg._update_launches
-    r.advance(3 * dt)  # warm up: modules, the AMG update graph, the solve graph
+    r.advance(WARMUP * dt)  # warm up: modules, the AMG update graph, the solve graph, the first steps
     wp.synchronize_device(device)
     t0, n0, it0 = time.perf_counter(), r.steps, r.system.linear_iterations
     newton0 = r.system.linear_solves
@@ -52,6 +53,17 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
     wall = (time.perf_counter() - t0) / (r.steps - n0)
     newton = (r.system.linear_solves - newton0) / (r.steps - n0)
     bicg = (r.system.linear_iterations - it0) / max(r.system.linear_solves - newton0, 1)
+    if profile:  # the host's share: Python's profile of the same steps (wall in numpy(): waiting on the GPU)
+        import cProfile
+        import pstats
+
+        pr = cProfile.Profile()
+        pr.enable()
+        r.advance(d.time + steps * dt)
+        wp.synchronize_device(device)
+        pr.disable()
+        print(f"\nhost profile, {steps} steps (tottime, largest {profile}):")
+        pstats.Stats(pr).sort_stats("tottime").print_stats(profile)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
     k0 = r.steps
     r.advance(d.time + steps * dt)
@@ -81,6 +93,7 @@ def main():
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
+    ap.add_argument("--profile", type=int, default=0, help="also the host's Python profile: its N largest entries")
     args = ap.parse_args()
     default_coarse = amg.DENSE_MAX
     for n in args.vps or [10_000, 1_000_000]:
@@ -97,7 +110,7 @@ def main():
             for loop, kern, prec, coarse in variants:
                 amg.DENSE_MAX = coarse
                 try:
-                    run(net, args.device, pc, loop, args.steps, kern, prec)
+                    run(net, args.device, pc, loop, args.steps, kern, prec, args.profile if loop is None else 0)
                 except Exception as exc:  # report and go on with the other variants
                     print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
             amg.DENSE_MAX = default_coarse

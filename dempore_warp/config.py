@@ -206,7 +206,7 @@ class FlowConfig:
     preconditioner: str = opt("amg", "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
                               "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
                               choices=PRECONDITIONERS)
-    amg_precision: str = opt("float64", "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
+    amg_precision: str = opt("float32", "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
                              "(float32: half its matrix traffic; the Krylov solve and Newton stay float64)",
                              choices=AMG_PRECISIONS)
     predictor: str = opt("auto", "implicit: Newton's first pressure: linear (extrapolated in time from the last "

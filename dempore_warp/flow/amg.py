@@ -37,6 +37,8 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
+from .launches import Launches
+
 wp.set_module_options({"enable_backward": False})
 
 MATCH_ROUNDS = 12  # handshake rounds of one pairwise matching
@@ -492,6 +494,7 @@ class AMGPreconditioner:
             self.dinv = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
             self.factor = wp.zeros(n2, dtype=wp.float64, device=dev)
         self._graph, self._updates = None, 0
+        self.L = Launches(dev)  # recorded launches, replayed (launches.py)
 
     @property
     def sizes(self):
@@ -514,67 +517,60 @@ class AMGPreconditioner:
         self._updates += 1
 
     def _update_launches(self):
-        dev, top = self.dev, self.levels[0]
+        top = self.levels[0]
         row_l = self.row_l if self.row_l is not None else self.ones
         row_g = self.row_g if self.row_g is not None else self.ones
-        wp.launch(scale_rows, top.n, inputs=[self.A.offsets, self.A.values, row_l, row_g],
-                  outputs=[self.row_scale, top.values], device=dev)
+        self.L.launch(scale_rows, top.n, [self.A.offsets, self.A.values, row_l, row_g, self.row_scale, top.values])
         for lev, nxt, (start, fine_of) in zip(self.levels, self.levels[1:], self.maps):
-            wp.launch(galerkin_sum, nxt.values.shape[0], inputs=[start, fine_of, lev.values], outputs=[nxt.values],
-                      device=dev)
+            self.L.launch(galerkin_sum, nxt.values.shape[0], [start, fine_of, lev.values, nxt.values])
         for lev in self.levels:
-            wp.launch(diag_inverse, lev.n, inputs=[lev.diag_pos, lev.values], outputs=[lev.inv], device=dev)
+            self.L.launch(diag_inverse, lev.n, [lev.diag_pos, lev.values, lev.inv])
         if top.sv is not top.values:
-            wp.launch(to_f32_blocks, top.values.shape[0], inputs=[top.values], outputs=[top.sv], device=dev)
-            wp.launch(to_f32_blocks, top.n, inputs=[top.inv], outputs=[top.sinv], device=dev)
+            self.L.launch(to_f32_blocks, top.values.shape[0], [top.values, top.sv])
+            self.L.launch(to_f32_blocks, top.n, [top.inv, top.sinv])
         if self.dense:
             last, n2 = self.levels[-1], self.n2
-            wp.launch(dense_fill, last.n, inputs=[last.offsets, last.columns, last.values, n2],
-                      outputs=[self.dmat, self.dinv], device=dev)
+            self.L.launch(dense_fill, last.n, [last.offsets, last.columns, last.values, n2, self.dmat, self.dinv])
             for k in range(n2):
-                wp.launch(gj_pivot, 1, inputs=[k, n2, self.dmat, self.dinv, self.factor], device=dev)
-                wp.launch(gj_eliminate, (n2, n2), inputs=[k, n2, self.factor, self.dmat, self.dinv], device=dev)
+                self.L.launch(gj_pivot, 1, [k, n2, self.dmat, self.dinv, self.factor])
+                self.L.launch(gj_eliminate, (n2, n2), [k, n2, self.factor, self.dmat, self.dinv])
 
     def _cycle(self, l, b):
         """V-cycle on level l for right-hand side b from u = 0; returns the array holding u."""
-        dev, lev, om = self.dev, self.levels[l], wp.float64(self.omega)
+        lev, om = self.levels[l], wp.float64(self.omega)
         if l == len(self.levels) - 1:
             if self.dense:
-                wp.launch(dense_apply, lev.n, inputs=[self.n2, self.dinv, b], outputs=[lev.u], device=dev)
+                self.L.launch(dense_apply, lev.n, [self.n2, self.dinv, b, lev.u])
                 return lev.u
             u, v = lev.u, lev.u2
-            wp.launch(jacobi_first, lev.n, inputs=[lev.sinv, b, om], outputs=[u], device=dev)
+            self.L.launch(jacobi_first, lev.n, [lev.sinv, b, om, u])
             for _ in range(COARSE_SWEEPS - 1):
-                wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
-                          outputs=[v], device=dev)
+                self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])
                 u, v = v, u
             return u
         u, v = lev.u, lev.u2
-        wp.launch(jacobi_first, lev.n, inputs=[lev.sinv, b, om], outputs=[u], device=dev)
+        self.L.launch(jacobi_first, lev.n, [lev.sinv, b, om, u])
         for _ in range(self.sweeps - 1):
-            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
-                      outputs=[v], device=dev)
+            self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])
             u, v = v, u
         nxt = self.levels[l + 1]
         # the residual into the free work vector v, then its sums over the aggregates. (One kernel
         # per aggregate that formed its members' residuals itself read the rows out of order: on
         # an H200 at 1e6 VPs it took 12 of a step's 29 ms of GPU time, 2.3x the prolongation.)
-        wp.launch(level_residual, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, b, u], outputs=[v], device=dev)
-        wp.launch(restrict_sum, nxt.n, inputs=[lev.first, lev.members, v], outputs=[nxt.b], device=dev)
+        self.L.launch(level_residual, lev.n, [lev.offsets, lev.columns, lev.sv, b, u, v])
+        self.L.launch(restrict_sum, nxt.n, [lev.first, lev.members, v, nxt.b])
         e = self._cycle(l + 1, nxt.b)
-        wp.launch(prolong_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,
-                                                wp.float64(self.coarse_scale), om], outputs=[v], device=dev)
+        self.L.launch(prolong_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,
+                                             wp.float64(self.coarse_scale), om, v])
         u, v = v, u
         for _ in range(self.sweeps - 1):
-            wp.launch(jacobi_sweep, lev.n, inputs=[lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om],
-                      outputs=[v], device=dev)
+            self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])
             u, v = v, u
         return u
 
     def matvec(self, x, y, z, alpha, beta):
         """z = alpha M^-1 x + beta y (M^-1: one V-cycle on S A for S x)."""
         top = self.levels[0]
-        wp.launch(apply_inverse, top.n, inputs=[self.row_scale, x], outputs=[top.b], device=self.dev)
+        self.L.launch(apply_inverse, top.n, [self.row_scale, x, top.b])
         u = self._cycle(0, top.b)
-        wp.launch(axpby, self.levels[0].n, inputs=[u, y, wp.float64(alpha), wp.float64(beta)], outputs=[z],
-                  device=self.dev)
+        self.L.launch(axpby, self.levels[0].n, [u, y, wp.float64(alpha), wp.float64(beta), z])

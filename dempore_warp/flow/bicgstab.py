@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import warp as wp
 
+from .launches import Launches
+
 wp.set_module_options({"enable_backward": False})
 
 # scalar slots (float64 array ``sc``); SPARE takes a sum nobody reads
@@ -58,12 +60,14 @@ def init_vectors(n: int, b: wp.array(dtype=wp.vec2d), r: wp.array(dtype=wp.vec2d
 
 @wp.kernel
 def init_scalars(tol: wp.float64, atol: wp.float64, maxiter: int, sc: wp.array(dtype=wp.float64),
-                 state: wp.array(dtype=wp.int32), r2: wp.array(dtype=wp.float64), tol2: wp.array(dtype=wp.float64)):
-    """After init_vectors: rho = r0 . r = |b|^2, the stopping threshold, the flag."""
+                 state: wp.array(dtype=wp.int32), rep: wp.array(dtype=wp.float64)):
+    """After init_vectors: rho = r0 . r = |b|^2, the stopping threshold, the flag; rep: the
+    report (|r|^2, threshold^2, iterations)."""
     bb = sc[RR]
     t2 = wp.max(tol * tol * bb, atol * atol)
-    tol2[0] = t2
-    r2[0] = bb
+    rep[1] = t2
+    rep[0] = bb
+    rep[2] = wp.float64(0.0)
     sc[RHO] = bb
     sc[BETA] = wp.float64(0.0)
     sc[OMEGA] = wp.float64(1.0)
@@ -158,7 +162,7 @@ def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=wp.vec
 
 @wp.kernel
 def end_iteration(maxiter: int, sc: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32),
-                  r2: wp.array(dtype=wp.float64), tol2: wp.array(dtype=wp.float64)):
+                  rep: wp.array(dtype=wp.float64)):
     """One thread: count the iteration, test |r|^2, prepare beta, zero the sums, set the flag."""
     if state[1] == 0:
         return
@@ -172,14 +176,15 @@ def end_iteration(maxiter: int, sc: wp.array(dtype=wp.float64), state: wp.array(
     omega = ratio(ts, tt)
     it = state[0] + 1
     state[0] = it
-    r2[0] = rr
+    rep[0] = rr
+    rep[2] = wp.float64(it)
     sc[BETA] = ratio(rho_new, rho) * ratio(alpha, omega)
     sc[OMEGA] = omega
     sc[RHO] = rho_new
     for k in range(RV, SPARE + 1):
         sc[k] = wp.float64(0.0)
     go = 1
-    if rr <= tol2[0] or it >= maxiter or not wp.isfinite(rr):
+    if rr <= rep[1] or it >= maxiter or not wp.isfinite(rr):
         go = 0
     if rv == wp.float64(0.0) or tt == wp.float64(0.0) or rho_new == wp.float64(0.0):
         go = 0  # breakdown (or r = 0)
@@ -202,36 +207,34 @@ class BiCGSTAB:
         self.sc = wp.zeros(N_SCALARS, dtype=wp.float64, device=dev)
         self.state = wp.zeros(2, dtype=wp.int32, device=dev)  # iterations, continue flag
         self.iterations = self.state[0:1]
-        self.r2 = wp.zeros(1, dtype=wp.float64, device=dev)
-        self.tol2 = wp.zeros(1, dtype=wp.float64, device=dev)
+        self.rep = wp.zeros(3, dtype=wp.float64, device=dev)  # |r|^2, threshold^2, iterations: one read-back
+        self.r2, self.tol2 = self.rep[0:1], self.rep[1:2]
         self.block = CUDA_BLOCK if dev.is_cuda else 1
+        self.L = Launches(dev)  # recorded launches, replayed (launches.py)
         self.graph = None
         self.calls = 0
 
-    def _tiled(self, kernel, inputs):
-        nb = (self.n + self.block - 1) // self.block
-        wp.launch_tiled(kernel, dim=[nb], inputs=inputs, block_dim=self.block, device=self.dev)
+    def _tiled(self, kernel, args):
+        self.L.tiled(kernel, self.n, args, self.block)
 
     def _start(self):
         self.sc.zero_()
         self._tiled(init_vectors, [self.n, self.b, self.r, self.r0, self.p, self.v, self.x, self.sc])
-        wp.launch(init_scalars, 1, inputs=[wp.float64(self.tol), wp.float64(self.atol), self.maxiter],
-                  outputs=[self.sc, self.state, self.r2, self.tol2], device=self.dev)
+        self.L.launch(init_scalars, 1, [wp.float64(self.tol), wp.float64(self.atol), self.maxiter, self.sc, self.state,
+                                        self.rep])
 
     def _iteration(self):
-        A, n, dev = self.A, self.n, self.dev
-        wp.launch(update_p, n, inputs=[self.state, self.sc, self.r, self.v], outputs=[self.p], device=dev)
+        A, n, L = self.A, self.n, self.L
+        L.launch(update_p, n, [self.state, self.sc, self.r, self.v, self.p])
         self.precondition(self.p, self.y)
         self._tiled(spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.y, self.r0, RV, SPARE, self.v,
                                 self.sc])
-        wp.launch(update_s, n, inputs=[self.state, self.sc, self.r, self.v, self.y], outputs=[self.s, self.x],
-                  device=dev)
+        L.launch(update_s, n, [self.state, self.sc, self.r, self.v, self.y, self.s, self.x])
         self.precondition(self.s, self.zz)
         self._tiled(spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.zz, self.s, TS, TT, self.t,
                                 self.sc])
         self._tiled(update_xr, [n, self.state, self.r0, self.s, self.t, self.zz, self.x, self.r, self.sc])
-        wp.launch(end_iteration, 1, inputs=[self.maxiter], outputs=[self.sc, self.state, self.r2, self.tol2],
-                  device=dev)
+        L.launch(end_iteration, 1, [self.maxiter, self.sc, self.state, self.rep])
 
     def host_loop(self):
         self._start()
@@ -247,6 +250,11 @@ class BiCGSTAB:
         else:  # (tests) every iteration launched; those after the stop are no-ops
             for _ in range(self.maxiter):
                 self._iteration()
+
+    def report(self):
+        """(iterations, |r|, threshold) of the last solve: one read-back."""
+        r2, t2, it = self.rep.numpy()
+        return int(it), float(r2) ** 0.5, float(t2) ** 0.5
 
     def solve(self):
         """One solve from x = 0; returns (iterations, |r|^2, threshold^2) device arrays.

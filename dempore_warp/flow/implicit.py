@@ -435,7 +435,7 @@ class ImplicitRunner:
 
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
                  max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float64",
+                 linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float32",
                  predictor="auto"):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")

@@ -15,7 +15,7 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
   are unchanged, and the mass update is conservative whatever the linear accuracy); where it
   stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
 - the norms of the residual (largest above its round-off floor, rms, rms at the base point's
-  scaling, largest |q|) are one strided reduction kernel; Newton reads those four numbers per
+  scaling, largest |q|) are one reduction kernel (launch_rows); Newton reads those four numbers per
   iteration and per line-search trial; a linear solve reads back its iteration count,
   residual and tolerance (with the device loop of ``DeviceSystem`` once, at its end: the whole
   solve is one captured graph; else every few BiCGSTAB iterations). Nothing else crosses.
@@ -38,12 +38,13 @@ from .bicgstab import BiCGSTAB
 from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
+from .launches import Launches
 from .implicit import DS_CHOP, LINE_SEARCH, MAX_NEWTON, ROUNDOFF, StepFailed, newton_done
 from .newton_laws import Laws, face_eval, row_scales, throat_eval, vp_residual, vp_start
 
 wp.set_module_options({"enable_backward": False})
 
-REDUCE_THREADS = 4096  # threads of the strided reductions (each sums a strided slice, then one atomic)
+REDUCE_BLOCK = 256  # threads a block of the reductions on cuda (launch_rows)
 
 
 @wp.kernel
@@ -86,15 +87,26 @@ def scale_vec(x: wp.array(dtype=wp.vec2d), a: wp.float64, y: wp.array(dtype=wp.v
 
 
 @wp.kernel
-def finite_check(n: int, stride: int, x: wp.array(dtype=wp.vec2d), bad: wp.array(dtype=wp.int32)):
-    tid = wp.tid()
+def finite_check(n: int, x: wp.array(dtype=wp.vec2d), bad: wp.array(dtype=wp.int32)):
+    """bad[0] = 1 if an entry of x is not finite (launch_rows)."""
+    blk, lane = wp.tid()
+    i = blk * wp.block_dim() + lane
     b = int(0)
-    for i in range(tid, n, stride):
+    if i < n:
         v = x[i]
         if not (wp.isfinite(v[0]) and wp.isfinite(v[1])):
             b = 1
-    if b != 0:
+    bb = wp.tile_extract(wp.tile_max(wp.tile(b)), 0)
+    if lane == 0 and bb != 0:
         wp.atomic_max(bad, 0, 1)
+
+
+def launch_rows(L, kernel, n, args):
+    """A reduction kernel over n rows (``L``: the caller's Launches), one thread per row: blocks
+    of REDUCE_BLOCK threads on cuda, each block's partial reduced as a tile with one atomic per
+    block (one thread a block on the CPU, where tile kernels run a thread at a time). (Strided
+    loops of 4,096 threads with one atomic each left the H100 idle: 0.64 ms a call at 1e6 VPs.)"""
+    L.tiled(kernel, n, args, REDUCE_BLOCK if L.device.is_cuda else 1)
 
 
 @wp.kernel
@@ -125,7 +137,7 @@ class DeviceSystem:
     host every few iterations, for comparison; bicgstab.py)."""
 
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
-                 device_loop=None, amg_precision="float64"):
+                 device_loop=None, amg_precision="float32"):
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
@@ -133,6 +145,7 @@ class DeviceSystem:
         dev = m.device
         n, nt, nf = m.n_pores, m.n_throats, m.n_faces
         self.n, self.nt, self.nf = n, nt, nf
+        self.L = Launches(dev)  # the per-step launches, recorded once and replayed (launches.py)
         self.linear_tol, self.linear_maxiter = float(linear_tol), int(linear_maxiter)
         f64 = wp.float64
         self.tk, self.th = wp.zeros(nt, dtype=f64, device=dev), wp.zeros(nt, dtype=f64, device=dev)
@@ -190,7 +203,6 @@ class DeviceSystem:
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
         self.solver = self._make_solver() if n else None
-        self.stride = max(1, min(n, REDUCE_THREADS))
         self.linear_iterations = 0  # BiCGSTAB iterations so far
         self.newton_iterations = 0  # of the last device_implicit_step (the iterations it did, failed or not)
         self.linear_solves = 0  # = Newton iterations so far
@@ -212,42 +224,39 @@ class DeviceSystem:
         if self.amg is not None:
             self.amg.matvec(x, z, z, 1.0, 0.0)
         else:
-            wp.launch(apply_blocks, self.n, inputs=[self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)],
-                      device=self.m.device)
+            self.L.launch(apply_blocks, self.n, [self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
 
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
-        dev, n = self.m.device, self.n
+        n = self.n
         for src, dst in ((d.vp_liquid_mass, self.ml0), (d.vp_gas_mass, self.mg0), (d.vp_pressure, self.q),
                          (d.vp_saturation, self.s), (d.vp_volume, self.V)):
-            wp.launch(to_f64, n, inputs=[src], outputs=[dst], device=dev)
-        wp.launch(row_scales, n, inputs=[self.V, self.laws], outputs=[self.scl, self.scg], device=dev)
+            self.L.launch(to_f64, n, [src, dst])
+        self.L.launch(row_scales, n, [self.V, self.laws, self.scl, self.scg])
         self.dt = wp.float64(dt)
 
     def evaluate(self, q, s, wet, jac, out):
         """Fluxes, residuals and norms at (q, s) into the buffer set ``out`` (0: current, 1:
         trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms."""
-        m, dev, n, c, dt = self.m, self.m.device, self.n, self.laws, self.dt
+        m, n, c, dt = self.m, self.n, self.laws, self.dt
         net, tflux, fflux, rhs, err, c_now = ((self.net, self.tflux, self.fflux, self.rhs, self.err, self.c_now)
                                              if out == 0 else
                                              (self.net_t, self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
-        j = 1 if jac else 0
-        wp.launch(vp_start, n, inputs=[q, s, self.V, self.scl, self.scg, c, j],
-                  outputs=[net, self.jscl, self.jscg, self.blocks, self.diag], device=dev)
+        j = 0 if not jac else 1 if self.amg is not None else 2  # the AMG has its own diagonal blocks
+        L = self.L
+        L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, net, self.jscl, self.jscg, self.blocks, self.diag])
         if self.nt:
-            wp.launch(throat_eval, self.nt, inputs=[m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt,
-                                                    n, j, q, s, wet],
-                      outputs=[tflux, net, self.blocks, self.diag], device=dev)
+            L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt, n, j,
+                                            q, s, wet, tflux, net, self.blocks, self.diag])
         if self.nf:
-            wp.launch(face_eval, self.nf, inputs=[m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
-                                                  self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet],
-                      outputs=[fflux, net, self.blocks, self.diag], device=dev)
+            L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
+                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, net, self.blocks,
+                                          self.diag])
         self.norms.zero_()
-        wp.launch(vp_residual, self.stride, inputs=[n, self.stride, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl,
-                                                     self.scg, net, self.c_base],
-                  outputs=[rhs, err, c_now, self.norms], device=dev)
+        launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, net, self.c_base,
+                                        rhs, err, c_now, self.norms])
         if jac and self.amg is None:  # the block-Jacobi preconditioner (the AMG has its own inverses)
-            wp.launch(invert_blocks, n, inputs=[self.diag], outputs=[self.inv], device=dev)
+            L.launch(invert_blocks, n, [self.diag, self.inv])
         v = self.norms.numpy()
         return float(v[0]), float(np.sqrt(v[1] / max(n, 1))), float(np.sqrt(v[2] / max(n, 1))), float(v[3])
 
@@ -272,7 +281,7 @@ class DeviceSystem:
         self.dx.zero_()
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         sigma = self.atol / (0.1 * tol)
-        wp.launch(scale_vec, self.n, inputs=[self.rhs, wp.float64(sigma)], outputs=[self.b], device=self.m.device)
+        self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
         it, res, atol = self._run_solver()
         self.linear_iterations += int(it)
         self.linear_solves += 1
@@ -280,11 +289,9 @@ class DeviceSystem:
             self.fallbacks += 1
             self.dx.assign(self._host_solve())
         else:
-            wp.launch(scale_vec, self.n, inputs=[self.dx, wp.float64(1.0 / sigma)], outputs=[self.dx],
-                      device=self.m.device)
+            self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
         self.bad.zero_()
-        wp.launch(finite_check, self.stride, inputs=[self.n, self.stride, self.dx], outputs=[self.bad],
-                  device=self.m.device)
+        launch_rows(self.L, finite_check, self.n, [self.n, self.dx, self.bad])
         if int(self.bad.numpy()[0]):
             raise StepFailed("Newton: non-finite update (iterative linear solve)")
         return int(it), float(res) / sigma
@@ -314,7 +321,7 @@ class DeviceSystem:
                 sv.solve()
         else:
             sv.solve()
-        return int(sv.iterations.numpy()[0]), float(np.sqrt(sv.r2.numpy()[0])), float(np.sqrt(sv.tol2.numpy()[0]))
+        return sv.report()
 
     def _host_solve(self):
         """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""
@@ -338,16 +345,15 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
     extrapolated where the flags held, taken where its largest residual is the smaller
     (ImplicitRunner's predictor)."""
     n, dt = m.n_pores, float(dt)
-    dev = m.device
     ws.load(d, dt)
     if warm is not None and n:
-        wp.launch(warm_start, n, inputs=[*warm, wet], outputs=[ws.q, ws.s], device=dev)
+        ws.L.launch(warm_start, n, [*warm, wet, ws.q, ws.s])
     if predict is not None and n:
         # the predicted start in the trial buffers; taken where its largest residual is smaller
         wet_last, q_last, ratio = predict
         wp.copy(ws.qt, ws.q)
         wp.copy(ws.st, ws.s)
-        wp.launch(predict_pressure, n, inputs=[wet_last, q_last, wet, wp.float64(ratio)], outputs=[ws.qt], device=dev)
+        ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
         big0 = ws.evaluate(ws.q, ws.s, wet, False, 0)[0]
         big, l2, _, qmax = ws.evaluate(ws.qt, ws.st, wet, True, 1)
         if big < big0:
@@ -368,8 +374,8 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         lam = 1.0
         wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
         for _ls in range(LINE_SEARCH):
-            wp.launch(newton_update, n, inputs=[ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max),
-                                                wp.float64(DS_CHOP)], outputs=[ws.qt, ws.st], device=dev)
+            ws.L.launch(newton_update, n, [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max), wp.float64(DS_CHOP),
+                                           ws.qt, ws.st])
             # every trial also assembles J: the last one is the next iterate, whose J is then ready
             big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
             if l2_base < l2 or _ls == LINE_SEARCH - 1:
@@ -379,18 +385,18 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         big, l2 = big_t, l2_t
         history.append(big)
     # conservative mass update from the fluxes at the converged state
-    wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=dev)
+    L = ws.L
+    L.launch(zero_rates, n, [d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas])
     d.alpha_liquid.fill_(1.0)
     d.alpha_gas.fill_(1.0)
     if m.n_throats:
-        wp.launch(split_flux, m.n_throats, inputs=[ws.tflux], outputs=[d.throat_flux_liquid, d.throat_flux_gas],
-                  device=dev)
+        L.launch(split_flux, m.n_throats, [ws.tflux, d.throat_flux_liquid, d.throat_flux_gas])
     if m.n_faces:
-        wp.launch(split_flux, m.n_faces, inputs=[ws.fflux], outputs=[d.face_flux_liquid, d.face_flux_gas], device=dev)
+        L.launch(split_flux, m.n_faces, [ws.fflux, d.face_flux_liquid, d.face_flux_gas])
     scatter_fluxes(m, d, dt)
-    wp.launch(update_masses, n, inputs=[m.precision.s(dt), d.rate_liquid, d.rate_gas],
-              outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass], device=dev)
-    wp.launch(from_f64, n, inputs=[ws.q], outputs=[d.vp_pressure], device=dev)  # Newton guess for the EOS
+    L.launch(update_masses, n, [m.precision.s(dt), d.rate_liquid, d.rate_gas, d.vp_liquid_mass, d.vp_gas_mass,
+                                d.clipped_mass])
+    L.launch(from_f64, n, [ws.q, d.vp_pressure])  # Newton guess for the EOS
     update_pressure(m, d)
     d.step += 1
     d.time += dt
@@ -399,25 +405,28 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
 @wp.kernel
 def saturation_change(
     n: int,
-    stride: int,
     s0: wp.array(dtype=Any),
     s1: wp.array(dtype=Any),
     p: wp.array(dtype=Any),
     weight: wp.array(dtype=wp.float64),
     # Data out:
-    ds: wp.array(dtype=wp.float64),  # largest |s1 - s0| x weight
-    bad: wp.array(dtype=wp.int32),  # 1 where a pressure is not finite
+    out: wp.array(dtype=wp.float64),  # (largest |s1 - s0| x weight, 1 where a pressure is not finite)
 ):
-    tid = wp.tid()
+    """(launch_rows)"""
+    blk, lane = wp.tid()
+    i = blk * wp.block_dim() + lane
     m = wp.float64(0.0)
     b = int(0)
-    for i in range(tid, n, stride):
-        m = wp.max(m, wp.abs(wp.float64(s1[i]) - wp.float64(s0[i])) * weight[i])
+    if i < n:
+        m = wp.abs(wp.float64(s1[i]) - wp.float64(s0[i])) * weight[i]
         if not wp.isfinite(p[i]):
             b = 1
-    wp.atomic_max(ds, 0, m)
-    if b != 0:
-        wp.atomic_max(bad, 0, 1)
+    mb = wp.tile_extract(wp.tile_max(wp.tile(m)), 0)
+    bb = wp.tile_extract(wp.tile_max(wp.tile(b)), 0)
+    if lane == 0:
+        wp.atomic_max(out, 0, mb)
+        if bb != 0:
+            wp.atomic_max(out, 1, wp.float64(1.0))
 
 
 @wp.kernel
@@ -458,13 +467,12 @@ class DeviceSteps:
 
     def __init__(self, m, d, weight, wet):
         self.m, self.d = m, d
+        self.L = Launches(m.device)
         self.arrays = [d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation, d.boundary_mass, d.clipped_mass]
         self.backup = [wp.empty_like(a) for a in self.arrays]
         self.weight = wp.array(np.asarray(weight, dtype=np.float64), dtype=wp.float64, device=m.device)
         self.wet = wp.array(np.asarray(wet).astype(np.int32), dtype=wp.int32, device=m.device)
-        self.out = wp.zeros(1, dtype=wp.float64, device=m.device)
-        self.bad = wp.zeros(1, dtype=wp.int32, device=m.device)
-        self.stride = max(1, min(m.n_pores, REDUCE_THREADS))
+        self.out = wp.zeros(2, dtype=wp.float64, device=m.device)  # saturation_change's (ds, bad): one read-back
         # warm start: flags of steps k-1 and k, q and s at step k's start; remembered steps (0, 1, 2)
         self.h_wet = [wp.zeros_like(self.wet), wp.zeros_like(self.wet)]
         self.h_q = wp.zeros(m.n_pores, dtype=wp.float64, device=m.device)
@@ -487,11 +495,10 @@ class DeviceSteps:
         if n == 0:
             return 0.0, True
         self.out.zero_()
-        self.bad.zero_()
-        wp.launch(saturation_change, self.stride, inputs=[n, self.stride, self.backup[3], self.d.vp_saturation,
-                                                          self.d.vp_pressure, self.weight],
-                  outputs=[self.out, self.bad], device=self.m.device)
-        return float(self.out.numpy()[0]), not bool(self.bad.numpy()[0])
+        launch_rows(self.L, saturation_change, n, [n, self.backup[3], self.d.vp_saturation, self.d.vp_pressure,
+                                                   self.weight, self.out])
+        ds, bad = self.out.numpy()
+        return float(ds), not bool(bad)
 
     def remember(self):
         """After an accepted step (before its flags are updated): keep its flags and start."""
@@ -499,8 +506,8 @@ class DeviceSteps:
             return
         self.h_wet.reverse()  # the older buffer takes this step's flags
         wp.copy(self.h_wet[1], self.wet)
-        wp.launch(to_f64, self.m.n_pores, inputs=[self.backup[2]], outputs=[self.h_q], device=self.m.device)
-        wp.launch(to_f64, self.m.n_pores, inputs=[self.backup[3]], outputs=[self.h_s], device=self.m.device)
+        self.L.launch(to_f64, self.m.n_pores, [self.backup[2], self.h_q])
+        self.L.launch(to_f64, self.m.n_pores, [self.backup[3], self.h_s])
         self.h_count = min(self.h_count + 1, 2)
 
     def warm_arrays(self):
@@ -532,5 +539,5 @@ class DeviceSteps:
             self.h_count = 2
 
     def update_wet(self, s_dry):
-        wp.launch(update_wet, self.m.n_pores, inputs=[self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry)],
-                  outputs=[self.wet], device=self.m.device)
+        self.L.launch(update_wet, self.m.n_pores, [self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry),
+                                                   self.wet])

@@ -172,7 +172,9 @@ def vp_start(
     diag: wp.array(dtype=wp.mat22d),
 ):
     """Zero the per-VP flow sums; with jac the rows' scales of J (as the residual's, over the
-    compressibility C: J dx = -R in pascals) and the accumulation block."""
+    compressibility C: J dx = -R in pascals) and the accumulation block (jac: 0 none, 1 J's
+    blocks, 2 also each VP's diagonal block summed into diag, block Jacobi's; throat_eval and
+    face_eval alike)."""
     i = wp.tid()
     net[i] = wp.vec4d()
     if jac != 0:
@@ -186,7 +188,8 @@ def vp_start(
         a = wp.mat22d(c.c_l * rl * s[i] * V[i] * sl, rl * V[i] * sl,
                       drho_g(q[i], c) * (wp.float64(1.0) - s[i]) * V[i] * sg, -rg * V[i] * sg)
         blocks[i] = a
-        diag[i] = a
+        if jac == 2:
+            diag[i] = a
 
 
 @wp.kernel
@@ -227,8 +230,9 @@ def throat_eval(
         blocks[n + 4 * t + 1] = block(dt * scl[i], dt * scg[i], fl, fg, 1)
         blocks[n + 4 * t + 2] = block(-dt * scl[j], -dt * scg[j], fl, fg, 0)
         blocks[n + 4 * t + 3] = jj
-        wp.atomic_add(diag, i, ii)
-        wp.atomic_add(diag, j, jj)
+        if jac == 2:
+            wp.atomic_add(diag, i, ii)
+            wp.atomic_add(diag, j, jj)
 
 
 @wp.kernel
@@ -270,14 +274,14 @@ def face_eval(
     if jac != 0:
         b = block(dt * scl[i], dt * scg[i], fl, fg, 0)
         blocks[off + f] = b
-        wp.atomic_add(diag, i, b)
+        if jac == 2:
+            wp.atomic_add(diag, i, b)
 
 
 @wp.kernel
 def vp_residual(
     # Model:
     n: int,
-    stride: int,
     c: Laws,
     dt: wp.float64,
     # Data in:
@@ -296,15 +300,17 @@ def vp_residual(
     c_now: wp.array(dtype=wp.float64),
     norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|
 ):
-    """Residuals, as pressure errors, and their norms (strided: one atomic per thread and norm)."""
-    tid = wp.tid()
+    """Residuals, as pressure errors, and their norms: one thread per VP, launched tiled
+    (newton_device.launch_rows), each block's norms reduced as tiles, one atomic per block."""
+    blk, lane = wp.tid()
+    i = blk * wp.block_dim() + lane
     zero = wp.float64(0.0)
     one = wp.float64(1.0)
     big = zero
     e2 = zero
     b2 = zero
     qmax = zero
-    for i in range(tid, n, stride):
+    if i < n:
         rl = rho_l(q[i], c)
         rg = rho_g(q[i], c)
         o = net[i]
@@ -320,15 +326,18 @@ def vp_residual(
         rhs[i] = wp.vec2d(-Rl / C, -Rg / C)
         err[i] = e
         c_now[i] = C
-        big = wp.max(big, wp.max(e - noise / C, zero))
-        e2 += e * e
+        big = wp.max(e - noise / C, zero)
+        e2 = e * e
         eb = r / c_base[i]
-        b2 += eb * eb
-        qmax = wp.max(qmax, wp.abs(q[i]))
-    wp.atomic_max(norms, 0, big)
-    wp.atomic_add(norms, 1, e2)
-    wp.atomic_add(norms, 2, b2)
-    wp.atomic_max(norms, 3, qmax)
+        b2 = eb * eb
+        qmax = wp.abs(q[i])
+    big_b = wp.tile_extract(wp.tile_max(wp.tile(big)), 0)
+    qmax_b = wp.tile_extract(wp.tile_max(wp.tile(qmax)), 0)
+    wp.tile_atomic_add(norms, wp.tile_sum(wp.tile(e2)), offset=1)
+    wp.tile_atomic_add(norms, wp.tile_sum(wp.tile(b2)), offset=2)
+    if lane == 0:
+        wp.atomic_max(norms, 0, big_b)
+        wp.atomic_max(norms, 3, qmax_b)
 
 
 @wp.kernel
