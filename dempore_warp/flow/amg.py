@@ -24,9 +24,9 @@ inverse of the coarsest matrix (Gauss-Jordan with partial pivoting, one launch p
 ``matvec(x, y, z, alpha, beta)`` (z = alpha M^-1 x + beta y): one V-cycle on
 S J for S x, damped block-Jacobi pre/post smoothing, the coarse correction times
 ``coarse_scale`` (1: over-correction measured worse here), the coarsest level solved by its
-dense inverse. The residual is one pass over the rows and its restriction a gather over the
-aggregates; the prolongation is fused with the first post sweep; the apply allocates nothing and
-never reads back to the host (graph-capturable).
+dense inverse. The pre-sweep and the residual are one pass over the rows (``first_residual``)
+and the restriction a gather over the aggregates; the prolongation is fused with the first post
+sweep; the apply allocates nothing and never reads back to the host (graph-capturable).
 """
 
 from __future__ import annotations
@@ -175,6 +175,30 @@ def level_residual(
     acc = b[i]
     for k in range(offsets[i], offsets[i + 1]):
         acc -= as64(values[k]) * u[columns[k]]
+    r[i] = acc
+
+
+@wp.kernel
+def first_residual(
+    # Level in:
+    offsets: wp.array(dtype=wp.int32),
+    columns: wp.array(dtype=wp.int32),
+    values: wp.array(dtype=Any),
+    inv: wp.array(dtype=Any),
+    b: wp.array(dtype=wp.vec2d),
+    omega: wp.float64,
+    # out:
+    u: wp.array(dtype=wp.vec2d),
+    r: wp.array(dtype=wp.vec2d),
+):
+    """jacobi_first then level_residual in one pass (one pre-sweep): u = omega D^-1 b and
+    r = b - A u, the neighbours' u formed on the fly (the same operations: bit for bit)."""
+    i = wp.tid()
+    u[i] = omega * (as64(inv[i]) * b[i])
+    acc = b[i]
+    for k in range(offsets[i], offsets[i + 1]):
+        j = columns[k]
+        acc -= as64(values[k]) * (omega * (as64(inv[j]) * b[j]))
     r[i] = acc
 
 
@@ -549,15 +573,18 @@ class AMGPreconditioner:
                 u, v = v, u
             return u
         u, v = lev.u, lev.u2
-        self.L.launch(jacobi_first, lev.n, [lev.sinv, b, om, u])
-        for _ in range(self.sweeps - 1):
-            self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])
-            u, v = v, u
         nxt = self.levels[l + 1]
         # the residual into the free work vector v, then its sums over the aggregates. (One kernel
         # per aggregate that formed its members' residuals itself read the rows out of order: on
         # an H200 at 1e6 VPs it took 12 of a step's 29 ms of GPU time, 2.3x the prolongation.)
-        self.L.launch(level_residual, lev.n, [lev.offsets, lev.columns, lev.sv, b, u, v])
+        if self.sweeps == 1:  # the pre-sweep and the residual in one pass: a launch less per level
+            self.L.launch(first_residual, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, om, u, v])
+        else:
+            self.L.launch(jacobi_first, lev.n, [lev.sinv, b, om, u])
+            for _ in range(self.sweeps - 1):
+                self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])
+                u, v = v, u
+            self.L.launch(level_residual, lev.n, [lev.offsets, lev.columns, lev.sv, b, u, v])
         self.L.launch(restrict_sum, nxt.n, [lev.first, lev.members, v, nxt.b])
         e = self._cycle(l + 1, nxt.b)
         self.L.launch(prolong_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,

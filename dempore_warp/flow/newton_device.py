@@ -8,7 +8,7 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
 - J is a block-sparse matrix of 2 x 2 blocks (rows: liquid, gas mass balance; columns: q, s),
   one diagonal block per VP and four per throat (i,i), (i,j), (j,i), (j,j); its topology is
   built once per network (warp.sparse triplet map) and its values refilled in place;
-- BiCGSTAB (warp.optim.linear), right-preconditioned by the inverse of each VP's diagonal
+- BiCGSTAB (bicgstab.py, our own), right-preconditioned by the inverse of each VP's diagonal
   block (block Jacobi, zero-safe; or, with ``preconditioner="amg"``, by an aggregation AMG
   V-cycle, amg.py), stops at a relative residual ``linear_tol`` or after
   ``linear_maxiter`` iterations (inexact Newton: the line search and the outer residual test
@@ -168,7 +168,15 @@ class DeviceSystem:
         self.q, self.s, self.qt, self.st = (z(n) for _ in range(4))
         self.c_base, self.c_now, self.c_trial = z(n), z(n), z(n)
         self.err, self.err_t = z(n), z(n)
-        self.net, self.net_t = z(n, wp.vec4d), z(n, wp.vec4d)
+        # each VP's channels for vp_residual's gather: +-(throat + 1) (+ at its i side), nt + face + 1
+        tpi, tpj = m.throat_i.numpy().astype(np.int64), m.throat_j.numpy().astype(np.int64)
+        fpi = m.face_pore.numpy().astype(np.int64)
+        owner = np.concatenate([tpi, tpj, fpi])
+        code = np.concatenate([np.arange(1, nt + 1), -np.arange(1, nt + 1), nt + 1 + np.arange(nf)])
+        order = np.argsort(owner, kind="stable")
+        self.inc = wp.array(code[order].astype(np.int32), dtype=wp.int32, device=dev)
+        self.inc_off = wp.array(np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int32),
+                                dtype=wp.int32, device=dev)
         self.rhs, self.rhs_t, self.dx = z(n, wp.vec2d), z(n, wp.vec2d), z(n, wp.vec2d)
         self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
         self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
@@ -239,22 +247,20 @@ class DeviceSystem:
         """Fluxes, residuals and norms at (q, s) into the buffer set ``out`` (0: current, 1:
         trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms."""
         m, n, c, dt = self.m, self.n, self.laws, self.dt
-        net, tflux, fflux, rhs, err, c_now = ((self.net, self.tflux, self.fflux, self.rhs, self.err, self.c_now)
-                                             if out == 0 else
-                                             (self.net_t, self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
+        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == 0 else
+                                         (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
         j = 0 if not jac else 1 if self.amg is not None else 2  # the AMG has its own diagonal blocks
         L = self.L
-        L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, net, self.jscl, self.jscg, self.blocks, self.diag])
+        L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, self.jscl, self.jscg, self.blocks, self.diag])
         if self.nt:
             L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt, n, j,
-                                            q, s, wet, tflux, net, self.blocks, self.diag])
+                                            q, s, wet, tflux, self.blocks, self.diag])
         if self.nf:
             L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
-                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, net, self.blocks,
-                                          self.diag])
+                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag])
         self.norms.zero_()
-        launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, net, self.c_base,
-                                        rhs, err, c_now, self.norms])
+        launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
+                                        self.inc, self.nt, tflux, fflux, self.c_base, rhs, err, c_now, self.norms])
         if jac and self.amg is None:  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
         v = self.norms.numpy()
@@ -264,7 +270,6 @@ class DeviceSystem:
         """The trial becomes the current iterate."""
         self.q, self.qt = self.qt, self.q
         self.s, self.st = self.st, self.s
-        self.net, self.net_t = self.net_t, self.net
         self.tflux, self.tflux_t = self.tflux_t, self.tflux
         self.fflux, self.fflux_t = self.fflux_t, self.fflux
         self.rhs, self.rhs_t = self.rhs_t, self.rhs

@@ -165,18 +165,16 @@ def vp_start(
     c: Laws,
     jac: int,
     # Data out:
-    net: wp.array(dtype=wp.vec4d),  # (out_l, out_g, |out_l|, |out_g|)
     jscl: wp.array(dtype=wp.float64),
     jscg: wp.array(dtype=wp.float64),
     blocks: wp.array(dtype=wp.mat22d),
     diag: wp.array(dtype=wp.mat22d),
 ):
-    """Zero the per-VP flow sums; with jac the rows' scales of J (as the residual's, over the
+    """With jac: the rows' scales of J (as the residual's, over the
     compressibility C: J dx = -R in pascals) and the accumulation block (jac: 0 none, 1 J's
     blocks, 2 also each VP's diagonal block summed into diag, block Jacobi's; throat_eval and
     face_eval alike)."""
     i = wp.tid()
-    net[i] = wp.vec4d()
     if jac != 0:
         C = compressibility(q[i], s[i], c)
         sl = scl[i] / C
@@ -210,19 +208,17 @@ def throat_eval(
     s: wp.array(dtype=wp.float64),
     wet: wp.array(dtype=wp.int32),
     # Data out:
-    flux: wp.array(dtype=wp.vec2d),
-    net: wp.array(dtype=wp.vec4d),
+    flux: wp.array(dtype=wp.vec2d),  # (liquid, gas) from i to j
     blocks: wp.array(dtype=wp.mat22d),
     diag: wp.array(dtype=wp.mat22d),
 ):
+    """The laws of throat t: its fluxes (vp_residual gathers them per VP) and, with jac, its
+    four blocks of J (jac 2: also summed into the VPs' diagonal blocks)."""
     t = wp.tid()
     i = int(ti[t])
     j = int(tj[t])
     fl, fg = phase_laws(q[i], s[i], q[j], s[j], wet[i], wet[j], h[t], k[t], 0, c)
     flux[t] = wp.vec2d(fl[0], fg[0])
-    a = wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0]))
-    wp.atomic_add(net, i, a)
-    wp.atomic_add(net, j, wp.vec4d(-fl[0], -fg[0], a[2], a[3]))
     if jac != 0:
         ii = block(dt * scl[i], dt * scg[i], fl, fg, 0)
         jj = block(-dt * scl[j], -dt * scg[j], fl, fg, 1)
@@ -255,8 +251,7 @@ def face_eval(
     s: wp.array(dtype=wp.float64),
     wet: wp.array(dtype=wp.int32),
     # Data out:
-    flux: wp.array(dtype=wp.vec2d),
-    net: wp.array(dtype=wp.vec4d),
+    flux: wp.array(dtype=wp.vec2d),  # (liquid, gas) out of the VP
     blocks: wp.array(dtype=wp.mat22d),
     diag: wp.array(dtype=wp.mat22d),
 ):
@@ -270,7 +265,6 @@ def face_eval(
             fwet = 1
         fl, fg = phase_laws(q[i], s[i], fq[f], fs[f], wet[i], fwet, h[f], k[f], 1, c)
     flux[f] = wp.vec2d(fl[0], fg[0])
-    wp.atomic_add(net, i, wp.vec4d(fl[0], fg[0], wp.abs(fl[0]), wp.abs(fg[0])))
     if jac != 0:
         b = block(dt * scl[i], dt * scg[i], fl, fg, 0)
         blocks[off + f] = b
@@ -292,7 +286,11 @@ def vp_residual(
     mg0: wp.array(dtype=wp.float64),
     scl: wp.array(dtype=wp.float64),
     scg: wp.array(dtype=wp.float64),
-    net: wp.array(dtype=wp.vec4d),
+    inc_off: wp.array(dtype=wp.int32),  # VP i's channels: inc[inc_off[i]:inc_off[i + 1]]
+    inc: wp.array(dtype=wp.int32),  # +-(e + 1): throat e (e < nt) or face e - nt; + where the flux leaves i
+    nt: int,
+    tflux: wp.array(dtype=wp.vec2d),
+    fflux: wp.array(dtype=wp.vec2d),
     c_base: wp.array(dtype=wp.float64),
     # Data out:
     rhs: wp.array(dtype=wp.vec2d),  # -(R_l, R_g) / C (Pa)
@@ -301,7 +299,9 @@ def vp_residual(
     norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|
 ):
     """Residuals, as pressure errors, and their norms: one thread per VP, launched tiled
-    (newton_device.launch_rows), each block's norms reduced as tiles, one atomic per block."""
+    (newton_device.launch_rows), each block's norms reduced as tiles, one atomic per block.
+    A VP's net outflow is gathered from its channels' fluxes (no atomics: deterministic; on the
+    H100 the throats' atomic adds had cost more than their laws)."""
     blk, lane = wp.tid()
     i = blk * wp.block_dim() + lane
     zero = wp.float64(0.0)
@@ -311,9 +311,22 @@ def vp_residual(
     b2 = zero
     qmax = zero
     if i < n:
+        o = wp.vec4d()
+        for k in range(inc_off[i], inc_off[i + 1]):
+            ch = inc[k]
+            sg = one
+            if ch < 0:
+                ch = -ch
+                sg = -one
+            ch -= 1
+            fx = wp.vec2d()
+            if ch < nt:
+                fx = tflux[ch]
+            else:
+                fx = fflux[ch - nt]
+            o += wp.vec4d(sg * fx[0], sg * fx[1], wp.abs(fx[0]), wp.abs(fx[1]))
         rl = rho_l(q[i], c)
         rg = rho_g(q[i], c)
-        o = net[i]
         ml = rl * s[i] * V[i]
         mg = rg * (one - s[i]) * V[i]
         Rl = (ml - ml0[i] + dt * o[0]) * scl[i]
