@@ -11,7 +11,9 @@ case. Explicit: captured graphs of 200 steps at 0.5 x the stability bound; one c
 one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound,
 Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative, with
 --preconditioner amg (default) or jacobi: Newton and BiCGSTAB iterations per step are reported,
-and the AMG levels with the runner's setup time). Sorptivity: the whole case for the implicit scheme, and a
+and the AMG levels with the runner's setup and warm-up time; the saturated problem holds no gas,
+so the iterative Newton solves the liquid rows alone unless --liquid-solve off, "2x2" in the
+table). Sorptivity: the whole case for the implicit scheme, and a
 short window of the explicit scheme scaled to the case's duration (explicit needs ~1e-7 s steps).
 """
 
@@ -68,19 +70,22 @@ def bench_explicit(net, device, precision="float64", target_s=3.0):
             "dt_s": dt}
 
 
-def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg", warmup=WARMUP, predictor="auto"):
+def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg", warmup=WARMUP, predictor="auto",
+                   liquid_solve=True):
     """Fixed-dt implicit steps after ``warmup`` steps (compilation, captures, and the first
     steps after the boundary pressures are switched on, which no predictor foresees); solver:
     direct (host LU) or iterative (device BiCGSTAB, preconditioned by block Jacobi or the
-    aggregation AMG); predictor: ImplicitRunner's."""
+    aggregation AMG); predictor: ImplicitRunner's; liquid_solve: the iterative Newton on the
+    liquid rows alone where no gas is present (flow.liquid_solve; the whole run here)."""
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     t0 = time.perf_counter()
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, preconditioner=preconditioner,
-                       predictor=predictor)
-    setup_s = time.perf_counter() - t0  # with the AMG hierarchy's setup (host, once per topology)
+                       predictor=predictor, liquid_solve=liquid_solve)
     r.advance(warmup * dt)
+    wp.synchronize_device(device)
+    setup_s = time.perf_counter() - t0  # the runner and the warm-up steps: the AMG's host setup (at the first solve), compiles, captures
     its0, solves0 = (r.system.linear_iterations, r.system.linear_solves) if r.iterative else (0, 0)
     wp.synchronize_device(device)
     t0 = time.perf_counter()
@@ -93,11 +98,13 @@ def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg",
            "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries}
     if r.iterative:
         solves = r.system.linear_solves - solves0
-        row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1),
+        row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1), liquid_solve=liquid_solve,
+                   liquid_share=r.system.liquid_solves / max(r.system.linear_solves, 1),
                    bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1),
                    fallbacks=r.system.fallbacks, setup_s=setup_s)
-        if r.system.amg is not None:
-            row["amg_levels"] = r.system.amg.sizes
+        lin = r.system.liquid or r.system  # the system solved: the liquid rows' or the 2 x 2 one
+        if lin.amg is not None:
+            row["amg_levels"] = lin.amg.sizes
     return row
 
 
@@ -130,12 +137,16 @@ def main():
     ap.add_argument("--device", action="append", default=None, help="cpu, cuda:0 (repeatable; default cpu + cuda:0 if present)")
     ap.add_argument("--vps", type=int, action="append", default=None, help="VPs of the grid network (repeatable)")
     ap.add_argument("--no-implicit", action="store_true", help="skip the implicit steps/s")
+    ap.add_argument("--no-explicit", action="store_true", help="skip the explicit channel-updates/s")
     ap.add_argument("--linear-solver", action="append", choices=("direct", "iterative"), default=None,
                     help="implicit: Newton's linear solve (repeatable; default iterative on cuda, direct on cpu)")
     ap.add_argument("--preconditioner", action="append", choices=PRECONDITIONERS, default=None,
                     help="implicit iterative: BiCGSTAB's preconditioner (repeatable; default amg)")
     ap.add_argument("--predictor", action="append", choices=("auto", "none", "linear"), default=None,
                     help="implicit: Newton's first pressure (repeatable; default auto: linear with iterative)")
+    ap.add_argument("--liquid-solve", action="append", choices=("on", "off"), default=None,
+                    help="implicit iterative: Newton on the liquid rows alone where no gas is present (repeatable; "
+                         "default on)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -145,7 +156,8 @@ def main():
     rows = []
     for dev in devices:
         for name, net in nets:
-            rows.append({"network": name, **bench_explicit(net, dev)})
+            if not args.no_explicit:
+                rows.append({"network": name, **bench_explicit(net, dev)})
             if args.no_implicit:
                 continue
             steps = 20 if net.n_pores < 1e5 else 5
@@ -154,23 +166,26 @@ def main():
                     continue  # host LU: minutes a step
                 for pc in (args.preconditioner or ["amg"]) if solver == "iterative" else ["amg"]:
                     for pred in args.predictor or ["auto"]:
-                        rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
-                                                                       preconditioner=pc, predictor=pred)})
+                        for liq in (args.liquid_solve or ["on"]) if solver == "iterative" else ["on"]:
+                            rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
+                                                                           preconditioner=pc, predictor=pred,
+                                                                           liquid_solve=liq == "on")})
     sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     if args.json:
         print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
         return
-    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>37} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
+    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>41} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
           f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
     for r in rows:
         scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
             f"+{r['preconditioner']}" if "preconditioner" in r else "") + (
-            f" pred={r['predictor']}" if "predictor" in r else "")
+            f" pred={r['predictor']}" if "predictor" in r else "") + (
+            "" if r.get("liquid_solve", True) else " 2x2")
         extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
         if "amg_levels" in r:
-            extra += f"  AMG levels {r['amg_levels']} (setup {r['setup_s']:.2f} s)"
-        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>37} {r['device']:>7} "
+            extra += f"  AMG levels {r['amg_levels']} (setup + warm-up {r['setup_s']:.2f} s)"
+        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>41} {r['device']:>7} "
               f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
               f"{r['dt_s']:>9.2g}{extra}")
     for r in sorp:

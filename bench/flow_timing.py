@@ -13,7 +13,9 @@ from Warp's activity timing (wp.timing_begin) over the same steps, the GPU time 
 activity (kernels launched one by one, graph replays, copies), largest first. With --kernels
 also a run with no graphs at all (every kernel launched on its own): GPU time per kernel. Wall minus the
 GPU's busy time is the host's share (launches, captures, read-backs); --profile N prints
-Python's profile of the device loop's steps (its N largest entries by own time).
+Python's profile of the device loop's steps (its N largest entries by own time). The saturated
+problem is solved on the liquid rows alone (flow.liquid_solve, newton_device.LiquidSolve);
+--two-phase repeats every variant with the 2 x 2 system.
 """
 
 from __future__ import annotations
@@ -29,21 +31,25 @@ sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt  # noqa: E402
 from dempore_warp.flow import amg  # noqa: E402
-from dempore_warp.flow.newton_device import DeviceSystem  # noqa: E402
+from dempore_warp.flow.newton_device import DeviceSystem, LiquidSolve  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
 from flow import BC, WARMUP  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
-def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64", profile=0):
+def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64", profile=0, liquid=True):
     wp = wp_runtime.init_warp()
     m, d = build_flow(net, FlowParams(boundary=BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     # the runner's own system is replaced by one with the loop asked for (jacobi: no AMG set-up for nothing)
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
     r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
-                            preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision)
-    if kernels and r.system.amg is not None:  # every launch on its own (no graphs): GPU time per kernel
-        r.system.amg.update = r.system.amg._update_launches
+                            preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision,
+                            liquid_solve=liquid)
+    if liquid:  # the saturated problem is solved on the liquid rows alone (built here, not at the first solve)
+        r.system.liquid = LiquidSolve(r.system)
+    lin = r.system.liquid or r.system  # the solve that runs: its AMG, its loop
+    if kernels and lin.amg is not None:  # every launch on its own (no graphs): GPU time per kernel
+        lin.amg.update = lin.amg._update_launches
     r.advance(WARMUP * dt)  # warm up: modules, the AMG update graph, the solve graph, the first steps
     wp.synchronize_device(device)
     t0, n0, it0 = time.perf_counter(), r.steps, r.system.linear_iterations
@@ -75,9 +81,10 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
         by[key][0] += x.elapsed / k
         by[key][1] += 1
     busy = sum(v[0] for v in by.values())
-    loop = "no graphs, host" if kernels else "device" if r.system.device_loop else "host"
-    if r.system.amg is not None:
-        preconditioner = f"amg {precision} ({len(r.system.amg.levels)} levels, coarsest {r.system.amg.sizes[-1]} VPs)"
+    loop = "no graphs, host" if kernels else "device" if lin.device_loop else "host"
+    if lin.amg is not None:
+        preconditioner = f"amg {precision} ({len(lin.amg.levels)} levels, coarsest {lin.amg.sizes[-1]} VPs)"
+    preconditioner += ", liquid rows" if liquid else ", 2 x 2"
     print(f"\n{net.n_pores} VPs, {preconditioner}, {loop} loop: {1e3 * wall:.2f} ms/step wall, GPU busy "
           f"{busy:.2f} ms/step (timed run), {newton:.2f} Newton/step, {bicg:.2f} BiCGSTAB/Newton")
     for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[:24 if kernels else 14]:
@@ -94,6 +101,8 @@ def main():
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
     ap.add_argument("--profile", type=int, default=0, help="also the host's Python profile: its N largest entries")
+    ap.add_argument("--two-phase", action="store_true", help="also every variant with the 2 x 2 system "
+                    "(flow.liquid_solve false; the saturated problem is otherwise solved on the liquid rows)")
     args = ap.parse_args()
     default_coarse = amg.DENSE_MAX
     for n in args.vps or [10_000, 1_000_000]:
@@ -107,12 +116,15 @@ def main():
                 variants.append((False, True, "float32" if pc == "amg" else "float64", c))
             if args.device_loop_only:
                 variants = [v for v in variants if v[0] is None and v[3] == c]
-            for loop, kern, prec, coarse in variants:
-                amg.DENSE_MAX = coarse
-                try:
-                    run(net, args.device, pc, loop, args.steps, kern, prec, args.profile if loop is None else 0)
-                except Exception as exc:  # report and go on with the other variants
-                    print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}: failed: {type(exc).__name__}: {exc}")
+            for liquid in (True, False) if args.two_phase else (True,):
+                for loop, kern, prec, coarse in variants:
+                    amg.DENSE_MAX = coarse
+                    try:
+                        run(net, args.device, pc, loop, args.steps, kern, prec, args.profile if loop is None else 0,
+                            liquid)
+                    except Exception as exc:  # report and go on with the other variants
+                        print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}, liquid={liquid}: failed: "
+                              f"{type(exc).__name__}: {exc}")
             amg.DENSE_MAX = default_coarse
 
 if __name__ == "__main__":

@@ -24,8 +24,10 @@ stage() {  # name, seconds, command... (STAGES="a b": only those)
 }
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
 stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative --predictor none --predictor linear ${FLOW_PC:---preconditioner amg --preconditioner jacobi}
-# where the implicit step's time goes: the device loop (one captured solve; float64 and float32 fine level) against the host loop
-stage flow_timing 300 python3 bench/flow_timing.py --vps 10000 --vps 1000000 --kernels --profile 25
+# the 1e6-VP step on the liquid rows (flow.liquid_solve, the default above) against the 2 x 2 system
+stage flow_liquid 200 python3 bench/flow.py --device cuda:0 --vps 1000000 --no-explicit --linear-solver iterative --predictor linear --liquid-solve on --liquid-solve off
+# where the implicit step's time goes: the device loop (one captured solve; float64 and float32 fine level) against the host loop, liquid rows and 2 x 2
+stage flow_timing 400 python3 bench/flow_timing.py --vps 10000 --vps 1000000 --kernels --profile 25 --two-phase
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
 stage batch_cuda 120 bash -c "python3 bench/batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 256 --worlds 1024 --worlds 4096 --steps 2000 --seeds 8 && python3 bench/batch.py --device cuda:0 --worlds 4096 --precision float32 --steps 2000 --seeds 8"
 stage flow_batch_cuda 150 python3 bench/flow_batch.py --device cuda:0 --worlds 1 --worlds 16 --worlds 64 --worlds 256

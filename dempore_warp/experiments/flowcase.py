@@ -38,7 +38,7 @@ class SchemeRunner:
                                     dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=fl.linear_solver,
                                     linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter,
                                     preconditioner=fl.preconditioner, amg_precision=fl.amg_precision,
-                                    predictor=fl.predictor,
+                                    predictor=fl.predictor, liquid_solve=fl.liquid_solve,
                                     **{"max_newton": fl.max_newton, **implicit_options})
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)

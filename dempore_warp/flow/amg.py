@@ -1,5 +1,7 @@
 """Aggregation AMG preconditioner for the device Newton's J (newton_device.py): a BSR matrix of
-2 x 2 blocks (rows: liquid, gas mass balance of a VP; columns: its q, s), non-symmetric.
+2 x 2 blocks (rows: liquid, gas mass balance of a VP; columns: its q, s), non-symmetric; or,
+where the network holds no gas, of scalars (the liquid rows and q alone: newton_device's
+LiquidSolve). The kernels are generic over the two kinds (blockops.py).
 
 The hierarchy is built on S J, S undoing J's row scales (1 / (rho V C) per phase): its rows
 are mass balances, and summed over an aggregate they are the aggregate's mass balance. (On J
@@ -37,6 +39,7 @@ import numpy as np
 import scipy.sparse as sp
 import warp as wp
 
+from .blockops import as64, dense_add, dense_row, row_scale, safe_inverse, to_f32, zero_of
 from .launches import Launches
 
 wp.set_module_options({"enable_backward": False})
@@ -50,23 +53,15 @@ STRONG = 0.1  # a coupling is strong from this fraction of its nodes' coupling s
 
 
 # ----------------------------------------------------------------------------- kernels
-@wp.func
-def safe_inverse(a: wp.mat22d):
-    """Inverse of a 2 x 2 block, identity where singular (as the block Jacobi of newton_device)."""
-    det = a[0, 0] * a[1, 1] - a[0, 1] * a[1, 0]
-    scale = wp.abs(a[0, 0] * a[1, 1]) + wp.abs(a[0, 1] * a[1, 0])
-    if wp.abs(det) > wp.float64(1e-14) * scale and scale > wp.float64(0.0):
-        return wp.mat22d(a[1, 1] / det, -a[0, 1] / det, -a[1, 0] / det, a[0, 0] / det)
-    return wp.identity(n=2, dtype=wp.float64)
-
-
+# Generic over the system's kind (blockops.py): entries wp.mat22d with vectors wp.vec2d (2 x 2
+# blocks, q and s a VP), or float64 with float64 vectors (the liquid rows alone).
 @wp.kernel
 def diag_inverse(
     # Level in:
     diag_pos: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
     # out:
-    inv: wp.array(dtype=wp.mat22d),
+    inv: wp.array(dtype=Any),
 ):
     i = wp.tid()
     inv[i] = safe_inverse(values[diag_pos[i]])
@@ -75,14 +70,15 @@ def diag_inverse(
 @wp.kernel
 def scale_rows(
     offsets: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
     row_l: wp.array(dtype=wp.float64),
     row_g: wp.array(dtype=wp.float64),
     # out:
-    scale: wp.array(dtype=wp.mat22d),
-    scaled: wp.array(dtype=wp.mat22d),
+    scale: wp.array(dtype=Any),
+    scaled: wp.array(dtype=Any),
 ):
-    """S A, S = diag(1 / row_l, 1 / row_g) per block row (1 where a scale is 0)."""
+    """S A, S = diag(1 / row_l, 1 / row_g) per block row (1 where a scale is 0; row_g unused
+    on the liquid rows)."""
     i = wp.tid()
     a = wp.float64(1.0)
     g = wp.float64(1.0)
@@ -90,14 +86,14 @@ def scale_rows(
         a = wp.float64(1.0) / row_l[i]
     if row_g[i] != wp.float64(0.0):
         g = wp.float64(1.0) / row_g[i]
-    d = wp.mat22d(a, wp.float64(0.0), wp.float64(0.0), g)
+    d = row_scale(a, g, values[offsets[i]])
     scale[i] = d
     for k in range(offsets[i], offsets[i + 1]):
         scaled[k] = d * values[k]
 
 
 @wp.kernel
-def apply_inverse(inv: wp.array(dtype=wp.mat22d), x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d)):
+def apply_inverse(inv: wp.array(dtype=Any), x: wp.array(dtype=Any), y: wp.array(dtype=Any)):
     i = wp.tid()
     y[i] = inv[i] * x[i]
 
@@ -107,33 +103,26 @@ def galerkin_sum(
     # Topology in (coarse block k = sum of fine blocks fine_of[start[k]:start[k + 1]]):
     start: wp.array(dtype=wp.int32),
     fine_of: wp.array(dtype=wp.int32),
-    fine_values: wp.array(dtype=wp.mat22d),
+    fine_values: wp.array(dtype=Any),
     # out:
-    coarse_values: wp.array(dtype=wp.mat22d),
+    coarse_values: wp.array(dtype=Any),
 ):
     k = wp.tid()
-    acc = wp.mat22d()
+    acc = zero_of(fine_values[0])  # (one cached entry for the type)
     for t in range(start[k], start[k + 1]):
         acc += fine_values[fine_of[t]]
     coarse_values[k] = acc
 
 
-@wp.func
-def as64(a: Any):
-    """A 2 x 2 block of a level's values (float64, or float32 on the float32 fine level) in float64."""
-    return wp.mat22d(wp.float64(a[0, 0]), wp.float64(a[0, 1]), wp.float64(a[1, 0]), wp.float64(a[1, 1]))
-
-
 @wp.kernel
-def to_f32_blocks(src: wp.array(dtype=wp.mat22d), dst: wp.array(dtype=wp.mat22f)):
+def to_f32_blocks(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
     i = wp.tid()
-    a = src[i]
-    dst[i] = wp.mat22f(wp.float32(a[0, 0]), wp.float32(a[0, 1]), wp.float32(a[1, 0]), wp.float32(a[1, 1]))
+    dst[i] = to_f32(src[i])
 
 
 @wp.kernel
-def jacobi_first(inv: wp.array(dtype=Any), b: wp.array(dtype=wp.vec2d), omega: wp.float64,
-                 u: wp.array(dtype=wp.vec2d)):
+def jacobi_first(inv: wp.array(dtype=Any), b: wp.array(dtype=Any), omega: wp.float64,
+                 u: wp.array(dtype=Any)):
     """First sweep from u = 0: u = omega D^-1 b."""
     i = wp.tid()
     u[i] = omega * (as64(inv[i]) * b[i])
@@ -146,11 +135,11 @@ def jacobi_sweep(
     columns: wp.array(dtype=wp.int32),
     values: wp.array(dtype=Any),
     inv: wp.array(dtype=Any),
-    b: wp.array(dtype=wp.vec2d),
-    u: wp.array(dtype=wp.vec2d),
+    b: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
     omega: wp.float64,
     # out:
-    u_out: wp.array(dtype=wp.vec2d),
+    u_out: wp.array(dtype=Any),
 ):
     i = wp.tid()
     r = b[i]
@@ -165,10 +154,10 @@ def level_residual(
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
     values: wp.array(dtype=Any),
-    b: wp.array(dtype=wp.vec2d),
-    u: wp.array(dtype=wp.vec2d),
+    b: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
     # out:
-    r: wp.array(dtype=wp.vec2d),
+    r: wp.array(dtype=Any),
 ):
     """r = b - A u, one thread per row (consecutive threads read consecutive rows)."""
     i = wp.tid()
@@ -185,11 +174,11 @@ def first_residual(
     columns: wp.array(dtype=wp.int32),
     values: wp.array(dtype=Any),
     inv: wp.array(dtype=Any),
-    b: wp.array(dtype=wp.vec2d),
+    b: wp.array(dtype=Any),
     omega: wp.float64,
     # out:
-    u: wp.array(dtype=wp.vec2d),
-    r: wp.array(dtype=wp.vec2d),
+    u: wp.array(dtype=Any),
+    r: wp.array(dtype=Any),
 ):
     """jacobi_first then level_residual in one pass (one pre-sweep): u = omega D^-1 b and
     r = b - A u, the neighbours' u formed on the fly (the same operations: bit for bit)."""
@@ -207,13 +196,13 @@ def restrict_sum(
     # Aggregates in (members of aggregate c: members[first[c]:first[c + 1]]):
     first: wp.array(dtype=wp.int32),
     members: wp.array(dtype=wp.int32),
-    r: wp.array(dtype=wp.vec2d),
+    r: wp.array(dtype=Any),
     # out (coarse right-hand side):
-    bc: wp.array(dtype=wp.vec2d),
+    bc: wp.array(dtype=Any),
 ):
     """bc = P^T r, a gather over each aggregate's members (no atomics: deterministic)."""
     c = wp.tid()
-    acc = wp.vec2d()
+    acc = zero_of(r[0])
     for t in range(first[c], first[c + 1]):
         acc += r[members[t]]
     bc[c] = acc
@@ -227,13 +216,13 @@ def prolong_sweep(
     values: wp.array(dtype=Any),
     inv: wp.array(dtype=Any),
     agg: wp.array(dtype=wp.int32),
-    b: wp.array(dtype=wp.vec2d),
-    u: wp.array(dtype=wp.vec2d),
-    e: wp.array(dtype=wp.vec2d),  # coarse correction
+    b: wp.array(dtype=Any),
+    u: wp.array(dtype=Any),
+    e: wp.array(dtype=Any),  # coarse correction
     scale: wp.float64,
     omega: wp.float64,
     # out:
-    u_out: wp.array(dtype=wp.vec2d),
+    u_out: wp.array(dtype=Any),
 ):
     """u' = u + scale P e, then one Jacobi sweep on u' (u' is formed on the fly)."""
     i = wp.tid()
@@ -245,8 +234,8 @@ def prolong_sweep(
 
 
 @wp.kernel
-def axpby(x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d), alpha: wp.float64, beta: wp.float64,
-          z: wp.array(dtype=wp.vec2d)):
+def axpby(x: wp.array(dtype=Any), y: wp.array(dtype=Any), alpha: wp.float64, beta: wp.float64,
+          z: wp.array(dtype=Any)):
     i = wp.tid()
     z[i] = alpha * x[i] + beta * y[i]
 
@@ -255,24 +244,21 @@ def axpby(x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d), alpha: wp.fl
 def dense_fill(
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
+    values: wp.array(dtype=Any),
     n2: int,
+    bs: int,  # rows a VP (2: blocks, 1: scalars)
     # out (row-major n2 x n2; dense zeroed, eye the identity):
     dense: wp.array(dtype=wp.float64),
     eye: wp.array(dtype=wp.float64),
 ):
     i = wp.tid()
-    for c in range(2):
+    for c in range(bs):
         for j in range(n2):
-            dense[(2 * i + c) * n2 + j] = wp.float64(0.0)
-            eye[(2 * i + c) * n2 + j] = wp.float64(0.0)
-        eye[(2 * i + c) * n2 + 2 * i + c] = wp.float64(1.0)
+            dense[(bs * i + c) * n2 + j] = wp.float64(0.0)
+            eye[(bs * i + c) * n2 + j] = wp.float64(0.0)
+        eye[(bs * i + c) * n2 + bs * i + c] = wp.float64(1.0)
     for k in range(offsets[i], offsets[i + 1]):
-        j = columns[k]
-        v = values[k]
-        for a in range(2):
-            for c in range(2):
-                dense[(2 * i + a) * n2 + 2 * j + c] += v[a, c]
+        dense_add(dense, n2, i, columns[k], values[k])
 
 
 @wp.kernel
@@ -317,15 +303,9 @@ def gj_eliminate(k: int, n2: int, factor: wp.array(dtype=wp.float64), dense: wp.
 
 
 @wp.kernel
-def dense_apply(n2: int, inv: wp.array(dtype=wp.float64), b: wp.array(dtype=wp.vec2d), u: wp.array(dtype=wp.vec2d)):
+def dense_apply(n2: int, inv: wp.array(dtype=wp.float64), b: wp.array(dtype=Any), u: wp.array(dtype=Any)):
     i = wp.tid()
-    u0 = wp.float64(0.0)
-    u1 = wp.float64(0.0)
-    for j in range(n2 // 2):
-        bj = b[j]
-        u0 += inv[(2 * i) * n2 + 2 * j] * bj[0] + inv[(2 * i) * n2 + 2 * j + 1] * bj[1]
-        u1 += inv[(2 * i + 1) * n2 + 2 * j] * bj[0] + inv[(2 * i + 1) * n2 + 2 * j + 1] * bj[1]
-    u[i] = wp.vec2d(u0, u1)
+    u[i] = dense_row(inv, n2, i, b)
 
 
 # ----------------------------------------------------------------------------- host setup
@@ -438,17 +418,22 @@ def diagonal_positions(offsets, columns):
     return pos
 
 
-class Level:
-    """One level's matrix (CSR of 2 x 2 blocks), smoother inverse and work vectors; the
-    aggregates to the next level."""
+# the system's kinds: entry type (float64, float32 copy) and vector type, by rows a VP
+KINDS = {2: (wp.mat22d, wp.mat22f, wp.vec2d), 1: (wp.float64, wp.float32, wp.float64)}
 
-    def __init__(self, n, offsets, columns, values, diag_pos, dev):
+
+class Level:
+    """One level's matrix (CSR of 2 x 2 blocks, or of scalars: ``bs`` rows a VP), smoother
+    inverse and work vectors; the aggregates to the next level."""
+
+    def __init__(self, n, offsets, columns, values, diag_pos, dev, bs=2):
+        entry, _, vec = KINDS[bs]
         self.n = n
         self.offsets, self.columns, self.values = offsets, columns, values  # device arrays
         self.diag_pos = _i32(diag_pos, dev)
-        self.inv = wp.zeros(n, dtype=wp.mat22d, device=dev)
+        self.inv = wp.zeros(n, dtype=entry, device=dev)
         self.sv, self.sinv = self.values, self.inv  # what the V-cycle reads (float32 copies: fine level)
-        self.b, self.u, self.u2 = (wp.zeros(n, dtype=wp.vec2d, device=dev) for _ in range(3))
+        self.b, self.u, self.u2 = (wp.zeros(n, dtype=vec, device=dev) for _ in range(3))
 
 
 def _i32(a, dev):
@@ -456,29 +441,35 @@ def _i32(a, dev):
 
 
 class AMGPreconditioner:
-    """Aggregation AMG of the BSR matrix ``A`` (topology fixed from now on), coupling strength
-    ``weights`` on the VP pairs (ti, tj) (host arrays); ``row_scales``: device arrays (l, g) by
-    which A's two rows of each VP were multiplied (the hierarchy is built on A with those undone,
-    read at each update). ``update()`` after A's values change;
-    ``matvec`` applies M^-1. ``omega``: Jacobi damping; ``sweeps``: pre and post
-    sweeps per level; ``coarse_scale``: factor on the coarse correction."""
+    """Aggregation AMG of the BSR matrix ``A`` (topology fixed from now on; 2 x 2 blocks, or
+    scalars: the liquid rows alone), coupling strength ``weights`` on the VP pairs (ti, tj) (host
+    arrays); ``row_scales``: device arrays (l, g) by which A's two rows of each VP were multiplied
+    (the hierarchy is built on A with those undone, read at each update; g unused on scalars).
+    ``update()`` after A's values change; ``matvec`` applies M^-1. ``omega``: Jacobi damping;
+    ``sweeps``: pre and post sweeps per level; ``coarse_scale``: factor on the coarse
+    correction; ``labels``: the aggregates of another hierarchy on the same weights (they
+    depend on the weights alone: built once for both kinds)."""
 
     def __init__(self, A, ti, tj, weights, row_scales=None, omega=0.8, sweeps=1, coarse_scale=1.0,
-                 coarse_size=None, precision="float64"):
+                 coarse_size=None, precision="float64", labels=None):
         if precision not in ("float64", "float32"):
             raise ValueError(f"AMG precision must be float64 or float32, got {precision!r}")
         dev = A.device
         self.A, self.dev = A, dev
+        self.bs = bs = 2 if A.values.dtype == wp.mat22d else 1
+        entry, entry32, _ = KINDS[bs]
         self.omega, self.sweeps, self.coarse_scale = float(omega), int(sweeps), float(coarse_scale)
         n = A.nrow
-        ti, tj = np.asarray(ti, dtype=np.int64), np.asarray(tj, dtype=np.int64)
-        w = np.abs(np.asarray(weights, dtype=np.float64))
-        keep = ti != tj
-        W = sp.coo_matrix((np.concatenate([w[keep], w[keep]]), (np.concatenate([ti[keep], tj[keep]]),
-                                                              np.concatenate([tj[keep], ti[keep]]))),
-                          shape=(n, n)).tocsr()
-        coarse_size = DENSE_MAX if coarse_size is None else int(coarse_size)
-        self.labels = aggregate_levels(W, coarse_size=coarse_size)
+        if labels is None:
+            ti, tj = np.asarray(ti, dtype=np.int64), np.asarray(tj, dtype=np.int64)
+            w = np.abs(np.asarray(weights, dtype=np.float64))
+            keep = ti != tj
+            W = sp.coo_matrix((np.concatenate([w[keep], w[keep]]), (np.concatenate([ti[keep], tj[keep]]),
+                                                                  np.concatenate([tj[keep], ti[keep]]))),
+                              shape=(n, n)).tocsr()
+            coarse_size = DENSE_MAX if coarse_size is None else int(coarse_size)
+            labels = aggregate_levels(W, coarse_size=coarse_size)
+        self.labels = labels
         nnz = int(A.nnz_sync())
         off = A.offsets.numpy()[:n + 1].astype(np.int64)
         col = A.columns.numpy()[:nnz].astype(np.int64)
@@ -488,9 +479,9 @@ class AMGPreconditioner:
         # 10x slower than block Jacobi on two-phase states (measured)
         self.row_l, self.row_g = row_scales if row_scales is not None else (None, None)
         self.ones = wp.ones(n, dtype=wp.float64, device=dev)
-        self.row_scale = wp.zeros(n, dtype=wp.mat22d, device=dev)
-        lev = Level(n, A.offsets, A.columns, wp.zeros(nnz, dtype=wp.mat22d, device=dev),
-                    diagonal_positions(off, col), dev)
+        self.row_scale = wp.zeros(n, dtype=entry, device=dev)
+        lev = Level(n, A.offsets, A.columns, wp.zeros(nnz, dtype=entry, device=dev),
+                    diagonal_positions(off, col), dev, bs)
         self.levels = [lev]
         self.maps = []  # per level transition: (start, fine_of) device arrays
         for lab in self.labels:
@@ -501,18 +492,18 @@ class AMGPreconditioner:
             first = np.concatenate([[0], np.cumsum(np.bincount(lab, minlength=nc))])
             lev.agg, lev.first, lev.members = i32(lab), i32(first), i32(order)
             self.maps.append((i32(start), i32(fine_of)))
-            nxt = Level(nc, i32(coff), i32(ccol), wp.zeros(len(ccol), dtype=wp.mat22d, device=dev),
-                        diagonal_positions(coff, ccol), dev)
+            nxt = Level(nc, i32(coff), i32(ccol), wp.zeros(len(ccol), dtype=entry, device=dev),
+                        diagonal_positions(coff, ccol), dev, bs)
             self.levels.append(nxt)
             lev, off, col = nxt, coff, ccol
         top = self.levels[0]
         if precision == "float32":  # the V-cycle reads the fine level's blocks in float32 (half the traffic)
-            top.sv = wp.zeros(nnz, dtype=wp.mat22f, device=dev)
-            top.sinv = wp.zeros(n, dtype=wp.mat22f, device=dev)
+            top.sv = wp.zeros(nnz, dtype=entry32, device=dev)
+            top.sinv = wp.zeros(n, dtype=entry32, device=dev)
         last = self.levels[-1]
         self.dense = last.n <= DENSE_MAX
         if self.dense:
-            n2 = 2 * last.n
+            n2 = bs * last.n
             self.n2 = n2
             self.dmat = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
             self.dinv = wp.zeros(n2 * n2, dtype=wp.float64, device=dev)
@@ -554,7 +545,8 @@ class AMGPreconditioner:
             self.L.launch(to_f32_blocks, top.n, [top.inv, top.sinv])
         if self.dense:
             last, n2 = self.levels[-1], self.n2
-            self.L.launch(dense_fill, last.n, [last.offsets, last.columns, last.values, n2, self.dmat, self.dinv])
+            self.L.launch(dense_fill, last.n, [last.offsets, last.columns, last.values, n2, self.bs, self.dmat,
+                                               self.dinv])
             for k in range(n2):
                 self.L.launch(gj_pivot, 1, [k, n2, self.dmat, self.dinv, self.factor])
                 self.L.launch(gj_eliminate, (n2, n2), [k, n2, self.factor, self.dmat, self.dinv])

@@ -1,5 +1,6 @@
 """Right-preconditioned BiCGSTAB (van der Vorst 1992) for the device Newton's J dx = b: the BSR
-matrix of 2 x 2 blocks of newton_device.py, any preconditioner z = M^-1 x given as a function.
+matrix of 2 x 2 blocks of newton_device.py (or of scalars, the liquid rows alone: the kernels
+are generic, blockops.py), any preconditioner z = M^-1 x given as a function.
 
 Every scalar of the recurrence (rho, alpha, omega, beta, the dot products, |r|^2, the
 iteration count and the continue flag) lives in device arrays, so an iteration never reads
@@ -27,8 +28,11 @@ Newton iteration on an H100 at any network size, issue 5), and whose tiled dot p
 
 from __future__ import annotations
 
+from typing import Any
+
 import warp as wp
 
+from .blockops import vdot, zero_of
 from .launches import Launches
 
 wp.set_module_options({"enable_backward": False})
@@ -40,8 +44,8 @@ CUDA_BLOCK = 256
 
 
 @wp.kernel
-def init_vectors(n: int, b: wp.array(dtype=wp.vec2d), r: wp.array(dtype=wp.vec2d), r0: wp.array(dtype=wp.vec2d),
-                 p: wp.array(dtype=wp.vec2d), v: wp.array(dtype=wp.vec2d), x: wp.array(dtype=wp.vec2d),
+def init_vectors(n: int, b: wp.array(dtype=Any), r: wp.array(dtype=Any), r0: wp.array(dtype=Any),
+                 p: wp.array(dtype=Any), v: wp.array(dtype=Any), x: wp.array(dtype=Any),
                  sc: wp.array(dtype=wp.float64)):
     """x = 0, r = r0 = b, p = v = 0; sc[RR] += |b|^2 (sc zeroed before)."""
     blk, lane = wp.tid()
@@ -51,10 +55,10 @@ def init_vectors(n: int, b: wp.array(dtype=wp.vec2d), r: wp.array(dtype=wp.vec2d
         bi = b[i]
         r[i] = bi
         r0[i] = bi
-        p[i] = wp.vec2d()
-        v[i] = wp.vec2d()
-        x[i] = wp.vec2d()
-        acc = wp.dot(bi, bi)
+        p[i] = zero_of(bi)
+        v[i] = zero_of(bi)
+        x[i] = zero_of(bi)
+        acc = vdot(bi, bi)
     wp.tile_atomic_add(sc, wp.tile_sum(wp.tile(acc)), offset=RR)
 
 
@@ -80,8 +84,8 @@ def init_scalars(tol: wp.float64, atol: wp.float64, maxiter: int, sc: wp.array(d
 
 
 @wp.kernel
-def update_p(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.vec2d),
-             v: wp.array(dtype=wp.vec2d), p: wp.array(dtype=wp.vec2d)):
+def update_p(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=Any),
+             v: wp.array(dtype=Any), p: wp.array(dtype=Any)):
     """p = r + beta (p - omega v)."""
     i = wp.tid()
     if state[1] != 0:
@@ -94,13 +98,13 @@ def spmv_dots(
     state: wp.array(dtype=wp.int32),
     offsets: wp.array(dtype=wp.int32),
     columns: wp.array(dtype=wp.int32),
-    values: wp.array(dtype=wp.mat22d),
-    x: wp.array(dtype=wp.vec2d),
-    w: wp.array(dtype=wp.vec2d),
+    values: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    w: wp.array(dtype=Any),
     slot_w: int,
     slot_yy: int,
     # out:
-    y: wp.array(dtype=wp.vec2d),
+    y: wp.array(dtype=Any),
     sc: wp.array(dtype=wp.float64),
 ):
     """y = A x; sc[slot_w] += w . y, sc[slot_yy] += y . y (the block sums added even when
@@ -110,12 +114,12 @@ def spmv_dots(
     a = wp.float64(0.0)
     c = wp.float64(0.0)
     if state[1] != 0 and i < n:
-        acc = wp.vec2d()
+        acc = zero_of(w[i])  # (w[i] is read below anyway: no extra traffic for the type)
         for k in range(offsets[i], offsets[i + 1]):
             acc += values[k] * x[columns[k]]
         y[i] = acc
-        a = wp.dot(w[i], acc)
-        c = wp.dot(acc, acc)
+        a = vdot(w[i], acc)
+        c = vdot(acc, acc)
     wp.tile_atomic_add(sc, wp.tile_sum(wp.tile(a)), offset=slot_w)
     wp.tile_atomic_add(sc, wp.tile_sum(wp.tile(c)), offset=slot_yy)
 
@@ -129,9 +133,9 @@ def ratio(a: wp.float64, b: wp.float64):
 
 
 @wp.kernel
-def update_s(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=wp.vec2d),
-             v: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d), s: wp.array(dtype=wp.vec2d),
-             x: wp.array(dtype=wp.vec2d)):
+def update_s(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=Any),
+             v: wp.array(dtype=Any), y: wp.array(dtype=Any), s: wp.array(dtype=Any),
+             x: wp.array(dtype=Any)):
     """alpha = rho / (r0 . v); s = r - alpha v; x += alpha y."""
     i = wp.tid()
     if state[1] != 0:
@@ -141,9 +145,9 @@ def update_s(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r:
 
 
 @wp.kernel
-def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=wp.vec2d), s: wp.array(dtype=wp.vec2d),
-              t: wp.array(dtype=wp.vec2d), z: wp.array(dtype=wp.vec2d), x: wp.array(dtype=wp.vec2d),
-              r: wp.array(dtype=wp.vec2d), sc: wp.array(dtype=wp.float64)):
+def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=Any), s: wp.array(dtype=Any),
+              t: wp.array(dtype=Any), z: wp.array(dtype=Any), x: wp.array(dtype=Any),
+              r: wp.array(dtype=Any), sc: wp.array(dtype=wp.float64)):
     """omega = (t . s) / (t . t); x += omega z; r = s - omega t; sc[RR] += |r|^2, sc[RHO_NEW] += r0 . r."""
     blk, lane = wp.tid()
     i = blk * wp.block_dim() + lane
@@ -154,8 +158,8 @@ def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=wp.vec
         x[i] = x[i] + omega * z[i]
         ri = s[i] - omega * t[i]
         r[i] = ri
-        a = wp.dot(ri, ri)
-        c = wp.dot(r0[i], ri)
+        a = vdot(ri, ri)
+        c = vdot(r0[i], ri)
     wp.tile_atomic_add(sc, wp.tile_sum(wp.tile(a)), offset=RR)
     wp.tile_atomic_add(sc, wp.tile_sum(wp.tile(c)), offset=RHO_NEW)
 
@@ -192,8 +196,8 @@ def end_iteration(maxiter: int, sc: wp.array(dtype=wp.float64), state: wp.array(
 
 
 class BiCGSTAB:
-    """BiCGSTAB on ``A`` (warp BSR of mat22d, topology fixed) for ``b`` into ``x`` (device vec2d
-    arrays that never move); ``precondition(x, z)``: z = M^-1 x (device launches only).
+    """BiCGSTAB on ``A`` (warp BSR of mat22d or float64, topology fixed) for ``b`` into ``x``
+    (device arrays of vec2d or float64 that never move); ``precondition(x, z)``: z = M^-1 x (device launches only).
     ``solve()`` returns device arrays (iterations, |r|^2, threshold^2), one element each."""
 
     def __init__(self, A, precondition, b, x, tol, atol, maxiter, device_loop=False, check_every=2):
@@ -202,7 +206,7 @@ class BiCGSTAB:
         self.n = int(A.nrow)
         self.tol, self.atol, self.maxiter = float(tol), float(atol), int(maxiter)
         self.device_loop, self.check_every = bool(device_loop), max(int(check_every), 1)
-        z = lambda: wp.zeros(self.n, dtype=wp.vec2d, device=dev)  # noqa: E731
+        z = lambda: wp.zeros(self.n, dtype=b.dtype, device=dev)  # noqa: E731
         self.r, self.r0, self.p, self.v, self.s, self.t, self.y, self.zz = (z() for _ in range(8))
         self.sc = wp.zeros(N_SCALARS, dtype=wp.float64, device=dev)
         self.state = wp.zeros(2, dtype=wp.int32, device=dev)  # iterations, continue flag

@@ -436,7 +436,7 @@ class ImplicitRunner:
     def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
                  max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
                  linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float32",
-                 predictor="auto"):
+                 predictor="auto", liquid_solve=True):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         linear_solver = pick_linear_solver(linear_solver, m)
@@ -448,7 +448,7 @@ class ImplicitRunner:
         self.dt_max, self.ds_max, self.dt_min, self.grow = float(dt_max), float(ds_max), float(dt_min), float(grow)
         self.dt = float(dt_init) if dt_init is not None else self.dt_max
         self.linear_solver, self.linear_tol, self.linear_maxiter = linear_solver, float(linear_tol), int(linear_maxiter)
-        self.preconditioner, self.amg_precision = preconditioner, amg_precision
+        self.preconditioner, self.amg_precision, self.liquid_solve = preconditioner, amg_precision, bool(liquid_solve)
         self.iterative = linear_solver == "iterative"
         self.predictor = pick_predictor(predictor, linear_solver)
         self.last_dt = None  # dt of the last accepted step (the predictor's; checkpoints keep it)
@@ -480,7 +480,7 @@ class ImplicitRunner:
 
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
                                        linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner,
-                                       amg_precision=self.amg_precision)
+                                       amg_precision=self.amg_precision, liquid_solve=self.liquid_solve)
         else:
             self.system = ImplicitSystem(self.m, pattern=self.system.pattern if self.system is not None else None)
 

@@ -33,7 +33,8 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 
 from ..config import PRECONDITIONERS
-from .amg import AMGPreconditioner, safe_inverse
+from .amg import AMGPreconditioner
+from .blockops import safe_inverse
 from .bicgstab import BiCGSTAB
 from .eos import update_pressure
 from .explicit import update_masses
@@ -55,8 +56,8 @@ def invert_blocks(diag: wp.array(dtype=wp.mat22d), inv: wp.array(dtype=wp.mat22d
 
 
 @wp.kernel
-def apply_blocks(inv: wp.array(dtype=wp.mat22d), x: wp.array(dtype=wp.vec2d), y: wp.array(dtype=wp.vec2d),
-                 z: wp.array(dtype=wp.vec2d), alpha: wp.float64, beta: wp.float64):
+def apply_blocks(inv: wp.array(dtype=Any), x: wp.array(dtype=Any), y: wp.array(dtype=Any),
+                 z: wp.array(dtype=Any), alpha: wp.float64, beta: wp.float64):
     i = wp.tid()
     z[i] = alpha * (inv[i] * x[i]) + beta * y[i]
 
@@ -137,7 +138,7 @@ class DeviceSystem:
     host every few iterations, for comparison; bicgstab.py)."""
 
     def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
-                 device_loop=None, amg_precision="float32"):
+                 device_loop=None, amg_precision="float32", liquid_solve=True):
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
@@ -181,7 +182,12 @@ class DeviceSystem:
         self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
         self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
         self.diag, self.inv = z(n, wp.mat22d), z(n, wp.mat22d)
-        self.norms = z(4)
+        self.norms = z(5)
+        # where the evaluated iterate holds no gas (vp_residual's norms[4]): per buffer set (0, 1)
+        self.gas_free = [False, False]
+        self.liquid_solve = bool(liquid_solve)
+        self.liquid = None  # LiquidSolve, built at the first gas-free solve
+        self.liquid_solves = 0  # Newton iterations solved on the liquid rows alone
         self.bad = z(1, wp.int32)
         self.nblocks = n + 4 * nt + nf
         self.blocks = z(self.nblocks, wp.mat22d)
@@ -193,20 +199,18 @@ class DeviceSystem:
         rows = np.concatenate([idx, np.stack([ti, ti, tj, tj], 1).ravel(), fp])
         cols = np.concatenate([idx, np.stack([ti, tj, ti, tj], 1).ravel(), fp])
         self.A = wsp.bsr_zeros(n, n, wp.mat22d, device=dev)
-        self.tmap = wsp.bsr_set_from_triplets(
-            self.A, wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev),
-            self.blocks, prune_numerical_zeros=False, build_mapping=True)
+        self.t_rows, self.t_cols = wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev)
+        self.tmap = wsp.bsr_set_from_triplets(self.A, self.t_rows, self.t_cols, self.blocks,
+                                              prune_numerical_zeros=False, build_mapping=True)
         self.nnz = int(self.A.nnz_sync())
-        self.amg = None
-        if preconditioner == "amg" and n:
-            self.amg = AMGPreconditioner(self.A, ti, tj, self.tk.numpy(), row_scales=(self.jscl, self.jscg),
-                                         precision=amg_precision)
+        self._amg = None  # the 2 x 2 system's AMG: built at first use (``amg``)
+        self.amg_precision = amg_precision
         # convergence test: on the device where the driver has conditional graph nodes (the whole
-        # solve is then one graph, captured once, replayed per Newton iteration: _run_solver),
+        # solve is then one graph, captured once, replayed per Newton iteration: checked_solve),
         # else on the host every few iterations (AMG converges in a few: test more often)
         supported = bool(wp.get_device(dev).is_cuda and wp.is_conditional_graph_supported())
         self.device_loop = supported if device_loop is None else bool(device_loop) and supported
-        self.host_check_every = 10 if self.amg is None else 2
+        self.host_check_every = 10 if preconditioner != "amg" else 2
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
@@ -226,6 +230,18 @@ class DeviceSystem:
         self.fk.assign(fk)
         self.th.assign(m.throat_aperture.numpy().astype(np.float64))
         self.fh.assign(m.face_aperture.numpy().astype(np.float64))
+
+    @property
+    def amg(self):
+        """The AMG of the 2 x 2 system (None with block Jacobi), built at first use: a network
+        without gas only ever needs the liquid rows' (both share the aggregates, built once)."""
+        if self._amg is None and self.preconditioner == "amg" and self.n:
+            m = self.m
+            other = self.liquid.amg if self.liquid is not None else None
+            self._amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), self.tk.numpy(),
+                                          row_scales=(self.jscl, self.jscg), precision=self.amg_precision,
+                                          labels=other.labels if other is not None else None)
+        return self._amg
 
     def _precondition(self, x, z):
         """z = M^-1 x (block Jacobi or one AMG V-cycle)."""
@@ -249,21 +265,23 @@ class DeviceSystem:
         m, n, c, dt = self.m, self.n, self.laws, self.dt
         tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == 0 else
                                          (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
-        j = 0 if not jac else 1 if self.amg is not None else 2  # the AMG has its own diagonal blocks
+        j = 0 if not jac else 1 if self.preconditioner == "amg" else 2  # the AMG has its own diagonal blocks
         L = self.L
         L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, self.jscl, self.jscg, self.blocks, self.diag])
         if self.nt:
             L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt, n, j,
                                             q, s, wet, tflux, self.blocks, self.diag])
+        self.norms.zero_()
         if self.nf:
             L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
-                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag])
-        self.norms.zero_()
+                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag,
+                                          self.norms])
         launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
-                                        self.inc, self.nt, tflux, fflux, self.c_base, rhs, err, c_now, self.norms])
-        if jac and self.amg is None:  # the block-Jacobi preconditioner (the AMG has its own inverses)
+                                        self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, self.norms])
+        if jac and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
         v = self.norms.numpy()
+        self.gas_free[out] = bool(v[4] == 0.0)
         return float(v[0]), float(np.sqrt(v[1] / max(n, 1))), float(np.sqrt(v[2] / max(n, 1))), float(v[3])
 
     def swap(self):
@@ -275,11 +293,18 @@ class DeviceSystem:
         self.rhs, self.rhs_t = self.rhs_t, self.rhs
         self.err, self.err_t = self.err_t, self.err
         self.c_now, self.c_trial = self.c_trial, self.c_now
+        self.gas_free.reverse()
 
     def solve(self, tol):
         """dx = J^-1 rhs by BiCGSTAB (block Jacobi) to linear_tol x |rhs| or a tenth of the
         Newton tolerance ``tol`` (Pa); where BiCGSTAB stalls, by a sparse LU of J on the host
-        (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa)."""
+        (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa). Where the
+        iterate holds no gas (``gas_free``), the liquid rows alone (LiquidSolve): the same dq, ds = 0."""
+        if self.liquid_solve and self.gas_free[0]:
+            if self.liquid is None:
+                self.liquid = LiquidSolve(self)
+            self.liquid_solves += 1
+            return self._finish(*self.liquid.solve(self.atol / (0.1 * tol)))
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
         if self.amg is not None:
             self.amg.update()
@@ -287,14 +312,19 @@ class DeviceSystem:
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         sigma = self.atol / (0.1 * tol)
         self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
-        it, res, atol = self._run_solver()
-        self.linear_iterations += int(it)
-        self.linear_solves += 1
-        if not float(res) <= float(atol):
-            self.fallbacks += 1
+        it, res, atol = checked_solve(self)
+        ok = float(res) <= float(atol)
+        if not ok:
             self.dx.assign(self._host_solve())
         else:
             self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
+        return self._finish(it, res, ok, sigma)
+
+    def _finish(self, it, res, ok, sigma):
+        """Count the solve, check dx; (iterations, residual in Pa)."""
+        self.linear_iterations += int(it)
+        self.linear_solves += 1
+        self.fallbacks += 0 if ok else 1
         self.bad.zero_()
         launch_rows(self.L, finite_check, self.n, [self.n, self.dx, self.bad])
         if int(self.bad.numpy()[0]):
@@ -304,29 +334,6 @@ class DeviceSystem:
     def _make_solver(self):
         return BiCGSTAB(self.A, self._precondition, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
                         maxiter=self.linear_maxiter, device_loop=self.device_loop, check_every=self.host_check_every)
-
-    def _run_solver(self):
-        """BiCGSTAB on b into dx from dx = 0: (iterations, residual, threshold). With the device
-        loop, the call that captures the solve's graph (the second) checks itself: the graph's dx
-        must be the host loop's to 1e-9 (relative) in the same iterations, else (or where the
-        driver cannot capture it) the host loop is used from then on."""
-        sv = self.solver
-        if sv.device_loop and sv.graph is None and sv.calls >= 1:
-            try:
-                sv.solve()  # captures the graph, replays it
-                it, dx = int(sv.iterations.numpy()[0]), self.dx.numpy()
-                sv.host_loop()
-                ok = int(sv.iterations.numpy()[0]) == it and np.allclose(self.dx.numpy(), dx, rtol=1e-9,
-                                                                         atol=1e-9 * float(np.abs(dx).max()))
-            except Exception:  # a driver that cannot capture it
-                ok = False
-            if not ok:
-                self.device_loop = False
-                self.solver = sv = self._make_solver()
-                sv.solve()
-        else:
-            sv.solve()
-        return sv.report()
 
     def _host_solve(self):
         """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""
@@ -338,6 +345,121 @@ class DeviceSystem:
         except RuntimeError as exc:  # singular
             raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
         return x.reshape(n, 2)
+
+
+def checked_solve(h):
+    """BiCGSTAB ``h.solver`` on its b into ``h.dx`` from dx = 0: (iterations, residual,
+    threshold). With the device loop, the call that captures the solve's graph (the second)
+    checks itself: the graph's dx must be the host loop's to 1e-9 (relative) in the same
+    iterations, else (or where the driver cannot capture it) the host loop is used from then on
+    (``h.device_loop`` False, ``h.solver`` remade by ``h._make_solver()``)."""
+    sv = h.solver
+    if sv.device_loop and sv.graph is None and sv.calls >= 1:
+        try:
+            sv.solve()  # captures the graph, replays it
+            it, dx = int(sv.iterations.numpy()[0]), h.dx.numpy()
+            sv.host_loop()
+            ok = int(sv.iterations.numpy()[0]) == it and np.allclose(h.dx.numpy(), dx, rtol=1e-9,
+                                                                     atol=1e-9 * float(np.abs(dx).max()))
+        except Exception:  # a driver that cannot capture it
+            ok = False
+        if not ok:
+            h.device_loop = False
+            h.solver = sv = h._make_solver()
+            sv.solve()
+    else:
+        sv.solve()
+    return sv.report()
+
+
+@wp.kernel
+def liquid_entries(blocks: wp.array(dtype=wp.mat22d), out: wp.array(dtype=wp.float64)):
+    """The liquid rows' q entries of J's triplet blocks."""
+    k = wp.tid()
+    out[k] = blocks[k][0, 0]
+
+
+@wp.kernel
+def liquid_rhs(rhs: wp.array(dtype=wp.vec2d), a: wp.float64, b: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    b[i] = a * rhs[i][0]
+
+
+@wp.kernel
+def liquid_dx(x: wp.array(dtype=wp.float64), a: wp.float64, dx: wp.array(dtype=wp.vec2d)):
+    i = wp.tid()
+    dx[i] = wp.vec2d(a * x[i], wp.float64(0.0))
+
+
+@wp.kernel
+def liquid_inverse(diag: wp.array(dtype=wp.mat22d), inv: wp.array(dtype=wp.float64)):
+    i = wp.tid()
+    inv[i] = safe_inverse(diag[i][0, 0])
+
+
+class LiquidSolve:
+    """Newton's linear solve on the liquid rows alone, where the iterate holds no gas (every VP
+    saturated, wet and without gas mass, no open gas face: vp_residual's gas norm is 0). Then
+    J's gas rows are only their diagonal -rho_g V (ds = 0 whatever dq), R_g = 0, and the liquid
+    rows' q columns are a scalar system of one unknown a VP: dq as the 2 x 2 system gives it,
+    for a quarter of the matrix and half the vectors (the V-cycles' traffic). The same J
+    triplets (their liquid-q entries), BiCGSTAB and preconditioner kind (the AMG on the same
+    aggregates as the 2 x 2 one), its own graphs; the host LU where BiCGSTAB stalls."""
+
+    def __init__(self, ws):
+        self.ws, dev, n = ws, ws.m.device, ws.n
+        self.L = Launches(dev)
+        self.vals = wp.zeros(ws.nblocks, dtype=wp.float64, device=dev)
+        self.A = wsp.bsr_zeros(n, n, wp.float64, device=dev)
+        self.tmap = wsp.bsr_set_from_triplets(self.A, ws.t_rows, ws.t_cols, self.vals, prune_numerical_zeros=False,
+                                              build_mapping=True)
+        self.b, self.dx = wp.zeros(n, dtype=wp.float64, device=dev), wp.zeros(n, dtype=wp.float64, device=dev)
+        self.inv = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.amg = None
+        if ws.preconditioner == "amg":
+            m = ws.m
+            self.amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), ws.tk.numpy(),
+                                         row_scales=(ws.jscl, ws.jscg), precision=ws.amg_precision,
+                                         labels=ws._amg.labels if ws._amg is not None else None)
+        self.device_loop = ws.device_loop
+        self.solver = self._make_solver()
+
+    def _precondition(self, x, z):
+        if self.amg is not None:
+            self.amg.matvec(x, z, z, 1.0, 0.0)
+        else:
+            self.L.launch(apply_blocks, self.ws.n, [self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
+
+    def _make_solver(self):
+        ws = self.ws
+        return BiCGSTAB(self.A, self._precondition, self.b, self.dx, tol=ws.linear_tol, atol=ws.atol,
+                        maxiter=ws.linear_maxiter, device_loop=self.device_loop, check_every=ws.host_check_every)
+
+    def solve(self, sigma):
+        """dq into ws.dx (ds = 0) from ws.rhs and ws.blocks (J at the iterate, jac set):
+        (iterations, residual, converged, sigma) as DeviceSystem._finish takes them."""
+        ws, L, n = self.ws, self.L, self.ws.n
+        L.launch(liquid_entries, ws.nblocks, [ws.blocks, self.vals])
+        wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.vals)
+        if self.amg is not None:
+            self.amg.update()
+        else:
+            L.launch(liquid_inverse, n, [ws.diag, self.inv])
+        L.launch(liquid_rhs, n, [ws.rhs, wp.float64(sigma), self.b])
+        it, res, atol = checked_solve(self)
+        ok = float(res) <= float(atol)
+        if ok:
+            L.launch(liquid_dx, n, [self.dx, wp.float64(1.0 / sigma), ws.dx])
+        else:  # stalled: the host LU of the liquid rows
+            nnz = int(self.A.nnz_sync())
+            J = sp.csr_matrix((self.A.values.numpy()[:nnz], self.A.columns.numpy()[:nnz], self.A.offsets.numpy()),
+                              shape=(n, n)).tocsc()
+            try:
+                x = splu(J, permc_spec="COLAMD").solve(ws.rhs.numpy()[:, 0].copy())
+            except RuntimeError as exc:  # singular
+                raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
+            ws.dx.assign(np.stack([x, np.zeros(n)], axis=1))
+        return it, res, ok, sigma
 
 
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,

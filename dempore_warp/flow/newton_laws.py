@@ -254,6 +254,7 @@ def face_eval(
     flux: wp.array(dtype=wp.vec2d),  # (liquid, gas) out of the VP
     blocks: wp.array(dtype=wp.mat22d),
     diag: wp.array(dtype=wp.mat22d),
+    norms: wp.array(dtype=wp.float64),  # [4] = 1 at an open gas face (vp_residual's)
 ):
     f = wp.tid()
     i = int(fp[f])
@@ -263,6 +264,8 @@ def face_eval(
         fwet = int(0)
         if fs[f] >= c.s_wet:
             fwet = 1
+        else:
+            wp.atomic_max(norms, 4, wp.float64(1.0))
         fl, fg = phase_laws(q[i], s[i], fq[f], fs[f], wet[i], fwet, h[f], k[f], 1, c)
     flux[f] = wp.vec2d(fl[0], fg[0])
     if jac != 0:
@@ -292,16 +295,20 @@ def vp_residual(
     tflux: wp.array(dtype=wp.vec2d),
     fflux: wp.array(dtype=wp.vec2d),
     c_base: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
     # Data out:
     rhs: wp.array(dtype=wp.vec2d),  # -(R_l, R_g) / C (Pa)
     err: wp.array(dtype=wp.float64),  # max(|R_l|, |R_g|) / C (Pa)
     c_now: wp.array(dtype=wp.float64),
-    norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|
+    norms: wp.array(dtype=wp.float64),  # max above round-off, sum e^2, sum (at c_base)^2, max |q|, gas
 ):
     """Residuals, as pressure errors, and their norms: one thread per VP, launched tiled
     (newton_device.launch_rows), each block's norms reduced as tiles, one atomic per block.
     A VP's net outflow is gathered from its channels' fluxes (no atomics: deterministic; on the
-    H100 the throats' atomic adds had cost more than their laws)."""
+    H100 the throats' atomic adds had cost more than their laws). norms[4] = 1 where a VP holds
+    gas or could take it in (s != 1, not wet, or gas mass at the step's start; face_eval adds
+    the gas faces): at 0, J's gas rows are -rho_g V on the diagonal and 0 elsewhere, R_g = 0,
+    so ds = 0 and the liquid rows alone give dq (newton_device.LiquidSolve)."""
     blk, lane = wp.tid()
     i = blk * wp.block_dim() + lane
     zero = wp.float64(0.0)
@@ -310,6 +317,7 @@ def vp_residual(
     e2 = zero
     b2 = zero
     qmax = zero
+    gas = zero
     if i < n:
         o = wp.vec4d()
         for k in range(inc_off[i], inc_off[i + 1]):
@@ -344,13 +352,18 @@ def vp_residual(
         eb = r / c_base[i]
         b2 = eb * eb
         qmax = wp.abs(q[i])
+        if s[i] != one or wet[i] == 0 or mg0[i] != zero:
+            gas = one
     big_b = wp.tile_extract(wp.tile_max(wp.tile(big)), 0)
     qmax_b = wp.tile_extract(wp.tile_max(wp.tile(qmax)), 0)
+    gas_b = wp.tile_extract(wp.tile_max(wp.tile(gas)), 0)
     wp.tile_atomic_add(norms, wp.tile_sum(wp.tile(e2)), offset=1)
     wp.tile_atomic_add(norms, wp.tile_sum(wp.tile(b2)), offset=2)
     if lane == 0:
         wp.atomic_max(norms, 0, big_b)
         wp.atomic_max(norms, 3, qmax_b)
+        if gas_b != zero:
+            wp.atomic_max(norms, 4, gas_b)
 
 
 @wp.kernel
