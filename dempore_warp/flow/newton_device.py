@@ -14,8 +14,10 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
   ``linear_maxiter`` iterations (inexact Newton: the line search and the outer residual test
   are unchanged, and the mass update is conservative whatever the linear accuracy); where it
   stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
+- where the iterate holds no gas (``liquid_solve``; vp_residual's gas flag), the same solve on
+  the liquid rows' q block alone (LiquidSolve: scalars, a quarter of the matrix), ds = 0;
 - the norms of the residual (largest above its round-off floor, rms, rms at the base point's
-  scaling, largest |q|) are one reduction kernel (launch_rows); Newton reads those four numbers per
+  scaling, largest |q|, the gas flag) are one reduction kernel (launch_rows); Newton reads those five numbers per
   iteration and per line-search trial; a linear solve reads back its iteration count,
   residual and tolerance (with the device loop of ``DeviceSystem`` once, at its end: the whole
   solve is one captured graph; else every few BiCGSTAB iterations). Nothing else crosses.
