@@ -36,14 +36,17 @@ def main():
     ap.add_argument("--worlds", type=int, action="append", default=None)
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--linear-solver", default="auto", choices=("auto", "direct", "iterative"))
+    ap.add_argument("--liquid-solve", default="on", choices=("on", "off"),
+                    help="iterative: Newton on the liquid rows alone (flow.liquid_solve; the Darcy runs hold no gas)")
     args = ap.parse_args()
-    sets = [f"device={args.device}", "network.ch=1", f"flow.linear_solver={args.linear_solver}"]
+    sets = [f"device={args.device}", "network.ch=1", f"flow.linear_solver={args.linear_solver}",
+            f"flow.liquid_solve={'true' if args.liquid_solve == 'on' else 'false'}"]
     base = os.path.join(ROOT, "configs", "permeability_p05.yaml")
     cfgs = [load_config(base, sets + [f"specimen.seed={s}"]) for s in range(1, args.seeds + 1)]
     t0 = time.perf_counter()
     packs = make_packings([c.specimen for c in cfgs])
     print(f"{len(packs)} packings in {time.perf_counter() - t0:.1f} s; device {args.device}, "
-          f"linear solver {args.linear_solver}")
+          f"linear solver {args.linear_solver}, liquid solve {args.liquid_solve}")
     quiet = dict(log=lambda *a, **k: None)
     alone = [steady_permeability_batch([c], [p], [1.0], **quiet)[0][0]["permeability_m2"] for c, p in zip(cfgs, packs)]
     print(f"{'specimens':>9} {'VPs':>8} {'steps':>6} {'wall s':>8} {'specimens/s':>12} {'VP-steps/s':>11} "

@@ -184,7 +184,8 @@ class DeviceSystem:
         self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
         self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
         self.diag, self.inv = z(n, wp.mat22d), z(n, wp.mat22d)
-        self.norms = z(5)
+        self.norms = z(10)  # vp_residual's 5 norms of buffer sets 0 and 1 (one read-back can take both)
+        self._norms = [self.norms[0:5], self.norms[5:10]]
         # where the evaluated iterate holds no gas (vp_residual's norms[4]): per buffer set (0, 1)
         self.gas_free = [False, False]
         self.liquid_solve = bool(liquid_solve)
@@ -261,9 +262,10 @@ class DeviceSystem:
         self.L.launch(row_scales, n, [self.V, self.laws, self.scl, self.scg])
         self.dt = wp.float64(dt)
 
-    def evaluate(self, q, s, wet, jac, out):
+    def evaluate(self, q, s, wet, jac, out, read=True):
         """Fluxes, residuals and norms at (q, s) into the buffer set ``out`` (0: current, 1:
-        trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms."""
+        trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms
+        (``read_norms``), or with ``read`` False nothing: the host does not wait for it."""
         m, n, c, dt = self.m, self.n, self.laws, self.dt
         tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == 0 else
                                          (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
@@ -273,18 +275,25 @@ class DeviceSystem:
         if self.nt:
             L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt, n, j,
                                             q, s, wet, tflux, self.blocks, self.diag])
-        self.norms.zero_()
+        norms = self._norms[out]
+        norms.zero_()
         if self.nf:
             L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
                                           self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag,
-                                          self.norms])
+                                          norms])
         launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
-                                        self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, self.norms])
+                                        self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, norms])
         if jac and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
-        v = self.norms.numpy()
+        return self.read_norms(out) if read else None
+
+    def read_norms(self, out):
+        """The last evaluation's norms of buffer set ``out`` (one read-back): largest residual
+        above round-off, rms, rms at the base point's scaling, largest |q|; sets ``gas_free``."""
+        v = self._norms[out].numpy()
+        n = max(self.n, 1)
         self.gas_free[out] = bool(v[4] == 0.0)
-        return float(v[0]), float(np.sqrt(v[1] / max(n, 1))), float(np.sqrt(v[2] / max(n, 1))), float(v[3])
+        return float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3])
 
     def swap(self):
         """The trial becomes the current iterate."""
@@ -296,6 +305,7 @@ class DeviceSystem:
         self.err, self.err_t = self.err_t, self.err
         self.c_now, self.c_trial = self.c_trial, self.c_now
         self.gas_free.reverse()
+        self._norms.reverse()
 
     def solve(self, tol):
         """dx = J^-1 rhs by BiCGSTAB (block Jacobi) to linear_tol x |rhs| or a tenth of the
@@ -483,8 +493,9 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         wp.copy(ws.qt, ws.q)
         wp.copy(ws.st, ws.s)
         ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
-        big0 = ws.evaluate(ws.q, ws.s, wet, False, 0)[0]
+        ws.evaluate(ws.q, ws.s, wet, False, 0, read=False)  # both launched before the host waits on either
         big, l2, _, qmax = ws.evaluate(ws.qt, ws.st, wet, True, 1)
+        big0 = ws.read_norms(0)[0]
         if big < big0:
             ws.swap()
             ws.predicted_starts += 1
