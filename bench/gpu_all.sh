@@ -7,7 +7,8 @@
 # step with the device Newton (BiCGSTAB), and where its time goes (bench/flow_timing.py); the same on the
 # CPU for the ratio; the coupled capillary case in every mechanics mode on cuda:0; with REPORT=1 the
 # mortar report (configs/paper_mortar.yaml) on cuda:0. FLOW_VPS / FLOW_PC narrow the flow stage
-# (sizes, preconditioners), PAPER_LIMIT is the whole report's limit (s).
+# (sizes, preconditioners), PAPER_LIMIT is the whole report's limit (s). A short session:
+#   STAGES="flow_liquid flow_timing" bash bench/gpu_all.sh
 set -uo pipefail
 out=${1:-${OUT:-/tmp/gpu_all}}
 mkdir -p "$out"
@@ -23,9 +24,10 @@ stage() {  # name, seconds, command... (STAGES="a b": only those)
   echo "== $name rc=$rc in $(( $(date +%s) - t0 )) s"
 }
 nvidia-smi --query-gpu=name,memory.total,clocks.max.memory,clocks.max.sm --format=csv > "$out/gpu.txt" 2>&1; cat "$out/gpu.txt"
-stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative --predictor none --predictor linear ${FLOW_PC:---preconditioner amg --preconditioner jacobi}
-# the 1e6-VP step on the liquid rows (flow.liquid_solve, the default above) against the 2 x 2 system
+# first, the open aim of issue 5: the 1e6-VP implicit step on the liquid rows (flow.liquid_solve, the
+# default everywhere below) against the 2 x 2 system
 stage flow_liquid 200 python3 bench/flow.py --device cuda:0 --vps 1000000 --no-explicit --linear-solver iterative --predictor linear --liquid-solve on --liquid-solve off
+stage flow_cuda 450 python3 bench/flow.py --device cuda:0 ${FLOW_VPS:---vps 10000 --vps 100000 --vps 1000000} --linear-solver iterative --predictor none --predictor linear ${FLOW_PC:---preconditioner amg --preconditioner jacobi}
 # where the implicit step's time goes: the device loop (one captured solve; float64 and float32 fine level) against the host loop, liquid rows and 2 x 2
 stage flow_timing 400 python3 bench/flow_timing.py --vps 10000 --vps 1000000 --kernels --profile 25 --two-phase
 stage dem_cuda 120 python3 bench/dem.py --device cuda:0 --n 10000 --n 100000 --n 1000000 --precision float32 --precision float64 --bandwidth
