@@ -7,7 +7,6 @@ runner over several steps; the switch is off wherever gas is present or can ente
 import numpy as np
 import pytest
 import scipy.sparse as sp
-import warp as wp
 import warp.sparse as wsp
 from scipy.sparse.linalg import spsolve
 
@@ -16,17 +15,12 @@ from dempore_warp.flow.build import gas_density, liquid_density, set_masses
 from dempore_warp.flow.newton_device import DeviceSystem
 from dempore_warp.network import grid_network
 from test_flow import P0, mixed_state
-
-SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+from test_flow_amg import SATURATED, _wet
 
 
 @pytest.fixture(scope="module")
 def grid():
     return grid_network(2000)
-
-
-def _wet(m, d):
-    return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
 
 
 def _evaluated(m, d, dt, **kw):
