@@ -139,3 +139,23 @@ def test_liquid_runner_follows_the_host_lu():
     for name in ("two", "liquid"):
         assert runs[name][0] == runs["direct"][0] == 8
         assert np.abs(runs[name][1] - p_ref).max() <= 1e-6 * np.abs(p_ref).max(), name
+
+
+def test_liquid_solve_key_reaches_the_runner():
+    """flow.liquid_solve from the config to the device Newton (SchemeRunner, as the cases build it)."""
+    from pathlib import Path
+
+    from dempore_warp.config import ConfigError, load_config
+    from dempore_warp.experiments.flowcase import SchemeRunner
+
+    base = Path(__file__).resolve().parents[1] / "configs" / "permeability_p05.yaml"
+    net = grid_network(300)
+    for value, expect in (("true", True), ("false", False)):
+        cfg = load_config(base, ["flow.linear_solver=iterative", f"flow.liquid_solve={value}"])
+        m, d = build_flow(net, FlowParams(boundary=SATURATED))
+        runner = SchemeRunner(cfg, m, d)
+        assert runner.r.system.liquid_solve is expect
+        runner.r.advance(1e-6)
+        assert (runner.r.system.liquid_solves > 0) is expect
+    with pytest.raises(ConfigError, match="liquid_solve"):
+        load_config(base, ["flow.liquid_solve=sometimes"])
