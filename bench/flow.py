@@ -12,7 +12,7 @@ one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the expli
 Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative, with
 --preconditioner amg (default) or jacobi: Newton and BiCGSTAB iterations per step are reported,
 and the AMG levels with the runner's setup and warm-up time; the saturated problem holds no gas,
-so the iterative Newton solves the liquid rows alone unless --liquid-solve off, "2x2" in the
+so Newton (either solver) solves the liquid rows alone unless --liquid-solve off, "2x2" in the
 table). Sorptivity: the whole case for the implicit scheme, and a
 short window of the explicit scheme scaled to the case's duration (explicit needs ~1e-7 s steps).
 """
@@ -95,10 +95,11 @@ def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg",
     n = r.steps - warmup
     row = {"scheme": "implicit", "solver": solver, "predictor": r.predictor, "device": device, "n_pores": m.n_pores, "n_throats": m.n_throats,
            "steps": n, "wall_s": wall, "steps_per_s": n / wall, "ms_per_step": 1e3 * wall / max(n, 1),
-           "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries}
+           "channel_updates_per_s": n * m.n_throats / wall, "dt_s": dt, "retries": r.retries,
+           "liquid_solve": liquid_solve, "liquid_share": r.system.liquid_solves / max(r.newton_iterations, 1)}
     if r.iterative:
         solves = r.system.linear_solves - solves0
-        row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1), liquid_solve=liquid_solve,
+        row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1),
                    liquid_share=r.system.liquid_solves / max(r.system.linear_solves, 1),
                    bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1),
                    fallbacks=r.system.fallbacks, setup_s=setup_s)
@@ -145,8 +146,8 @@ def main():
     ap.add_argument("--predictor", action="append", choices=("auto", "none", "linear"), default=None,
                     help="implicit: Newton's first pressure (repeatable; default auto: linear with iterative)")
     ap.add_argument("--liquid-solve", action="append", choices=("on", "off"), default=None,
-                    help="implicit iterative: Newton on the liquid rows alone where no gas is present (repeatable; "
-                         "default on)")
+                    help="implicit: Newton's linear solve on the liquid rows alone where no gas is present "
+                         "(repeatable; default on)")
     ap.add_argument("--sorptivity", action="store_true", help="also time the sorptivity case per scheme")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
@@ -166,7 +167,7 @@ def main():
                     continue  # host LU: minutes a step
                 for pc in (args.preconditioner or ["amg"]) if solver == "iterative" else ["amg"]:
                     for pred in args.predictor or ["auto"]:
-                        for liq in (args.liquid_solve or ["on"]) if solver == "iterative" else ["on"]:
+                        for liq in args.liquid_solve or ["on"]:
                             rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
                                                                            preconditioner=pc, predictor=pred,
                                                                            liquid_solve=liq == "on")})
@@ -181,7 +182,7 @@ def main():
         scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
             f"+{r['preconditioner']}" if "preconditioner" in r else "") + (
             f" pred={r['predictor']}" if "predictor" in r else "") + (
-            "" if r.get("liquid_solve", True) else " 2x2")
+            "" if r["liquid_solve"] else " 2x2")
         extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
         if "amg_levels" in r:
             extra += f"  AMG levels {r['amg_levels']} (setup + warm-up {r['setup_s']:.2f} s)"

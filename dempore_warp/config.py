@@ -213,9 +213,9 @@ class FlowConfig:
                          "step, where the VP's wet flag held), none (the state at the step's start) or auto (linear "
                          "with the iterative solver, none with the direct one)", choices=PREDICTORS)
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
-    liquid_solve: bool = opt(True, "implicit, iterative: where the network holds no gas (every VP saturated and "
-                             "wet, no open gas face), Newton's linear solve is the liquid rows' alone (one unknown "
-                             "a VP instead of two: the same update, a quarter of the matrix)")
+    liquid_solve: bool = opt(True, "implicit: where the network holds no gas (every VP saturated and wet, no open "
+                             "gas face), Newton's linear solve (host LU or device BiCGSTAB) is the liquid rows' alone "
+                             "(one unknown a VP instead of two: the same update, a quarter of the matrix)")
     linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
                               "host LU solves that iteration)", gt=0)
     max_newton: int = opt(25, "implicit: Newton iterations of a step before it is retried at dt / 2 (the kinks of "

@@ -159,3 +159,24 @@ def test_liquid_solve_key_reaches_the_runner():
         assert (runner.r.system.liquid_solves > 0) is expect
     with pytest.raises(ConfigError, match="liquid_solve"):
         load_config(base, ["flow.liquid_solve=sometimes"])
+
+
+def test_host_lu_on_the_liquid_rows(grid):
+    """The host Newton's LU of the liquid rows' q block where no gas is present: the step of the
+    2n x 2n LU; not taken on a two-phase state."""
+    from dempore_warp.flow.implicit import ImplicitSystem, implicit_step
+
+    states = {}
+    for liquid in (True, False):
+        m, d = build_flow(grid, FlowParams(boundary=SATURATED))
+        dt = 1000.0 * stable_dt(m, d, safety=0.5)
+        ws = ImplicitSystem(m)
+        implicit_step(m, d, dt, ws, liquid_solve=liquid)
+        assert (ws.liquid_solves > 0) is liquid and ws.newton_iterations >= 1
+        states[liquid] = [getattr(d, k).numpy().copy() for k in ("vp_liquid_mass", "vp_pressure", "vp_saturation")]
+    for a, b in zip(states[True], states[False]):
+        assert np.max(np.abs(a - b)) <= 1e-10 * np.max(np.abs(b))
+    m, d = mixed_state(grid)
+    ws = ImplicitSystem(m)
+    implicit_step(m, d, 1e-8, ws)
+    assert ws.liquid_solves == 0 and ws.newton_iterations >= 1

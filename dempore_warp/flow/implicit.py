@@ -131,6 +131,7 @@ class ImplicitSystem:
         self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
         self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
         self.predicted_starts = 0  # implicit_steps that started from the predicted iterate
+        self.liquid_solves = 0  # Newton iterations solved on the liquid rows alone (no gas: implicit_step)
 
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
@@ -254,13 +255,16 @@ def _net_abs(ws, Ft, Ff, n):
 
 
 def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
-                  guess=None, predicted=None):
+                  guess=None, predicted=None, liquid_solve=True):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
     masses. Raises StepFailed (state untouched) when Newton does not converge. ``guess``: Newton's
     first iterate (q, s) (host arrays; default the state's); ``predicted``: another (q, s), the
     first iterate instead where its largest residual is smaller (ImplicitRunner's predictor);
-    ``system.newton_iterations`` counts the iterations taken."""
+    ``system.newton_iterations`` counts the iterations taken. ``liquid_solve``: where the iterate
+    holds no gas (every VP at s = 1, wet, without gas mass; every open face wet), J's gas rows
+    are their diagonal alone and R_g = 0, so ds = 0 and the LU is that of the liquid rows' q
+    block (n x n instead of 2n x 2n; ``system.liquid_solves`` counts them): the same update."""
     ws = system if system is not None else ImplicitSystem(m)
     n, dt = m.n_pores, float(dt)
     ti, tj, fp = ws.ti, ws.tj, ws.fp
@@ -273,6 +277,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     if guess is not None:
         q, s = np.asarray(guess[0], dtype=np.float64), np.asarray(guess[1], dtype=np.float64)
     f_wet = ws.fs >= m.s_wet
+    no_gas_in = bool(liquid_solve) and bool(np.all(f_wet)) and bool(np.all(mg0 == 0.0))
     scale_l = 1.0 / (m.rho0 * V)
     scale_g = 1.0 / (((m.p0 + 0.0) / m.rt_over_m) * V)
     dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + (float(np.max(np.abs(ws.fq))) if len(ws.fq) else 0.0))
@@ -331,8 +336,13 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
             _, dqa, _, dsa, _ = lf[off:off + 5]
             vals += [dt * dqa * sc[fp], dt * dsa * sc[fp]]
         J = ws.jacobian(np.concatenate(vals))
+        liquid = no_gas_in and bool(np.all(wet)) and bool(np.all(s == 1.0))
         try:
-            dx = splu(J, permc_spec="COLAMD").solve(-np.concatenate([Rl, Rg]))
+            if liquid:
+                dx = np.concatenate([splu(J[:n, :n].tocsc(), permc_spec="COLAMD").solve(-Rl), np.zeros(n)])
+                ws.liquid_solves += 1
+            else:
+                dx = splu(J, permc_spec="COLAMD").solve(-np.concatenate([Rl, Rg]))
         except RuntimeError as exc:  # singular
             raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
         if not np.all(np.isfinite(dx)):
@@ -527,7 +537,8 @@ class ImplicitRunner:
         s0 = self._saved[0][3][1].astype(np.float64)
         guess, predicted = self._guess(s0, dt)
         try:
-            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=guess, predicted=predicted, **opts)
+            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=guess, predicted=predicted,
+                          liquid_solve=self.liquid_solve, **opts)
         finally:
             self.newton_iterations += self.system.newton_iterations
         s1 = self.d.vp_saturation.numpy().astype(np.float64)
