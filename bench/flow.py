@@ -100,7 +100,6 @@ def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg",
     if r.iterative:
         solves = r.system.linear_solves - solves0
         row.update(preconditioner=preconditioner, newton_per_step=solves / max(n, 1),
-                   liquid_share=r.system.liquid_solves / max(r.system.linear_solves, 1),
                    bicgstab_per_newton=(r.system.linear_iterations - its0) / max(solves, 1),
                    fallbacks=r.system.fallbacks, setup_s=setup_s)
         lin = r.system.liquid or r.system  # the system solved: the liquid rows' or the 2 x 2 one

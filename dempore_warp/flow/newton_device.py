@@ -205,7 +205,6 @@ class DeviceSystem:
         self.t_rows, self.t_cols = wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev)
         self.tmap = wsp.bsr_set_from_triplets(self.A, self.t_rows, self.t_cols, self.blocks,
                                               prune_numerical_zeros=False, build_mapping=True)
-        self.nnz = int(self.A.nnz_sync())
         self._amg = None  # the 2 x 2 system's AMG: built at first use (``amg``)
         self.amg_precision = amg_precision
         # convergence test: on the device where the driver has conditional graph nodes (the whole
@@ -247,11 +246,7 @@ class DeviceSystem:
         return self._amg
 
     def _precondition(self, x, z):
-        """z = M^-1 x (block Jacobi or one AMG V-cycle)."""
-        if self.amg is not None:
-            self.amg.matvec(x, z, z, 1.0, 0.0)
-        else:
-            self.L.launch(apply_blocks, self.n, [self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
+        precondition(self, x, z)
 
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
@@ -312,22 +307,21 @@ class DeviceSystem:
         Newton tolerance ``tol`` (Pa); where BiCGSTAB stalls, by a sparse LU of J on the host
         (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa). Where the
         iterate holds no gas (``gas_free``), the liquid rows alone (LiquidSolve): the same dq, ds = 0."""
+        # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
+        sigma = self.atol / (0.1 * tol)
         if self.liquid_solve and self.gas_free[0]:
             if self.liquid is None:
                 self.liquid = LiquidSolve(self)
             self.liquid_solves += 1
-            return self._finish(*self.liquid.solve(self.atol / (0.1 * tol)))
+            return self._finish(*self.liquid.solve(sigma), sigma)
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
         if self.amg is not None:
             self.amg.update()
-        self.dx.zero_()
-        # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
-        sigma = self.atol / (0.1 * tol)
         self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
         it, res, atol = checked_solve(self)
         ok = float(res) <= float(atol)
-        if not ok:
-            self.dx.assign(self._host_solve())
+        if not ok:  # stalled: scipy's sparse LU of the device's J (copied to the host)
+            self.dx.assign(host_lu(self.A, self.rhs.numpy().reshape(-1)).reshape(self.n, 2))
         else:
             self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
         return self._finish(it, res, ok, sigma)
@@ -344,19 +338,34 @@ class DeviceSystem:
         return int(it), float(res) / sigma
 
     def _make_solver(self):
-        return BiCGSTAB(self.A, self._precondition, self.b, self.dx, tol=self.linear_tol, atol=self.atol,
-                        maxiter=self.linear_maxiter, device_loop=self.device_loop, check_every=self.host_check_every)
+        return make_solver(self, self)
 
-    def _host_solve(self):
-        """J dx = rhs by scipy's sparse LU of the device's J (copied once to the host)."""
-        A, n = self.A, self.n
-        J = sp.bsr_matrix((A.values.numpy()[:self.nnz], A.columns.numpy()[:self.nnz], A.offsets.numpy()),
-                          shape=(2 * n, 2 * n)).tocsc()
-        try:
-            x = splu(J, permc_spec="COLAMD").solve(self.rhs.numpy().reshape(-1))
-        except RuntimeError as exc:  # singular
-            raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
-        return x.reshape(n, 2)
+
+def precondition(h, x, z):
+    """z = M^-1 x for the system ``h`` (DeviceSystem or LiquidSolve): one V-cycle of its AMG, or
+    its block (or scalar) Jacobi inverses ``h.inv``."""
+    if h.amg is not None:
+        h.amg.matvec(x, z, z, 1.0, 0.0)
+    else:
+        h.L.launch(apply_blocks, h.A.nrow, [h.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
+
+
+def make_solver(ws, h):
+    """BiCGSTAB on ``h``'s A, b, dx and preconditioner with ``ws``'s (a DeviceSystem's) tolerances."""
+    return BiCGSTAB(h.A, h._precondition, h.b, h.dx, tol=ws.linear_tol, atol=ws.atol, maxiter=ws.linear_maxiter,
+                    device_loop=h.device_loop, check_every=ws.host_check_every)
+
+
+def host_lu(A, rhs):
+    """A x = rhs by scipy's sparse LU of a warp BSR matrix (2 x 2 blocks or scalars; rhs flat)."""
+    nnz = int(A.nnz_sync())
+    parts = (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[:A.nrow + 1])
+    bs = 2 if A.values.dtype == wp.mat22d else 1
+    J = (sp.bsr_matrix(parts, shape=(bs * A.nrow,) * 2) if bs == 2 else sp.csr_matrix(parts, shape=(A.nrow,) * 2))
+    try:
+        return splu(J.tocsc(), permc_spec="COLAMD").solve(np.asarray(rhs, dtype=np.float64))
+    except RuntimeError as exc:  # singular
+        raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
 
 
 def checked_solve(h):
@@ -437,19 +446,14 @@ class LiquidSolve:
         self.solver = self._make_solver()
 
     def _precondition(self, x, z):
-        if self.amg is not None:
-            self.amg.matvec(x, z, z, 1.0, 0.0)
-        else:
-            self.L.launch(apply_blocks, self.ws.n, [self.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
+        precondition(self, x, z)
 
     def _make_solver(self):
-        ws = self.ws
-        return BiCGSTAB(self.A, self._precondition, self.b, self.dx, tol=ws.linear_tol, atol=ws.atol,
-                        maxiter=ws.linear_maxiter, device_loop=self.device_loop, check_every=ws.host_check_every)
+        return make_solver(self.ws, self)
 
     def solve(self, sigma):
-        """dq into ws.dx (ds = 0) from ws.rhs and ws.blocks (J at the iterate, jac set):
-        (iterations, residual, converged, sigma) as DeviceSystem._finish takes them."""
+        """dq into ws.dx (ds = 0) from ws.rhs and ws.blocks (J at the iterate, jac set), b scaled
+        by sigma: (iterations, residual, converged) as DeviceSystem._finish takes them."""
         ws, L, n = self.ws, self.L, self.ws.n
         L.launch(liquid_entries, ws.nblocks, [ws.blocks, self.vals])
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.vals)
@@ -463,15 +467,8 @@ class LiquidSolve:
         if ok:
             L.launch(liquid_dx, n, [self.dx, wp.float64(1.0 / sigma), ws.dx])
         else:  # stalled: the host LU of the liquid rows
-            nnz = int(self.A.nnz_sync())
-            J = sp.csr_matrix((self.A.values.numpy()[:nnz], self.A.columns.numpy()[:nnz], self.A.offsets.numpy()),
-                              shape=(n, n)).tocsc()
-            try:
-                x = splu(J, permc_spec="COLAMD").solve(ws.rhs.numpy()[:, 0].copy())
-            except RuntimeError as exc:  # singular
-                raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
-            ws.dx.assign(np.stack([x, np.zeros(n)], axis=1))
-        return it, res, ok, sigma
+            ws.dx.assign(np.stack([host_lu(self.A, ws.rhs.numpy()[:, 0]), np.zeros(n)], axis=1))
+        return it, res, ok
 
 
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
