@@ -15,7 +15,7 @@ from dempore_warp.flow.build import gas_density, liquid_density, set_masses
 from dempore_warp.flow.newton_device import DeviceSystem
 from dempore_warp.network import grid_network
 from test_flow import P0, mixed_state
-from test_flow_amg import SATURATED, _wet
+from test_flow_amg import SATURATED, _csr, _wet
 
 
 @pytest.fixture(scope="module")
@@ -33,9 +33,7 @@ def _evaluated(m, d, dt, **kw):
 def _csr2(ws):
     """The 2 x 2 J (its triplet blocks summed) as SciPy CSR of scalars."""
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
-    off = ws.A.offsets.numpy()[:ws.n + 1]
-    return sp.bsr_matrix((ws.A.values.numpy()[:off[-1]], ws.A.columns.numpy()[:off[-1]], off),
-                         shape=(2 * ws.n, 2 * ws.n)).tocsr()
+    return _csr(ws.A)
 
 
 def test_eos_gives_a_gas_free_vp_exactly_full():
