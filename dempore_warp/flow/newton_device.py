@@ -186,6 +186,7 @@ class DeviceSystem:
         self.diag, self.inv = z(n, wp.mat22d), z(n, wp.mat22d)
         self.norms = z(10)  # vp_residual's 5 norms of buffer sets 0 and 1 (one read-back can take both)
         self._norms = [self.norms[0:5], self.norms[5:10]]
+        self._first = [0, 5]  # where buffer sets 0 and 1 start in norms (swap exchanges them)
         # where the evaluated iterate holds no gas (vp_residual's norms[4]): per buffer set (0, 1)
         self.gas_free = [False, False]
         self.liquid_solve = bool(liquid_solve)
@@ -282,10 +283,11 @@ class DeviceSystem:
             L.launch(invert_blocks, n, [self.diag, self.inv])
         return self.read_norms(out) if read else None
 
-    def read_norms(self, out):
-        """The last evaluation's norms of buffer set ``out`` (one read-back): largest residual
-        above round-off, rms, rms at the base point's scaling, largest |q|; sets ``gas_free``."""
-        v = self._norms[out].numpy()
+    def read_norms(self, out, v=None):
+        """The last evaluation's norms of buffer set ``out`` (one read-back, or from ``v``, the
+        whole norms array read once): largest residual above round-off, rms, rms at the base
+        point's scaling, largest |q|; sets ``gas_free``."""
+        v = self._norms[out].numpy() if v is None else v[self._first[out]:self._first[out] + 5]
         n = max(self.n, 1)
         self.gas_free[out] = bool(v[4] == 0.0)
         return float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3])
@@ -301,6 +303,7 @@ class DeviceSystem:
         self.c_now, self.c_trial = self.c_trial, self.c_now
         self.gas_free.reverse()
         self._norms.reverse()
+        self._first.reverse()
 
     def solve(self, tol):
         """dx = J^-1 rhs by BiCGSTAB (block Jacobi) to linear_tol x |rhs| or a tenth of the
@@ -490,9 +493,11 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         wp.copy(ws.qt, ws.q)
         wp.copy(ws.st, ws.s)
         ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
-        ws.evaluate(ws.q, ws.s, wet, False, 0, read=False)  # both launched before the host waits on either
-        big, l2, _, qmax = ws.evaluate(ws.qt, ws.st, wet, True, 1)
-        big0 = ws.read_norms(0)[0]
+        ws.evaluate(ws.q, ws.s, wet, False, 0, read=False)  # both launched, then one read-back of both
+        ws.evaluate(ws.qt, ws.st, wet, True, 1, read=False)
+        both = ws.norms.numpy()
+        big, l2, _, qmax = ws.read_norms(1, both)
+        big0 = ws.read_norms(0, both)[0]
         if big < big0:
             ws.swap()
             ws.predicted_starts += 1
