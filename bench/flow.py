@@ -132,6 +132,24 @@ def bench_sorptivity(device, explicit_window=2e-5):
     return rows
 
 
+HEADER = (f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>41} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
+          f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
+
+
+def table_row(r):
+    """One line of the table for a row of bench_explicit / bench_implicit."""
+    scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
+        f"+{r['preconditioner']}" if "preconditioner" in r else "") + (
+        f" pred={r['predictor']}" if "predictor" in r else "") + (
+        "" if r.get("liquid_solve", True) else " 2x2")
+    extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
+    if "amg_levels" in r:
+        extra += f"  AMG levels {r['amg_levels']} (setup + warm-up {r['setup_s']:.2f} s)"
+    return (f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>41} {r['device']:>7} "
+            f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
+            f"{r['dt_s']:>9.2g}{extra}")
+
+
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", action="append", default=None, help="cpu, cuda:0 (repeatable; default cpu + cuda:0 if present)")
@@ -154,10 +172,15 @@ def main():
     devices = args.device or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
     nets = [("paper", paper_network())] + [(f"grid{n}", grid_network(n)) for n in (args.vps or [100_000])]
     rows = []
+
+    def add(row):  # each row also on stderr as it is measured (a run cut off by a time limit still reports)
+        rows.append(row)
+        print(table_row(row), file=sys.stderr, flush=True)
+
     for dev in devices:
         for name, net in nets:
             if not args.no_explicit:
-                rows.append({"network": name, **bench_explicit(net, dev)})
+                add({"network": name, **bench_explicit(net, dev)})
             if args.no_implicit:
                 continue
             steps = 20 if net.n_pores < 1e5 else 5
@@ -167,7 +190,7 @@ def main():
                 for pc in (args.preconditioner or ["amg"]) if solver == "iterative" else ["amg"]:
                     for pred in args.predictor or ["auto"]:
                         for liq in args.liquid_solve or ["on"]:
-                            rows.append({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
+                            add({"network": name, **bench_implicit(net, dev, steps=steps, solver=solver,
                                                                            preconditioner=pc, predictor=pred,
                                                                            liquid_solve=liq == "on")})
     sorp = [r for dev in devices for r in bench_sorptivity(dev)] if args.sorptivity else []
@@ -175,19 +198,9 @@ def main():
     if args.json:
         print(json.dumps({"rows": rows, "sorptivity": sorp, "peak_rss_MiB": peak}, indent=1))
         return
-    print(f"{'network':>10} {'VPs':>8} {'throats':>8} {'scheme':>41} {'device':>7} {'steps/s':>10} {'ms/step':>9} "
-          f"{'channel-upd/s':>14} {'dt (s)':>9} {'Newton/step':>11} {'BiCGSTAB/Newton':>15}")
+    print(HEADER)
     for r in rows:
-        scheme = r["scheme"] + (f" {r['solver']}" if "solver" in r else "") + (
-            f"+{r['preconditioner']}" if "preconditioner" in r else "") + (
-            f" pred={r['predictor']}" if "predictor" in r else "") + (
-            "" if r["liquid_solve"] else " 2x2")
-        extra = (f" {r['newton_per_step']:>11.3g} {r['bicgstab_per_newton']:>15.3g}" if "newton_per_step" in r else "")
-        if "amg_levels" in r:
-            extra += f"  AMG levels {r['amg_levels']} (setup + warm-up {r['setup_s']:.2f} s)"
-        print(f"{r['network']:>10} {r['n_pores']:>8} {r['n_throats']:>8} {scheme:>41} {r['device']:>7} "
-              f"{r['steps_per_s']:>10.3g} {1e3 / r['steps_per_s']:>9.3g} {r['channel_updates_per_s']:>14.3g} "
-              f"{r['dt_s']:>9.2g}{extra}")
+        print(table_row(r))
     for r in sorp:
         if "error" in r:
             print(f"sorptivity {r['scheme']} {r['device']}: error {r['error']}")
