@@ -8,6 +8,12 @@ the same 2-core machine). ``single_thread()`` sets every loaded OpenBLAS to one 
 duration of a block, then back, by its own ``*_set_num_threads`` entry (found in the libraries
 this process has mapped; Linux). Where none can be found (another OS or BLAS), it does nothing:
 OPENBLAS_NUM_THREADS=1 in the environment gives the same result there.
+
+The packing also follows the kernel set OpenBLAS picks for the CPU (AVX-512, AVX2, ...), which
+no call can change once it is loaded (OPENBLAS_CORETYPE, read at load time, can): ``kernels()``
+names it, and every run records it with the packing's fingerprint (specimen.fingerprint), so
+that two machines' runs of one seed can be told apart; a packing saved as CSV (``python -m
+dempore_warp specimen``, loaded by ``specimen.file``) is the same everywhere.
 """
 
 from __future__ import annotations
@@ -26,15 +32,10 @@ def _openblas_libraries():
     global _found
     if _found is not None:
         return _found
-    paths = set()
-    try:
-        with open("/proc/self/maps") as f:
-            paths = {line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line}
-    except OSError:
-        pass
+    paths = _mapped_paths()
     names = [f"{pre}_%s_num_threads{suf}" for pre in _PREFIXES for suf in _SUFFIXES]
     pairs = []
-    for path in sorted(paths):
+    for path in paths:
         try:
             lib = ctypes.CDLL(path)
         except OSError:
@@ -46,6 +47,37 @@ def _openblas_libraries():
             pairs.append((get, put))
     _found = pairs
     return pairs
+
+
+def kernels():
+    """What each OpenBLAS found says of itself, e.g. "OpenBLAS 0.3.30 DYNAMIC_ARCH NO_AFFINITY
+    SkylakeX MAX_THREADS=64": its version and the kernel set it picked for this CPU (empty where
+    none is found). The specimen's relaxation follows that kernel set (specimen.py): runs that
+    report other kernels may have other packings for the same seed."""
+    for mod in ("numpy", "scipy.optimize"):
+        importlib.import_module(mod)
+    out = []
+    for path in _mapped_paths():
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for nm in (f"{pre}_get_config{suf}" for pre in _PREFIXES for suf in _SUFFIXES):
+            if hasattr(lib, nm):
+                f = getattr(lib, nm)
+                f.restype = ctypes.c_char_p
+                out.append(" ".join(f().decode(errors="replace").split()))
+                break
+    return out
+
+
+def _mapped_paths():
+    """The files of every OpenBLAS mapped into this process (sorted; empty off Linux)."""
+    try:
+        with open("/proc/self/maps") as f:
+            return sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
+    except OSError:
+        return []
 
 
 def threads():

@@ -28,8 +28,10 @@ def _wp_arrays(obj):
 
 
 class Checkpointer:
-    def __init__(self, path, config_text, resume=False, log=print):
-        self.path, self.config_text, self.log = Path(path), config_text, log
+    def __init__(self, path, config_text, resume=False, log=print, packing=None):
+        """``packing``: the specimen's fingerprint (specimen.fingerprint), compared on resume: one
+        config generates another packing on a CPU whose BLAS picks other kernels (blas.py)."""
+        self.path, self.config_text, self.log, self.packing = Path(path), config_text, log, packing
         self.data = None
         if resume:
             if not self.path.exists():
@@ -39,6 +41,12 @@ class Checkpointer:
             if self.data["config"] != config_text:
                 raise ValueError(f"--resume: {self.path} was written with another config; run without --resume "
                                  f"or restore that config")
+            saved = self.data.get("packing")
+            if packing is not None and saved is not None and saved != packing:
+                raise ValueError(f"--resume: {self.path} was written for the specimen with fingerprint {saved}, but "
+                                 f"this config gives {packing} here (a generated packing follows the machine's BLAS "
+                                 f"kernels, README 'Reproducibility'); resume where it was written, or write the "
+                                 f"packing there with 'python -m dempore_warp specimen' and load it by specimen.file")
 
     @property
     def resumed(self):
@@ -47,7 +55,7 @@ class Checkpointer:
     def save(self, cf, k, curve, maps, stats, ml0):
         fd, fm, r = cf.fd, cf.fm, cf.runner
         data = {
-            "config": self.config_text, "k": k, "curve": curve, "maps": maps, "stats": stats, "ml0": ml0,
+            "config": self.config_text, "packing": self.packing, "k": k, "curve": curve, "maps": maps, "stats": stats, "ml0": ml0,
             "net": cf.net, "counters": cf.counters, "steps": cf.steps, "retries": cf.retries, "dt": r.dt,
             "flow": {a: getattr(fd, a).numpy().copy() for a in _FLOW_STATE},
             "geometry": {a: getattr(fm, a).numpy().copy() for a in _FLOW_GEOMETRY},

@@ -9,7 +9,7 @@ import numpy as np
 from . import __version__
 from .config import config_to_dict
 from .output import json_text, write_hdf5, write_json
-from .specimen import generate_specimen, itz_region, load_csv, measure_porosity, mortar_region
+from .specimen import fingerprint, generate_specimen, itz_region, load_csv, measure_porosity, mortar_region
 
 
 # the paper's permeability at ch = 1 and ch = 20 (TARGETS T4, T5), by specimen porosity
@@ -113,13 +113,19 @@ def run_case(cfg, log=print, resume=False) -> dict:
         region_porosity["porosity_mortar"] = measure_porosity(packing, region_mask=mortar_region(packing))
         if (packing.phase == 2).any():
             region_porosity["porosity_itz"] = measure_porosity(packing, region_mask=itz_region(packing))
-    log(f"{cfg.name}: specimen {cfg.specimen.kind}, {packing.n} spheres, porosity {porosity:.4f} -> {out}")
+    # which packing this is: generated ones follow the BLAS kernels (blas.py), files do not
+    provenance = {"specimen_fingerprint": fingerprint(packing),
+                  "specimen_source": packing.info.get("source") or f"generated, seed {cfg.specimen.seed}",
+                  "specimen_blas": packing.info.get("blas", "")}
+    log(f"{cfg.name}: specimen {cfg.specimen.kind}, {packing.n} spheres, porosity {porosity:.4f}, "
+        f"fingerprint {provenance['specimen_fingerprint']} -> {out}")
     resolved = config_to_dict(cfg)
     specimen_arrays = {"x": packing.x, "y": packing.y, "r": packing.r, "phase": packing.phase, "clump": packing.clump}
 
     def save_results(summary, groups):
         """The summary with the specimen's porosities and the version; results.h5 written."""
-        summary = {**summary, "porosity": porosity, **region_porosity, "dempore_warp_version": __version__}
+        summary = {**summary, "porosity": porosity, **region_porosity, **provenance,
+                   "dempore_warp_version": __version__}
         write_hdf5(out / "results.h5", resolved, {"specimen": specimen_arrays, **groups},
                    attrs={"summary": json_text(summary)})
         return summary
@@ -189,7 +195,8 @@ def _run_capillary(cfg, out, packing, save_results, resume, log):
     from .checkpoint import Checkpointer
     from .experiments.capillary import run_capillary
 
-    ckpt = Checkpointer(out / "checkpoint.pkl", json_text(config_to_dict(cfg)), resume=resume, log=log)
+    ckpt = Checkpointer(out / "checkpoint.pkl", json_text(config_to_dict(cfg)), resume=resume, log=log,
+                        packing=fingerprint(packing))
     summary, arrays, cf = run_capillary(cfg, packing, log=log, checkpoint=ckpt)
     net = cf.net
     summary = save_results(summary, {**arrays, "network": {

@@ -141,9 +141,13 @@ def write_report(path, results, scene_results, wall):
     if missed:
         lines += ["", "Why the 'no' rows miss their band:", ""]
         lines += [f"- **{t}**: {WHY[t]}" for t in missed if t in WHY]
-    lines += ["", "## Cases", "", "| case | test | wall time (s) | status |", "|---|---|---|---|"]
-    lines += [f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} |"
-              for cfg, s in results]
+    lines += ["", "## Cases", "", "| case | test | wall time (s) | status | specimen (fingerprint, source) |",
+              "|---|---|---|---|---|"]
+    lines += [f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} | "
+              f"{s.get('specimen_fingerprint', '')}, {s.get('specimen_source', '')} |" for cfg, s in results]
+    blas = sorted({s.get("specimen_blas") for _, s in results if s.get("specimen_blas")})
+    if blas:  # a generated packing follows these (README "Reproducibility")
+        lines += ["", "Generated packings relaxed with: " + " / ".join(blas) + "."]
     base = Path(path).parent
     lines += ["", "## Figures", ""]
     for cfg, s in results:

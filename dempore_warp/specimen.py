@@ -30,6 +30,7 @@ Method ("random placement -> overlap relaxation -> common radius growth")
 from __future__ import annotations
 
 import csv
+import hashlib
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -38,7 +39,7 @@ import numpy as np
 from scipy.optimize import Bounds, minimize
 from scipy.spatial import cKDTree
 
-from .blas import single_thread
+from .blas import kernels, single_thread
 
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
 KINDS = ("mortar", "aggregate", "itz")
@@ -283,7 +284,8 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     """Generate a specimen (method: module docstring). kind: "mortar", "aggregate" or "itz";
     lengths in metres; porosity / itz_porosity: 2D void fractions of the mortar region / ITZ
     annulus. Mortar count: n_spheres x (mortar-region area / box area). The relaxations run
-    with one BLAS thread (blas.py): the same seed gives the same specimen on any number of cores."""
+    with one BLAS thread (blas.py): the same seed gives the same specimen on any number of cores,
+    and on any CPU whose OpenBLAS picks the same kernels (info["blas"]; blas.py)."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,
@@ -390,7 +392,7 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
                 mean_overlap_over_R=ov, coordination_mortar=zm, mean_overlap_over_R_mortar=ovm,
                 d_min=d_min, d_max=d_max, d_mortar_min=float(2 * r[:n_m].min()),
                 d_mortar_max=float(2 * r[:n_m].max()), porosity_target=porosity,
-                porosity_estimate=float(porosity + e_m))
+                porosity_estimate=float(porosity + e_m), blas="; ".join(kernels()))
     if agg is not None:
         info.update(aggregate_x=(agg_c[:, 0] * L).tolist(), aggregate_y=(agg_c[:, 1] * L).tolist(),
                     aggregate_r=(agg_r * L).tolist(), aggregate_size=aggregate_size,
@@ -399,6 +401,16 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
         info.update(itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity,
                     itz_porosity_estimate=float(itz_porosity + e_i), itz_interface_shift_m=sh * L)
     return Packing(x, y, r, phase, clump, float(width), float(height), info)
+
+
+def fingerprint(p: Packing) -> str:
+    """16 hex digits of the SHA-1 of the box and every disc's x, y, r (float64) and phase, clump
+    (int32): equal for bit-identical packings (a seed's packing follows the BLAS kernels,
+    blas.py; a CSV round trip keeps it)."""
+    h = hashlib.sha1(np.float64([p.width, p.height]).tobytes())
+    for a, t in ((p.x, "<f8"), (p.y, "<f8"), (p.r, "<f8"), (p.phase, "<i4"), (p.clump, "<i4")):
+        h.update(np.ascontiguousarray(a, dtype=t).tobytes())
+    return h.hexdigest()[:16]
 
 
 # ----------------------------------------------------------------------------- CSV IO

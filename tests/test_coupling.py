@@ -174,6 +174,16 @@ def test_resume_with_another_config_is_refused(tmp_path):
         Checkpointer(tmp_path / "none.pkl", "b", resume=True)
 
 
+def test_resume_with_another_packing_is_refused(tmp_path):
+    """One config, another packing (a generated one follows the BLAS kernels): refused by name."""
+    from dempore_warp.checkpoint import Checkpointer
+
+    (tmp_path / "checkpoint.pkl").write_bytes(__import__("pickle").dumps({"config": "a", "packing": "0123"}))
+    with pytest.raises(ValueError, match="fingerprint 0123.*gives 4567"):
+        Checkpointer(tmp_path / "checkpoint.pkl", "a", resume=True, packing="4567")
+    assert Checkpointer(tmp_path / "checkpoint.pkl", "a", resume=True, packing="0123").resumed
+
+
 def test_divergence_names_step_vp_and_quantity():
     from dempore_warp.experiments.flowcase import check_state
     from dempore_warp.flow import build_flow

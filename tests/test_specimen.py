@@ -3,6 +3,7 @@ forms and a Monte Carlo estimate), determinism, CSV IO, aggregate clump, ITZ, si
 
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ from dempore_warp.specimen import (
     PHASE_ITZ,
     PHASE_MORTAR,
     Packing,
+    fingerprint,
     generate_specimen,
     itz_region,
     load_csv,
@@ -258,3 +260,44 @@ def test_same_specimen_whatever_the_blas_threads():
     assert blas.threads() == before and len(before) >= 1
     one = np.round(np.concatenate([p.x, p.y, p.r]), 15)
     assert np.array_equal(one, two)
+
+
+# --------------------------------------------------------------- which packing: fingerprint, shipped files
+def test_fingerprint_tells_packings_apart_and_survives_a_csv_round_trip(specs, tmp_path):
+    p = specs["itz"][0]
+    save_csv(p, tmp_path / "itz.csv")
+    assert fingerprint(load_csv(tmp_path / "itz.csv")) == fingerprint(p)
+    assert fingerprint(generate_specimen("itz", seed=1)) == fingerprint(p)       # same seed, same kernels
+    r1 = p.r.copy()
+    r1[0] = np.nextafter(r1[0], 1.0)                                             # one ULP of one radius
+    c1 = p.clump.copy()
+    c1[0] += 1
+    for field, arr in (("r", r1), ("clump", c1), ("x", p.x[::-1].copy())):      # x: the same values, reordered
+        q = Packing(**{k: getattr(p, k) for k in ("x", "y", "r", "phase", "clump", "width", "height")})
+        setattr(q, field, arr)
+        assert fingerprint(q) != fingerprint(p), field
+    q = Packing(p.x, p.y, p.r, p.phase, p.clump, p.width + 1e-3, p.height)
+    assert fingerprint(q) != fingerprint(p)
+    assert len(fingerprint(p)) == 16 and int(fingerprint(p), 16) >= 0
+    assert "OpenBLAS" in p.info["blas"] or p.info["blas"] == ""               # the kernels it was relaxed with
+
+
+SHIPPED = Path(__file__).resolve().parents[1] / "configs" / "specimens"
+SHIPPED_KERNELS = "SkylakeX"   # the OpenBLAS kernel set the shipped packings were generated with
+
+
+@pytest.mark.parametrize("name,kind", [("mortar5", "mortar"), ("aggregate", "aggregate"), ("itz", "itz")])
+def test_shipped_packings_are_the_generators_seed_1(specs, name, kind):
+    """configs/specimens/<kind>_seed1.csv is generate_specimen(kind, seed=1) (the configs'
+    specimens) as written by `python -m dempore_warp specimen`: checked where OpenBLAS picks the
+    kernels it was made with; elsewhere the generator gives another packing for the same seed
+    (README 'Reproducibility'), which the file exists to avoid, and only its geometry is checked."""
+    q = load_csv(SHIPPED / f"{kind}_seed1.csv")
+    p = specs[name][0]
+    assert (q.width, q.height) == (W, H) and abs(q.n - p.n) <= 0.02 * p.n    # (the ITZ disc count is searched)
+    assert sorted(set(q.phase.tolist())) == sorted(set(p.phase.tolist()))
+    assert np.all(q.x - q.r >= -1e-12) and np.all(q.x + q.r <= W + 1e-12)
+    assert measure_porosity(q, region_mask=mortar_region(q)) == pytest.approx(0.05, abs=0.005)
+    if SHIPPED_KERNELS not in p.info["blas"]:
+        pytest.skip(f"this OpenBLAS picks other kernels ({p.info['blas']}): another packing for seed 1")
+    assert fingerprint(q) == fingerprint(p)
