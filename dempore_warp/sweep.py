@@ -26,8 +26,10 @@ from pathlib import Path
 
 import numpy as np
 
+from . import blas
 from .config import ConfigError, apply_override, config_from_dict
 from .dem.build import SWEEPABLE_PARAMS
+from .specimen import fingerprint
 
 # network keys a batched permeability run may vary per specimen: geometry only (network_union.py)
 FLOW_SWEEPABLE = ("ch", "h0", "gamma", "beta", "h_inf", "contact_gap", "itz_h0", "itz_contact_gap")
@@ -134,10 +136,11 @@ def run_batched(cfgs, batch=None, log=print):
         packings = make_packings([c.specimen for c in part])
         if part[0].test == "permeability":
             res, _, _ = steady_permeability_batch(part, packings, [single_ch(c) for c in part], log=log)
-            out += res
         else:
             res, _ = run_uniaxial_batch(part, packings, log=log, keep_snapshots=False)
-            out += [s for s, _, _ in res]
+            res = [s for s, _, _ in res]
+        # which packing each run had (a generated one follows the BLAS kernels: blas.py)
+        out += [{**s, "specimen_fingerprint": fingerprint(p)} for s, p in zip(res, packings)]
     return out
 
 
@@ -190,12 +193,14 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
     fields = (("permeability_m2", "flow_rate_m3_per_s", "steady", "steady_mismatch", "max_reynolds", "steps")
               if cfgs[0].test == "permeability" else
               ("peak_stress_Pa", "youngs_modulus_Pa", "strain_at_peak", "broken_bonds_at_peak", "bonds_initial", "steps"))
+    fields += ("specimen_fingerprint",)
     rows = [{**lab, **{f: s[f] for f in fields}} for lab, s in zip(labels, summaries)]
     key = param[0] if param else None
     result = {"config": str(config_path), "overrides": list(overrides), "device": cfgs[0].device,
               "specimens": len(cfgs), "batch": batch or len(cfgs), "wall_time_s": wall,
               "specimen_steps_per_s": sum(s["steps"] for s in summaries) / wall,
-              "stats": seed_stats(rows, key), "runs": rows, "dempore_warp_version": __version__}
+              "stats": seed_stats(rows, key), "runs": rows, "specimen_blas": "; ".join(blas.kernels()),
+              "dempore_warp_version": __version__}
     write_json(out / "sweep.json", result)
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=list(rows[0]))

@@ -91,6 +91,7 @@ def test_sweep_cli_writes_seed_statistics(tmp_path, capsys):
     res = json.loads((tmp_path / "sweep.json").read_text())
     peaks = np.array([r["peak_stress_Pa"] for r in res["runs"]])
     assert [r["seed"] for r in res["runs"]] == [1, 2, 3]
+    assert len({r["specimen_fingerprint"] for r in res["runs"]}) == 3       # three seeds, three packings
     assert res["stats"][0]["peak_stress_mean_Pa"] == pytest.approx(peaks.mean(), rel=1e-12)
     assert res["stats"][0]["peak_stress_std_Pa"] == pytest.approx(peaks.std(ddof=1), rel=1e-12)
     assert (tmp_path / "sweep.csv").read_text().count("\n") == 4
