@@ -72,7 +72,7 @@ def main(argv=None):
         print(f"error: {args.config}: {e}", file=sys.stderr)
         return 2
     log = (lambda *a, **k: None) if args.quiet else (lambda *a, **k: print(*a, **k, flush=True))
-    from .specimen import save_csv
+    from .specimen import fingerprint, save_csv
     from .driver import export_network, make_packing, run_case
 
     try:
@@ -80,7 +80,8 @@ def main(argv=None):
             packing = make_packing(cfg.specimen)
             out = Path(args.out or f"{cfg.name}_specimen.csv")
             save_csv(packing, out)
-            log(f"wrote {out} ({packing.n} spheres, phases {sorted(set(packing.phase.tolist()))})")
+            log(f"wrote {out} ({packing.n} spheres, phases {sorted(set(packing.phase.tolist()))}, "
+                f"fingerprint {fingerprint(packing)})")
             return 0
         if args.command == "network":
             export_network(cfg, args.out or f"{cfg.name}_network.npz", log=log)
