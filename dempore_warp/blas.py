@@ -27,25 +27,41 @@ _SUFFIXES = ("64_", "")
 _found = None
 
 
-def _openblas_libraries():
-    """(get, set) function pairs of every OpenBLAS mapped into this process."""
+def _libraries():
+    """Every OpenBLAS mapped into this process once NumPy and SciPy's optimizer have loaded theirs,
+    found once: [(library, name): name % "get_num_threads" its entry of that name]."""
     global _found
     if _found is not None:
         return _found
-    paths = _mapped_paths()
-    names = [f"{pre}_%s_num_threads{suf}" for pre in _PREFIXES for suf in _SUFFIXES]
-    pairs = []
+    for mod in ("numpy", "scipy.optimize"):
+        importlib.import_module(mod)
+    try:
+        with open("/proc/self/maps") as f:
+            paths = sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
+    except OSError:  # not Linux
+        paths = []
+    names = [f"{pre}_%s{suf}" for pre in _PREFIXES for suf in _SUFFIXES]
+    found = []
     for path in paths:
         try:
             lib = ctypes.CDLL(path)
         except OSError:
             continue
-        name = next((nm for nm in names if hasattr(lib, nm % "get") and hasattr(lib, nm % "set")), None)
+        name = next((nm for nm in names if hasattr(lib, nm % "get_num_threads") and hasattr(lib, nm % "set_num_threads")),
+                    None)
         if name is not None:
-            get, put = getattr(lib, name % "get"), getattr(lib, name % "set")
-            get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
-            pairs.append((get, put))
-    _found = pairs
+            found.append((lib, name))
+    _found = found
+    return found
+
+
+def _thread_calls():
+    """(get, set) thread-count function pairs of every OpenBLAS found."""
+    pairs = []
+    for lib, name in _libraries():
+        get, put = getattr(lib, name % "get_num_threads"), getattr(lib, name % "set_num_threads")
+        get.restype, put.argtypes = ctypes.c_int, [ctypes.c_int]
+        pairs.append((get, put))
     return pairs
 
 
@@ -54,43 +70,24 @@ def kernels():
     SkylakeX MAX_THREADS=64": its version and the kernel set it picked for this CPU (empty where
     none is found). The specimen's relaxation follows that kernel set (specimen.py): runs that
     report other kernels may have other packings for the same seed."""
-    for mod in ("numpy", "scipy.optimize"):
-        importlib.import_module(mod)
     out = []
-    for path in _mapped_paths():
-        try:
-            lib = ctypes.CDLL(path)
-        except OSError:
-            continue
-        for nm in (f"{pre}_get_config{suf}" for pre in _PREFIXES for suf in _SUFFIXES):
-            if hasattr(lib, nm):
-                f = getattr(lib, nm)
-                f.restype = ctypes.c_char_p
-                out.append(" ".join(f().decode(errors="replace").split()))
-                break
+    for lib, name in _libraries():
+        f = getattr(lib, name % "get_config", None)
+        if f is not None:
+            f.restype = ctypes.c_char_p
+            out.append(" ".join(f().decode(errors="replace").split()))
     return out
-
-
-def _mapped_paths():
-    """The files of every OpenBLAS mapped into this process (sorted; empty off Linux)."""
-    try:
-        with open("/proc/self/maps") as f:
-            return sorted({line.split()[-1] for line in f if "openblas" in line.lower() and "/" in line})
-    except OSError:
-        return []
 
 
 def threads():
     """The thread count of each OpenBLAS found (empty where none is)."""
-    return [get() for get, _ in _openblas_libraries()]
+    return [get() for get, _ in _thread_calls()]
 
 
 @contextlib.contextmanager
 def single_thread():
     """Every loaded OpenBLAS at one thread inside the block (restored after)."""
-    for mod in ("numpy", "scipy.optimize"):  # their OpenBLAS libraries mapped before the search
-        importlib.import_module(mod)
-    pairs = _openblas_libraries()
+    pairs = _thread_calls()
     before = [get() for get, _ in pairs]
     for _, put in pairs:
         put(1)

@@ -187,16 +187,16 @@ def run_case(cfg, log=print, resume=False) -> dict:
             f"mass balance {summary['mass_balance_rel_error']:.1e}, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
         return summary
     if cfg.test == "capillary":
-        return _run_capillary(cfg, out, packing, save_results, resume, log)
+        return _run_capillary(cfg, out, packing, provenance["specimen_fingerprint"], save_results, resume, log)
     raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")
 
 
-def _run_capillary(cfg, out, packing, save_results, resume, log):
+def _run_capillary(cfg, out, packing, packing_id, save_results, resume, log):
     from .checkpoint import Checkpointer
     from .experiments.capillary import run_capillary
 
     ckpt = Checkpointer(out / "checkpoint.pkl", json_text(config_to_dict(cfg)), resume=resume, log=log,
-                        packing=fingerprint(packing))
+                        packing=packing_id)
     summary, arrays, cf = run_capillary(cfg, packing, log=log, checkpoint=ckpt)
     net = cf.net
     summary = save_results(summary, {**arrays, "network": {
