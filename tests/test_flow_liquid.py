@@ -72,6 +72,12 @@ def test_liquid_rows_give_the_two_phase_update(grid, pc):
     assert scale > 0
     assert np.abs(dx1[:, 0] - ref).max() <= 1e-5 * scale
     assert np.abs(dx2[:, 0] - ref).max() <= 1e-5 * scale
+    # BiCGSTAB cut to one iteration: the liquid rows by the host LU
+    stalled = _evaluated(m, d, dt, preconditioner=pc, linear_maxiter=1)
+    stalled.solve(tol)
+    assert stalled.liquid_solves == stalled.fallbacks == 1
+    dx3 = stalled.dx.numpy()
+    assert np.all(dx3[:, 1] == 0.0) and np.abs(dx3[:, 0] - ref).max() <= 1e-9 * scale
 
 
 def test_scalar_hierarchy_is_pt_a_p(grid):

@@ -101,6 +101,49 @@ def test_device_loop_replays_one_captured_solve(small_net):
         assert np.max(np.abs(getattr(d3, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
 
 
+def test_a_newton_iteration_reads_back_once(small_net, monkeypatch):
+    """With the solve one captured graph, the host waits once per residual evaluation and no
+    more: a Newton iteration's solve report and dx's finite flag come back with its first
+    trial's norms (the old code read those two apart: 3 read-backs an iteration)."""
+    import warp as wp
+
+    m, d = mixed_state(small_net)
+    ws = _device_loop(DeviceSystem(m, linear_maxiter=100))
+    wet = _wet(m, d)
+    for _ in range(2):  # the first solves load the kernels, capture the graph and check it
+        device_implicit_step(m, d, 1e-8, ws, wet)
+    evaluations, reads = [], []
+    evaluate, numpy = ws.evaluate, wp.array.numpy
+
+    def counted_evaluate(*args, **kw):
+        evaluations.append(1)
+        return evaluate(*args, **kw)
+
+    def counted_numpy(self):
+        reads.append(self.shape)
+        return numpy(self)
+
+    monkeypatch.setattr(ws, "evaluate", counted_evaluate)
+    monkeypatch.setattr(wp.array, "numpy", counted_numpy)
+    solves = ws.linear_solves
+    device_implicit_step(m, d, 1e-8, ws, wet)
+    monkeypatch.undo()
+    assert ws.linear_solves - solves >= 2 and ws.fallbacks == 0  # Newton iterated, BiCGSTAB converged
+    assert len(reads) == len(evaluations), reads
+    # a right-hand side that is not finite: BiCGSTAB does not converge, nor does the host LU give a
+    # finite dx; the step stops with the reason
+    m, d = mixed_state(small_net)
+    ws = DeviceSystem(m, linear_maxiter=5)
+    ws.load(d, 1e-8)
+    ws.evaluate(ws.q, ws.s, wet, True, 0)
+    rhs = ws.rhs.numpy()
+    rhs[3, 0] = np.nan
+    ws.rhs.assign(rhs)
+    with pytest.raises(StepFailed, match="non-finite update"):
+        ws.solve(1e-7 * m.p0)
+    assert ws.fallbacks == 1
+
+
 @pytest.mark.parametrize("all_wet", [False, True])
 def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
     """Each column of the assembled J (rows over C) against central differences of the residual;

@@ -18,9 +18,11 @@ implicit.py (its module doc); what differs is where they run and how J dx = -R i
   the liquid rows' q block alone (LiquidSolve: scalars, a quarter of the matrix), ds = 0;
 - the norms of the residual (largest above its round-off floor, rms, rms at the base point's
   scaling, largest |q|, the gas flag) are one reduction kernel (launch_rows); Newton reads those five numbers per
-  iteration and per line-search trial; a linear solve reads back its iteration count,
-  residual and tolerance (with the device loop of ``DeviceSystem`` once, at its end: the whole
-  solve is one captured graph; else every few BiCGSTAB iterations). Nothing else crosses.
+  iteration and per line-search trial. The linear solve's iteration count, residual, tolerance
+  and dx's finite flag come back with its first trial's norms, in the same read-back (the
+  first trial is launched before the host knows whether BiCGSTAB converged, and redone after
+  the host LU where it did not). With the device loop of ``DeviceSystem`` the whole solve is
+  one captured graph; else BiCGSTAB reads its state every few iterations. Nothing else crosses.
 The Newton iterate is float64 whatever the state's precision, as on the host.
 """
 
@@ -48,6 +50,8 @@ from .newton_laws import Laws, face_eval, row_scales, throat_eval, vp_residual, 
 wp.set_module_options({"enable_backward": False})
 
 REDUCE_BLOCK = 256  # threads a block of the reductions on cuda (launch_rows)
+REPORT = 10  # where DeviceSystem.norms holds the linear solve's report (3 values) and finite flag (1)
+NORMS = REPORT + 4
 
 
 @wp.kernel
@@ -110,6 +114,15 @@ def launch_rows(L, kernel, n, args):
     block (one thread a block on the CPU, where tile kernels run a thread at a time). (Strided
     loops of 4,096 threads with one atomic each left the H100 idle: 0.64 ms a call at 1e6 VPs.)"""
     L.tiled(kernel, n, args, REDUCE_BLOCK if L.device.is_cuda else 1)
+
+
+@wp.kernel
+def take_report(rep: wp.array(dtype=wp.float64), bad: wp.array(dtype=wp.int32), first: int,
+                out: wp.array(dtype=wp.float64)):
+    """out[first:first + 4] = BiCGSTAB's report (|r|^2, threshold^2, iterations) and the finite flag."""
+    for k in range(3):
+        out[first + k] = rep[k]
+    out[first + 3] = wp.float64(bad[0])
 
 
 @wp.kernel
@@ -184,7 +197,9 @@ class DeviceSystem:
         self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
         self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
         self.diag, self.inv = z(n, wp.mat22d), z(n, wp.mat22d)
-        self.norms = z(10)  # vp_residual's 5 norms of buffer sets 0 and 1 (one read-back can take both)
+        # vp_residual's 5 norms of buffer sets 0 and 1, then the last linear solve's report (|r|^2,
+        # threshold^2, iterations) and its finite flag (nonzero: dx not finite): one read-back takes them all
+        self.norms = z(NORMS)
         self._norms = [self.norms[0:5], self.norms[5:10]]
         self._first = [0, 5]  # where buffer sets 0 and 1 start in norms (swap exchanges them)
         # where the evaluated iterate holds no gas (vp_residual's norms[4]): per buffer set (0, 1)
@@ -309,36 +324,61 @@ class DeviceSystem:
         """dx = J^-1 rhs by BiCGSTAB (block Jacobi) to linear_tol x |rhs| or a tenth of the
         Newton tolerance ``tol`` (Pa); where BiCGSTAB stalls, by a sparse LU of J on the host
         (``fallbacks`` counts those). Returns (BiCGSTAB iterations, its residual in Pa). Where the
-        iterate holds no gas (``gas_free``), the liquid rows alone (LiquidSolve): the same dq, ds = 0."""
+        iterate holds no gas (``gas_free``), the liquid rows alone (LiquidSolve): the same dq, ds = 0.
+        ``launch_solve`` and ``finish_solve`` are its two halves: device_implicit_step launches
+        the first line-search trial between them, so that one read-back serves both."""
+        self.launch_solve(tol)
+        return self.finish_solve(self.norms.numpy())
+
+    def launch_solve(self, tol):
+        """The solve's launches, dx scaled back and checked: nothing read back."""
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
-        sigma = self.atol / (0.1 * tol)
-        if self.liquid_solve and self.gas_free[0]:
+        self._sigma = sigma = self.atol / (0.1 * tol)
+        self._on_liquid = self.liquid_solve and self.gas_free[0]
+        if self._on_liquid:
             if self.liquid is None:
                 self.liquid = LiquidSolve(self)
             self.liquid_solves += 1
-            return self._finish(*self.liquid.solve(sigma), sigma)
-        wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
-        if self.amg is not None:
-            self.amg.update()
-        self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
-        it, res, atol = checked_solve(self)
-        ok = float(res) <= float(atol)
-        if not ok:  # stalled: scipy's sparse LU of the device's J (copied to the host)
-            self.dx.assign(host_lu(self.A, self.rhs.numpy().reshape(-1)).reshape(self.n, 2))
+            h = self.liquid
+            h.launch_solve(sigma)
         else:
+            h = self
+            wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
+            if self.amg is not None:
+                self.amg.update()
+            self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
+            checked_solve(self)
             self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
-        return self._finish(it, res, ok, sigma)
+        self._rep = h.solver.rep  # (checked_solve may have remade the solver)
+        self._check(self._rep)
 
-    def _finish(self, it, res, ok, sigma):
-        """Count the solve, check dx; (iterations, residual in Pa)."""
-        self.linear_iterations += int(it)
-        self.linear_solves += 1
-        self.fallbacks += 0 if ok else 1
+    def _check(self, rep):
+        """dx's finite flag and the solve's report ``rep`` into norms (launches only)."""
         self.bad.zero_()
         launch_rows(self.L, finite_check, self.n, [self.n, self.dx, self.bad])
-        if int(self.bad.numpy()[0]):
+        self.L.launch(take_report, 1, [rep, self.bad, REPORT, self.norms])
+
+    def finish_solve(self, v):
+        """The launched solve's outcome from ``v``, the norms array read back after it: where
+        BiCGSTAB stalled, dx by the host LU instead (then checked again, one more read-back).
+        Raises StepFailed on a non-finite dx; (iterations, residual in Pa)."""
+        r2, t2, it, bad = v[REPORT:REPORT + 4]
+        it, res, atol = int(it), float(r2) ** 0.5, float(t2) ** 0.5
+        ok = res <= atol
+        self.fell_back = not ok
+        if not ok:  # stalled: scipy's sparse LU of the device's J (copied to the host)
+            if self._on_liquid:
+                self.dx.assign(np.stack([host_lu(self.liquid.A, self.rhs.numpy()[:, 0]), np.zeros(self.n)], axis=1))
+            else:
+                self.dx.assign(host_lu(self.A, self.rhs.numpy().reshape(-1)).reshape(self.n, 2))
+            self._check(self._rep)
+            bad = self.norms.numpy()[REPORT + 3]
+        self.linear_iterations += it
+        self.linear_solves += 1
+        self.fallbacks += 0 if ok else 1
+        if bad:
             raise StepFailed("Newton: non-finite update (iterative linear solve)")
-        return int(it), float(res) / sigma
+        return it, res / self._sigma
 
     def _make_solver(self):
         return make_solver(self, self)
@@ -372,8 +412,8 @@ def host_lu(A, rhs):
 
 
 def checked_solve(h):
-    """BiCGSTAB ``h.solver`` on its b into ``h.dx`` from dx = 0: (iterations, residual,
-    threshold). With the device loop, the call that captures the solve's graph (the second)
+    """BiCGSTAB ``h.solver`` on its b into ``h.dx`` from dx = 0 (its report left on the device,
+    ``solver.rep``). With the device loop, the call that captures the solve's graph (the second)
     checks itself: the graph's dx must be the host loop's to 1e-9 (relative) in the same
     iterations, else (or where the driver cannot capture it) the host loop is used from then on
     (``h.device_loop`` False, ``h.solver`` remade by ``h._make_solver()``)."""
@@ -393,7 +433,6 @@ def checked_solve(h):
             sv.solve()
     else:
         sv.solve()
-    return sv.report()
 
 
 @wp.kernel
@@ -454,9 +493,10 @@ class LiquidSolve:
     def _make_solver(self):
         return make_solver(self.ws, self)
 
-    def solve(self, sigma):
+    def launch_solve(self, sigma):
         """dq into ws.dx (ds = 0) from ws.rhs and ws.blocks (J at the iterate, jac set), b scaled
-        by sigma: (iterations, residual, converged) as DeviceSystem._finish takes them."""
+        by sigma; the report stays on the device (DeviceSystem.finish_solve reads it, and solves
+        on the host where BiCGSTAB stalled)."""
         ws, L, n = self.ws, self.L, self.ws.n
         L.launch(liquid_entries, ws.nblocks, [ws.blocks, self.vals])
         wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.vals)
@@ -465,13 +505,8 @@ class LiquidSolve:
         else:
             L.launch(liquid_inverse, n, [ws.diag, self.inv])
         L.launch(liquid_rhs, n, [ws.rhs, wp.float64(sigma), self.b])
-        it, res, atol = checked_solve(self)
-        ok = float(res) <= float(atol)
-        if ok:
-            L.launch(liquid_dx, n, [self.dx, wp.float64(1.0 / sigma), ws.dx])
-        else:  # stalled: the host LU of the liquid rows
-            ws.dx.assign(np.stack([host_lu(self.A, ws.rhs.numpy()[:, 0]), np.zeros(n)], axis=1))
-        return it, res, ok
+        checked_solve(self)
+        L.launch(liquid_dx, n, [self.dx, wp.float64(1.0 / sigma), ws.dx])
 
 
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
@@ -512,14 +547,24 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
         if newton_done(it, history, tol, max_newton, accept_tol, lambda: int(np.argmax(ws.err.numpy()))):
             break
-        ws.solve(tol)
+        ws.launch_solve(tol)
         lam = 1.0
         wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
         for _ls in range(LINE_SEARCH):
-            ws.L.launch(newton_update, n, [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max), wp.float64(DS_CHOP),
-                                           ws.qt, ws.st])
+            trial = [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max), wp.float64(DS_CHOP), ws.qt, ws.st]
+            ws.L.launch(newton_update, n, trial)
             # every trial also assembles J: the last one is the next iterate, whose J is then ready
-            big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
+            if _ls == 0:  # launched on the solve's dx before its report is read: one read-back for both
+                ws.evaluate(ws.qt, ws.st, wet, True, 1, read=False)
+                v = ws.norms.numpy()
+                ws.finish_solve(v)
+                if ws.fell_back:  # BiCGSTAB stalled, dx came from the host LU: the trial again
+                    ws.L.launch(newton_update, n, trial)
+                    big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
+                else:
+                    big_t, l2_t, l2_base, _ = ws.read_norms(1, v)
+            else:
+                big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
             if l2_base < l2 or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
