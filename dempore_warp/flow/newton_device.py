@@ -334,8 +334,7 @@ class DeviceSystem:
         """The solve's launches, dx scaled back and checked: nothing read back."""
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         self._sigma = sigma = self.atol / (0.1 * tol)
-        self._on_liquid = self.liquid_solve and self.gas_free[0]
-        if self._on_liquid:
+        if self.liquid_solve and self.gas_free[0]:
             if self.liquid is None:
                 self.liquid = LiquidSolve(self)
             self.liquid_solves += 1
@@ -349,8 +348,8 @@ class DeviceSystem:
             self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
             checked_solve(self)
             self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
-        self._rep = h.solver.rep  # (checked_solve may have remade the solver)
-        self._check(self._rep)
+        self._solved = h  # the system solved: its solver's report (checked_solve may have remade it), its host LU
+        self._check(h.solver.rep)
 
     def _check(self, rep):
         """dx's finite flag and the solve's report ``rep`` into norms (launches only)."""
@@ -366,12 +365,9 @@ class DeviceSystem:
         it, res, atol = int(it), float(r2) ** 0.5, float(t2) ** 0.5
         ok = res <= atol
         self.fell_back = not ok
-        if not ok:  # stalled: scipy's sparse LU of the device's J (copied to the host)
-            if self._on_liquid:
-                self.dx.assign(np.stack([host_lu(self.liquid.A, self.rhs.numpy()[:, 0]), np.zeros(self.n)], axis=1))
-            else:
-                self.dx.assign(host_lu(self.A, self.rhs.numpy().reshape(-1)).reshape(self.n, 2))
-            self._check(self._rep)
+        if not ok:  # stalled
+            self._solved.host_solve()
+            self._check(self._solved.solver.rep)
             bad = self.norms.numpy()[REPORT + 3]
         self.linear_iterations += it
         self.linear_solves += 1
@@ -379,6 +375,10 @@ class DeviceSystem:
         if bad:
             raise StepFailed("Newton: non-finite update (iterative linear solve)")
         return it, res / self._sigma
+
+    def host_solve(self):
+        """dx by scipy's sparse LU of the device's J (copied to the host)."""
+        self.dx.assign(host_lu(self.A, self.rhs.numpy().reshape(-1)).reshape(self.n, 2))
 
     def _make_solver(self):
         return make_solver(self, self)
@@ -507,6 +507,11 @@ class LiquidSolve:
         L.launch(liquid_rhs, n, [ws.rhs, wp.float64(sigma), self.b])
         checked_solve(self)
         L.launch(liquid_dx, n, [self.dx, wp.float64(1.0 / sigma), ws.dx])
+
+    def host_solve(self):
+        """ws.dx by scipy's sparse LU of the liquid rows (ds = 0)."""
+        ws = self.ws
+        ws.dx.assign(np.stack([host_lu(self.A, ws.rhs.numpy()[:, 0]), np.zeros(ws.n)], axis=1))
 
 
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
