@@ -66,9 +66,14 @@ def _band(v, lo, hi):
     return None if v is None else lo <= v <= hi
 
 
-def write_report(path, results, scene_results, wall):
+ROW_KEYS = ("target", "quantity", "paper", "band", "measured", "met")
+
+
+def target_rows(results, scene_results):
+    """The report's table: (target, quantity, paper, band, measured, met) per row, met as
+    "yes" / "no" / "n/a"."""
     by_name = {cfg.name: (cfg, s) for cfg, s in results}
-    rows = []  # (target, quantity, paper, band, measured, met)
+    rows = []
 
     uni = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "uniaxial"}
     for kind, s in uni.items():
@@ -131,7 +136,12 @@ def write_report(path, results, scene_results, wall):
             metric, vals, ok = chk
             rows.append((sc.get("target", ""), f"{sc['name']}: {metric} along " + " < ".join(sc["expect"]["increasing"]),
                          sc.get("paper", ""), "same order", ", ".join(_fmt(v) for v in vals), _yes(ok)))
+    return rows
 
+
+def write_report(path, results, scene_results, wall):
+    """report.md: the table of ``target_rows``, the cases, the figures and the scenes."""
+    rows = target_rows(results, scene_results)
     lines = [f"# dempore_warp report ({len(results)} cases, {len(scene_results)} scenes, {wall:.0f} s, "
              f"version {__version__})", "",
              "Every number next to the paper's (TARGETS.md). 'no' rows are findings: README explains them.", "",

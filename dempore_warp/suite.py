@@ -26,7 +26,7 @@ import yaml
 
 from .config import ConfigError, load_config
 from .output import atomic_path, write_json
-from .report import scene_rows, write_report
+from .report import ROW_KEYS, scene_rows, target_rows, write_report
 
 SUITE_KEYS = {"suite", "cases", "scenes", "out"}
 
@@ -120,6 +120,8 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False):
     report = write_report(out / "report.md", results, scene_results, wall)
     write_json(out / "suite_summary.json", {"suite": data["suite"], "wall_time_s": wall, "cases": [
         {"name": c.name, "test": c.test, "dir": str(Path(c.output.dir).relative_to(out))} for c, _ in results],
+        # report.md's table, for scripts: one dict per row, met "yes" / "no" / "n/a"
+        "targets": [dict(zip(ROW_KEYS, r)) for r in target_rows(results, scene_results)],
         "scenes": [{"name": sc["name"], "rows": scene_rows(sc, runs)} for sc, runs in scene_results]})
     log(f"suite {data['suite']}: {len(results)} cases, {len(scene_results)} scenes in {wall:.0f} s -> {report}")
     return report

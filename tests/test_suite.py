@@ -38,12 +38,22 @@ def test_suite_runs_cases_and_scenes_and_writes_the_report(tmp_path):
     assert f"{s['pc_max_Pa'] / 1e6:.4g} MPa" in report
     assert f"{a[0]:.4g}, {a[1]:.4g} | yes" in report
     assert (out / "gas" / "comparison.png").stat().st_size > 1000
+    # suite_summary.json holds the same table for scripts: the scene's order and the case's P_c,max
+    rows = json.loads((out / "suite_summary.json").read_text())["targets"]
+    t13 = next(r for r in rows if r["target"] == "T13")
+    assert t13["measured"] == f"{a[0]:.4g}, {a[1]:.4g}" and t13["met"] == "yes"
+    t10 = next(r for r in rows if r["target"] == "T10")
+    assert t10["measured"] == f"{s['pc_max_Pa'] / 1e6:.4g} MPa" and t10["met"] == _band_met(s["pc_max_Pa"], 3.06e6, 4.14e6)
     # the same suite in two worker processes: the same numbers, the same report rows
     out2 = tmp_path / "out2"
     assert main(["run", str(path), "--out", str(out2), "--quiet", "--jobs", "2"]) == 0
     a2 = [json.loads((out2 / "gas" / v / "summary.json").read_text())["absorbed_final_mm"] for v in ("3__", "30__")]
     assert a2 == a
     assert f"{a[0]:.4g}, {a[1]:.4g} | yes" in (out2 / "report.md").read_text()
+
+
+def _band_met(v, lo, hi):
+    return "yes" if lo <= v <= hi else "no"
 
 
 def test_suite_refuses_a_bad_entry_before_any_work(tmp_path, capsys):
