@@ -26,6 +26,7 @@ sys.path.insert(0, ROOT)
 from dempore_warp import wp_runtime  # noqa: E402
 from dempore_warp.config import load_config  # noqa: E402
 from dempore_warp.dem.build import DemParams, SpecimenInput, build_dem_batch  # noqa: E402
+from dempore_warp.dem.compensated import plate_positions  # noqa: E402
 from dempore_warp.dem.step import DemRunner  # noqa: E402
 from dempore_warp.sweep import make_packings  # noqa: E402
 
@@ -40,7 +41,7 @@ def bench(device, worlds, packings, cfg, precision, steps):
     t0 = time.perf_counter()
     m, d = build_dem_batch(specs, [DemParams.from_config(cfg.dem)] * worlds, device=device, precision=precision)
     setup = time.perf_counter() - t0
-    h = d.plate_y.numpy().reshape(-1, 2)
+    h = plate_positions(d).reshape(-1, 2)
     speed = cfg.uniaxial.strain_rate * (h[:, 1] - h[:, 0])
     d.plate_v.assign(np.stack([np.zeros(worlds), -speed], 1).reshape(-1).astype(m.precision.np_dtype))
     chunk = int(cfg.uniaxial.record_every)

@@ -6,7 +6,7 @@
 
 Bandwidth (--bandwidth, CUDA): the contact-force kernel alone, timed with CUDA events over
 repeated launches, against the least memory traffic it must move: every per-sphere array it
-reads once (radius, E, T_c, C_c, x, v, omega), force and torque read and written, and per table
+reads once (radius, E, T_c, C_c, x, v, omega, and in float32 the position's low part x_lo), force and torque read and written, and per table
 slot the partner and state (int32) plus rest overlap, shear force and moment read and shear,
 normal force and moment written. Achieved = that traffic / kernel time (a lower bound of the
 real traffic, which re-reads partners' data), next to a device-to-device copy of 1 GiB (the
@@ -74,7 +74,7 @@ def force_kernel_bandwidth(m, d, reps=50):
 
     S = m.precision.np_dtype().itemsize
     slots = m.n * m.max_contacts
-    traffic = m.n * (9 + 2 * 3) * S + slots * (2 * 4 + 6 * S)
+    traffic = m.n * (9 + 2 * m.compensated + 2 * 3) * S + slots * (2 * 4 + 6 * S)
     saved = [a.numpy() for a in (d.contact_fs, d.contact_moment, d.contact_state, d.force, d.torque)]
     launch_contact_forces(m, d)
     e0, e1 = wp.Event(m.device, enable_timing=True), wp.Event(m.device, enable_timing=True)

@@ -5,6 +5,7 @@ import math
 import numpy as np
 
 from dempore_warp.dem.build import DemParams, build_dem, sphere_mass
+from dempore_warp.dem.compensated import set_plates
 from dempore_warp.dem.snapshot import contact_pairs
 from dempore_warp.dem.step import DemRunner
 
@@ -12,7 +13,7 @@ from dempore_warp.dem.step import DemRunner
 def scene(x, y, r, clump=None, plates=(-1.0, 1.0), box=1e-2, precision="float64", **params):
     clump = np.full(len(r), -1) if clump is None else clump
     m, d = build_dem(x, y, r, clump, box, box, DemParams(**params), precision=precision)
-    d.plate_y.assign(np.asarray(plates, float))  # far away unless a test wants them
+    set_plates(d, np.asarray(plates, float))  # far away unless a test wants them
     return m, d, DemRunner(m, d, chunk=1, capture=False)
 
 

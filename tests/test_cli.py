@@ -120,16 +120,6 @@ def test_interrupted_run_leaves_valid_files(tmp_path, monkeypatch):
     assert not list(out.glob(".*.tmp"))
 
 
-def test_float32_that_cannot_resolve_the_loading_step_is_refused(tmp_path, capsys):
-    """At dt ~ 3e-8 s and 0.01 m/s a plate step is 3e-10 m, below float32's 9e-10 m at 1 cm."""
-    out = tmp_path / "f32"
-    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", "precision=float32"]
-    assert main(args + sum((["--set", s] for s in SMALL), [])) == 1
-    err = capsys.readouterr().err
-    assert "precision" in err and "float64" in err
-    assert not (out / "summary.json").exists()
-
-
 def test_network_export_in_openpnm_naming(tmp_path, capsys):
     out = tmp_path / "net.npz"
     args = ["network", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", "fluid.liquid_viscosity=2e-3"]

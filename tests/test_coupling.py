@@ -7,6 +7,7 @@ import json
 import numpy as np
 import pytest
 
+from dempore_warp.dem.compensated import positions, set_positions
 from dempore_warp.config import load_config
 from dempore_warp.driver import make_packing, network_params, run_case, run_depth
 
@@ -93,11 +94,11 @@ def test_forced_remesh_conserves_mass_and_balance():
     cf = _coupled()
     cf.advance_to(0.02)
     sk = cf.skel
-    x = sk.d.x.numpy()
+    x = positions(sk.d)
     rng = np.random.default_rng(5)
     x += rng.uniform(-0.15, 0.15, x.shape) * cf.packing.r.mean()  # a move that changes the Delaunay topology
     x = np.clip(x, 1e-5, 4e-3 - 1e-5)
-    sk.d.x.assign(x)
+    set_positions(sk.d, x)
     before = cf.fd.stored_mass()
     old_tris = cf.net.pore_triangle.copy()
     cf.remesh(cf._network(None))

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..dem.compensated import plate_positions, positions
 from ..dem.build import DemParams, build_dem
 from ..dem.snapshot import contact_pairs, world_bond_counts
 from ..dem.step import DemRunner
@@ -82,7 +83,7 @@ class Skeleton:
         m, d = self.m, self.d
         if stress <= 0.0:
             return 0.0
-        y0, y1 = d.plate_y.numpy().astype(float)
+        y0, y1 = plate_positions(d)
         speed = strain_rate * (y1 - y0)
         d.plate_v.assign(np.array([0.5 * speed, -0.5 * speed], dtype=m.precision.np_dtype))
         steps_max = int(np.ceil(max_strain / (strain_rate * m.dt)))
@@ -117,7 +118,7 @@ class Skeleton:
             self.m.inv_mass.assign(inv_m)
             self.m.inv_inertia.assign(inv_i)
             self.n_held, self._free_inv = 0, None
-        y0, y1 = self.d.plate_y.numpy().astype(float)
+        y0, y1 = plate_positions(self.d)
         speed = strain_rate * (y1 - y0)
         self.d.plate_v.assign(np.array([0.5 * speed, -0.5 * speed], dtype=self.m.precision.np_dtype))
         self.driven, self.drive_peak, self.failed_at = True, 0.0, None
@@ -151,7 +152,7 @@ class Skeleton:
 
     # --------------------------------------------------------------- solids -> fluid
     def centres(self):
-        x = self.d.x.numpy().astype(np.float64)
+        x = positions(self.d)
         return x[:, 0].copy(), x[:, 1].copy()
 
     def contact_state(self):

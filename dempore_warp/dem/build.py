@@ -13,6 +13,7 @@ import numpy as np
 import warp as wp
 
 from .. import wp_runtime
+from .compensated import split
 from .contacts import build_contacts
 from .types import CONTACT_BONDED, N_ERRORS, DemModel, DemState
 
@@ -243,6 +244,13 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
     def v2(a):
         return wp.array(np.asarray(a, prec.np_dtype).reshape(-1, 2), dtype=prec.vec2, device=device)
 
+    # float32 positions are compensated (compensated.py), from the packing's float64 coordinates
+    # (in float64 the low parts are 0)
+    compensated = int(prec.np_dtype == np.float32)
+
+    def split2(a):
+        return tuple(v2(part) for part in split(a, prec.np_dtype))
+
     def i32(a):
         return wp.array(np.asarray(a, np.int32), dtype=wp.int32, device=device)
 
@@ -257,7 +265,7 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
         rest_overlap_memory=int(bool(params.rest_overlap_memory)),
         rolling_stiffness=params.rolling_stiffness_ratio if params.contact_moments else 0.0,
         rolling_strength=params.rolling_strength_ratio, max_speed=params.max_speed, skin=skin, bond_range=params.bond_range,
-        query_radius=query_radius, r_max=r_max, n_clumps=n_clumps, clump_start=i32(start),
+        query_radius=query_radius, r_max=r_max, compensated=compensated, n_clumps=n_clumps, clump_start=i32(start),
         clump_members=i32(members), clump_offset=v2(cat("clump_offset")), clump_mass=sc(cat("clump_mass")),
         clump_inertia=sc(cat("clump_inertia")),
         n_worlds=n_worlds, world=i32(np.repeat(np.arange(n_worlds), counts)), world_start=world_start,
@@ -267,16 +275,18 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
     slots = n * m.max_contacts
     zeros_i = lambda: wp.zeros(slots, dtype=wp.int32, device=device)
     zeros_s = lambda k: wp.zeros(k, dtype=prec.scalar, device=device)
+    x_hi, x_lo = split2(np.stack([x, y], 1))
+    c_hi, c_lo = split2(c_x)
     d = DemState(
-        x=v2(np.stack([x, y], 1)), v=wp.zeros(n, dtype=prec.vec2, device=device), theta=zeros_s(n),
+        x=x_hi, x_lo=x_lo, v=wp.zeros(n, dtype=prec.vec2, device=device), theta=zeros_s(n),
         omega=zeros_s(n), force=wp.zeros(n, dtype=prec.vec2, device=device), torque=zeros_s(n),
         x_at_build=wp.zeros(n, dtype=prec.vec2, device=device), grid_points=wp.zeros(n, dtype=prec.vec3, device=device),
         contact_j=i32(np.full(slots, -1)), contact_state=zeros_i(), contact_rest=zeros_s(slots),
         contact_fs=zeros_s(slots), contact_fn=zeros_s(slots), contact_moment=zeros_s(slots), next_j=zeros_i(),
         next_state=zeros_i(), next_rest=zeros_s(slots), next_fs=zeros_s(slots), next_moment=zeros_s(slots),
-        clump_x=v2(c_x), clump_v=wp.zeros(n_clumps, dtype=prec.vec2, device=device),
+        clump_x=c_hi, clump_x_lo=c_lo, clump_v=wp.zeros(n_clumps, dtype=prec.vec2, device=device),
         clump_theta=zeros_s(n_clumps), clump_omega=zeros_s(n_clumps),
-        plate_y=sc(plate_y), plate_v=zeros_s(2 * n_worlds), plate_force=zeros_s(2 * n_worlds),
+        plate_y=sc(plate_y), plate_lo=sc(split(plate_y, prec.np_dtype)[1]), plate_v=zeros_s(2 * n_worlds), plate_force=zeros_s(2 * n_worlds),
         plate_force_sum=zeros_s(2 * n_worlds),
         errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(2),
     )

@@ -44,8 +44,10 @@ def rebuild_contact_table(
     bond_range: Any,
     query_radius: Any,
     initial: int,
+    compensated: int,
     # Data in:
     x: wp.array(dtype=Any),
+    x_lo: wp.array(dtype=Any),
     points: wp.array(dtype=Any),
     old_j: wp.array(dtype=wp.int32),
     old_state: wp.array(dtype=wp.int32),
@@ -68,7 +70,10 @@ def rebuild_contact_table(
     kept_bonds = int(0)
     for j in wp.hash_grid_query(grid, points[i], query_radius):
         if j > i and world[j] == world[i] and not (clump_of[i] >= 0 and clump_of[i] == clump_of[j]):
-            d = wp.length(x[j] - x[i])
+            dx = x[j] - x[i]
+            if compensated == 1:  # the rest overlap of a bond as the contact law will see it
+                dx = dx + (x_lo[j] - x_lo[i])
+            d = wp.length(dx)
             reach = ri + radius[j]
             # history of this pair in the old table
             old_slot = int(-1)
@@ -150,7 +155,7 @@ def build_contacts(m, d, initial: bool = False):
         m.n,
         inputs=[
             wp.uint64(d.grid.id), m.radius, m.clump_of, m.world, m.max_contacts, p.s(m.skin), p.s(m.bond_range),
-            p.s(m.query_radius), int(initial), d.x, d.grid_points,
+            p.s(m.query_radius), int(initial), m.compensated, d.x, d.x_lo, d.grid_points,
             d.contact_j, d.contact_state, d.contact_rest, d.contact_fs, d.contact_moment,
         ],
         outputs=[d.next_j, d.next_state, d.next_rest, d.next_fs, d.next_moment, d.errors],

@@ -49,8 +49,10 @@ def contact_forces(
     rolling_stiffness: Any,
     rolling_strength: Any,
     dt: Any,
+    compensated: int,
     # Data in:
     x: wp.array(dtype=Any),
+    x_lo: wp.array(dtype=Any),
     v: wp.array(dtype=Any),
     omega: wp.array(dtype=Any),
     contact_j: wp.array(dtype=wp.int32),
@@ -73,6 +75,8 @@ def contact_forces(
     rj = radius[j]
     zero = type(ri)(0.0)
     dx = x[j] - x[i]
+    if compensated == 1:
+        dx = dx + (x_lo[j] - x_lo[i])
     dist = wp.length(dx)
     n = dx / dist
     t = type(dx)(-n[1], n[0])
@@ -126,9 +130,12 @@ def plate_forces(
     radius: wp.array(dtype=Any),
     young: wp.array(dtype=Any),
     world: wp.array(dtype=wp.int32),
+    compensated: int,
     # Data in:
     x: wp.array(dtype=Any),
+    x_lo: wp.array(dtype=Any),
     plate_y: wp.array(dtype=Any),
+    plate_lo: wp.array(dtype=Any),
     # Data out:
     force: wp.array(dtype=Any),
     plate_force: wp.array(dtype=Any),
@@ -145,11 +152,14 @@ def plate_forces(
     y = x[i][1]
     f = force[i] * type(r)(0.0)
     under = r - (y - plate_y[bot])
+    over = y + r - plate_y[top]
+    if compensated == 1:
+        under = under - (x_lo[i][1] - plate_lo[bot])
+        over = over + (x_lo[i][1] - plate_lo[top])
     if under > type(r)(0.0):
         f = type(f)(type(r)(0.0), k * under)
         wp.atomic_add(plate_force, bot, k * under)
         wp.atomic_add(plate_force_sum, bot, k * under)
-    over = y + r - plate_y[top]
     if over > type(r)(0.0):
         f = f + type(f)(type(r)(0.0), -k * over)
         wp.atomic_add(plate_force, top, k * over)
@@ -161,7 +171,8 @@ def compute_forces(m, d):
     wp.launch(zero_forces, m.n, outputs=[d.force, d.torque, d.plate_force], device=m.device)
     launch_contact_forces(m, d)
     wp.launch(
-        plate_forces, m.n, inputs=[m.radius, m.young, m.world, d.x, d.plate_y], outputs=[d.force, d.plate_force, d.plate_force_sum],
+        plate_forces, m.n, inputs=[m.radius, m.young, m.world, m.compensated, d.x, d.x_lo, d.plate_y, d.plate_lo],
+        outputs=[d.force, d.plate_force, d.plate_force_sum],
         device=m.device,
     )
 
@@ -175,7 +186,7 @@ def launch_contact_forces(m, d):
         inputs=[
             m.radius, m.young, m.tensile, m.cohesion, m.max_contacts, p.s(m.stiffness_ratio),
             p.s(m.tan_friction), m.rest_overlap_memory, p.s(m.rolling_stiffness), p.s(m.rolling_strength),
-            p.s(m.dt), d.x, d.v, d.omega, d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
+            p.s(m.dt), m.compensated, d.x, d.x_lo, d.v, d.omega, d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
             d.contact_moment,
         ],
         outputs=[d.contact_fn, d.force, d.torque],

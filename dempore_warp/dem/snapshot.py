@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import warp as wp
 
+from .compensated import plate_positions, positions
 from .types import CONTACT_BONDED, CONTACT_BROKEN
 
 wp.set_module_options({"enable_backward": False})
@@ -57,10 +58,10 @@ def world_bond_counts(m, d):
 def snapshots(m, d, worlds=None):
     """One snapshot per world in ``worlds`` (default all), in each world's own coordinates and
     sphere numbering, from a single copy of the state."""
-    x = d.x.numpy().astype(np.float64)
+    x = positions(d)
     theta = d.theta.numpy().astype(np.float64)
     v = d.v.numpy().astype(np.float64)
-    plates = d.plate_y.numpy().astype(np.float64)
+    plates = plate_positions(d)
     pairs = contact_pairs(m, d)
     out = []
     for k in range(m.n_worlds) if worlds is None else worlds:

@@ -9,6 +9,13 @@ Contact slot states (``contact_state``):
   CONTACT_FRICTIONAL  a frictional contact made after t = 0 (rest overlap 0), or an empty slot
   CONTACT_BONDED      an intact cohesive bond created at t = 0 (rest overlap recorded)
   CONTACT_BROKEN      a bond that broke: frictional only, keeps its rest overlap
+
+Compensated positions (``DemModel.compensated``, on in float32): a sphere's position is the sum
+``x + x_lo`` of two float32 vectors, ``x_lo`` holding what ``x`` cannot (its rounding error), and
+the same for the plates (``plate_y + plate_lo``) and the clumps. The kernels move them with an
+error-free sum, so a plate's step of 3e-10 m at a 1 cm coordinate (float32's resolution there:
+9e-10 m) is kept, and contact vectors are ``(x_j - x_i) + (x_lo_j - x_lo_i)``: about 48 bits
+of position for the price of one more vector per sphere. In float64 it is off and ``x_lo`` stays 0.
 """
 
 from __future__ import annotations
@@ -59,6 +66,7 @@ class DemModel:
     bond_range: float  # >= 1, bonding distance factor at t = 0
     query_radius: float  # m, hash-grid query radius (covers any partner within range)
     r_max: float
+    compensated: int  # 1: positions are x + x_lo (float32), 0: x alone (float64)
     # clumps (rigid aggregates)
     n_clumps: int
     clump_start: object  # (n_clumps + 1,) int32 offsets into clump_members
@@ -81,7 +89,8 @@ class DemModel:
 class DemState:
     """Evolving DEM state. Velocities are leap-frog mid-step values."""
 
-    x: object  # (n,) vec2 position, m
+    x: object  # (n,) vec2 position, m (its high part when compensated)
+    x_lo: object  # (n,) vec2 the position's low part (compensated; else 0)
     v: object  # (n,) vec2 velocity, m/s
     theta: object  # (n,) rotation about z, rad
     omega: object  # (n,) angular velocity, rad/s
@@ -103,11 +112,13 @@ class DemState:
     next_moment: object
     # clumps
     clump_x: object  # (n_clumps,) vec2 centre of mass
+    clump_x_lo: object  # (n_clumps,) vec2 its low part
     clump_v: object
     clump_theta: object
     clump_omega: object
     # plates: index 2k bottom, 2k+1 top of world k; position of the plate face, velocity, force on it
     plate_y: object  # (2 n_worlds,) m
+    plate_lo: object  # (2 n_worlds,) m, its low part
     plate_v: object  # (2 n_worlds,) m/s
     plate_force: object  # (2 n_worlds,) N, compressive force the spheres exert on each plate (>= 0)
     plate_force_sum: object  # (2 n_worlds,) N, plate_force summed over steps since the caller last zeroed it

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from ..dem.compensated import plate_positions
 from ..dem.build import DemParams, SpecimenInput, build_dem_batch
 from ..dem.snapshot import snapshots as take_snapshots
 from ..dem.snapshot import world_bond_counts
@@ -95,12 +96,14 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     runner = DemRunner(m, d, chunk=chunk, capture=True)
     if uc.settle_steps:  # plates held still: lets a packing loaded from a file come to rest
         runner.advance(max(1, uc.settle_steps // chunk))
-    plates = d.plate_y.numpy().astype(float).reshape(W, 2)
+    plates = plate_positions(d).reshape(W, 2)
     h0 = plates[:, 1] - plates[:, 0]
     speed = uc.strain_rate * h0
     v = (np.stack([np.zeros(W), -speed], 1) if uc.moving_plate == "top"
          else np.stack([0.5 * speed, -0.5 * speed], 1))
     resolution = float(np.spacing(m.precision.np_dtype(np.abs(plates).max())))
+    if m.compensated:  # hi + lo (dem/compensated.py): the low part resolves hi's rounding
+        resolution = float(np.spacing(m.precision.np_dtype(resolution)))
     if speed.min() * m.dt < 64.0 * resolution:
         raise ValueError(
             f"config key 'precision': {m.precision.name} cannot resolve the plate's step of {speed.min() * m.dt:.2g} m "
@@ -124,7 +127,7 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     try:
         while d.step < steps_max and not all(w.done for w in worlds):
             runner.advance(1)
-            plates = d.plate_y.numpy().astype(float).reshape(W, 2)
+            plates = plate_positions(d).reshape(W, 2)
             forces = d.plate_force_sum.numpy().astype(float).reshape(W, 2) / chunk  # mean over the record
             d.plate_force_sum.zero_()
             broken = bonds0 - world_bond_counts(m, d)[:, 0]  # a broken bond may leave the table
