@@ -286,8 +286,8 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
         next_state=zeros_i(), next_rest=zeros_s(slots), next_fs=zeros_s(slots), next_moment=zeros_s(slots),
         clump_x=c_hi, clump_x_lo=c_lo, clump_v=wp.zeros(n_clumps, dtype=prec.vec2, device=device),
         clump_theta=zeros_s(n_clumps), clump_omega=zeros_s(n_clumps),
-        plate_y=sc(plate_y), plate_lo=sc(split(plate_y, prec.np_dtype)[1]), plate_v=zeros_s(2 * n_worlds), plate_force=zeros_s(2 * n_worlds),
-        plate_force_sum=zeros_s(2 * n_worlds),
+        plate_y=sc(plate_y), plate_lo=sc(split(plate_y, prec.np_dtype)[1]), plate_v=zeros_s(2 * n_worlds),
+        plate_force=zeros_s(2 * n_worlds), plate_force_sum=zeros_s(2 * n_worlds),
         errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(2),
     )
     # hash cells of about one query radius over the tiled extent (the grid hashes, so a cap only

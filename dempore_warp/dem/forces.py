@@ -186,7 +186,8 @@ def launch_contact_forces(m, d):
         inputs=[
             m.radius, m.young, m.tensile, m.cohesion, m.max_contacts, p.s(m.stiffness_ratio),
             p.s(m.tan_friction), m.rest_overlap_memory, p.s(m.rolling_stiffness), p.s(m.rolling_strength),
-            p.s(m.dt), m.compensated, d.x, d.x_lo, d.v, d.omega, d.contact_j, d.contact_state, d.contact_rest, d.contact_fs,
+            p.s(m.dt), m.compensated, d.x, d.x_lo, d.v, d.omega, d.contact_j, d.contact_state, d.contact_rest,
+            d.contact_fs,
             d.contact_moment,
         ],
         outputs=[d.contact_fn, d.force, d.torque],
