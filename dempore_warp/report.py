@@ -139,9 +139,10 @@ def target_rows(results, scene_results):
     return rows
 
 
-def write_report(path, results, scene_results, wall):
-    """report.md: the table of ``target_rows``, the cases, the figures and the scenes."""
-    rows = target_rows(results, scene_results)
+def write_report(path, results, scene_results, wall, rows=None):
+    """report.md: the table of ``target_rows`` (``rows``, if the caller has them), the cases, the
+    figures and the scenes."""
+    rows = target_rows(results, scene_results) if rows is None else rows
     lines = [f"# dempore_warp report ({len(results)} cases, {len(scene_results)} scenes, {wall:.0f} s, "
              f"version {__version__})", "",
              "Every number next to the paper's (TARGETS.md). 'no' rows are findings: README explains them.", "",

@@ -117,11 +117,12 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False):
         scene_results.append((sc, runs))
         _plot_scene(out / sc["name"], sc, runs)
     wall = time.perf_counter() - t0
-    report = write_report(out / "report.md", results, scene_results, wall)
+    rows = target_rows(results, scene_results)
+    report = write_report(out / "report.md", results, scene_results, wall, rows)
     write_json(out / "suite_summary.json", {"suite": data["suite"], "wall_time_s": wall, "cases": [
         {"name": c.name, "test": c.test, "dir": str(Path(c.output.dir).relative_to(out))} for c, _ in results],
         # report.md's table, for scripts: one dict per row, met "yes" / "no" / "n/a"
-        "targets": [dict(zip(ROW_KEYS, r)) for r in target_rows(results, scene_results)],
+        "targets": [dict(zip(ROW_KEYS, r)) for r in rows],
         "scenes": [{"name": sc["name"], "rows": scene_rows(sc, runs)} for sc, runs in scene_results]})
     log(f"suite {data['suite']}: {len(results)} cases, {len(scene_results)} scenes in {wall:.0f} s -> {report}")
     return report

@@ -11,6 +11,7 @@ from dem_helpers import scene, set_velocity
 from dempore_warp.cli import main
 from dempore_warp.dem.compensated import plate_positions, positions
 from dempore_warp.dem.step import dem_step
+from test_cli import SMALL, _run
 
 
 @pytest.mark.parametrize("compensated", [1, 0])
@@ -40,14 +41,9 @@ def test_float32_drift_far_below_the_coordinates_resolution(compensated):
         assert np.abs(moved / exact - 1).max() > 0.05 or abs(plate_moved / -exact - 1) > 0.05
 
 
-SMALL = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0",
-         "uniaxial.record_every=100", "output.vtk=false", "output.figures=false"]
-
-
-def _uniaxial(tmp_path, precision, *extra):
-    out = tmp_path / precision
-    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", f"precision={precision}"]
-    assert main(args + sum((["--set", s] for s in SMALL + list(extra)), [])) == 0
+def _uniaxial(tmp_path, precision):
+    """test_cli's small uniaxial run in ``precision``: (summary, curve)."""
+    out = _run(tmp_path, precision, [f"precision={precision}", "output.vtk=false", "output.figures=false"])
     with h5py.File(out / "results.h5") as f:
         curve = {k: f["curve"][k][()] for k in ("strain", "stress", "broken_bonds")}
     return json.loads((out / "summary.json").read_text()), curve

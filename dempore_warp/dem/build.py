@@ -277,6 +277,7 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
     zeros_s = lambda k: wp.zeros(k, dtype=prec.scalar, device=device)
     x_hi, x_lo = split2(np.stack([x, y], 1))
     c_hi, c_lo = split2(c_x)
+    p_hi, p_lo = split(plate_y, prec.np_dtype)
     d = DemState(
         x=x_hi, x_lo=x_lo, v=wp.zeros(n, dtype=prec.vec2, device=device), theta=zeros_s(n),
         omega=zeros_s(n), force=wp.zeros(n, dtype=prec.vec2, device=device), torque=zeros_s(n),
@@ -286,7 +287,7 @@ def build_dem_batch(specimens, params_list, device="cpu", precision="float64"):
         next_state=zeros_i(), next_rest=zeros_s(slots), next_fs=zeros_s(slots), next_moment=zeros_s(slots),
         clump_x=c_hi, clump_x_lo=c_lo, clump_v=wp.zeros(n_clumps, dtype=prec.vec2, device=device),
         clump_theta=zeros_s(n_clumps), clump_omega=zeros_s(n_clumps),
-        plate_y=sc(plate_y), plate_lo=sc(split(plate_y, prec.np_dtype)[1]), plate_v=zeros_s(2 * n_worlds),
+        plate_y=sc(p_hi), plate_lo=sc(p_lo), plate_v=zeros_s(2 * n_worlds),
         plate_force=zeros_s(2 * n_worlds), plate_force_sum=zeros_s(2 * n_worlds),
         errors=wp.zeros(N_ERRORS, dtype=wp.int32, device=device), max_disp=zeros_s(2),
     )
