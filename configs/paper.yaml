@@ -10,10 +10,14 @@ cases:
   - config: permeability_p05.yaml
   - config: permeability_p20.yaml
   - config: sorptivity_mortar.yaml
+  - config: sorptivity_aggregate.yaml   # the sorptivity stage of capillary_aggregate.yaml, in a worker of its own
+  - config: sorptivity_itz.yaml         # that of capillary_itz.yaml (the longest job of the report)
   - config: capillary_mortar.yaml
-    set: {capillary.sorptivity_test: false}   # the sorptivity case above is its Hall sorptivity
+    set: {capillary.sorptivity_test: false}   # the sorptivity cases above are their Hall sorptivities
   - config: capillary_aggregate.yaml
+    set: {capillary.sorptivity_test: false}
   - config: capillary_itz.yaml
+    set: {capillary.sorptivity_test: false}
 scenes:
   - name: pressure_direction
     target: T12

@@ -72,7 +72,6 @@ ROW_KEYS = ("target", "quantity", "paper", "band", "measured", "met")
 def target_rows(results, scene_results):
     """The report's table: (target, quantity, paper, band, measured, met) per row, met as
     "yes" / "no" / "n/a"."""
-    by_name = {cfg.name: (cfg, s) for cfg, s in results}
     rows = []
 
     uni = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "uniaxial"}
@@ -108,26 +107,33 @@ def target_rows(results, scene_results):
             rows.append(("T6", f"kappa chosen for {what} (ch = 1)", f"{ref:g} m²", "10 %", _fmt(ks[1.0], " m²"),
                          _yes(abs(ks[1.0] - ref) <= 0.1 * ref)))
     cap = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "capillary"}
-    s7 = (by_name["sorptivity_mortar"][1] if "sorptivity_mortar" in by_name else cap.get("mortar", {})).get(
-        "sorptivity_mm_per_sqrt_min")
+    # a sorptivity case on a specimen stands in for the sorptivity stage its capillary case skipped
+    # (configs/paper.yaml runs them side by side): Hall's S and the stage's share of P_c,max
+    sorp = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "sorptivity"}
+
+    def hall(kind):
+        s = cap.get(kind, {}).get("sorptivity_mm_per_sqrt_min")
+        return sorp.get(kind, {}).get("sorptivity_mm_per_sqrt_min") if s is None else s
+
+    s7 = sorp.get("mortar", cap.get("mortar", {})).get("sorptivity_mm_per_sqrt_min")
     if s7 is not None:
         rows.append(("T7", "sorptivity, mortar (calibration)", "0.405", "5 %", _fmt(s7), _yes(_band(s7, 0.385, 0.425))))
-    s_m = cap.get("mortar", {}).get("sorptivity_mm_per_sqrt_min")
-    if s_m is None and "sorptivity_mortar" in by_name:  # the same test on the same specimen
-        s_m = by_name["sorptivity_mortar"][1]["sorptivity_mm_per_sqrt_min"]
+    s_m = hall("mortar")
     if "aggregate" in cap:
-        s = cap["aggregate"]["sorptivity_mm_per_sqrt_min"]
+        s = hall("aggregate")
         ok = None if s is None or s_m is None else (0.341 <= s <= 0.461 and s < s_m)
         rows.append(("T8", "sorptivity, mortar + aggregate", "0.401, below mortar", "15 %, below mortar",
                      f"{_fmt(s)} (mortar {_fmt(s_m)})", _yes(ok)))
     if "itz" in cap:
-        s = cap["itz"]["sorptivity_mm_per_sqrt_min"]
-        others = [v.get("sorptivity_mm_per_sqrt_min") for k, v in cap.items() if k not in ("itz", "mortar")] + [s_m]
+        s = hall("itz")
+        others = [hall(k) for k in cap if k not in ("itz", "mortar")] + [s_m]
         ok = None if s is None else (0.2208 <= s <= 0.3312 and all(o is None or s < o for o in others))
         rows.append(("T9", "sorptivity, mortar + aggregate + ITZ", "0.276, the lowest", "20 %, the lowest",
                      _fmt(s), _yes(ok)))
     for kind, s in cap.items():
         p = s.get("pc_max_Pa")
+        if s.get("sorptivity_test") is None and kind in sorp and p is not None:
+            p = max(p, sorp[kind].get("pc_max_Pa") or 0.0)
         rows.append(("T10", f"maximum capillary pressure, {kind}", "3.6 MPa", "15 %", _fmt(p and p / 1e6, " MPa"),
                      _yes(_band(p, 3.06e6, 4.14e6))))
     for sc, runs in scene_results:

@@ -71,14 +71,20 @@ def uptake_time(t, absorbed, fraction):
     return float(t[k - 1] + (t[k] - t[k - 1]) * (goal - a[k - 1]) / (a[k] - a[k - 1]))
 
 
-def _sorptivity_stage(cfg, packing, log):
-    from .sorptivity import run_sorptivity
-
-    sub = dataclasses.replace(cfg, network=dataclasses.replace(
+def sorptivity_stage_config(cfg):
+    """The config the sorptivity stage of a capillary case runs (``run_sorptivity``): the
+    capillary test's inlet, vented on the opposite face, flow.dt_max = capillary.sorptivity_dt_max.
+    configs/sorptivity_<kind>.yaml are these for the paper's specimens (tests/test_suite_split.py)."""
+    return dataclasses.replace(cfg, network=dataclasses.replace(
         cfg.network, inlet_side=cfg.capillary.inlet_side,
         outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]),
         flow=dataclasses.replace(cfg.flow, dt_max=cfg.capillary.sorptivity_dt_max))
-    summary, arrays, _ = run_sorptivity(sub, packing, log=log)
+
+
+def _sorptivity_stage(cfg, packing, log):
+    from .sorptivity import run_sorptivity
+
+    summary, arrays, _ = run_sorptivity(sorptivity_stage_config(cfg), packing, log=log)
     return summary, arrays
 
 

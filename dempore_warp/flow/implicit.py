@@ -13,8 +13,9 @@ frozen for the step; inside a step every law is continuous in (q, s): the upwind
 the sign of q_a - q_b at the iterate (the flux is 0 where it switches), and a meniscus carries
 liquid for a drive D = q_wet - q_gas + P_c > 0, gas for an excess q_gas - q_wet - f P_c > 0, and
 nothing in between (pinned); both vanish at their threshold.
-Newton: the Jacobian is analytic (host, float64, scipy.sparse), rows scaled by rho V, solved by
-``splu``; an update keeps s in [0, 1] and moves q by at most half the pressure scale; a
+Newton: the Jacobian is analytic (host, float64, scipy.sparse; the laws and their partials from
+newton_laws.phase_laws in a CPU kernel, ``ImplicitSystem.channel_laws``), rows scaled by rho V,
+solved by ``splu`` in COLAMD's column order, computed once per network (``lu_solve``); an update keeps s in [0, 1] and moves q by at most half the pressure scale; a
 backtracking line search on the rms residual, scaled by the compressibilities of its base
 point (a trial's own scaling would reward a VP pushed to s = 1). Converged: every VP's
 residual, as a pressure error (volume fraction / (s c_l + (1 - s) / p)), below ``newton_tol`` x
@@ -76,6 +77,7 @@ from .eos import update_pressure
 from .explicit import FlowDiverged, mass_balance, update_masses
 from .build import gas_density, liquid_density
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
+from .newton_laws import channel_laws, make_laws
 
 LINE_SEARCH = 6
 DS_CHOP = 0.3  # largest saturation change of one Newton update
@@ -113,7 +115,7 @@ class StepFailed(Exception):
 class ImplicitSystem:
     """Host copies of the network geometry and the constants of the channel laws."""
 
-    def __init__(self, m, pattern=None):
+    def __init__(self, m, pattern=None, orders=None):
         self.m = m
         self.ti = m.throat_i.numpy().astype(np.int64)
         self.tj = m.throat_j.numpy().astype(np.int64)
@@ -126,9 +128,10 @@ class ImplicitSystem:
         self.fk = fk[fo]
         self.fq = m.face_pressure.numpy().astype(np.float64)[fo]
         self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
-        self.pc_coef = m.pc_prefactor * 4.0 * m.sigma * m.cos_theta
         self.qf = m.vacuum_floor - m.p0
         self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
+        self.orders = {} if orders is None else orders  # lu_solve's column orders, by matrix size (the same)
+        self._laws = None  # channel_laws' constants and CPU arrays, built at the first call
         self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
         self.predicted_starts = 0  # implicit_steps that started from the predicted iterate
         self.liquid_solves = 0  # Newton iterations solved on the liquid rows alone (no gas: implicit_step)
@@ -160,6 +163,24 @@ class ImplicitSystem:
         slot, indices, indptr, nnz = self.pattern
         return sp.csc_matrix((np.bincount(slot, weights=vals, minlength=nnz), indices, indptr), shape=(n2, n2))
 
+    def lu_solve(self, A, rhs):
+        """A x = rhs by SuperLU with COLAMD's column order, computed at the first call for A's
+        size and kept: A's structure is the network's (jacobian keeps explicit zeros) and COLAMD
+        reads the structure alone, so A[:, order] in its natural order is factorized as
+        ``splu(A, permc_spec="COLAMD")`` would (the fill to a few entries; x bit for bit in 188 of
+        200 solves, else at round-off) without ordering it again: 4.0 against 5.0 ms a
+        factorization of the ITZ's 2,124 unknowns (bench/lu_order.py). RuntimeError where A is
+        singular."""
+        order = self.orders.get(A.shape[0])
+        if order is None:
+            lu = splu(A, permc_spec="COLAMD")
+            self.orders[A.shape[0]] = np.argsort(lu.perm_c)
+            return lu.solve(rhs)
+        y = splu(A[:, order], permc_spec="NATURAL").solve(rhs)
+        x = np.empty_like(y)
+        x[order] = y
+        return x
+
     # -- densities (gauge q) and their derivatives --
     def rho_l(self, q):
         return liquid_density(self.m, self.m.p0 + q)
@@ -170,75 +191,33 @@ class ImplicitSystem:
     def drho_g(self, q):
         return np.where(q > self.qf, 1.0, 0.0) / self.m.rt_over_m
 
-    def laws(self, qa, sa, qb, sb, wa, wb, h, k, outside):
-        """Mass rates a -> b per phase and their partials, all (nc,) arrays:
-        (F_l, dF_l/dqa, dF_l/dqb, dF_l/dsa, dF_l/dsb, F_g, ...). Mirrors fluxes.channel_rates.
-        outside: b is a reservoir (no capillary pull from a wet VP out into it)."""
-        m = self.m
-        z = np.zeros_like(qa)
-        Kl, Kg = k / m.mu_l, k / m.mu_g
-        dq = qa - qb
-        up_a = dq >= 0.0
-        q_up = np.where(up_a, qa, qb)
-        s_up = np.clip(np.where(up_a, sa, sb), 0.0, 1.0)
-        ds_in = (np.where(up_a, sa, sb) > 0.0) & (np.where(up_a, sa, sb) < 1.0)
-        rl_up, rg_up = self.rho_l(q_up), self.rho_g(q_up)
-        drl_up, drg_up = m.c_l * rl_up, self.drho_g(q_up)
-        both, none = wa & wb, ~wa & ~wb
-        men = wa ^ wb
-        # both wet / neither wet: F = rho(q_up) K s_up dq (the donor's liquid content, fluxes.py)
-        Fl = np.where(both | none, rl_up * Kl * s_up * dq, z)
-        dFl_dup = np.where(both | none, drl_up * Kl * s_up * dq, z)  # d/dq of the upwind side
-        dFl_dqa = np.where(both | none, rl_up * Kl * s_up, z) + np.where(up_a, dFl_dup, z)
-        dFl_dqb = -np.where(both | none, rl_up * Kl * s_up, z) + np.where(up_a, z, dFl_dup)
-        dFl_dsup = np.where((both | none) & ds_in, rl_up * Kl * dq, z)
-        dFl_dsa = np.where(up_a, dFl_dsup, z)
-        dFl_dsb = np.where(up_a, z, dFl_dsup)
-        mob_g = 1.0 - s_up
-        Fg = np.where(none, rg_up * Kg * mob_g * dq, z)
-        dFg_dup = np.where(none, drg_up * Kg * mob_g * dq, z)
-        dFg_dqa = np.where(none, rg_up * Kg * mob_g, z) + np.where(up_a, dFg_dup, z)
-        dFg_dqb = -np.where(none, rg_up * Kg * mob_g, z) + np.where(up_a, z, dFg_dup)
-        dFg_dsup = np.where(none & ds_in, -rg_up * Kg * dq, z)
-        dFg_dsa = np.where(up_a, dFg_dsup, z)
-        dFg_dsb = np.where(up_a, z, dFg_dsup)
-        # meniscus: wet side w, gas side g; sign +1 when a is wet
-        sign = np.where(wa, 1.0, -1.0)
-        qw, qg = np.where(wa, qa, qb), np.where(wa, qb, qa)
-        sw, sg = np.where(wa, sa, sb), np.where(wa, sb, sa)
-        pc = self.pc_coef / h
-        pull = np.where(wa & outside, 0.0, pc)
-        D = qw - qg + pull
-        liq = men & (D > 0.0)
-        swc = np.clip(sw, 0.0, 1.0)
-        sw_in = (sw > 0.0) & (sw < 1.0)
-        rlw = self.rho_l(qw)
-        F = rlw * Kl * swc * D  # w -> g
-        dF_dqw = m.c_l * rlw * Kl * swc * D + rlw * Kl * swc
-        dF_dqg = -rlw * Kl * swc
-        dF_dsw = np.where(sw_in, rlw * Kl * D, 0.0)
-        # map w/g -> a/b: a is w when sign = +1
-        Fl = np.where(liq, sign * F, Fl)
-        dFl_dqa = np.where(liq, sign * np.where(wa, dF_dqw, dF_dqg), dFl_dqa)
-        dFl_dqb = np.where(liq, sign * np.where(wa, dF_dqg, dF_dqw), dFl_dqb)
-        dFl_dsa = np.where(liq, sign * np.where(wa, dF_dsw, 0.0), dFl_dsa)
-        dFl_dsb = np.where(liq, sign * np.where(wa, 0.0, dF_dsw), dFl_dsb)
-        E = qg - qw - m.gas_entry_factor * pc
-        gas = men & ~liq & (E > 0.0)
-        sgc = 1.0 - np.clip(sg, 0.0, 1.0)
-        sg_in = (sg > 0.0) & (sg < 1.0)
-        rgg = self.rho_g(qg)
-        G = rgg * Kg * sgc * E  # g -> w
-        dG_dqg = self.drho_g(qg) * Kg * sgc * E + rgg * Kg * sgc
-        dG_dqw = -rgg * Kg * sgc
-        dG_dsg = np.where(sg_in, -rgg * Kg * E, 0.0)
-        Fg = np.where(gas, -sign * G, Fg)  # a -> b = -(g -> w) when a is w
-        dFg_dqa = np.where(gas, -sign * np.where(wa, dG_dqw, dG_dqg), dFg_dqa)
-        dFg_dqb = np.where(gas, -sign * np.where(wa, dG_dqg, dG_dqw), dFg_dqb)
-        dFg_dsa = np.where(gas, -sign * np.where(wa, 0.0, dG_dsg), dFg_dsa)
-        dFg_dsb = np.where(gas, -sign * np.where(wa, dG_dsg, 0.0), dFg_dsb)
-        # a pinned meniscus keeps the zeros of the both / neither branches
-        return [Fl, dFl_dqa, dFl_dqb, dFl_dsa, dFl_dsb, Fg, dFg_dqa, dFg_dqb, dFg_dsa, dFg_dsb]
+    def channel_laws(self, q, s, wet):
+        """(throats, open faces): each a list of the 10 (nc,) arrays (F_l, dF_l/dqa, dF_l/dqb,
+        dF_l/dsa, dF_l/dsb, F_g, ...) of the mass rates a -> b (throat i -> j, VP -> reservoir)
+        and their partials at the iterate (q, s) with the wet flags ``wet``: the device Newton's
+        laws (newton_laws.phase_laws, mirroring fluxes.channel_rates) in one CPU kernel per set,
+        a tenth of the numpy version's time (tests/test_flow_host_laws.py checks them against it)."""
+        if self._laws is None:  # the constants, the geometry, the iterate's buffers and the launches, once
+            m, cpu, f64, i32 = self.m, "cpu", wp.float64, wp.int32
+            a = lambda x, dt=f64: wp.array(np.ascontiguousarray(x), dtype=dt, device=cpu)  # noqa: E731
+            nt, n = len(self.ti), m.n_pores
+            state = [wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=f64, device=cpu),
+                     wp.zeros(n, dtype=i32, device=cpu)]
+            c = make_laws(m, ROUNDOFF)
+            sets = ((a(self.ti, i32), a(self.tj, i32), a(self.th), a(self.tk), a(np.zeros(nt)), a(np.zeros(nt)),
+                     a(np.zeros(nt, np.int32), i32), 0),
+                    (a(self.fp, i32), a(self.fp, i32), a(self.fh), a(self.fk), a(self.fq), a(self.fs),
+                     a((self.fs >= m.s_wet).astype(np.int32), i32), 1))
+            outs = [wp.zeros((10, len(g[0])), dtype=f64, device=cpu) for g in sets]
+            cmds = [wp.launch(channel_laws, len(g[0]), inputs=[*g, c, *state], outputs=[o], device=cpu,
+                              record_cmd=True) if len(g[0]) else None for g, o in zip(sets, outs)]
+            self._laws = ([x.numpy() for x in state], [o.numpy() for o in outs], cmds)
+        (qv, sv, wv), outs, cmds = self._laws
+        qv[:], sv[:], wv[:] = q, s, wet
+        for cmd in cmds:
+            if cmd is not None:
+                cmd.launch()
+        return [list(o.copy()) for o in outs]
 
 
 def _net_out(ws, Ft, Ff, n):
@@ -283,8 +262,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + (float(np.max(np.abs(ws.fq))) if len(ws.fq) else 0.0))
 
     def evaluate(q, s):
-        lt = ws.laws(q[ti], s[ti], q[tj], s[tj], wet[ti], wet[tj], ws.th, ws.tk, False)
-        lf = ws.laws(q[fp], s[fp], ws.fq, ws.fs, wet[fp], f_wet, ws.fh, ws.fk, True)
+        lt, lf = ws.channel_laws(q, s, wet)
         rl, rg = ws.rho_l(q), ws.rho_g(q)
         Rl = (rl * s * V - ml0 + dt * _net_out(ws, lt[0], lf[0], n)) * scale_l
         Rg = (rg * (1.0 - s) * V - mg0 + dt * _net_out(ws, lt[5], lf[5], n)) * scale_g
@@ -339,10 +317,10 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
         liquid = no_gas_in and bool(np.all(wet)) and bool(np.all(s == 1.0))
         try:
             if liquid:
-                dx = np.concatenate([splu(J[:n, :n].tocsc(), permc_spec="COLAMD").solve(-Rl), np.zeros(n)])
+                dx = np.concatenate([ws.lu_solve(J[:n, :n].tocsc(), -Rl), np.zeros(n)])
                 ws.liquid_solves += 1
             else:
-                dx = splu(J, permc_spec="COLAMD").solve(-np.concatenate([Rl, Rg]))
+                dx = ws.lu_solve(J, -np.concatenate([Rl, Rg]))
         except RuntimeError as exc:  # singular
             raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
         if not np.all(np.isfinite(dx)):
@@ -492,7 +470,9 @@ class ImplicitRunner:
                                        linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner,
                                        amg_precision=self.amg_precision, liquid_solve=self.liquid_solve)
         else:
-            self.system = ImplicitSystem(self.m, pattern=self.system.pattern if self.system is not None else None)
+            old = self.system
+            self.system = ImplicitSystem(self.m, pattern=old.pattern if old is not None else None,
+                                         orders=old.orders if old is not None else None)
 
     @property
     def wet(self):

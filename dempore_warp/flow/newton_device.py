@@ -45,7 +45,7 @@ from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
 from .launches import Launches
 from .implicit import DS_CHOP, LINE_SEARCH, MAX_NEWTON, ROUNDOFF, StepFailed, newton_done
-from .newton_laws import Laws, face_eval, row_scales, throat_eval, vp_residual, vp_start
+from .newton_laws import face_eval, make_laws, row_scales, throat_eval, vp_residual, vp_start
 
 wp.set_module_options({"enable_backward": False})
 
@@ -172,13 +172,7 @@ class DeviceSystem:
         self.fs = wp.array(m.face_liquid_fraction.numpy().astype(np.float64), dtype=f64, device=dev)
         open_ = m.face_open.numpy() != 0
         self.fq_max = float(np.max(np.abs(fq[open_]))) if open_.any() else 0.0
-        c = Laws()
-        c.rho0, c.c_l, c.p0, c.rt = f64(m.rho0), f64(m.c_l), f64(m.p0), f64(m.rt_over_m)
-        c.mu_l, c.mu_g = f64(m.mu_l), f64(m.mu_g)
-        c.pc_coef = f64(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta)
-        c.entry, c.qf, c.s_wet = f64(m.gas_entry_factor), f64(m.vacuum_floor - m.p0), f64(m.s_wet)
-        c.roundoff = f64(ROUNDOFF)
-        self.laws = c
+        self.laws = make_laws(m, ROUNDOFF)
         z = lambda shape, dtype=f64: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         self.V, self.ml0, self.mg0, self.scl, self.scg, self.jscl, self.jscg = (z(n) for _ in range(7))
         self.q, self.s, self.qt, self.st = (z(n) for _ in range(4))

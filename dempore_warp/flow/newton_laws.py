@@ -148,6 +148,56 @@ def phase_laws(qa: wp.float64, sa: wp.float64, qb: wp.float64, sb: wp.float64, w
     return fl, fg
 
 
+def make_laws(m, roundoff):
+    """The Laws of a flow model (float64 constants, gauge pressures); ``roundoff``: implicit.py's."""
+    f64 = wp.float64
+    c = Laws()
+    c.rho0, c.c_l, c.p0, c.rt = f64(m.rho0), f64(m.c_l), f64(m.p0), f64(m.rt_over_m)
+    c.mu_l, c.mu_g = f64(m.mu_l), f64(m.mu_g)
+    c.pc_coef = f64(m.pc_prefactor * 4.0 * m.sigma * m.cos_theta)
+    c.entry, c.qf, c.s_wet = f64(m.gas_entry_factor), f64(m.vacuum_floor - m.p0), f64(m.s_wet)
+    c.roundoff = f64(roundoff)
+    return c
+
+
+@wp.kernel
+def channel_laws(
+    # Model:
+    ia: wp.array(dtype=wp.int32),
+    ib: wp.array(dtype=wp.int32),
+    h: wp.array(dtype=wp.float64),
+    k: wp.array(dtype=wp.float64),
+    bq: wp.array(dtype=wp.float64),
+    bs: wp.array(dtype=wp.float64),
+    bwet: wp.array(dtype=wp.int32),
+    outside: int,
+    c: Laws,
+    # Data in:
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    # Data out:
+    out: wp.array2d(dtype=wp.float64),
+):
+    """The host Newton's laws (implicit.py, on the CPU device): channel t from VP ia[t] to VP
+    ib[t], or with ``outside`` to the reservoir (bq, bs, bwet)[t] of a boundary face; rows 0-4 of
+    ``out`` the liquid's (F, dF/dqa, dF/dqb, dF/dsa, dF/dsb), rows 5-9 the gas's."""
+    t = wp.tid()
+    i = int(ia[t])
+    qb = bq[t]
+    sb = bs[t]
+    wb = int(bwet[t])
+    if outside == 0:
+        j = int(ib[t])
+        qb = q[j]
+        sb = s[j]
+        wb = int(wet[j])
+    fl, fg = phase_laws(q[i], s[i], qb, sb, int(wet[i]), wb, h[t], k[t], outside, c)
+    for r in range(5):
+        out[r, t] = fl[r]
+        out[5 + r, t] = fg[r]
+
+
 @wp.func
 def block(sl: wp.float64, sg: wp.float64, fl: vec5d, fg: vec5d, side: int):
     """Rows (liquid x sl, gas x sg), columns (q, s) of the partials w.r.t. side a (0) or b (1)."""
