@@ -15,9 +15,10 @@ liquid for a drive D = q_wet - q_gas + P_c > 0, gas for an excess q_gas - q_wet 
 nothing in between (pinned); both vanish at their threshold.
 Newton: the Jacobian is analytic (host, float64, scipy.sparse; the laws and their partials from
 newton_laws.phase_laws in a CPU kernel, ``ImplicitSystem.channel_laws``), rows scaled by rho V,
-solved by ``splu`` in COLAMD's column order, computed once per network (``lu_solve``); an update keeps s in [0, 1] and moves q by at most half the pressure scale; a
-backtracking line search on the rms residual, scaled by the compressibilities of its base
-point (a trial's own scaling would reward a VP pushed to s = 1). Converged: every VP's
+solved by ``splu`` in COLAMD's column order, computed once per network (``lu_solve``); an
+update keeps s in [0, 1] and moves q by at most half the pressure scale; a backtracking line
+search on the rms residual, scaled by the compressibilities of its base point (a trial's own
+scaling would reward a VP pushed to s = 1). Converged: every VP's
 residual, as a pressure error (volume fraction / (s c_l + (1 - s) / p)), below ``newton_tol`` x
 the pressure scale (1e-7: ~0.01 Pa), above the round-off floor of that residual (64 eps x
 its masses and the magnitudes of its fluxes: a VP at the volume floor, V ~ 0, cannot resolve
@@ -196,7 +197,8 @@ class ImplicitSystem:
         dF_l/dsa, dF_l/dsb, F_g, ...) of the mass rates a -> b (throat i -> j, VP -> reservoir)
         and their partials at the iterate (q, s) with the wet flags ``wet``: the device Newton's
         laws (newton_laws.phase_laws, mirroring fluxes.channel_rates) in one CPU kernel per set,
-        a tenth of the numpy version's time (tests/test_flow_host_laws.py checks them against it)."""
+        0.13 against 0.60 ms for the ITZ network (tests/test_flow_host_laws.py checks them against
+        the numpy version they replace)."""
         if self._laws is None:  # the constants, the geometry, the iterate's buffers and the launches, once
             m, cpu, f64, i32 = self.m, "cpu", wp.float64, wp.int32
             a = lambda x, dt=f64: wp.array(np.ascontiguousarray(x), dtype=dt, device=cpu)  # noqa: E731
