@@ -9,8 +9,9 @@ repeated launches, against the least memory traffic it must move: every per-sphe
 reads once (radius, E, T_c, C_c, x, v, omega, and in float32 the position's low part x_lo),
 force and torque read and written, and per table slot the partner and state (int32) plus rest
 overlap, shear force and moment read and shear, normal force and moment written. Achieved =
-that traffic / kernel time (a lower bound of the real traffic, which re-reads partners' data), next to a device-to-device copy of 1 GiB (the
-bandwidth the card reaches in practice) and the card's datasheet peak.
+that traffic / kernel time (a lower bound of the real traffic, which re-reads partners' data),
+next to a device-to-device copy of 1 GiB (the bandwidth the card reaches in practice) and the
+card's datasheet peak.
 
 The packing is a bonded hexagonal lattice with radii uniform in +-20 % (coordination ~6,
 like the dense paper specimens), squeezed between the plates at 1/s. Timed: whole chunks of
