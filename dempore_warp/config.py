@@ -31,7 +31,9 @@ LINEAR_SOLVERS = ("auto", "direct", "iterative")
 PRECONDITIONERS = ("amg", "jacobi")
 AMG_PRECISIONS = ("float64", "float32")
 PREDICTORS = ("auto", "none", "linear")
-SPECIMEN_KINDS = ("mortar", "aggregate", "itz")
+SPECIMEN_KINDS = ("mortar", "aggregate", "itz", "concrete")
+SPECIMEN_GENERATORS = ("auto", "exact", "scalable")
+GRADING_CURVES = ("fuller",)
 PRECISIONS = ("float32", "float64")
 MOVING_PLATES = ("top", "both")
 DEPTH_RULES = ("mean_diameter", "mean_radius")
@@ -94,6 +96,21 @@ def section(cls, doc):
 
 
 @dataclass
+class GradingConfig:
+    """The aggregates' sieve curve of a concrete specimen (specimen.kind: concrete; grading.py)."""
+
+    curve: str = opt("fuller", "sieve curve: area share passing P(d) = (d / d_max)^exponent", choices=GRADING_CURVES)
+    exponent: float = opt(0.5, "exponent of the Fuller curve", "1", gt=0)
+    d_min: float = opt(2e-3, "smallest aggregate size (Feret diameter)", "m", gt=0)
+    d_max: float = opt(16e-3, "largest aggregate size (Feret diameter)", "m", gt=0)
+    fraction: float = opt(0.45, "aggregate area fraction of the box", "1", gt=0, lt=0.75)
+
+    def cross_check(self, where):
+        if self.d_min >= self.d_max:
+            raise _error(f"{where}.d_min", self.d_min, f"a number < {where}.d_max = {self.d_max!r}")
+
+
+@dataclass
 class SpecimenConfig:
     """The specimen: generated packing (or one read from a CSV file) and its geometry."""
 
@@ -112,6 +129,10 @@ class SpecimenConfig:
     itz_layers: int = opt(3, "sphere layers in the interfacial transition zone", ge=1)
     itz_d: float = opt(0.25e-3, "sphere diameter in the ITZ", "m", gt=0)
     itz_porosity: float = opt(0.20, "porosity of the ITZ", "1", gt=0, lt=1)
+    generator: str = opt("auto", "packing algorithm: exact (the shipped packings), scalable (linear in the "
+                         "sphere count), auto = exact up to 2000 spheres; concrete is always scalable",
+                         choices=SPECIMEN_GENERATORS)
+    grading: GradingConfig = section(GradingConfig, "aggregate grading of a concrete specimen")
 
     def cross_check(self, where):
         if self.d_min >= self.d_max:

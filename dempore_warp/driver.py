@@ -30,7 +30,7 @@ def make_packing(sc, log=None):
         sc.kind, seed=sc.seed, width=sc.width, height=sc.height, n_spheres=sc.n_spheres, d_min=sc.d_min,
         d_max=sc.d_max, porosity=sc.porosity, aggregate_spheres=sc.aggregate_spheres,
         aggregate_size=sc.aggregate_size, itz_layers=sc.itz_layers, itz_d=sc.itz_d, itz_porosity=sc.itz_porosity,
-        log=log,
+        log=log, generator=sc.generator, grading=sc.grading,
     )
     check_geometry(packing, f"specimen (generated {sc.kind}, seed {sc.seed})")
     return packing

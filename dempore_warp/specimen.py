@@ -43,7 +43,7 @@ from scipy.spatial import cKDTree
 from .blas import kernels, single_thread
 
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
-KINDS = ("mortar", "aggregate", "itz")
+KINDS = ("mortar", "aggregate", "itz", "concrete")
 _COLUMNS = ("x", "y", "r", "phase", "clump")
 _TAU = 0.1      # smoothing length of the aggregate outline distance in the relaxation (x mean R)
 
@@ -310,11 +310,33 @@ def _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, d_needed)
         f"{width:g} x {height:g} m box: raise specimen.n_spheres or specimen.porosity")
 
 
+EXACT_MAX_SPHERES = 2000   # generator "auto": the exact generator up to this many spheres, else "scalable"
+GENERATORS = ("auto", "exact", "scalable")
+
+
+def pick_generator(generator, n_spheres):
+    """"exact" or "scalable" for a ``specimen.generator`` value ("auto": exact up to
+    EXACT_MAX_SPHERES spheres, where it takes seconds, the scalable one above)."""
+    if generator not in GENERATORS:
+        from .config import ConfigError
+
+        raise ConfigError(f"config key 'specimen.generator': got {generator!r}, allowed: one of {GENERATORS}")
+    if generator == "auto":
+        return "exact" if n_spheres <= EXACT_MAX_SPHERES else "scalable"
+    return generator
+
+
 def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_spheres=400,
                       d_min=0.25e-3, d_max=0.75e-3, porosity=0.05,
                       aggregate_spheres=12, aggregate_size=3.0e-3,
-                      itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20, log=None) -> Packing:
-    """Generate a specimen (method: module docstring). kind: "mortar", "aggregate" or "itz";
+                      itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20, log=None,
+                      generator="auto", grading=None) -> Packing:
+    """Generate a specimen (method: module docstring). kind: "mortar", "aggregate", "itz" or
+    "concrete" (graded aggregates, grading.py; ``grading``: a config.GradingConfig or None for
+    its defaults; n_spheres is then set by the box: the paper's 400 discs per 10 x 10 mm);
+    generator: "exact" (module docstring), "scalable" (packer.py: neighbour lists, loose
+    relaxations, warm-started growth search; linear in the sphere count) or "auto" (exact up to
+    EXACT_MAX_SPHERES; concrete is always scalable);
     lengths in metres; porosity / itz_porosity: 2D void fractions of the mortar region / ITZ
     annulus. Mortar count: n_spheres x (mortar-region area / box area). The relaxations run
     with one BLAS thread (blas.py): the same seed gives the same specimen on any number of cores,
@@ -324,6 +346,12 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     ``log``: progress lines (each relaxation) once the generation has taken PROGRESS_AFTER s."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
+    if kind == "concrete":
+        from .grading import generate_concrete
+
+        return generate_concrete(seed=seed, width=width, height=height, d_min=d_min, d_max=d_max,
+                                 porosity=porosity, itz_layers=itz_layers, itz_d=itz_d,
+                                 itz_porosity=itz_porosity, grading=grading, log=log)
     args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,
                 aggregate_spheres=aggregate_spheres, aggregate_size=aggregate_size,
                 itz_layers=itz_layers, itz_d=itz_d, porosity=porosity, itz_porosity=itz_porosity)
@@ -332,6 +360,8 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
                 (name == "d_max" and v < d_min):
             raise ValueError(f"{name} = {v!r} out of range (lengths and counts > 0, "
                              "0 < porosity < 1, d_max >= d_min)")
+    if pick_generator(generator, n_spheres) == "scalable":
+        return _generate_scalable(kind, seed, log=log, **args)
     rng = np.random.default_rng(seed)
     L = 0.25 * (d_min + d_max)                         # internal length unit: mean radius
     W, H, cells = width / L, height / L, 800
@@ -483,6 +513,83 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     if kind == "itz":
         info.update(itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity,
                     itz_porosity_estimate=float(itz_porosity + e_i), itz_interface_shift_m=sh * L)
+    return Packing(x, y, r, phase, clump, float(width), float(height), info)
+
+
+def _generate_scalable(kind, seed, *, width, height, n_spheres, d_min, d_max, porosity, aggregate_spheres,
+                       aggregate_size, itz_layers, itz_d, itz_porosity, log=None) -> Packing:
+    """generate_specimen with generator "scalable" (packer.py): the same steps, aggregate and
+    phases as the exact generator, for any sphere count; another packing for the same seed."""
+    from . import packer
+
+    rng = np.random.default_rng(seed)
+    L = 0.25 * (d_min + d_max)
+    W, H = width / L, height / L
+    fixed, w = None, 0.0
+    if kind != "mortar":
+        fixed = _make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
+        w = itz_layers * itz_d / L if kind == "itz" else 0.0
+    mort_frac = packer.region_fractions(W, H, PACK_CELL, fixed, w)[0]
+    n_m = int(round(n_spheres * mort_frac))
+    if n_m < 1:
+        raise ValueError(f"specimen.n_spheres = {n_spheres}: no mortar sphere outside the aggregate and ITZ; "
+                         "raise specimen.n_spheres")
+    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)
+    phi_sum = np.pi * np.sum(r0 ** 2) / (mort_frac * W * H)
+    if 2.0 * GROWTH_RANGE[1] * r0.max() >= min(W, H):
+        raise _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, 2.0 * r0.max() * L)
+    out = packer.pack(rng, W, H, r0, porosity, _first_growth(porosity, phi_sum), fixed=fixed, w=w,
+                      ri=0.5 * itz_d / L if kind == "itz" else 0.0, itz_porosity=itz_porosity,
+                      cell=PACK_CELL, growth_range=GROWTH_RANGE, log=log)
+    return _assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max,
+                     dict(aggregate_size=aggregate_size, itz_d=itz_d, itz_layers=int(itz_layers),
+                          itz_porosity_target=itz_porosity, itz_width=w * L))
+
+
+PACK_CELL = 0.25   # scalable generator's raster cell, x the mean mortar radius
+
+
+def _first_growth(porosity, phi_sum):
+    """First trial growth factor of the scalable search: the no-overlap estimate, raised for a
+    dense packing by the overlap a large 5 % packing has (~8.5 %)."""
+    return math.sqrt((1.0 - porosity) / phi_sum) * (1.085 if porosity < 0.15 else 1.0)
+
+
+def _assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, extra) -> Packing:
+    """The Packing (metres) of a packer.pack result: mortar, then ITZ, then the fixed discs (one
+    clump id per aggregate: ``extra["clump_of"]``, else all clump 0); errors for a porosity out
+    of reach; info as the exact generator's."""
+    e_m, e_i, n_i = out["e_m"], out["e_i"], out["n_itz"]
+    n_m = len(out["r"]) - n_i
+    if abs(e_m) > POROSITY_TOLERANCE:
+        raise _unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_m, d_min, d_max)
+    if n_i and abs(e_i) > POROSITY_TOLERANCE:
+        raise ValueError(f"specimen.itz_porosity = {extra['itz_porosity_target']:g} cannot be reached with "
+                         f"{n_i} discs of specimen.itz_d = {extra['itz_d']:g} m: the generator got "
+                         f"{extra['itz_porosity_target'] + e_i:.4g} at best")
+    fc, fr = (np.zeros((0, 2)), np.zeros(0)) if fixed is None else fixed
+    clump_of = np.asarray(extra.pop("clump_of", np.zeros(len(fr), np.int32)), np.int32)
+    x, y = (np.concatenate([out["xy"][:, k], fc[:, k]]) * L for k in (0, 1))
+    r = np.concatenate([out["r"], fr]) * L
+    phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, len(fr)])
+    clump = np.concatenate([np.full(n_m + n_i, -1, np.int32), clump_of])
+    z, ov, zn = _contact_stats(x, y, r, clump)
+    zm, ovm, _ = _contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
+    info = dict(kind=kind, seed=seed, generator="scalable", generator_cells=list(out["cells"]),
+                growth_factor=float(out["g"]), growth_factor_itz=1.0, relaxations=out["evals"],
+                relax_iterations=out["iters"], n_mortar=n_m, n_itz=n_i, n_aggregate=len(fr),
+                coordination=z, coordination_near=zn, mean_overlap_over_R=ov, coordination_mortar=zm,
+                mean_overlap_over_R_mortar=ovm, d_min=d_min, d_max=d_max,
+                d_mortar_min=float(2 * r[:n_m].min()), d_mortar_max=float(2 * r[:n_m].max()),
+                porosity_target=porosity, porosity_estimate=float(porosity + e_m), blas="; ".join(kernels()))
+    if fixed is not None:
+        info.update(aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(),
+                    aggregate_r=(fr * L).tolist())
+        info.update({k: v for k, v in extra.items() if k not in ("itz_d", "itz_layers", "itz_porosity_target")})
+    if n_i:
+        info.update(itz_d=extra["itz_d"], itz_layers=extra["itz_layers"],
+                    itz_porosity_target=extra["itz_porosity_target"],
+                    itz_porosity_estimate=float(extra["itz_porosity_target"] + e_i), itz_interface_shift_m=0.0)
     return Packing(x, y, r, phase, clump, float(width), float(height), info)
 
 

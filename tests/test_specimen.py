@@ -122,7 +122,70 @@ def test_deterministic_same_seed_and_different_seeds(specs):
 
 def test_bad_kind_names_the_argument():
     with pytest.raises(ValueError, match="kind"):
-        generate_specimen("concrete", seed=1)
+        generate_specimen("granite", seed=1)
+
+
+# the seed-1 fingerprints of the exact generator, computed with the code before the scalable
+# generator existed, on a CPU whose OpenBLAS picks the Haswell kernels
+PINNED_KERNELS = "Haswell"
+PINNED = {"mortar": "72f166fc7643bfdc", "aggregate": "c6cebaec6e1f4b12", "itz": "49711120c60655cf"}
+
+
+@pytest.mark.parametrize("name,kind", [("mortar5", "mortar"), ("aggregate", "aggregate"), ("itz", "itz")])
+def test_exact_generator_seed_1_fingerprints_are_pinned(specs, name, kind):
+    """Regression guard, not an oracle: the 400-sphere packings (generator "auto" picks "exact"
+    for them) are bit-identical to the ones the configs and validation runs were made with.
+    The values were recorded from the generator before the scalable one was added; checked where
+    OpenBLAS picks the kernels they were recorded with (the relaxation follows them, blas.py)."""
+    p = specs[name][0]
+    if PINNED_KERNELS not in p.info["blas"]:
+        pytest.skip(f"this OpenBLAS picks other kernels ({p.info['blas']})")
+    assert fingerprint(p) == PINNED[kind]
+    assert fingerprint(generate_specimen(kind, seed=1, generator="exact")) == PINNED[kind]
+
+
+def test_auto_generator_switches_at_the_documented_count():
+    from dempore_warp.specimen import EXACT_MAX_SPHERES, pick_generator
+
+    assert pick_generator("auto", EXACT_MAX_SPHERES) == "exact"
+    assert pick_generator("auto", EXACT_MAX_SPHERES + 1) == "scalable"
+    with pytest.raises(ValueError, match="specimen.generator"):
+        pick_generator("fast", 400)
+
+
+@pytest.fixture(scope="module")
+def scalable():
+    """A scalable-generator mortar specimen of 3000 spheres (box grown with the count)."""
+    side = 0.01 * math.sqrt(3000 / 400)
+    return generate_specimen("mortar", seed=4, width=side, height=side, n_spheres=3000, generator="scalable"), side
+
+
+def test_scalable_generator_porosity_box_and_sizes(scalable):
+    p, side = scalable
+    assert p.info["generator"] == "scalable" and p.n == 3000
+    assert measure_porosity(p, cells=1500) == pytest.approx(0.05, abs=0.005)   # independent raster
+    assert np.all(p.x - p.r >= -1e-12) and np.all(p.x + p.r <= side + 1e-12)
+    assert np.all(p.y - p.r >= -1e-12) and np.all(p.y + p.r <= side + 1e-12)
+    g = p.info["growth_factor"]
+    d = 2 * p.r
+    assert d.min() >= 0.25e-3 * g * (1 - 1e-12) and d.max() <= 0.75e-3 * g * (1 + 1e-12)
+    assert 1.03 < g < 1.25 and p.info["coordination_mortar"] > 4.5
+
+
+def test_scalable_generator_is_deterministic(scalable):
+    p, side = scalable
+    q = generate_specimen("mortar", seed=4, width=side, height=side, n_spheres=3000, generator="scalable")
+    assert fingerprint(p) == fingerprint(q)
+
+
+def test_packer_raster_matches_the_per_disc_raster():
+    """packer.covered (vectorised) against specimen._covered (one disc at a time): the same cells."""
+    from dempore_warp.packer import covered
+    from dempore_warp.specimen import _covered
+
+    rng = np.random.default_rng(3)
+    x, y, r = rng.uniform(0, 10, 300), rng.uniform(0, 10, 300), rng.uniform(0.1, 1.2, 300)
+    assert np.array_equal(covered(x, y, r, 10.0, 10.0, 333, 333), _covered(x, y, r, 10.0, 10.0, 333))
 
 
 # --------------------------------------------------------------- CSV
