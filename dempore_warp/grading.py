@@ -14,12 +14,17 @@
 3. Placement: random sequential addition, largest first, each aggregate a rigid clump (phase 1,
    its own clump id) at least one ITZ disc diameter from every placed one (the ITZ bands of two
    near aggregates merge) and half of it from the walls.
-4. Matrix: ITZ discs (phase 2) in the band within w of the aggregates' outlines, mortar discs
-   (phase 0, the paper's diameters and 400 per 10 x 10 mm of mortar region) outside it, relaxed
-   and grown to the mortar porosity with the scalable generator (packer.py). The mortar region
-   is the part of the box beyond the bands that a disc of the mean mortar radius can sweep (a
-   morphological opening): pockets between close aggregates too narrow for a mortar disc hold
-   no mortar and are not counted in the mortar porosity.
+4. Matrix: the mortar region is the part of the box farther than w from the aggregates' outlines
+   that a disc of radius OPENING x the mean mortar radius (a mean mortar diameter) sweeps (a
+   morphological opening); the ITZ region is the rest outside the aggregates: the bands within w
+   of the outlines and the pockets between close aggregates too narrow for mortar, where the two
+   bands merge (the wall effect of both aggregates). ITZ discs (phase 2, itz_d) fill the ITZ
+   region to the ITZ porosity, mortar discs (phase 0, diameters uniform in the configured
+   d_min..d_max, never grown) the mortar region to the mortar porosity, both relaxed with the
+   scalable generator (packer.py, pockets mode: soft walls on the signed distance to the mortar
+   region hold each kind in its region, the discs straddling the interface). The mortar
+   porosity is set by the mortar disc count (a secant from the paper's 400 per 10 x 10 mm times
+   the bulk packing's overlap factor), the ITZ porosity by the ITZ disc count.
 """
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ from scipy.spatial import cKDTree
 
 TEMPLATE_MAX = 4.0e-3     # m: aggregates up to this size are the paper's 12-disc clump
 PAPER_DENSITY = 400 / 1e-4  # mortar discs per m^2 of mortar region (the paper's 400 in 10 x 10 mm)
+OPENING = 2.0             # mortar region: swept by a disc of this radius, x the mean mortar radius
 CANDIDATES = 256          # trial positions per batch of the random sequential addition
 MAX_BATCHES = 400         # batches before an aggregate is declared not placeable
 
@@ -209,13 +215,14 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
     L = 0.25 * (d_min + d_max)
     W, H = width / L, height / L
     fixed = (np.vstack([c for c, _ in placed]) / L, np.concatenate([r for _, r in placed]) / L)
-    mort_frac = packer.region_fractions(W, H, PACK_CELL, fixed, w / L, opening=1.0)[0]
+    mort_frac = packer.region_fractions(W, H, PACK_CELL, fixed, w / L, opening=OPENING, pockets=True)[0]
     n_m = max(1, int(round(PAPER_DENSITY * mort_frac * width * height * (0.5e-3 / (0.5 * (d_min + d_max))) ** 2)))
-    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)
-    phi_sum = np.pi * np.sum(r0 ** 2) / (mort_frac * W * H)
-    out = packer.pack(rng, W, H, r0, porosity, _first_growth(porosity, phi_sum), fixed=fixed, w=w / L,
+    r_pool = rng.uniform(d_min, d_max, 3 * n_m + 64) / (2 * L)
+    phi_sum = np.pi * np.sum(r_pool[:n_m] ** 2) / (mort_frac * W * H)
+    n_first = int(round(n_m * _first_growth(porosity, phi_sum) ** 2))   # the bulk's g^2 x the paper's count
+    out = packer.pack(rng, W, H, r_pool, porosity, 1.0, fixed=fixed, w=w / L,
                       ri=0.5 * itz_d / L, itz_porosity=itz_porosity, cell=PACK_CELL,
-                      growth_range=GROWTH_RANGE, log=log, opening=1.0)
+                      growth_range=GROWTH_RANGE, log=log, opening=OPENING, pockets=True, n_mortar=min(n_first, len(r_pool)))
     sizes = np.array([c[2] for c in clumps])
     areas = np.array([c[3] for c in clumps])
     extra = dict(clump_of=np.repeat(np.arange(len(placed), dtype=np.int32), [len(r) for _, r in placed]),

@@ -31,6 +31,9 @@ SKIN = 1.0           # neighbour-list skin, x the mean radius (a rebuild after a
 GTOL = 1e-2          # force balance a relaxation stops at (x k R, internal units)
 MAXITER_FIRST = 150  # iteration budget of the first relaxation (from random centres)
 MAXITER_WARM = 60   # ... and of a warm-started one
+FIELD_STIFFNESS = 4.0  # a region wall (RegionField) is this many times a wall contact's stiffness
+MORTAR_WALL = 0.5    # pockets: a mortar centre lies this many radii inside the mortar region ...
+ITZ_WALL = 0.75      # ... an ITZ centre this many radii inside the ITZ region (the discs straddle the interface)
 
 
 def covered(x, y, r, width, height, nx, ny, chunk_cells=4_000_000):
@@ -80,14 +83,17 @@ class Raster:
         return ((np.arange(self.nx) + 0.5) * (self.W / self.nx), (np.arange(self.ny) + 0.5) * (self.H / self.ny))
 
 
-def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_FIRST, tick=None):
+def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_FIRST, tick=None,
+          field=None, flo=None, fhi=None):
     """Minimise the harmonic overlap energy of specimen._relax (same pair stiffness, walls and
     soft virtual walls) with neighbour lists only; returns (centres, iterations).
 
     fixed = (centres (k, 2), radii (k,)) of fixed discs or None; lo/hi (m,) limits (+-inf
     allowed) on each centre's distance to the outline of the fixed discs (union of discs).
     The outline distance of a centre is the soft-min over its K_NEAREST nearest fixed discs,
-    chosen when the neighbour lists are built (a disc farther away weighs < exp(-skin / TAU))."""
+    chosen when the neighbour lists are built (a disc farther away weighs < exp(-skin / TAU)).
+    field (a RegionField) with flo/hi (m,): soft walls flo <= field(centre) <= fhi on a signed
+    distance field (stiffness FIELD_STIFFNESS x 2 R), in place of or beside the outline's."""
     m = len(r)
     lo = np.full(m, -np.inf) if lo is None else lo
     hi = np.full(m, np.inf) if hi is None else hi
@@ -150,6 +156,12 @@ def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_
             over = np.maximum(db - hi[ib], 0.0)
             e += np.sum(r[ib] * (under ** 2 + over ** 2))
             g[ib] += (2.0 * r[ib] * (over - under))[:, None] * u
+        if field is not None:
+            D, gD = field(P)
+            under = np.maximum(flo - D, 0.0)
+            over = np.maximum(D - fhi, 0.0)
+            e += FIELD_STIFFNESS * np.sum(r * (under ** 2 + over ** 2))
+            g += (2.0 * FIELD_STIFFNESS * r * (over - under))[:, None] * gD
         return e, g.ravel()
 
     lb = np.column_stack([r, r]).ravel()
@@ -197,7 +209,8 @@ def _slope(porosity):
 
 
 def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity=0.0, cell=0.25,
-         growth_range=(0.5, 2.0), tol=5e-4, maxevals=10, log=None, label="", opening=0.0):
+         growth_range=(0.5, 2.0), tol=5e-4, maxevals=10, log=None, label="", opening=0.0, pockets=False,
+         n_mortar=None):
     """Mortar discs (nominal radii r0, grown by one factor g) and, with w > 0, ITZ discs (radius
     ri) within w of the fixed discs' outline, relaxed and searched until the mortar region's
     porosity (box minus the fixed discs and the w band) is ``porosity`` within tol, and the ITZ
@@ -210,8 +223,13 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
     import time
 
     t0, seen = time.perf_counter(), {"last": time.perf_counter(), "k": 0}
-    R, mort_mask, itz_mask = regions(W, H, cell, fixed, w, opening)
-    m_n = len(r0)
+    pockets = bool(pockets and fixed is not None and len(fixed[1]) and w > 0 and opening > 0)
+    R, mort_mask, itz_mask = (pocket_regions if pockets else regions)(W, H, cell, fixed, w, opening)
+    field = RegionField(pocket_regions(W, H, 0.5 * cell, fixed, w, opening)[1], W, H) if pockets else None
+    by_count = n_mortar is not None
+    r_pool = np.asarray(r0, float)
+    m_n = int(n_mortar) if by_count else len(r0)
+    r0 = r_pool[:m_n]
     say = log if log is not None else (lambda *_: None)
     if fixed is not None and not len(fixed[1]):
         fixed = None
@@ -219,15 +237,23 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
     n_i, pool = 0, np.zeros((0, 2))
     if w > 0 and ri > 0 and fixed is not None:
         n_i = int(round((1.0 - itz_porosity) * itz_mask.sum() * cell_area / (np.pi * ri * ri)))
-        pool = sample(rng, int(1.3 * n_i) + 64, W, H,
-                      lambda c: (lambda d: (d > 0.5 * ri) & (d < w - 0.5 * ri))(outline_distance(c, fixed)))
-    if fixed is None:
+        if pockets:
+            pool = sample(rng, int(1.3 * n_i) + 64, W, H,
+                          lambda c: (outline_distance(c, fixed) > 0.5 * ri) & (field(c)[0] > 0.5 * ri))
+        else:
+            pool = sample(rng, int(1.3 * n_i) + 64, W, H,
+                          lambda c: (lambda d: (d > 0.5 * ri) & (d < w - 0.5 * ri))(outline_distance(c, fixed)))
+    if pockets:
+        def ok(c):
+            return field(c)[0] < -0.5 * r_pool.max()
+    elif fixed is None:
         def ok(c):
             return np.ones(len(c), bool)
     else:
         def ok(c):
             return outline_distance(c, fixed) > w + 0.5 * r0.max()
-    xy_m = sample(rng, m_n, W, H, ok)
+    m_pool = sample(rng, len(r_pool), W, H, ok)
+    xy_m = m_pool[:m_n]
     say(f"  specimen{label}: {m_n} mortar + {n_i} ITZ discs placed, raster {R.nx} x {R.ny}, "
         f"{time.perf_counter() - t0:.0f} s")
 
@@ -240,23 +266,32 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
 
     one_disc = np.pi * ri * ri / max(itz_mask.sum() * cell_area, 1e-300)   # ITZ porosity per disc
     tol_i = max(2.0 * tol, 0.6 * one_disc)
+    one_mortar = np.pi * float(np.mean(r_pool ** 2)) / max(mort_mask.sum() * cell_area, 1e-300)
+    tol_m = max(tol, 0.6 * one_mortar) if by_count else tol
     xy, hist, iters = np.vstack([xy_m, pool[:n_i]]), [], 0
-    g = float(np.clip(g0, *growth_range))
+    g = 1.0 if by_count else float(np.clip(g0, *growth_range))
     for k in range(maxevals):
         rr = np.concatenate([g * r0, np.full(n_i, ri)])
         lo = np.concatenate([w + g * r0 if n_i or w > 0 else np.full(m_n, -np.inf), np.full(n_i, -np.inf)])
         hi = np.concatenate([np.full(m_n, np.inf), np.full(n_i, w - ri)])
         seen["k"] = k
-        xy, it = relax(xy, rr, W, H, fixed, lo, hi, maxiter=MAXITER_FIRST if k == 0 else MAXITER_WARM, tick=tick)
+        walls = {}
+        if pockets:
+            lo, hi = np.full(len(rr), -np.inf), np.full(len(rr), np.inf)
+            walls = dict(field=field, flo=np.concatenate([np.full(m_n, -np.inf), np.full(n_i, ITZ_WALL * ri)]),
+                         fhi=np.concatenate([-MORTAR_WALL * g * r0, np.full(n_i, np.inf)]))
+        xy, it = relax(xy, rr, W, H, fixed, lo, hi, maxiter=MAXITER_FIRST if k == 0 else MAXITER_WARM, tick=tick,
+                       **walls)
         iters += it
         cov = R.cover(xy[:, 0], xy[:, 1], rr)
         e_m = float(1.0 - cov[mort_mask].mean()) - porosity
         e_i = float(1.0 - cov[itz_mask].mean()) - itz_porosity if n_i else 0.0
-        hist.append((g, e_m))
-        say(f"  specimen{label}: relaxation {k + 1} (growth {g:.4g}, porosity {porosity + e_m:.4g}"
+        hist.append((m_n if by_count else g, e_m))
+        say(f"  specimen{label}: relaxation {k + 1} (" + (f"{m_n} mortar discs" if by_count else f"growth {g:.4g}")
+            + f", porosity {porosity + e_m:.4g}"
             + (f", ITZ {itz_porosity + e_i:.4g} with {n_i} discs" if n_i else "")
             + f", {it} iterations), {time.perf_counter() - t0:.0f} s")
-        if abs(e_m) <= tol and abs(e_i) <= tol_i:
+        if abs(e_m) <= tol_m and abs(e_i) <= tol_i:
             break
         if n_i and abs(e_i) > tol_i:                  # ITZ count: one disc ~ pi ri^2 of the band
             dn = int(round(e_i * itz_mask.sum() * cell_area / (np.pi * ri * ri)))
@@ -270,8 +305,18 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
             s = s if s < 0 else _slope(porosity)
         else:
             s = _slope(porosity)
-        g = float(np.clip(g * np.exp(-e_m / s), *growth_range))
-    return dict(xy=xy, r=rr, g=hist[-1][0], n_itz=n_i,
+        if not by_count:
+            g = float(np.clip(g * np.exp(-e_m / s), *growth_range))
+        elif abs(e_m) > tol_m:                        # mortar count: a secant on ln(count)
+            s = s if len(hist) >= 2 and hist[-1][1] != hist[-2][1] and hist[-1][0] != hist[-2][0] \
+                else 0.5 * _slope(porosity)
+            n_new = int(np.clip(round(m_n * np.exp(-e_m / s)), 1, len(r_pool)))
+            if n_new == m_n:
+                n_new = int(np.clip(m_n + (1 if e_m > 0 else -1), 1, len(r_pool)))
+            keep = xy[:min(m_n, n_new)]
+            xy = np.vstack([keep, m_pool[m_n:n_new], xy[m_n:]]) if n_new > m_n else np.vstack([keep, xy[m_n:]])
+            m_n, r0 = n_new, r_pool[:n_new]
+    return dict(xy=xy, r=rr, g=1.0 if by_count else hist[-1][0], n_itz=n_i,
                 e_m=e_m, e_i=e_i, evals=len(hist), iters=iters, cells=(R.nx, R.ny))
 
 
@@ -296,7 +341,58 @@ def regions(W, H, cell, fixed, w, opening=0.0):
     return R, mortar, band & ~inside
 
 
-def region_fractions(W, H, cell, fixed, w, opening=0.0):
-    """(mortar, ITZ) area fractions of the box (regions)."""
-    _, mm, im = regions(W, H, cell, fixed, w, opening)
+def region_fractions(W, H, cell, fixed, w, opening=0.0, pockets=False):
+    """(mortar, ITZ) area fractions of the box (regions, or pocket_regions with ``pockets``)."""
+    _, mm, im = (pocket_regions if pockets else regions)(W, H, cell, fixed, w, opening)
     return float(mm.mean()), float(im.mean())
+
+
+def pocket_regions(W, H, cell, fixed, w, opening):
+    """(raster, mortar mask, ITZ mask) of a matrix whose narrow pockets are ITZ: the mortar
+    region is the part farther than w from the fixed discs' outline that a disc of radius
+    ``opening`` sweeps (erosion of the cells outside the band by the disc, then dilation, both
+    by Euclidean distance transforms, the box's outside counting as free); the ITZ region is the
+    rest outside the fixed discs (the bands and the pockets between close aggregates too narrow
+    for that disc)."""
+    from scipy.ndimage import distance_transform_edt
+
+    R = Raster(W, H, cell)
+    F, rho = fixed
+    inside = R.cover(F[:, 0], F[:, 1], rho)
+    free = ~R.cover(F[:, 0], F[:, 1], rho + w)
+    h = (W / R.nx, H / R.ny)
+    core = distance_transform_edt(free, sampling=(h[1], h[0])) > opening
+    mortar = ((distance_transform_edt(~core, sampling=(h[1], h[0])) <= opening) & free) if core.any() \
+        else np.zeros_like(free)
+    return R, mortar, ~inside & ~mortar
+
+
+class RegionField:
+    """Signed distance to a region of a raster (boolean mask [iy, ix] of the box W x H):
+    negative inside, positive outside, the boundary half a cell beyond the last cell centre;
+    bilinear between cell centres. field(points (n, 2)) -> (distance (n,), gradient (n, 2))."""
+
+    def __init__(self, mask, W, H):
+        from scipy.ndimage import distance_transform_edt
+
+        self.ny, self.nx = mask.shape
+        self.hx, self.hy = W / self.nx, H / self.ny
+        s, half = (self.hy, self.hx), 0.5 * min(self.hx, self.hy)
+        if not mask.any():
+            self.D = np.full(mask.shape, np.inf)
+            return
+        inn = distance_transform_edt(mask, sampling=s)
+        out = distance_transform_edt(~mask, sampling=s)
+        self.D = np.where(mask, half - inn, out - half)
+
+    def __call__(self, P):
+        fx, fy = P[:, 0] / self.hx - 0.5, P[:, 1] / self.hy - 0.5
+        i0 = np.clip(np.floor(fx).astype(np.int64), 0, self.nx - 2)
+        j0 = np.clip(np.floor(fy).astype(np.int64), 0, self.ny - 2)
+        tx, ty = np.clip(fx - i0, 0.0, 1.0), np.clip(fy - j0, 0.0, 1.0)
+        D = self.D
+        d00, d10, d01, d11 = D[j0, i0], D[j0, i0 + 1], D[j0 + 1, i0], D[j0 + 1, i0 + 1]
+        val = (1 - tx) * (1 - ty) * d00 + tx * (1 - ty) * d10 + (1 - tx) * ty * d01 + tx * ty * d11
+        gx = ((1 - ty) * (d10 - d00) + ty * (d11 - d01)) / self.hx
+        gy = ((1 - tx) * (d01 - d00) + tx * (d11 - d10)) / self.hy
+        return val, np.column_stack([gx, gy])

@@ -4,15 +4,18 @@ Every measure is recomputed here from the discs (numpy / scipy), not read from t
 
 import numpy as np
 import pytest
-from scipy.ndimage import binary_opening
+from scipy.ndimage import binary_dilation, binary_erosion
 from scipy.spatial import cKDTree
 
 from dempore_warp.config import ConfigError, GradingConfig
-from dempore_warp.specimen import (PHASE_AGGREGATE, PHASE_ITZ, PHASE_MORTAR, check_geometry, generate_specimen)
+from dempore_warp.specimen import (PHASE_AGGREGATE, PHASE_ITZ, PHASE_MORTAR, check_geometry, fingerprint,
+                                   generate_specimen)
 
 SIDE, DMAX = 0.03, 8e-3
 GRADING = GradingConfig(d_max=DMAX)
 W_ITZ = 3 * 0.25e-3
+N = 1200                      # raster of the checks: 25 um cells
+OPEN = 0.5e-3                 # the mortar region is swept by a disc of this radius (a mean mortar diameter)
 
 
 @pytest.fixture(scope="module")
@@ -67,43 +70,85 @@ def test_clumps_do_not_overlap_and_are_rigid_bodies(conc):
     assert np.all(gap >= 0.25e-3 * (1 - 1e-9))          # one ITZ disc between any two clumps
 
 
-@pytest.mark.xfail(reason="known defect: in narrow pockets between aggregates some ITZ discs are pushed past "
-                          "the band's soft outer wall by the grown mortar discs", strict=False)
-def test_itz_discs_lie_in_the_band(conc):
+def regions(conc):
+    """(aggregate, mortar, ITZ) masks on the N x N raster, recomputed from the aggregate discs:
+    mortar = the cells outside the ITZ band (within W_ITZ of the aggregates) that a disc of radius
+    OPEN sweeps (binary erosion, the outside of the box free, then dilation); ITZ = the rest of
+    the matrix (the bands and the pockets too narrow for that disc)."""
+    a = conc.phase == PHASE_AGGREGATE
+    inside = raster(conc.x[a], conc.y[a], conc.r[a], SIDE, N)
+    free = ~raster(conc.x[a], conc.y[a], conc.r[a] + W_ITZ, SIDE, N)
+    k = int(round(OPEN / (SIDE / N)))
+    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    disc = xx * xx + yy * yy <= k * k
+    mortar = binary_dilation(binary_erosion(free, structure=disc, border_value=1), structure=disc) & free
+    return inside, mortar, ~inside & ~mortar
+
+
+@pytest.fixture(scope="module")
+def masks(conc):
+    return regions(conc)
+
+
+def distance_to(mask, pts):
+    """Distance from points to the nearest cell centre of a mask (cKDTree)."""
+    g = (np.arange(N) + 0.5) * SIDE / N
+    iy, ix = np.nonzero(mask)
+    return cKDTree(np.column_stack([g[ix], g[iy]])).query(pts)[0]
+
+
+def test_itz_discs_lie_in_the_itz_region(conc, masks):
+    """Every ITZ disc is outside the aggregates and its centre at least half its radius (less half
+    a cell) from the mortar region: the ITZ fills the bands and the narrow pockets only."""
+    _, mortar, _ = masks
     a, i = conc.phase == PHASE_AGGREGATE, conc.phase == PHASE_ITZ
     P, r = np.column_stack([conc.x[a], conc.y[a]]), conc.r[a]
-    d, k = cKDTree(P).query(np.column_stack([conc.x[i], conc.y[i]]), k=16)
-    dist = np.min(d - r[k], axis=1)                      # to the union of the aggregate discs
+    c = np.column_stack([conc.x[i], conc.y[i]])
+    d, k = cKDTree(P).query(c, k=16)
     assert i.sum() > 1000 and np.allclose(2 * conc.r[i], 0.25e-3)
-    assert np.all(dist > 0) and np.all(dist + conc.r[i] <= W_ITZ + 0.5 * 0.125e-3)   # soft outer wall
+    assert np.all(np.min(d - r[k], axis=1) > 0)
+    assert np.all(distance_to(mortar, c) >= 0.5 * 0.125e-3 - 0.5 * SIDE / N)
 
 
-def test_mortar_and_itz_porosity(conc):
-    n = 1200
-    a, mo = conc.phase == PHASE_AGGREGATE, conc.phase == PHASE_MORTAR
-    inside = raster(conc.x[a], conc.y[a], conc.r[a], SIDE, n)
-    band = raster(conc.x[a], conc.y[a], conc.r[a] + W_ITZ, SIDE, n)
-    cov = raster(conc.x, conc.y, conc.r, SIDE, n)
-    k = int(round(0.25e-3 / (SIDE / n)))               # opened by a disc of the mean mortar radius
-    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
-    mortar = binary_opening(~band, structure=xx * xx + yy * yy <= k * k, border_value=1)
-    assert mo.sum() > 100
+def test_mortar_discs_lie_in_the_mortar_region_at_their_size(conc, masks):
+    """Mortar centres at least a quarter radius inside the mortar region; their diameters in the
+    configured d range 0.25-0.75 mm (the porosity is set by their count, not by growing them)."""
+    inside, _, itz = masks
+    mo = conc.phase == PHASE_MORTAR
+    c = np.column_stack([conc.x[mo], conc.y[mo]])
+    assert np.all(distance_to(inside | itz, c) >= 0.25 * conc.r[mo] - 0.5 * SIDE / N)
+    d = 2 * conc.r[mo]
+    assert d.min() >= 0.25e-3 * (1 - 1e-12) and d.max() <= 0.75e-3 * (1 + 1e-12)
+    assert d.min() < 0.27e-3 and d.max() > 0.73e-3          # the whole range is drawn
+
+
+def test_mortar_and_itz_porosity(conc, masks):
+    inside, mortar, itz = masks
+    cov = raster(conc.x, conc.y, conc.r, SIDE, N)
+    assert (conc.phase == PHASE_MORTAR).sum() > 100 and mortar.mean() > 0.03
     assert 1 - cov[mortar].mean() == pytest.approx(0.05, abs=0.01)
-    assert 1 - cov[band & ~inside].mean() == pytest.approx(0.20, abs=0.01)
+    assert 1 - cov[itz].mean() == pytest.approx(0.20, abs=0.01)
     check_geometry(conc)
 
 
-def test_aggregates_deterministic_by_seed():
-    """The drawn and placed aggregates of one seed are the same twice (the matrix's relaxation is
-    the scalable generator's, whose determinism tests/test_specimen.py checks)."""
-    from dempore_warp.grading import draw_aggregates, place
+def test_close_aggregates_reach_the_porosity():
+    """24 x 24 mm with aggregates up to 6 mm: close aggregates, the mortar porosity still on target."""
+    p = generate_specimen("concrete", seed=1, width=0.024, height=0.024, grading=GradingConfig(d_max=6e-3))
+    mo = p.phase == PHASE_MORTAR
+    d = 2 * p.r[mo]
+    assert d.min() >= 0.25e-3 * (1 - 1e-12) and d.max() <= 0.75e-3 * (1 + 1e-12)
+    assert abs(p.info["porosity_estimate"] - 0.05) <= 5e-3 and abs(p.info["itz_porosity_estimate"] - 0.2) <= 5e-3
 
-    def run(seed):
-        rng = np.random.default_rng(seed)
-        clumps = draw_aggregates(rng, 0.45 * SIDE * SIDE, GRADING, 0.375e-3)
-        return np.concatenate([np.ravel(c) for c, _ in place(rng, clumps, SIDE, SIDE, 0.25e-3, GRADING)])
 
-    assert np.array_equal(run(3), run(3)) and not np.array_equal(run(3)[:50], run(4)[:50])
+def test_concrete_specimen_deterministic_by_seed():
+    """The whole concrete specimen (aggregates, ITZ, mortar): one seed gives the same fingerprint
+    twice, another seed another one."""
+    def make(seed):
+        return fingerprint(generate_specimen("concrete", seed=seed, width=0.016, height=0.016,
+                                             grading=GradingConfig(d_min=2e-3, d_max=5e-3, fraction=0.35)))
+
+    a = make(3)
+    assert a == make(3) and a != make(4)
 
 
 def test_a_fraction_the_box_cannot_hold_names_the_key():
