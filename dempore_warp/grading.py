@@ -227,6 +227,7 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
     areas = np.array([c[3] for c in clumps])
     extra = dict(clump_of=np.repeat(np.arange(len(placed), dtype=np.int32), [len(r) for _, r in placed]),
                  itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity, itz_width=w,
+                 mortar_opening=OPENING * L,
                  aggregates=len(placed), aggregate_sizes=sizes.tolist(), aggregate_areas=areas.tolist(),
                  aggregate_fraction=float(areas.sum() / (width * height)),
                  grading_ks=grading_deviation(sizes, areas, g))

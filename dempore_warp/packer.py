@@ -267,10 +267,11 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
     one_disc = np.pi * ri * ri / max(itz_mask.sum() * cell_area, 1e-300)   # ITZ porosity per disc
     tol_i = max(2.0 * tol, 0.6 * one_disc)
     one_mortar = np.pi * float(np.mean(r_pool ** 2)) / max(mort_mask.sum() * cell_area, 1e-300)
-    tol_m = max(tol, 0.6 * one_mortar) if by_count else tol
+    tol_m = min(max(tol, 0.25 * one_mortar), 4 * tol) if by_count else tol
     xy, hist, iters = np.vstack([xy_m, pool[:n_i]]), [], 0
     g = 1.0 if by_count else float(np.clip(g0, *growth_range))
-    for k in range(maxevals):
+    best = None                                       # by count: the best relaxation is returned
+    for k in range(2 * maxevals if by_count else maxevals):
         rr = np.concatenate([g * r0, np.full(n_i, ri)])
         lo = np.concatenate([w + g * r0 if n_i or w > 0 else np.full(m_n, -np.inf), np.full(n_i, -np.inf)])
         hi = np.concatenate([np.full(m_n, np.inf), np.full(n_i, w - ri)])
@@ -291,6 +292,8 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
             + f", porosity {porosity + e_m:.4g}"
             + (f", ITZ {itz_porosity + e_i:.4g} with {n_i} discs" if n_i else "")
             + f", {it} iterations), {time.perf_counter() - t0:.0f} s")
+        if by_count and (best is None or max(abs(e_m) / tol_m, abs(e_i) / tol_i) < best[0]):
+            best = (max(abs(e_m) / tol_m, abs(e_i) / tol_i), xy.copy(), rr.copy(), n_i, e_m, e_i)
         if abs(e_m) <= tol_m and abs(e_i) <= tol_i:
             break
         if n_i and abs(e_i) > tol_i:                  # ITZ count: one disc ~ pi ri^2 of the band
@@ -316,6 +319,8 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
             keep = xy[:min(m_n, n_new)]
             xy = np.vstack([keep, m_pool[m_n:n_new], xy[m_n:]]) if n_new > m_n else np.vstack([keep, xy[m_n:]])
             m_n, r0 = n_new, r_pool[:n_new]
+    if by_count:
+        _, xy, rr, n_i, e_m, e_i = best
     return dict(xy=xy, r=rr, g=1.0 if by_count else hist[-1][0], n_itz=n_i,
                 e_m=e_m, e_i=e_i, evals=len(hist), iters=iters, cells=(R.nx, R.ny))
 
@@ -354,17 +359,23 @@ def pocket_regions(W, H, cell, fixed, w, opening):
     by Euclidean distance transforms, the box's outside counting as free); the ITZ region is the
     rest outside the fixed discs (the bands and the pockets between close aggregates too narrow
     for that disc)."""
-    from scipy.ndimage import distance_transform_edt
 
     R = Raster(W, H, cell)
-    F, rho = fixed
-    inside = R.cover(F[:, 0], F[:, 1], rho)
-    free = ~R.cover(F[:, 0], F[:, 1], rho + w)
-    h = (W / R.nx, H / R.ny)
-    core = distance_transform_edt(free, sampling=(h[1], h[0])) > opening
-    mortar = ((distance_transform_edt(~core, sampling=(h[1], h[0])) <= opening) & free) if core.any() \
+    return (R,) + pocket_masks(W, H, R.nx, R.ny, fixed, w, opening)
+
+
+def pocket_masks(W, H, nx, ny, fixed, w, opening):
+    """(mortar, ITZ) masks [iy, ix] of pocket_regions on an nx x ny cell-centre raster."""
+    from scipy.ndimage import distance_transform_edt
+
+    F, rho = np.asarray(fixed[0], float), np.asarray(fixed[1], float)
+    inside = covered(F[:, 0], F[:, 1], rho, W, H, nx, ny)
+    free = ~covered(F[:, 0], F[:, 1], rho + w, W, H, nx, ny)
+    h = (H / ny, W / nx)
+    core = distance_transform_edt(free, sampling=h) > opening
+    mortar = ((distance_transform_edt(~core, sampling=h) <= opening) & free) if core.any() \
         else np.zeros_like(free)
-    return R, mortar, ~inside & ~mortar
+    return mortar, ~inside & ~mortar
 
 
 class RegionField:

@@ -129,18 +129,36 @@ def _regions(p: Packing):
     return agg, w
 
 
+def _pocket_mask(p: Packing, agg, w, which):
+    """Mask callable of a concrete specimen's mortar (which 0) or ITZ (1) region (packer.pocket_masks:
+    narrow pockets are ITZ) on the cell-centre raster of the box that X, Y sample."""
+    from .packer import pocket_masks
+
+    def mask(X, Y):
+        ny, nx = np.shape(X)
+        return pocket_masks(p.width, p.height, nx, ny, (np.column_stack(agg[:2]), agg[2]), w,
+                            float(p.info["mortar_opening"]))[which]
+    return mask
+
+
 def itz_region(p: Packing):
     """Mask callable (X, Y) -> bool of the ITZ annulus: 0 < distance to the aggregate outline
-    <= ITZ width (metres); None without an ITZ."""
+    <= ITZ width (metres); a concrete specimen's ITZ region (bands and narrow pockets) on the
+    raster X, Y sample; None without an ITZ."""
     agg, w = _regions(p)
     if agg is None or w <= 0.0:
         return None
+    if "mortar_opening" in (p.info or {}):
+        return _pocket_mask(p, agg, w, 1)
     return lambda X, Y: (lambda d: (d > 0.0) & (d <= w))(_outline_distance(X, Y, *agg))
 
 
 def mortar_region(p: Packing):
-    """Mask callable of the mortar region (box minus aggregate and ITZ annulus); None for mortar."""
+    """Mask callable of the mortar region (box minus aggregate and ITZ annulus; a concrete
+    specimen's: minus its narrow pockets too); None for mortar."""
     agg, w = _regions(p)
+    if agg is not None and "mortar_opening" in (p.info or {}):
+        return _pocket_mask(p, agg, w, 0)
     return None if agg is None else (lambda X, Y: _outline_distance(X, Y, *agg) > w)
 
 
