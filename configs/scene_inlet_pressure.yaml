@@ -15,11 +15,11 @@ scenes:
   - name: inlet_low
     target: T14
     paper: "low pressure: ITZ slows saturation"
-    description: "Inlet water at 0.14 MPa (capillary-dominated): mortar against mortar + aggregate + ITZ."
+    description: "Inlet water at 0.14 MPa (capillary-dominated): mortar against mortar + aggregate + ITZ. The metric is the time to replace half the initial gas volume by liquid (time_to_gas_replaced_s), as in the gas content scene."
     config: capillary_mortar.yaml
     set: {capillary.sorptivity_test: false, capillary.duration: 60.0, capillary.samples: 30, capillary.map_times: [60.0], output.vtk: false}
     plot: saturated_fraction
-    expect: {metric: time_to_full_saturation_s, increasing: [mortar, ITZ]}
+    expect: {metric: time_to_gas_replaced_s, increasing: [mortar, ITZ]}
     variants:
       - {label: mortar, set: {specimen.kind: mortar}}
       - {label: ITZ, set: {specimen.kind: itz}}

@@ -362,6 +362,9 @@ class CapillaryConfig:
                           listable=True)
     high_pressure: float | None = opt(None, "VPs at or above this absolute pressure form the high hydraulic "
                                       "pressure zone; null = the inlet pressure", "Pa", gt=0)
+    gas_replaced_fraction: float = opt(0.5, "time to replace this fraction of the initial gas volume by liquid "
+                                       "(time_to_gas_replaced_s): a filling time that exists while trapped gas "
+                                       "still creeps out", "1", gt=0, le=1)
     uptake_complete: float = opt(0.99, "time to full saturation: the absorbed liquid reaches this fraction of "
                                  "its final value (the trapped gas bounds it)", "1", gt=0, lt=1)
     sorptivity_dt_max: float = opt(1.0, "flow.dt_max of the sorptivity stage: its S does not depend on it "

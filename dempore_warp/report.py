@@ -62,7 +62,7 @@ def why(target, results):
     return WHY[target].format(**facts)
 
 
-SCENE_METRICS = ("time_to_full_saturation_s", "absorbed_final_mm", "saturated_fraction_final",
+SCENE_METRICS = ("time_to_full_saturation_s", "time_to_gas_replaced_s", "absorbed_final_mm", "saturated_fraction_final",
                  "saturated_height_final_mm", "mean_saturation_final")
 
 

@@ -234,6 +234,21 @@ def test_uptake_time_of_an_exponential_approach():
     assert uptake_time(tc, ac / ac[-1], 0.99) == pytest.approx(4.0 * np.log(100), abs=0.05)  # grid: 19
 
 
+def test_gas_replaced_time_of_an_exponential_filling():
+    from dempore_warp.experiments.capillary import first_crossing, gas_replaced
+
+    # a specimen from s0 = 0.7 filling towards 1 as 1 - 0.3 exp(-t / tau): half its gas is replaced
+    # at t = tau ln 2, whatever the sampling (linear between samples)
+    tau = 6.0
+    for t in (np.linspace(0, 60, 3001), 60 * (np.arange(31) / 30) ** 2):
+        s = 1.0 - 0.3 * np.exp(-t / tau)
+        r = gas_replaced(s)
+        assert r[0] == 0.0 and r[-1] == pytest.approx(1 - np.exp(-60 / tau))
+        assert first_crossing(t, r, 0.5) == pytest.approx(tau * np.log(2), rel=2e-2)
+    assert first_crossing(t, r, 0.9999999) is None  # never reached
+    assert np.all(gas_replaced(np.ones(5)) == 0.0)  # a specimen that starts full has no gas to replace
+
+
 def test_horizontal_load_turns_the_specimen_and_its_water_face():
     from dempore_warp.experiments.capillary import load_frame
 

@@ -26,7 +26,7 @@ def numpy_laws(m, qa, sa, qb, sb, wa, wb, h, k, outside):
     up_a = dq >= 0.0
     q_up = np.where(up_a, qa, qb)
     s_up = np.clip(np.where(up_a, sa, sb), 0.0, 1.0)
-    ds_in = (np.where(up_a, sa, sb) > 0.0) & (np.where(up_a, sa, sb) < 1.0)
+    ds_in = (np.where(up_a, sa, sb) >= 0.0) & (np.where(up_a, sa, sb) <= 1.0)
     rl_up, rg_up = rho_l(q_up), rho_g(q_up)
     drl_up, drg_up = m.c_l * rl_up, drho_g(q_up)
     both, none = wa & wb, ~wa & ~wb
@@ -55,7 +55,7 @@ def numpy_laws(m, qa, sa, qb, sb, wa, wb, h, k, outside):
     F = rlw * Kl * swc * D
     dF_dqw = m.c_l * rlw * Kl * swc * D + rlw * Kl * swc
     dF_dqg = -rlw * Kl * swc
-    dF_dsw = np.where((sw > 0.0) & (sw < 1.0), rlw * Kl * D, 0.0)
+    dF_dsw = np.where((sw >= 0.0) & (sw <= 1.0), rlw * Kl * D, 0.0)
     Fl = np.where(liq, sign * F, Fl)
     dFl_dqa = np.where(liq, sign * np.where(wa, dF_dqw, dF_dqg), dFl_dqa)
     dFl_dqb = np.where(liq, sign * np.where(wa, dF_dqg, dF_dqw), dFl_dqb)
@@ -68,7 +68,7 @@ def numpy_laws(m, qa, sa, qb, sb, wa, wb, h, k, outside):
     G = rgg * Kg * sgc * E
     dG_dqg = drho_g(qg) * Kg * sgc * E + rgg * Kg * sgc
     dG_dqw = -rgg * Kg * sgc
-    dG_dsg = np.where((sg > 0.0) & (sg < 1.0), -rgg * Kg * E, 0.0)
+    dG_dsg = np.where((sg >= 0.0) & (sg <= 1.0), -rgg * Kg * E, 0.0)
     Fg = np.where(gas, -sign * G, Fg)
     dFg_dqa = np.where(gas, -sign * np.where(wa, dG_dqw, dG_dqg), dFg_dqa)
     dFg_dqb = np.where(gas, -sign * np.where(wa, dG_dqg, dG_dqw), dFg_dqb)

@@ -13,7 +13,10 @@ Maps at ``map_times`` (the four panels of the paper's Figs. 2-4):
   (d) the high hydraulic pressure zone: p >= ``capillary.high_pressure`` (default: the inlet's).
 Time to full saturation [C]: the trapped gas cannot leave a sealed specimen, so "full" is as full
 as it gets: the first time the absorbed liquid reaches ``uptake_complete`` of its final value
-(null if the uptake was still rising over the last tenth of the run).
+(null if the uptake was still rising over the last tenth of the run). Gas pressed above a
+reservoir's entry pressure leaves through the inlet face, so the uptake can creep on for
+minutes; the time to replace ``gas_replaced_fraction`` of the initial gas volume (from the
+volume-mean saturation) is a filling time that exists all the same.
 Hall's sorptivity S: with ``sorptivity_test`` the sorptivity test (sorptivity.py, dry start, gas
 vented on the opposite face) runs first on the same specimen and network; its S is the summary's.
 """
@@ -70,6 +73,26 @@ def uptake_time(t, absorbed, fraction):
     if k == 0 or a[k] == a[k - 1]:
         return float(t[k])
     return float(t[k - 1] + (t[k] - t[k - 1]) * (goal - a[k - 1]) / (a[k] - a[k - 1]))
+
+
+def gas_replaced(mean_saturation):
+    """Fraction of the initial gas volume replaced by liquid along a curve of the volume-mean
+    saturation: (s(t) - s(0)) / (1 - s(0)); zeros where the specimen starts full."""
+    s = np.asarray(mean_saturation, dtype=np.float64)
+    gas0 = 1.0 - s[0] if len(s) else 0.0
+    return (s - s[0]) / gas0 if gas0 > 0.0 else np.zeros_like(s)
+
+
+def first_crossing(t, y, level):
+    """First time y reaches level, linear between the samples around the crossing; None if never."""
+    t, y = np.asarray(t, dtype=np.float64), np.asarray(y, dtype=np.float64)
+    hit = y >= level
+    if not hit.any():
+        return None
+    k = int(np.argmax(hit))
+    if k == 0 or y[k] == y[k - 1]:
+        return float(t[k])
+    return float(t[k - 1] + (t[k] - t[k - 1]) * (level - y[k - 1]) / (y[k] - y[k - 1]))
 
 
 def sorptivity_stage_config(cfg):
@@ -216,6 +239,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
     bal = cf.runner.mass_balance()
     t_full = uptake_time(curve["time_s"], curve["absorbed_m"], cc.uptake_complete) if status == "completed" else None
+    replaced = gas_replaced(curve["mean_saturation"])
+    t_replaced = first_crossing(curve["time_s"], replaced, cc.gas_replaced_fraction)
     if stats["re_max"] > cfg.flow.reynolds_limit:
         log(f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
             f"{cfg.flow.reynolds_limit:g} (not laminar)")
@@ -229,6 +254,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
         "pc_max_Pa": max(stats["pc_max"], hall[0]["pc_max_Pa"] if hall else 0.0),
         "pc_max_capillary_test_Pa": stats["pc_max"],
         "time_to_full_saturation_s": t_full,
+        "gas_replaced_final": float(replaced[-1]) if len(replaced) else 0.0,
+        "time_to_gas_replaced_s": t_replaced,
         "absorbed_final_mm": float(curve["absorbed_m"][-1] * 1e3),
         "saturated_height_final_mm": float(curve["saturated_height_m"][-1] * 1e3),
         "saturated_fraction_final": curve["saturated_fraction"][-1],

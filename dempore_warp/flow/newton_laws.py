@@ -49,7 +49,12 @@ def drho_g(q: wp.float64, c: Laws):
 
 @wp.func
 def inside(s: wp.float64):
-    return s > wp.float64(0.0) and s < wp.float64(1.0)
+    """Whether a donor's s carries a partial in s: on the closed [0, 1], the one-sided partial
+    of the clamp at a bound (s = 1 or 0 exactly, where a VP has just filled or emptied), so a
+    VP at a bound keeps its s-column in J; outside it (an overshoot) the clamp is flat. The
+    one-sided partials cut the mortar capillary stage's Newton iterations by a third and its
+    failed steps by half (docs/numerics.md §8)."""
+    return s >= wp.float64(0.0) and s <= wp.float64(1.0)
 
 
 @wp.func
