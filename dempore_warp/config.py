@@ -23,14 +23,15 @@ from pathlib import Path
 
 import yaml
 
+from .flow.newton_common import PRECONDITIONERS, PREDICTORS
+
 TESTS = ("uniaxial", "permeability", "sorptivity", "capillary")
 MECHANICS_MODES = ("none", "quasi_static", "dynamic")
 LOAD_DIRECTIONS = ("vertical", "horizontal")
 FLOW_SCHEMES = ("implicit", "explicit")
 LINEAR_SOLVERS = ("auto", "direct", "iterative")
-PRECONDITIONERS = ("amg", "jacobi")
+# PRECONDITIONERS, PREDICTORS: the flow's own choices (flow/newton_common.py)
 AMG_PRECISIONS = ("float64", "float32")
-PREDICTORS = ("auto", "none", "linear")
 SPECIMEN_KINDS = ("mortar", "aggregate", "itz", "concrete")
 SPECIMEN_GENERATORS = ("auto", "exact", "scalable")
 GRADING_CURVES = ("fuller",)

@@ -43,44 +43,16 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
 
-from ..config import PREDICTORS
 from .eos import update_pressure
 from .explicit import FlowDiverged, mass_balance, update_masses
 from .build import gas_density, liquid_density
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
+from .newton_common import (DS_CHOP, LINE_SEARCH, MAX_NEWTON, PREDICTORS, ROUNDOFF, STALL_TOL,  # noqa: F401
+                            STALL_WINDOW, StepFailed, newton_done, stalled)
+from .newton_device import DeviceSteps, DeviceSystem, device_implicit_step
 from .newton_laws import channel_laws, make_laws
 
-LINE_SEARCH = 6
-DS_CHOP = 0.3  # largest saturation change of one Newton update
-ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's terms (float64 host sums)
-STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
 PREDICT_MAX = 4.0  # largest dt / dt_last of the linear predictor (a step after one cut short by an output time)
-MAX_NEWTON = 25  # Newton iterations of a step (module doc; config flow.max_newton has the same default)
-
-
-def newton_done(it, history, tol, max_newton, accept_tol, worst_vp):
-    """Whether Newton stops at iteration ``it`` with the residuals ``history`` (largest, Pa):
-    converged, stalled, or slow but acceptable at max_newton. Raises StepFailed where it cannot
-    converge (``worst_vp()``: the VP to name)."""
-    err = history[-1]
-    if err <= tol or stalled(history, tol):
-        return True
-    if it == max_newton and err <= accept_tol:
-        return True  # slow (kinks of the laws) but small: the mass update is conservative regardless
-    if it == max_newton:
-        raise StepFailed(f"Newton: pressure residual {err:.3g} Pa at VP {worst_vp()} after {max_newton} iterations")
-    return False
-
-
-def stalled(history, tol):
-    """Newton has stopped making progress at a small residual (round-off of the fluxes across
-    wide channels at large dt): further iterations only repeat it, so the step is taken."""
-    return (len(history) > STALL_WINDOW and history[-1] <= STALL_TOL * tol
-            and history[-1] > 0.5 * history[-1 - STALL_WINDOW])
-
-
-class StepFailed(Exception):
-    """An implicit step that cannot be taken at this dt (the runner retries with a smaller one)."""
 
 
 class ImplicitSystem:
@@ -417,8 +389,6 @@ class ImplicitRunner:
         self._rejected = False
         wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
         if self.iterative:
-            from .newton_device import DeviceSteps
-
             self._dev = DeviceSteps(m, d, self.weight, wet)
         else:
             self._wet = wet
@@ -430,8 +400,6 @@ class ImplicitRunner:
         if self.iterative and self.system is not None:
             self.system.refresh_geometry()  # same network: J's topology and the solver are kept
         elif self.iterative:
-            from .newton_device import DeviceSystem
-
             self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
                                        linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner,
                                        amg_precision=self.amg_precision, liquid_solve=self.liquid_solve)
@@ -471,8 +439,6 @@ class ImplicitRunner:
         """Take the Newton step; returns (ds, finite) or raises StepFailed (state untouched)."""
         opts = dict(newton_tol=self.newton_tol, max_newton=self.max_newton, accept_tol=self.accept_tol)
         if self.iterative:
-            from .newton_device import device_implicit_step
-
             try:
                 device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
                                      warm=self._dev.warm_arrays() if self.warm_start else None,

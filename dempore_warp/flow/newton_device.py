@@ -36,7 +36,6 @@ import warp as wp
 import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 
-from ..config import PRECONDITIONERS
 from .amg import AMGPreconditioner
 from .blockops import safe_inverse
 from .bicgstab import BiCGSTAB
@@ -44,7 +43,7 @@ from .eos import update_pressure
 from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
 from .launches import Launches
-from .implicit import DS_CHOP, LINE_SEARCH, MAX_NEWTON, ROUNDOFF, StepFailed, newton_done
+from .newton_common import DS_CHOP, LINE_SEARCH, MAX_NEWTON, PRECONDITIONERS, ROUNDOFF, StepFailed, newton_done
 from .newton_laws import face_eval, make_laws, row_scales, throat_eval, vp_residual, vp_start
 
 wp.set_module_options({"enable_backward": False})
