@@ -20,6 +20,7 @@ short window of the explicit scheme scaled to the case's duration (explicit need
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -32,12 +33,20 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, ROOT)
-from dempore_warp import wp_runtime  # noqa: E402
-from dempore_warp.config import PRECONDITIONERS  # noqa: E402
-from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt  # noqa: E402
+from dempore_warp import scene, wp_runtime  # noqa: E402
+from dempore_warp.config import PRECONDITIONERS, Config  # noqa: E402
+from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
 
 BC = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
+# the benchmark's physics: the schema's defaults with the paper's capillary law and midplane network
+GRID_PARAMS = dataclasses.replace(scene.network_params(Config()), ch=1.0, itz_ch=None, hydraulic_geometry="midplane",
+                                  hydraulic_offset=0.0, virtual_overlap=0.0)
+
+
+def flow_params(boundary):
+    """FlowParams of the benchmark: liquid at rest at P0, the paper's tube law."""
+    return dataclasses.replace(scene.flow_params(Config(), boundary, 1e5, 1.0), capillary_law="tube", pc_prefactor=1.0)
 WARMUP = 5  # implicit steps before the timed ones
 
 
@@ -51,7 +60,7 @@ def paper_network():
 
 def bench_explicit(net, device, precision="float64", target_s=3.0):
     wp = wp_runtime.init_warp()
-    m, d = build_flow(net, FlowParams(boundary=BC), device=device, precision=precision)
+    m, d = build_flow(net, flow_params(BC), device=device, precision=precision)
     dt = stable_dt(m, d, safety=0.5)
     r = FlowRunner(m, d, dt=dt, capture=True, chunk=200)
     r.advance(200)  # compile, capture
@@ -78,7 +87,7 @@ def bench_implicit(net, device, steps=20, solver="direct", preconditioner="amg",
     aggregation AMG); predictor: ImplicitRunner's; liquid_solve: the iterative Newton on the
     liquid rows alone where no gas is present (flow.liquid_solve; the whole run here)."""
     wp = wp_runtime.init_warp()
-    m, d = build_flow(net, FlowParams(boundary=BC), device=device)
+    m, d = build_flow(net, flow_params(BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     t0 = time.perf_counter()
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, preconditioner=preconditioner,
@@ -170,7 +179,7 @@ def main():
     args = ap.parse_args()
     wp = wp_runtime.init_warp()
     devices = args.device or (["cpu"] + (["cuda:0"] if wp.is_cuda_available() else []))
-    nets = [("paper", paper_network())] + [(f"grid{n}", grid_network(n)) for n in (args.vps or [100_000])]
+    nets = [("paper", paper_network())] + [(f"grid{n}", grid_network(n, GRID_PARAMS)) for n in (args.vps or [100_000])]
     rows = []
 
     def add(row):  # each row also on stderr as it is measured (a run cut off by a time limit still reports)

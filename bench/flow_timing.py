@@ -29,16 +29,16 @@ import time
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from dempore_warp import wp_runtime  # noqa: E402
-from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt  # noqa: E402
+from dempore_warp.flow import ImplicitRunner, build_flow, stable_dt  # noqa: E402
 from dempore_warp.flow import amg  # noqa: E402
 from dempore_warp.flow.newton_device import DeviceSystem, LiquidSolve  # noqa: E402
 from dempore_warp.network import grid_network  # noqa: E402
-from flow import BC, WARMUP  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
+from flow import BC, GRID_PARAMS, WARMUP, flow_params  # noqa: E402  (bench/flow.py's problem: liquid at 4 MPa below, 1 MPa above)
 
 
 def run(net, device, preconditioner, device_loop, steps, kernels=False, precision="float64", profile=0, liquid=True):
     wp = wp_runtime.init_warp()
-    m, d = build_flow(net, FlowParams(boundary=BC), device=device)
+    m, d = build_flow(net, flow_params(BC), device=device)
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     # the runner's own system is replaced by one with the loop asked for (jacobi: no AMG set-up for nothing)
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
@@ -106,7 +106,7 @@ def main():
     args = ap.parse_args()
     default_coarse = amg.DENSE_MAX
     for n in args.vps or [10_000, 1_000_000]:
-        net = grid_network(n)
+        net = grid_network(n, GRID_PARAMS)
         for pc in args.preconditioner or ["amg"]:
             c = default_coarse
             variants = [(None, False, "float64", c), (False, False, "float64", c)]  # device loop, host loop

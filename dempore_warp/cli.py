@@ -10,6 +10,7 @@ from pathlib import Path
 
 from . import __version__
 from .config import ConfigError
+from .progress import terminate as _terminate
 
 
 SCHEDULER_HELP = ("run the tasks on Dask: 'local' (a LocalCluster of --jobs workers, default the CPU count) or "
@@ -86,11 +87,6 @@ def _positive_int(text):
     if n < 1:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {n}")
     return n
-
-
-def _terminate(signum, frame):
-    """SIGTERM stops a run as Ctrl-C does: what was computed is written."""
-    raise KeyboardInterrupt
 
 
 def main(argv=None):

@@ -1,4 +1,7 @@
-"""The YAML-configured driver: make the specimen, run the case's test, write every output."""
+"""The YAML-configured driver: make the specimen, run the case's test, write every output.
+
+The config -> physics mapping (specimen, network, parameters) is scene.py's; its functions are
+importable from here too (``driver.make_packing`` and the rest), as the workflows use them."""
 
 from __future__ import annotations
 
@@ -10,84 +13,13 @@ from . import __version__
 from .config import config_to_dict
 from .output import json_text, write_hdf5
 from .progress import stage as stage_line
-from .specimen import (check_geometry, fingerprint, generate_specimen, itz_region, load_csv, measure_porosity,
-                       mortar_region)
+from .scene import (flow_params, itz_discs, make_network, make_packing, network_params,  # noqa: F401 (re-exported)
+                    run_depth, sealed_groups, single_ch)
+from .specimen import fingerprint, itz_region, measure_porosity, mortar_region
 
 
 # the paper's permeability at ch = 1 and ch = 20 (docs/validation.md, T4 and T5), by specimen porosity
 PAPER_KAPPA_RANGE = {0.05: (2e-17, 3.8e-14), 0.2: (2e-16, 2e-13)}
-
-
-def make_packing(sc, log=None):
-    """The specimen of a ``specimen`` config section: loaded from ``file`` or generated, then
-    checked (``specimen.check_geometry``: every test gets the same checks). ``log``: progress
-    lines of a long generation."""
-    if sc.file:
-        packing = load_csv(sc.file, width=sc.width, height=sc.height)
-        check_geometry(packing, f"specimen.file '{sc.file}'")
-        return packing
-    packing = generate_specimen(
-        sc.kind, seed=sc.seed, width=sc.width, height=sc.height, n_spheres=sc.n_spheres, d_min=sc.d_min,
-        d_max=sc.d_max, porosity=sc.porosity, aggregate_spheres=sc.aggregate_spheres,
-        aggregate_size=sc.aggregate_size, itz_layers=sc.itz_layers, itz_d=sc.itz_d, itz_porosity=sc.itz_porosity,
-        log=log, generator=sc.generator, grading=sc.grading,
-    )
-    check_geometry(packing, f"specimen (generated {sc.kind}, seed {sc.seed})")
-    return packing
-
-
-def single_ch(cfg, ch=None):
-    """The one aperture factor a run uses: ``ch`` if given, else ``network.ch`` (not a sweep)."""
-    if ch is not None:
-        return float(ch)
-    if isinstance(cfg.network.ch, list):
-        if len(cfg.network.ch) != 1:
-            raise ValueError(f"config key 'network.ch': got the sweep {cfg.network.ch}, but this needs one "
-                             f"number (pick one with --set network.ch={cfg.network.ch[0]:g})")
-        return float(cfg.network.ch[0])
-    return float(cfg.network.ch)
-
-
-def run_depth(cfg, packing):
-    """t_z: ``dem.depth`` or ``dem.depth_rule`` (fluid volumes and DEM stresses use one depth)."""
-    from .dem.build import default_depth
-
-    return cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
-
-
-def network_params(cfg, ch=None):
-    from .network import NetworkParams
-
-    nc = cfg.network
-    return NetworkParams(ch=single_ch(cfg, ch), gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
-                         contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
-                         young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e, itz_h0=nc.itz_h0,
-                         itz_contact_gap=nc.itz_contact_gap, itz_ch=nc.itz_ch,
-                         hydraulic_geometry=nc.hydraulic_geometry, hydraulic_offset=nc.hydraulic_offset,
-                         virtual_overlap=nc.virtual_overlap)
-
-
-def make_network(cfg, packing, ch=None):
-    """The pore network of a config's specimen at rest (stress-free bonds: no contact forces).
-
-    t_z is the run's stress depth (``run_depth``). ``ch`` overrides ``network.ch`` (one value
-    of a sweep).
-    """
-    from .network import build_network
-
-    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, run_depth(cfg, packing),
-                         network_params(cfg, ch), sealed_groups=sealed_groups(cfg, packing),
-                         itz_discs=itz_discs(packing))
-
-
-def itz_discs(packing):
-    """(n,) bool: the ITZ discs (phase 2), or None when there are none."""
-    return packing.phase == 2 if (packing.phase == 2).any() else None
-
-
-def sealed_groups(cfg, packing):
-    """The clump ids when ``network.aggregate`` is sealed (docs/model.md §5, N6), else None."""
-    return packing.clump if cfg.network.aggregate == "sealed" and (packing.clump >= 0).any() else None
 
 
 # units of the network export's arrays (the .npz's "meta.units", docs/outputs-files.md)

@@ -65,25 +65,25 @@ _ROUND_OFF = 1e-12     # x box size: gaps this small are round-off (discs presse
 
 @dataclass
 class NetworkParams:
-    """Channel-aperture law, hydraulic geometry and VP floors (SI; defaults: the paper's constants and
-    the midplane reading; the calibrated values are the config schema's defaults)."""
+    """Channel-aperture law, hydraulic geometry and VP floors (SI). No defaults: the values come
+    from the config schema (scene.network_params), so a run and a test use the same ones."""
 
-    ch: float = 1.0                # channel aperture factor: multiplies both gamma and beta
-    gamma: float = 0.012           # actual channels: h = gamma * ch * gap
-    beta: float = 1.0              # virtual channels, 1/MPa: exp(-(beta * ch) * sigma_e / 1e6)
-    h_inf: float = 4.5e-8          # m, virtual aperture at infinite stress
-    h0: float = 3.25e-6            # m, virtual aperture at zero stress
-    contact_gap: float = 0.0       # m: gap <= contact_gap -> in contact (virtual channel)
-    v_min_fraction: float = 0.01   # VP area floor / mean VP area
-    sigma_mode: str = "rest"       # "rest" | "geometric" (N4)
-    young_modulus: float = 16.8e9  # Pa, for sigma_mode "geometric"
-    wall_sigma_e: float = 0.0      # Pa, sigma_e of discs touching a wall (no overlap there)
-    itz_h0: float | None = None    # m, h0 of channels with an ITZ disc (N7; None = h0)
-    itz_contact_gap: float | None = None  # m, contact_gap of channels with an ITZ disc (None = contact_gap)
-    itz_ch: float | None = None    # aperture factor of channels with an ITZ disc (N7; None = ch)
-    hydraulic_geometry: str = "midplane"  # "midplane" | "layer" (N8)
-    hydraulic_offset: float = 0.0  # m, layer: hydraulic gap = mechanical gap + offset (two discs)
-    virtual_overlap: float = 0.0   # m, layer: a contact whose overlap reaches it is a virtual channel
+    ch: float  # channel aperture factor: multiplies both gamma and beta
+    gamma: float  # actual channels: h = gamma * ch * gap
+    beta: float  # virtual channels, 1/MPa: exp(-(beta * ch) * sigma_e / 1e6)
+    h_inf: float  # m, virtual aperture at infinite stress
+    h0: float  # m, virtual aperture at zero stress
+    contact_gap: float  # m: gap <= contact_gap -> in contact (virtual channel)
+    v_min_fraction: float  # VP area floor / mean VP area
+    sigma_mode: str  # "rest" | "geometric" (N4)
+    young_modulus: float  # Pa, for sigma_mode "geometric"
+    wall_sigma_e: float  # Pa, sigma_e of discs touching a wall (no overlap there)
+    itz_h0: float | None  # m, h0 of channels with an ITZ disc (N7; None = h0)
+    itz_contact_gap: float | None  # m, contact_gap of channels with an ITZ disc (None = contact_gap)
+    itz_ch: float | None  # aperture factor of channels with an ITZ disc (N7; None = ch)
+    hydraulic_geometry: str  # "midplane" | "layer" (N8)
+    hydraulic_offset: float  # m, layer: hydraulic gap = mechanical gap + offset (two discs)
+    virtual_overlap: float  # m, layer: a contact whose overlap reaches it is a virtual channel
 
     def __post_init__(self):
         if self.itz_ch is not None and not self.itz_ch > 0.0:
@@ -287,7 +287,7 @@ def _pair_forces(contact_force, i, j):
                     dtype=np.float64)
 
 
-def build_network(x, y, r, width, height, depth, params: NetworkParams | None = None,
+def build_network(x, y, r, width, height, depth, params: NetworkParams,
                   contact_force=None, triangulation=None, sealed_groups=None, itz_discs=None) -> PoreNetwork:
     """Pore network of discs (centres x, y, radii r: m) in the box [0, width] x [0, height].
 
@@ -302,7 +302,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
     itz_discs: None or (n,) bool, the ITZ discs: a channel with one of them takes the ITZ's
     h0 and contact gap (N7).
     """
-    p = params or NetworkParams()
+    p = params
     if contact_force is not None and p.sigma_mode != "rest":
         raise ValueError(f"build_network: contact_force is used by sigma_mode 'rest' only, "
                          f"got sigma_mode {p.sigma_mode!r}")
@@ -431,8 +431,7 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams | None = 
         boundary_node=third[border], throat_hydraulic_gap=hgap, throat_ch=ch)
 
 
-def network_from_packing(packing, depth=None, params: NetworkParams | None = None,
-                         contact_force=None) -> PoreNetwork:
+def network_from_packing(packing, params: NetworkParams, depth=None, contact_force=None) -> PoreNetwork:
     """build_network for a specimen.Packing; depth defaults to the mean diameter (docs/model.md §1)."""
     depth = 2.0 * float(np.mean(packing.r)) if depth is None else depth
     return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth,
@@ -498,7 +497,7 @@ def save_npz(net: PoreNetwork, path, viscosity, inlet_side=BOTTOM, outlet_side=T
     np.savez(path, **to_openpnm(net, viscosity, inlet_side, outlet_side))
 
 
-def grid_network(n_vps, r=2.5e-4, seed=0):
+def grid_network(n_vps, params: NetworkParams, r=2.5e-4, seed=0):
     """A benchmark network of about n_vps VPs: a jittered square grid of n_vps / 2 equal discs
     of radius r, 2.2 r apart (open gaps of ~0.2 r, so every channel is actual)."""
     rng = np.random.default_rng(seed)
@@ -507,4 +506,4 @@ def grid_network(n_vps, r=2.5e-4, seed=0):
     jj, ii = np.divmod(np.arange(side * side), side)
     x = (ii + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
     y = (jj + 0.5 + rng.uniform(-0.02, 0.02, side * side)) * a
-    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r)
+    return build_network(x, y, np.full(side * side, r), side * a, side * a, 2 * r, params)

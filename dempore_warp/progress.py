@@ -23,6 +23,12 @@ def fmt_duration(seconds) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
+def terminate(signum, frame):
+    """SIGTERM handler: stops a run as Ctrl-C does (KeyboardInterrupt), so what was computed is
+    written. The CLI's main process and the suite's workers install it."""
+    raise KeyboardInterrupt
+
+
 def stage(log, name, detail=""):
     """Announce a stage as it starts: ``== name: detail``."""
     log(f"== {name}" + (f": {detail}" if detail else ""))

@@ -63,7 +63,7 @@ def _run_job(job, log=None):
     import signal
     import threading
 
-    from .cli import _terminate
+    from .progress import terminate as _terminate
 
     if threading.current_thread() is threading.main_thread():  # a Dask worker runs tasks in threads
         signal.signal(signal.SIGTERM, _terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does

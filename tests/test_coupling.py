@@ -9,7 +9,8 @@ import pytest
 
 from dempore_warp.dem.compensated import positions, set_positions
 from dempore_warp.config import load_config
-from dempore_warp.driver import make_packing, network_params, run_case, run_depth
+from dempore_warp.driver import run_case
+from dempore_warp.scene import make_packing, network_params, run_depth
 
 TINY = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
         "capillary.duration=1", "capillary.samples=4", "capillary.map_times=[1]", "output.vtk=false",
@@ -81,13 +82,15 @@ def test_uniform_pressure_gives_no_net_force(skeleton_net):
 def _coupled(extra=()):
     from dempore_warp.coupling.coupled import CoupledFlow
     from dempore_warp.coupling.skeleton import Skeleton
-    from dempore_warp.experiments.flowcase import SchemeRunner, flow_params
+    from dempore_warp.experiments.flowcase import SchemeRunner
+    from dempore_warp.scene import flow_params, itz_discs, sealed_groups
 
     cfg = _cfg(["mechanics.mode=quasi_static"] + list(extra))
     pk = make_packing(cfg.specimen)
     params = flow_params(cfg, {"bottom": (1.4e5, 1.0)}, 1e5, 0.97)
     cf = CoupledFlow(cfg, network_params(cfg), pk, run_depth(cfg, pk), params,
-                     lambda fm, fd, dt_init=None: SchemeRunner(cfg, fm, fd, dt_init=dt_init), skeleton=Skeleton(cfg, pk))
+                     lambda fm, fd, dt_init=None: SchemeRunner(cfg, fm, fd, dt_init=dt_init), skeleton=Skeleton(cfg, pk),
+                     sealed_groups=sealed_groups(cfg, pk), itz_discs=itz_discs(pk))
     cf.start()
     return cf
 
@@ -190,8 +193,7 @@ def test_resume_with_another_packing_is_refused(tmp_path):
 def test_divergence_names_step_vp_and_quantity():
     from dempore_warp.experiments.flowcase import check_state
     from dempore_warp.flow import build_flow
-    from dempore_warp.driver import make_network
-    from dempore_warp.experiments.flowcase import flow_params
+    from dempore_warp.scene import flow_params, make_network
 
     cfg = _cfg()
     net = make_network(cfg, make_packing(cfg.specimen))

@@ -16,11 +16,12 @@ import pytest
 
 from dempore_warp.config import load_config
 from dempore_warp.driver import make_packing
-from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
+from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt
 from dempore_warp.flow.explicit import FlowDiverged
-from dempore_warp.network import NetworkParams, network_from_packing
+from dempore_warp.network import network_from_packing
 from dempore_warp.specimen import generate_specimen
 from test_flow import BOTTOM, P0, TOP, chain
+from model_params import paper_flow_params, paper_network_params
 
 TINY = ["specimen.width=0.003", "specimen.height=0.003", "specimen.n_spheres=30"]
 ACCEPT_TOL = 1e3  # Pa: the implicit runner accepts a Newton residual below this (implicit.py)
@@ -44,7 +45,7 @@ def _assert_between(d, lo, hi):
 
 @pytest.fixture(scope="module")
 def small_net():
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
 
 
 # the two drives of cases 1 and 2: Darcy through a saturated network (1.4e5 -> 1e5 Pa) and capillary
@@ -56,7 +57,7 @@ DRIVES = {"pressure": ({"bottom": (1.4e5, 1.0), "top": (P0, 1.0)}, 1.0),
 def _implicit_run(net, drive, t_samples):
     """Implicit run sampled at t_samples: (m, d, runner, stored liquid at each sample)."""
     bc, s0 = DRIVES[drive]
-    m, d = build_flow(net, FlowParams(boundary=bc, initial_pressure=P0, initial_saturation=s0))
+    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=P0, initial_saturation=s0))
     r = ImplicitRunner(m, d, dt_max=1.0, dt_init=1e-9, ds_max=0.2)
     stored = [d.stored_mass()[0]]
     for t in t_samples:
@@ -103,7 +104,7 @@ def test_vps_at_the_volume_floor(v_min_fraction, drive):
     of a tiny VP's residual), finite and conservative. At 1e-12 a floor VP's pressure is its
     tiny mass's round-off (~1e6 Pa): only finiteness and the balance are physics there."""
     pk = generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30)
-    net = network_from_packing(pk, params=NetworkParams(v_min_fraction=v_min_fraction))
+    net = network_from_packing(pk, params=paper_network_params(v_min_fraction=v_min_fraction))
     V = net.pore_volume
     assert np.sum(V <= V.min() * (1 + 1e-9)) >= 2 and V.min() <= 1.01 * v_min_fraction * V.mean()
     m, d, r, stored = _implicit_run(net, drive, [1e-3, 0.1, 1.0])
@@ -149,7 +150,7 @@ def test_fully_dry_and_fully_saturated_starts(s0, scheme):
 def _chain_run(safety, n=20, steps=1000):
     h, L = 1e-6, 1e-4
     net = chain(n, h=h, L=L, faces=[(0, BOTTOM, h, L), (n - 1, TOP, h, L)])
-    m, d = build_flow(net, FlowParams(boundary={"bottom": (2e5, 1.0), "top": (P0, 1.0)}, c_l=1e-10, safety=safety))
+    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (2e5, 1.0), "top": (P0, 1.0)}, c_l=1e-10, safety=safety))
     r = FlowRunner(m, d, chunk=100, capture=True)
     assert r.dt == pytest.approx(safety * stable_dt(m, d, safety=1.0))
     r.advance(steps)

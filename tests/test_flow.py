@@ -4,8 +4,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
-from dempore_warp.flow import FlowParams, FlowRunner, build_flow, stable_dt
+from dempore_warp.flow import FlowRunner, build_flow, stable_dt
 from dempore_warp.flow.build import gas_density, liquid_density, set_masses
+from model_params import paper_flow_params, paper_network_params
 
 P0 = 1e5
 RT_M = 8.314462618 * 293.16 / 0.02897
@@ -34,7 +35,7 @@ def chain(n, h=1e-6, L=1e-4, V=1e-13, faces=()):
 def mixed_state(net, seed=7, boundary=None):
     """Flow on net from a random two-phase state (every regime somewhere: wet, dry, partly
     filled VPs, menisci); liquid at 1.4e5 Pa on the bottom, gas at 1e5 Pa on top."""
-    m, d = build_flow(net, FlowParams(boundary=boundary or {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}))
+    m, d = build_flow(net, paper_flow_params(boundary=boundary or {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}))
     rng = np.random.default_rng(seed)
     s = rng.uniform(0.0, 1.0, m.n_pores)
     s[rng.random(m.n_pores) < 0.2] = 1.0
@@ -52,7 +53,7 @@ def conductance(h, L, mu, depth=DEPTH):
 # ----------------------------------------------------------------------------- 1. EOS
 def test_eos_limits_and_mixture():
     V = np.array([1e-12, 2e-13, 5e-12, 1e-12, 1e-12, 3e-13, 1e-12, 1e-12])
-    m, d = build_flow(make_net(V))
+    m, d = build_flow(make_net(V), paper_flow_params())
     rng = np.random.default_rng(3)
     ml = np.zeros(len(V))
     mg = np.zeros(len(V))
@@ -83,7 +84,7 @@ def test_eos_gas_floor_lets_liquid_carry_tension():
     from scipy.optimize import brentq
 
     V = np.full(4, 1e-12)
-    m, d = build_flow(make_net(V))
+    m, d = build_flow(make_net(V), paper_flow_params())
     floor = m.vacuum_floor
     assert 2000.0 < floor < 2500.0  # water's vapour pressure at 20 C
     mg = np.array([1e-3, 1e-3, 0.0, 1.0]) * V * gas_density(m, P0)  # specks; VP 3 gas only
@@ -111,7 +112,7 @@ def test_poiseuille_channel_rates():
     h, L = 1.3e-6, 2e-4
     net = make_net([1e-12, 1e-12, 1e-12, 1e-12], [(0, 1), (2, 3)], [h, h], [L, L],
                    faces=[(0, BOTTOM, h, L), (1, TOP, h, L)])
-    pr = FlowParams(boundary={"bottom": (6e5, 1.0), "top": (1e5, 1.0)})
+    pr = paper_flow_params(boundary={"bottom": (6e5, 1.0), "top": (1e5, 1.0)})
     m, d = build_flow(net, pr)
     pa = np.array([4e5, 1e5, 1.8e5, 1.2e5])
     ml = np.r_[liquid_density(m, pa[:2]) * 1e-12, 0, 0]
@@ -131,7 +132,7 @@ def test_poiseuille_channel_rates():
 
 # ----------------------------------------------------------------------------- 3. Darcy
 def _steady(net, boundary, steps=3000):
-    m, d = build_flow(net, FlowParams(boundary=boundary, initial_pressure=P0))
+    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=P0))
     r = FlowRunner(m, d, capture=True, chunk=500)
     r.advance(steps)
     bl, _ = r.face_rates()
@@ -169,7 +170,7 @@ def test_mass_conservation_real_network():
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+    net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
     m, d = mixed_state(net)
     r = FlowRunner(m, d, capture=True, chunk=100)  # dt from stable_dt of the initial state
     for _ in range(4):
@@ -187,7 +188,7 @@ def test_mass_conservation_real_network():
 def test_pressure_diffusion_chain_first_order():
     n, h, L, V, dP = 8, 1e-6, 1e-4, 1e-13, 100.0
     net = chain(n, h, L, V, faces=[(0, BOTTOM, h, L)])
-    pr = FlowParams(boundary={"bottom": (P0 + dP, 1.0)})
+    pr = paper_flow_params(boundary={"bottom": (P0 + dP, 1.0)})
     g = conductance(h, L, pr.mu_l)
     tau = pr.c_l * V / g
     A = np.zeros((n, n))
@@ -221,7 +222,7 @@ def _capillary_chain(pc_prefactor, n=6, steps=6000, every=20):
     c_l = 1e-7 1/Pa keeps the liquid time step within reach; returns fill times per VP."""
     h, L, V = 1e-6, 1e-4, 1e-13
     net = chain(n, h, L, V, faces=[(0, LEFT, h, L), (n - 1, RIGHT, h, L)])
-    pr = FlowParams(boundary={"left": (P0, 1.0), "right": (P0, 0.0)}, c_l=1e-7,
+    pr = paper_flow_params(boundary={"left": (P0, 1.0), "right": (P0, 0.0)}, c_l=1e-7,
                     initial_saturation=0.0, pc_prefactor=pc_prefactor)
     m, d = build_flow(net, pr)
     r = FlowRunner(m, d, dt=0.5 * stable_dt(m, d, liquid=True), capture=True, chunk=every)
@@ -260,7 +261,7 @@ def test_meniscus_entry_rule():
     pc = 4 * 0.0728 / h
     net = make_net([V], faces=[(0, BOTTOM, h, L)])
     # gas above the entry pressure of the liquid reservoir's meniscus, with a pinned band
-    pr = FlowParams(boundary={"bottom": (P0, 1.0)}, initial_pressure=P0 + 1.5 * pc,
+    pr = paper_flow_params(boundary={"bottom": (P0, 1.0)}, initial_pressure=P0 + 1.5 * pc,
                     initial_saturation=0.0, gas_entry_factor=2.0, c_l=1e-7)
     m, d = build_flow(net, pr)
     m0, g0 = d.vp_liquid_mass.numpy().copy(), d.vp_gas_mass.numpy().copy()

@@ -11,10 +11,11 @@ import warp.sparse as wsp
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
-from dempore_warp.flow import FlowParams, build_flow, stable_dt
+from dempore_warp.flow import build_flow, stable_dt
 from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
 from dempore_warp.network import grid_network
 from test_flow import mixed_state
+from model_params import paper_flow_params, paper_network_params
 
 SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
 
@@ -23,7 +24,7 @@ SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
 
 @pytest.fixture(scope="module")
 def grid():
-    return grid_network(3000)
+    return grid_network(3000, paper_network_params())
 
 
 def _wet(m, d):
@@ -78,7 +79,7 @@ def test_galerkin_matrices_are_pt_a_p(grid):
 
 
 def test_aggregates_partition_into_connected_sets(grid):
-    m, _ = build_flow(grid, FlowParams(boundary=SATURATED))
+    m, _ = build_flow(grid, paper_flow_params(boundary=SATURATED))
     ws = DeviceSystem(m, preconditioner="amg")
     ti, tj = m.throat_i.numpy(), m.throat_j.numpy()
     n = m.n_pores
@@ -155,7 +156,7 @@ def test_float32_fine_level_is_the_rounded_float64_one(grid):
 
 
 def test_amg_cuts_bicgstab_iterations():
-    m, d = build_flow(grid_network(1500), FlowParams(boundary=SATURATED))
+    m, d = build_flow(grid_network(1500, paper_network_params()), paper_flow_params(boundary=SATURATED))
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     its = {}
     for pc in ("jacobi", "amg"):
@@ -179,7 +180,7 @@ def test_amg_step_matches_jacobi_step(grid):
 
 
 def test_unknown_preconditioner():
-    m, _ = build_flow(grid_network(50), FlowParams(boundary=SATURATED))
+    m, _ = build_flow(grid_network(50, paper_network_params()), paper_flow_params(boundary=SATURATED))
     with pytest.raises(ValueError, match="preconditioner"):
         DeviceSystem(m, preconditioner="ilu")
 

@@ -10,6 +10,7 @@ from dempore_warp.flow.implicit import ImplicitSystem
 from dempore_warp.network import network_from_packing
 from dempore_warp.specimen import generate_specimen
 from test_flow import mixed_state
+from model_params import paper_network_params
 
 
 def numpy_laws(m, qa, sa, qb, sb, wa, wb, h, k, outside):
@@ -78,7 +79,7 @@ def numpy_laws(m, qa, sa, qb, sb, wa, wb, h, k, outside):
 
 
 def test_host_laws_match_numpy_on_every_branch():
-    net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+    net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
     m, d = mixed_state(net)
     m.gas_entry_factor = 2.0  # a band of pinned menisci (1, the default, leaves only its edge)
     ws = ImplicitSystem(m)

@@ -6,9 +6,10 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
-from dempore_warp.flow import FlowParams, FlowRunner, ImplicitRunner, build_flow, stable_dt
+from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt
 from dempore_warp.flow.build import liquid_density
 from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, make_net, mixed_state
+from model_params import paper_flow_params, paper_network_params
 
 MU_L = 10.02e-4
 
@@ -26,12 +27,12 @@ def small_net():
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
 
 
 # ----------------------------------------------------------------------------- 1. Darcy
 def _steady_implicit(net, boundary, dt=1e-4, t_end=5e-4):
-    m, d = build_flow(net, FlowParams(boundary=boundary, initial_pressure=P0))
+    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=P0))
     r = ImplicitRunner(m, d, dt_max=dt)
     steps = r.advance(t_end)
     bl, _ = r.face_rates()
@@ -115,7 +116,7 @@ def test_steady_pressure_real_network(small_net):
     reached = set(lab[bp[(bs == BOTTOM) | (bs == TOP)]])
     assert all(k in reached for k in range(ncomp))  # every VP is tied to a reservoir
     bc = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
-    m, d = build_flow(net, FlowParams(boundary=bc))
+    m, d = build_flow(net, paper_flow_params(boundary=bc))
     r = ImplicitRunner(m, d, dt_max=1e-3)
     r.advance(1e-2)
     q = d.vp_pressure.numpy()
@@ -130,7 +131,7 @@ def test_steady_pressure_real_network(small_net):
 def test_pressure_diffusion_chain_stable_first_order():
     n, h, L, V, dP = 8, 1e-6, 1e-4, 1e-13, 100.0
     net = chain(n, h, L, V, faces=[(0, BOTTOM, h, L)])
-    pr = FlowParams(boundary={"bottom": (P0 + dP, 1.0)})
+    pr = paper_flow_params(boundary={"bottom": (P0 + dP, 1.0)})
     tau = pr.c_l * V / conductance(h, L, pr.mu_l)
     A = np.zeros((n, n))
     for i in range(n - 1):
@@ -173,7 +174,7 @@ def test_capillary_imbibition_implicit_vs_explicit():
     the explicit liquid step within reach. Absorbed liquid mass after a window, both schemes."""
     n, h, L, V = 6, 1e-6, 1e-4, 1e-13
     net = chain(n, h, L, V, faces=[(0, LEFT, h, L), (n - 1, RIGHT, h, L)])
-    pr = FlowParams(boundary={"left": (1.4e5, 1.0), "right": (P0, 0.0)}, c_l=1e-7, initial_saturation=0.0)
+    pr = paper_flow_params(boundary={"left": (1.4e5, 1.0), "right": (P0, 0.0)}, c_l=1e-7, initial_saturation=0.0)
     tau = V / (4 * 0.0728 / h * conductance(h, L, MU_L))
     t_end = 6.0 * tau  # front in the third VP
     m, d = build_flow(net, pr)
@@ -216,7 +217,7 @@ def drain_case():
     V = np.array([1e-13, 1e-16, 1e-13])
     net = make_net(V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4],
                    faces=[(0, TOP, 1e-5, 1e-4), (2, BOTTOM, 1e-6, 1e-4)])
-    m, d = build_flow(net, FlowParams(boundary={"bottom": (P0, 1.0), "top": (P0 + 2e5, 0.0)}))
+    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (P0, 1.0), "top": (P0 + 2e5, 0.0)}))
     s = np.array([0.0, 1.0, 1.0])
     pa = np.array([P0 + 2e5, P0 + 1e5, P0])
     set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
@@ -252,7 +253,7 @@ def bubble_pair_case():
     hn, hw, L, qR = 1.4e-6, 4.6e-6, 1e-4, 4e4
     net = make_net(V, [(0, 1), (1, 2), (2, 3)], [hn, hw, hn], [L, L, L],
                    faces=[(0, BOTTOM, 1e-5, L), (3, BOTTOM, 1e-5, L)])
-    m, d = build_flow(net, FlowParams(boundary={"bottom": (P0 + qR, 1.0)}))
+    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (P0 + qR, 1.0)}))
     s = np.array([1.0, 1.0, 0.8, 1.0])
     pa = np.full(4, P0 + qR)
     set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
@@ -328,10 +329,10 @@ def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver):
     takes fewer Newton iterations over 15 steps."""
     from dempore_warp.network import grid_network
 
-    net = grid_network(2000)
+    net = grid_network(2000, paper_network_params())
     runs = {}
     for pred in ("none", "linear"):
-        m, d = build_flow(net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+        m, d = build_flow(net, paper_flow_params(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
         dt = 1000.0 * stable_dt(m, d, safety=0.5)
         r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver=solver, predictor=pred)
         assert r.predictor == pred
@@ -354,11 +355,11 @@ def test_linear_predictor_memory_restores():
     step starts unpredicted and ends elsewhere (within Newton's tolerance)."""
     from dempore_warp.network import grid_network
 
-    net = grid_network(600)
+    net = grid_network(600, paper_network_params())
     names = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
 
     def make():
-        m, d = build_flow(net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+        m, d = build_flow(net, paper_flow_params(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
         dt = 1000.0 * stable_dt(m, d, safety=0.5)
         return m, d, dt, ImplicitRunner(m, d, dt_max=dt, dt_init=dt, predictor="linear")
 

@@ -10,17 +10,18 @@ import scipy.sparse as sp
 import warp.sparse as wsp
 from scipy.sparse.linalg import spsolve
 
-from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow, stable_dt
+from dempore_warp.flow import ImplicitRunner, build_flow, stable_dt
 from dempore_warp.flow.build import gas_density, liquid_density, set_masses
 from dempore_warp.flow.newton_device import DeviceSystem
 from dempore_warp.network import grid_network
 from test_flow import P0, mixed_state
 from test_flow_amg import SATURATED, _csr, _wet
+from model_params import paper_flow_params, paper_network_params
 
 
 @pytest.fixture(scope="module")
 def grid():
-    return grid_network(2000)
+    return grid_network(2000, paper_network_params())
 
 
 def _evaluated(m, d, dt, **kw):
@@ -38,7 +39,7 @@ def _csr2(ws):
 
 def test_eos_gives_a_gas_free_vp_exactly_full():
     """s = 1 exactly where a VP holds liquid and no gas (the liquid fills it); below 1 with gas."""
-    m, d = build_flow(grid_network(300), FlowParams(boundary=SATURATED))
+    m, d = build_flow(grid_network(300, paper_network_params()), paper_flow_params(boundary=SATURATED))
     assert np.all(d.vp_saturation.numpy() == 1.0) and np.all(d.vp_gas_mass.numpy() == 0.0)
     V = d.vp_volume.numpy().astype(np.float64)
     p = P0 + np.linspace(-5e4, 3e6, m.n_pores)  # compressed and stretched liquid
@@ -51,7 +52,7 @@ def test_eos_gives_a_gas_free_vp_exactly_full():
 
 @pytest.mark.parametrize("pc", ["amg", "jacobi"])
 def test_liquid_rows_give_the_two_phase_update(grid, pc):
-    m, d = build_flow(grid, FlowParams(boundary=SATURATED))
+    m, d = build_flow(grid, paper_flow_params(boundary=SATURATED))
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     tol = 1e-7 * m.p0
     liq, two = _evaluated(m, d, dt, preconditioner=pc), _evaluated(m, d, dt, preconditioner=pc, liquid_solve=False)
@@ -81,7 +82,7 @@ def test_liquid_rows_give_the_two_phase_update(grid, pc):
 
 
 def test_scalar_hierarchy_is_pt_a_p(grid):
-    m, d = build_flow(grid, FlowParams(boundary=SATURATED))
+    m, d = build_flow(grid, paper_flow_params(boundary=SATURATED))
     ws = _evaluated(m, d, 1e-6, preconditioner="amg", amg_precision="float64")
     ws.solve(1e-7 * m.p0)
     amg = ws.liquid.amg
@@ -110,10 +111,10 @@ def test_gas_turns_the_liquid_solve_off(grid):
     assert ws.liquid_solves == 0 and ws.liquid is None
     # saturated, but one open face supplies gas
     bc = {"bottom": (4e6, 1.0), "top": (1e6, 0.0)}
-    m, d = build_flow(grid, FlowParams(boundary=bc))
+    m, d = build_flow(grid, paper_flow_params(boundary=bc))
     assert not _evaluated(m, d, 1e-8).gas_free[0]
     # saturated, liquid faces, one VP a hair below full
-    m, d = build_flow(grid, FlowParams(boundary=SATURATED))
+    m, d = build_flow(grid, paper_flow_params(boundary=SATURATED))
     assert _evaluated(m, d, 1e-8).gas_free[0]
     s = d.vp_saturation.numpy()
     s[5] = 1.0 - 1e-12
@@ -125,12 +126,12 @@ def test_liquid_runner_follows_the_host_lu():
     """Saturated pressure diffusion at 1000 x the explicit bound (bench/flow.py's problem):
     the liquid rows' runner takes the same steps as the 2 x 2 one and as the host LU, to the
     Newton tolerance, and conserves mass to round-off."""
-    net = grid_network(1500)
+    net = grid_network(1500, paper_network_params())
     runs = {}
     for name, kw in (("direct", dict(linear_solver="direct")),
                      ("two", dict(linear_solver="iterative", liquid_solve=False)),
                      ("liquid", dict(linear_solver="iterative"))):
-        m, d = build_flow(net, FlowParams(boundary=SATURATED))
+        m, d = build_flow(net, paper_flow_params(boundary=SATURATED))
         dt = 1000.0 * stable_dt(m, d, safety=0.5)
         r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, predictor="linear", **kw)
         r.advance(8 * dt)
@@ -153,10 +154,10 @@ def test_liquid_solve_key_reaches_the_runner():
     from dempore_warp.experiments.flowcase import SchemeRunner
 
     base = Path(__file__).resolve().parents[1] / "configs" / "permeability_p05.yaml"
-    net = grid_network(300)
+    net = grid_network(300, paper_network_params())
     for value, expect in (("true", True), ("false", False)):
         cfg = load_config(base, ["flow.linear_solver=iterative", f"flow.liquid_solve={value}"])
-        m, d = build_flow(net, FlowParams(boundary=SATURATED))
+        m, d = build_flow(net, paper_flow_params(boundary=SATURATED))
         runner = SchemeRunner(cfg, m, d)
         assert runner.r.system.liquid_solve is expect
         runner.r.advance(1e-6)
@@ -172,7 +173,7 @@ def test_host_lu_on_the_liquid_rows(grid):
 
     states = {}
     for liquid in (True, False):
-        m, d = build_flow(grid, FlowParams(boundary=SATURATED))
+        m, d = build_flow(grid, paper_flow_params(boundary=SATURATED))
         dt = 1000.0 * stable_dt(m, d, safety=0.5)
         ws = ImplicitSystem(m)
         implicit_step(m, d, dt, ws, liquid_solve=liquid)

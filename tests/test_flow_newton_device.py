@@ -10,12 +10,13 @@ import pytest
 import warp.sparse as wsp
 
 from dempore_warp.config import ConfigError, load_config
-from dempore_warp.flow import FlowParams, ImplicitRunner, build_flow
+from dempore_warp.flow import ImplicitRunner, build_flow
 from dempore_warp.flow.build import liquid_density
 from dempore_warp.flow.implicit import StepFailed, implicit_step
 from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
 from test_flow import BOTTOM, P0, TOP, make_net, mixed_state
 from test_flow_implicit import _assert_sane, _reference_steady, drain_case, series_case
+from model_params import paper_flow_params, paper_network_params
 
 
 
@@ -24,7 +25,7 @@ def small_net():
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30))
+    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
 
 
 def _wet(m, d):
@@ -191,7 +192,7 @@ def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
 
 def test_iterative_runner_darcy_series():
     net, bc, dP, rate = series_case()
-    m, d = build_flow(net, FlowParams(boundary=bc, initial_pressure=P0))
+    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=P0))
     r = ImplicitRunner(m, d, dt_max=1e-4, linear_solver="iterative")
     assert r.advance(5e-4) == 5
     bl, _ = r.face_rates()
@@ -202,7 +203,7 @@ def test_iterative_runner_darcy_series():
 
 
 def test_iterative_runner_steady_pressure(small_net):
-    m, d = build_flow(small_net, FlowParams(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
+    m, d = build_flow(small_net, paper_flow_params(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
     r = ImplicitRunner(m, d, dt_max=1e-3, linear_solver="iterative")
     r.advance(1e-2)
     ref = _reference_steady(small_net, m, 4e6, 1e6, m.mu_l, weighted=True)
@@ -256,7 +257,7 @@ def test_linear_solver_key():
     with pytest.raises(ConfigError, match="linear_solver"):
         load_config(Path(__file__).parent.parent / "configs" / "sorptivity_mortar.yaml", overrides=["flow.linear_solver=lu"])
     with pytest.raises(ValueError, match="linear_solver"):
-        m, d = build_flow(make_net(np.full(2, 1e-13)), FlowParams())
+        m, d = build_flow(make_net(np.full(2, 1e-13)), paper_flow_params())
         ImplicitRunner(m, d, dt_max=1.0, linear_solver="lu")
 
 

@@ -10,7 +10,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spl
 
 from dempore_warp.network import (
-    NetworkParams,
     build_network,
     hydraulic_conductance,
     network_from_packing,
@@ -22,6 +21,7 @@ from dempore_warp.network import (
     wall_nodes,
 )
 from dempore_warp.specimen import generate_specimen, measure_porosity
+from model_params import paper_network_params
 
 MU = 1.002e-3  # water, Pa s
 
@@ -52,7 +52,7 @@ def _nodes(net, packing):
 @pytest.mark.parametrize("name", ["small", "dense"])
 def test_delaunay_bookkeeping(name, request):
     pk = request.getfixturevalue(name)
-    net = network_from_packing(pk)
+    net = network_from_packing(pk, paper_network_params())
     P, _, n_wall = _nodes(net, pk)
     V, B = pk.n + n_wall, n_wall                       # all wall nodes lie on the hull
     n_tri, n_thr, n_face = net.n_pores, net.n_throats, len(net.boundary_pore)
@@ -135,7 +135,7 @@ def _raster_void_per_triangle(pk, P, tris, cells=1000):
 @pytest.mark.parametrize("name", ["dense", "loose"])
 def test_void_area_vs_raster(name, request):
     pk = request.getfixturevalue(name)
-    net = network_from_packing(pk)
+    net = network_from_packing(pk, paper_network_params())
     box = pk.width * pk.height
     raw = net.info["void_area_total"]
     assert raw == pytest.approx(measure_porosity(pk) * box, rel=0.02)
@@ -167,7 +167,7 @@ def _throat(net, i, j):
 
 
 def test_apertures_hand_made():
-    p = NetworkParams()
+    p = paper_network_params()
     net = build_network(X4, Y4, R4, W4, W4, 1e-3, p)
     ab, ac = _throat(net, 0, 1), _throat(net, 0, 2)
     assert net.throat_virtual[ab] and not net.throat_virtual[ac]
@@ -189,19 +189,19 @@ def test_apertures_hand_made():
     n4 = build_network(X4, Y4, R4, W4, W4, 1e-3, p, contact_force={(0, 1): -5.0})
     assert n4.throat_aperture[ab] == pytest.approx(3.25e-6, rel=1e-12)     # tension: sigma 0
     # geometric: F = K_n * overlap, K_n = 2 E Ra Rb / (Ra + Rb)
-    ng = build_network(X4, Y4, R4, W4, W4, 1e-3, NetworkParams(sigma_mode="geometric"))
+    ng = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(sigma_mode="geometric"))
     Fg = 16.8e9 * 0.52e-3 * 40e-6
     assert ng.throat_sigma_e[ab] == pytest.approx(Fg / (math.pi * 0.52e-3 ** 2), rel=1e-9)
     assert ng.throat_aperture[ab] == pytest.approx(virtual_aperture(ng.throat_sigma_e[ab], p))
     # ch multiplies gamma and beta
-    n5 = build_network(X4, Y4, R4, W4, W4, 1e-3, NetworkParams(ch=3.0), contact_force={(0, 1): F})
+    n5 = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(ch=3.0), contact_force={(0, 1): F})
     assert n5.throat_aperture[ac] == pytest.approx(3 * 0.012 * g_ac, rel=1e-12)
     assert n5.throat_aperture[ab] == pytest.approx(
         4.5e-8 + (3.25e-6 - 4.5e-8) * math.exp(-3 * s / 1e6), rel=1e-12)
 
 
 def test_wall_channels_and_faces():
-    net = build_network(X4, Y4, R4, W4, W4, 1e-3)
+    net = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params())
     P = np.concatenate([np.stack([X4, Y4], 1), wall_nodes(W4, W4, 2 * R4.mean())[0]])
     R = np.concatenate([R4, np.zeros(len(P) - 4)])
     dist = lambda q, s: [q[1], W4 - q[1], q[0], W4 - q[0]][s]      # noqa: E731
@@ -224,7 +224,7 @@ def test_wall_channels_and_faces():
 
 
 def test_ch_scaling_on_packing(dense):
-    base, wide = (network_from_packing(dense, params=NetworkParams(ch=c, sigma_mode="geometric"))
+    base, wide = (network_from_packing(dense, params=paper_network_params(ch=c, sigma_mode="geometric"))
                   for c in (1.0, 2.0))
     act, vir = ~base.throat_virtual, base.throat_virtual
     assert act.any() and vir.any()
@@ -242,17 +242,17 @@ def test_params_validated():
     for key, value in (("gamma", 0.0), ("sigma_mode", "elastic"), ("h_inf", 1e-5),
                        ("contact_gap", -1.0), ("wall_sigma_e", -1.0)):
         with pytest.raises(ValueError, match=key):
-            NetworkParams(**{key: value})
+            paper_network_params(**{key: value})
     with pytest.raises(ValueError, match="sigma_mode 'rest' only"):
-        build_network(X4, Y4, R4, W4, W4, 1e-3, NetworkParams(sigma_mode="geometric"),
+        build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(sigma_mode="geometric"),
                       contact_force={(0, 1): 1.0})
     with pytest.raises(ValueError, match="inside the box"):
-        build_network([0.0], [1e-3], [1e-4], 2e-3, 2e-3, 1e-3)
+        build_network([0.0], [1e-3], [1e-4], 2e-3, 2e-3, 1e-3, paper_network_params())
 
 
 # ----------------------------------------------------------------------------- 4. conductance
 def test_conductance(small):
-    net = network_from_packing(small)
+    net = network_from_packing(small, paper_network_params())
     g, gb = hydraulic_conductance(net, MU)
     assert np.allclose(g, net.depth * net.throat_aperture ** 3 / (12 * MU * net.throat_length),
                        rtol=1e-14)
@@ -278,7 +278,7 @@ def darcy(d):
 
 
 def test_openpnm_export_and_darcy(dense, tmp_path):
-    net = network_from_packing(dense)
+    net = network_from_packing(dense, paper_network_params())
     d = to_openpnm(net, MU)
     npo, nt = net.n_pores, len(d["throat.conns"])
     assert d["pore.coords"].shape == (npo + 2, 3) and np.all(d["pore.coords"][:, 2] == 0)
@@ -318,7 +318,7 @@ def test_openpnm_export_and_darcy(dense, tmp_path):
 
 # ----------------------------------------------------------------------------- 6. determinism
 def test_deterministic(small):
-    a, b = network_from_packing(small), network_from_packing(small)
+    a, b = network_from_packing(small, paper_network_params()), network_from_packing(small, paper_network_params())
     for k, v in vars(a).items():
         if isinstance(v, np.ndarray):
             assert v.dtype == getattr(b, k).dtype and np.array_equal(v, getattr(b, k)), k
@@ -340,8 +340,8 @@ def test_sealed_aggregate_has_no_channel_between_its_discs():
     x, y, r = _jittered_grid(11)
     group = np.full(36, -1)
     group[[14, 15, 20, 21]] = 0  # a 2 x 2 cluster in the middle
-    open_ = build_network(x, y, r, 3e-3, 3e-3, 5e-4)
-    sealed = build_network(x, y, r, 3e-3, 3e-3, 5e-4, sealed_groups=group)
+    open_ = build_network(x, y, r, 3e-3, 3e-3, 5e-4, paper_network_params())
+    sealed = build_network(x, y, r, 3e-3, 3e-3, 5e-4, paper_network_params(), sealed_groups=group)
     ga = np.concatenate([group, np.full(len(open_.node_coords) - 36, -1)])
     inside = (ga[open_.throat_spheres[:, 0]] == 0) & (ga[open_.throat_spheres[:, 1]] == 0)
     assert inside.sum() >= 4  # the cluster's own edges: an independent count on the open network
@@ -352,12 +352,12 @@ def test_sealed_aggregate_has_no_channel_between_its_discs():
 
 
 def test_itz_channels_take_the_itz_h0_and_contact_gap():
-    from dempore_warp.network import NetworkParams, build_network
+    from dempore_warp.network import build_network
 
     x, y, r = _jittered_grid(12)
     itz = np.zeros(36, dtype=bool)
     itz[[14, 15, 20, 21]] = True
-    p = NetworkParams(h0=1e-6, itz_h0=2e-6, itz_contact_gap=1e-3)  # every ITZ edge a contact
+    p = paper_network_params(h0=1e-6, itz_h0=2e-6, itz_contact_gap=1e-3)  # every ITZ edge a contact
     net = build_network(x, y, r, 3e-3, 3e-3, 5e-4, p, itz_discs=itz)
     nodes = np.concatenate([itz, np.zeros(len(net.node_coords) - 36, dtype=bool)])
     edge_itz = nodes[net.throat_spheres].any(1)

@@ -11,15 +11,16 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
-from dempore_warp.network import BOTTOM, TOP, NetworkParams, build_network, hydraulic_conductance
+from dempore_warp.network import BOTTOM, TOP, build_network, hydraulic_conductance
 from dempore_warp.specimen import load_csv
+from model_params import paper_network_params
 
 ROOT = Path(__file__).resolve().parents[1]
 MU = 1e-3
 
 
 def layer(**kw):
-    return NetworkParams(**{"hydraulic_geometry": "layer", "h0": 3.25e-6, "hydraulic_offset": 80e-6,
+    return paper_network_params(**{"hydraulic_geometry": "layer", "h0": 3.25e-6, "hydraulic_offset": 80e-6,
                             "virtual_overlap": 60e-6, **kw})
 
 
@@ -64,7 +65,7 @@ def test_two_discs_hydraulic_gap(gap):
         assert not net.throat_virtual[k]
         assert net.throat_aperture[k] == pytest.approx(0.012 * 2.0 * (gap + 80e-6), rel=1e-12)
     # the mid-plane reading of the same discs: virtual as soon as they touch, gamma ch gap when open
-    mid = build_network(x, y, np.array([r, r, r]), 10e-3, 10e-3, 2 * r, NetworkParams(ch=2.0))
+    mid = build_network(x, y, np.array([r, r, r]), 10e-3, 10e-3, 2 * r, paper_network_params(ch=2.0))
     km = pair_throat(mid, 0, 1)
     assert bool(mid.throat_virtual[km]) == (gap <= 0)
     if gap > 0:
@@ -98,7 +99,7 @@ def test_triangular_lattice_permeability(geometry):
     balance at every VP and kappa = h^3 / (12 a) (walls perturb it by O(a / L))."""
     a, r, offset = 5e-4, 2.0e-4, 40e-6
     x, y, W, H = triangular_lattice(20, a)
-    p = NetworkParams(ch=2.0, hydraulic_geometry=geometry, hydraulic_offset=offset)
+    p = paper_network_params(ch=2.0, hydraulic_geometry=geometry, hydraulic_offset=offset)
     net = build_network(x, y, np.full(len(x), r), W, H, 2 * r, p)
     h = 0.012 * 2.0 * (a - 2 * r + (offset if geometry == "layer" else 0.0))
     assert darcy_kappa(net) == pytest.approx(h ** 3 / (12 * a), rel=0.01)
@@ -125,16 +126,16 @@ def test_open_gaps_percolate_in_the_layer_reading():
     def net(p):
         return build_network(pk.x, pk.y, pk.r, pk.width, pk.height, depth, p)
 
-    assert not percolates(net(NetworkParams(h0=1.4256e-6)))
+    assert not percolates(net(paper_network_params(h0=1.4256e-6)))
     lay = net(layer(ch=1.0, virtual_overlap=68e-6))
     assert percolates(lay)
     k1, k20 = darcy_kappa(lay), darcy_kappa(net(layer(ch=20.0, virtual_overlap=68e-6)))
     assert 100.0 < k20 / k1 < 8000.0
-    m1, m20 = darcy_kappa(net(NetworkParams(h0=1.4256e-6))), darcy_kappa(net(NetworkParams(h0=1.4256e-6, ch=20.0)))
+    m1, m20 = darcy_kappa(net(paper_network_params(h0=1.4256e-6))), darcy_kappa(net(paper_network_params(h0=1.4256e-6, ch=20.0)))
     assert m20 / m1 < 3.0
 
 
 def test_layer_params_refuse_a_closed_open_channel():
     """virtual_overlap above hydraulic_offset would leave overlapping discs neither virtual nor open."""
     with pytest.raises(ValueError, match="virtual_overlap"):
-        NetworkParams(hydraulic_geometry="layer", hydraulic_offset=50e-6, virtual_overlap=60e-6)
+        paper_network_params(hydraulic_geometry="layer", hydraulic_offset=50e-6, virtual_overlap=60e-6)

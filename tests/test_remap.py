@@ -4,8 +4,9 @@ analytic polygon areas, a raster point count, conservation and tiling identities
 import numpy as np
 import pytest
 
-from dempore_warp.network import NetworkParams, build_network
+from dempore_warp.network import build_network
 from dempore_warp.remap import remap_masses, remap_matrix, remap_networks, triangle_overlaps
+from model_params import paper_network_params
 
 W_BOX = H_BOX = 4e-3  # m
 
@@ -85,9 +86,9 @@ def _tri_areas(net):
 def rebuild():
     rng = np.random.default_rng(2024)
     xy, r = _discs(rng)
-    old = build_network(xy[:, 0], xy[:, 1], r, W_BOX, H_BOX, 1e-3, NetworkParams())
+    old = build_network(xy[:, 0], xy[:, 1], r, W_BOX, H_BOX, 1e-3, paper_network_params())
     xy2 = np.clip(xy + rng.uniform(-0.05e-3, 0.05e-3, xy.shape), 1e-5, W_BOX - 1e-5)
-    new = build_network(xy2[:, 0], xy2[:, 1], r, W_BOX, H_BOX, 1e-3, NetworkParams())
+    new = build_network(xy2[:, 0], xy2[:, 1], r, W_BOX, H_BOX, 1e-3, paper_network_params())
     return rng, old, new
 
 
@@ -140,9 +141,9 @@ def test_errors_and_a_large_mesh(rebuild):
     gx, gy = np.meshgrid(g, g)
     xy = np.stack([gx.ravel(), gy.ravel()], 1)[:440] + rng.uniform(-0.1e-3, 0.1e-3, (440, 2))
     r = np.full(440, 0.2e-3)
-    a = build_network(xy[:, 0], xy[:, 1], r, 15e-3, 15e-3, 1e-3)
+    a = build_network(xy[:, 0], xy[:, 1], r, 15e-3, 15e-3, 1e-3, paper_network_params())
     xy2 = xy + rng.uniform(-0.05e-3, 0.05e-3, xy.shape)
-    b = build_network(xy2[:, 0], xy2[:, 1], r, 15e-3, 15e-3, 1e-3)
+    b = build_network(xy2[:, 0], xy2[:, 1], r, 15e-3, 15e-3, 1e-3, paper_network_params())
     A = triangle_overlaps(a.node_coords, a.pore_triangle, b.node_coords, b.pore_triangle)
     assert a.n_pores > 800
     assert A.sum() == pytest.approx(15e-3 * 15e-3, rel=1e-12)

@@ -9,6 +9,7 @@ import pyvista as pv
 
 from dempore_warp.network import build_network
 from dempore_warp.vtk_out import VtkSeries, channel_mesh, network_mesh, write_pvd, write_sphere_series
+from model_params import paper_network_params
 
 W = H = 3e-3
 DEPTH = 5e-4
@@ -24,7 +25,7 @@ def _discs(seed, n=40):
 
 def _net(seed):
     x, y, r = _discs(seed)
-    return build_network(x, y, r, W, H, DEPTH), (x, y, r)
+    return build_network(x, y, r, W, H, DEPTH, paper_network_params()), (x, y, r)
 
 
 def _fields(net):

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..driver import itz_discs, sealed_groups
 from ..flow import build_flow, set_masses
 from ..flow.eos import update_pressure
 from ..remap import remap_masses, remap_matrix, triangle_areas, triangle_overlaps
@@ -47,12 +46,17 @@ def set_geometry(fm, fd, net):
 
 
 class CoupledFlow:
-    """Flow on the network of a skeleton; ``advance_to(t)`` in the chosen mechanics mode."""
+    """Flow on the network of a skeleton; ``advance_to(t)`` in the chosen mechanics mode.
 
-    def __init__(self, cfg, net_params, packing, depth, flow_params, make_runner, skeleton=None):
+    ``sealed_groups``, ``itz_discs``: build_network's, for every network of the skeleton
+    (scene.sealed_groups and scene.itz_discs of the config and packing)."""
+
+    def __init__(self, cfg, net_params, packing, depth, flow_params, make_runner, skeleton=None,
+                 sealed_groups=None, itz_discs=None):
         self.cfg, self.mc, self.params = cfg, cfg.mechanics, flow_params
         self.net_params, self.packing, self.depth = net_params, packing, depth
         self.make_runner = make_runner
+        self.sealed_groups, self.itz_discs = sealed_groups, itz_discs
         self.skel = skeleton
         self.counters = {"geometry_updates": 0, "remeshes": 0, "max_volume_change": 0.0, "dem_steps": 0}
         self.contacts = ContactMemory()  # edges that stay virtual channels (geometry.skeleton_network)
@@ -91,7 +95,7 @@ class CoupledFlow:
         x, y = skel.centres()
         return skeleton_network(self.net_params, self.packing, self.depth, x, y, skel.contact_state(),
                                 gauge_pressure=pressure, triangulation=triangulation, memory=self.contacts,
-                                sealed_groups=sealed_groups(self.cfg, self.packing), itz_discs=itz_discs(self.packing))
+                                sealed_groups=self.sealed_groups, itz_discs=self.itz_discs)
 
     def update_geometry(self):
         x, y = self.skel.centres()

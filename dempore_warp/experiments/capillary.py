@@ -26,11 +26,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..driver import make_network, network_params, run_depth
+from ..coupling.coupled import CoupledFlow, SkeletonLost
+from ..coupling.skeleton import Skeleton
 from ..network import SIDE_NAMES
 from ..progress import Progress, RunInterrupted, stage
-from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
-from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci
+from ..scene import flow_params, itz_discs, make_network, network_params, run_depth, sealed_groups
+from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
+from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci, run_sorptivity
 
 TURNED_SIDE = {"bottom": "left", "top": "right", "left": "bottom", "right": "top"}
 
@@ -83,8 +85,6 @@ def sorptivity_stage_config(cfg):
 
 
 def _sorptivity_stage(cfg, packing, log):
-    from .sorptivity import run_sorptivity
-
     summary, arrays, _ = run_sorptivity(sorptivity_stage_config(cfg), packing, log=log)
     return summary, arrays
 
@@ -93,9 +93,6 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     """(summary, arrays for HDF5, coupled flow). ``checkpoint``: a checkpoint.Checkpointer;
     ``folder``: where the VTK series goes (default the run folder). An interrupt in the
     sorptivity stage stops the whole run (progress.RunInterrupted, with that stage's results)."""
-    from ..coupling.coupled import CoupledFlow, SkeletonLost
-    from ..coupling.skeleton import Skeleton
-
     cc, mc = cfg.capillary, cfg.mechanics
     timer = Timer()
     hall = None
@@ -129,7 +126,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     def make_runner(fm, fd, dt_init=None):
         return SchemeRunner(cfg, fm, fd, liquid_bound=True, dt_init=dt_init, horizon=horizon)
 
-    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel)
+    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel,
+                     sealed_groups=sealed_groups(cfg, frame), itz_discs=itz_discs(frame))
     cf.start(net=None if skel is not None else make_network(cfg, frame))
     if not (cf.fm.face_side.numpy() == SIDE_NAMES.index(inlet)).any():
         raise ValueError(f"capillary: the network has no boundary face on the inlet side ({inlet})")

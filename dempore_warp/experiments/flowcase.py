@@ -1,5 +1,5 @@
-"""What the flow tests share: fluid constants from the config, the network of one aperture
-factor, and a runner that advances either scheme to a given time."""
+"""What the flow tests share: a runner that advances either scheme to a given time, with the
+collapse watch, and the Reynolds number and timer of a run (their parameters: scene.py)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 
-from ..flow import FlowParams, FlowRunner, ImplicitRunner, stable_dt
+from ..flow import FlowRunner, ImplicitRunner, stable_dt
 from ..flow import explicit as _explicit
 
 PRESSURE_BOUND = _explicit.PRESSURE_BOUND  # Pa: beyond it the run diverged
@@ -16,17 +16,6 @@ check_state = _explicit.check_state  # stop with a message naming the step, the 
 FlowDiverged = _explicit.FlowDiverged
 COLLAPSE_WINDOW = 400   # implicit: trial steps over which the step size is judged
 COLLAPSE_STEPS = 1e7    # a flow whose last window's steps would need more than this over its horizon collapsed
-
-
-def flow_params(cfg, boundary, initial_pressure, initial_saturation) -> FlowParams:
-    """FlowParams from the config's ``fluid`` and ``flow`` sections (SI)."""
-    f, fl = cfg.fluid, cfg.flow
-    return FlowParams(
-        rho0=f.liquid_density, c_l=f.liquid_compressibility, p0=f.reference_pressure, mu_l=f.liquid_viscosity,
-        mu_g=f.gas_viscosity, molar_mass=f.gas_molar_mass, temperature=f.temperature, sigma=f.surface_tension,
-        theta=math.radians(f.contact_angle_deg), pc_prefactor=fl.pc_prefactor, capillary_law=fl.capillary_law, s_wet=fl.s_wet,
-        gas_entry_factor=fl.gas_entry_factor, boundary=boundary, initial_pressure=initial_pressure,
-        initial_saturation=initial_saturation, safety=fl.explicit_safety)
 
 
 class SchemeRunner:

@@ -21,11 +21,11 @@ import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
 from ..flow.build import initial_state, liquid_density
-from ..driver import make_network
+from ..scene import flow_params, make_network
 from ..flow import build_flow
 from ..network import SIDE_NAMES, hydraulic_conductance
 from ..network_union import union_networks
-from .flowcase import SchemeRunner, Timer, check_state, flow_params
+from .flowcase import SchemeRunner, Timer, check_state
 
 
 def steady_guess(net, m, faces, picard=3):

@@ -18,11 +18,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..driver import make_network
+from ..scene import flow_params, make_network
 from ..flow import build_flow
 from ..network import SIDE_NAMES
 from ..progress import Progress
-from .flowcase import SchemeRunner, Timer, check_state, flow_params, max_reynolds
+from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
 
 
 OPPOSITE_SIDE = {"bottom": "top", "top": "bottom", "left": "right", "right": "left"}

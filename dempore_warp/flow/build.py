@@ -1,9 +1,9 @@
-"""Flow model and initial state from a PoreNetwork (docs/model.md §4-6; defaults from the paper)."""
+"""Flow model and initial state from a PoreNetwork (docs/model.md §4-6)."""
 
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -12,32 +12,39 @@ from ..wp_runtime import init_warp, precision as _precision
 from .types import FlowModel, FlowState
 
 
+# The flow's own constants (no config key): FlowParams' values of them in every run (scene.flow_params)
+GAS_CONSTANT = 8.314462618  # J/(mol K)
+EOS_MAX_ITER = 100  # Newton iterations of the EOS solve (eos.py)
+VACUUM_FLOOR = 2339.0  # Pa absolute: gas density at max(p, floor) (eos.py; water's vapour pressure, 20 C)
+
+
 @dataclass
 class FlowParams:
-    """Fluid constants, boundary conditions and the initial state (SI)."""
+    """Fluid constants, boundary conditions and the initial state (SI). No defaults: the values
+    come from the config schema (scene.flow_params), so a run and a test use the same ones."""
 
-    rho0: float = 998.321  # kg/m^3 at p0
-    c_l: float = 1e-10  # 1/Pa
-    p0: float = 1e5  # Pa
-    mu_l: float = 10.02e-4  # Pa s
-    mu_g: float = 1.8e-5  # Pa s
-    molar_mass: float = 0.02897  # kg/mol
-    gas_constant: float = 8.314462618  # J/(mol K)
-    temperature: float = 293.16  # K
-    sigma: float = 0.0728  # N/m
-    theta: float = 0.0  # contact angle, rad
-    pc_prefactor: float = 1.0
-    capillary_law: str = "tube"  # "tube": P_c = 4 sigma cos(theta) / h; "slit": 2 sigma cos(theta) / h
-    s_wet: float = 0.999
-    gas_entry_factor: float = 1.0  # gas enters a wet side when p_gas - p_wet > factor * P_c
+    rho0: float  # kg/m^3 at p0
+    c_l: float  # 1/Pa
+    p0: float  # Pa
+    mu_l: float  # Pa s
+    mu_g: float  # Pa s
+    molar_mass: float  # kg/mol
+    gas_constant: float  # J/(mol K)
+    temperature: float  # K
+    sigma: float  # N/m
+    theta: float  # contact angle, rad
+    pc_prefactor: float
+    capillary_law: str  # "tube": P_c = 4 sigma cos(theta) / h; "slit": 2 sigma cos(theta) / h
+    s_wet: float
+    gas_entry_factor: float  # gas enters a wet side when p_gas - p_wet > factor * P_c
     # {side ("bottom"/"top"/"left"/"right" or 0..3): (absolute pressure Pa, liquid fraction)}
-    boundary: dict = field(default_factory=dict)
-    initial_pressure: float = 1e5  # Pa, absolute
-    initial_saturation: float = 1.0
-    safety: float = 0.5  # stable_dt
-    eos_tol: float | None = None  # None: 1e-13 (float64), 1e-6 (float32)
-    eos_max_iter: int = 100
-    vacuum_floor: float = 2339.0  # Pa absolute: gas density at max(p, floor) (eos.py; water's vapour pressure, 20 C)
+    boundary: dict
+    initial_pressure: float  # Pa, absolute
+    initial_saturation: float
+    safety: float  # stable_dt
+    eos_tol: float | None  # None: 1e-13 (float64), 1e-6 (float32)
+    eos_max_iter: int
+    vacuum_floor: float  # Pa absolute: gas density at max(p, floor) (eos.py)
 
     def __post_init__(self):
         for k in ("rho0", "c_l", "p0", "mu_l", "mu_g", "molar_mass", "gas_constant", "temperature",
@@ -66,10 +73,10 @@ def _side_index(side):
     return int(side)
 
 
-def build_flow(net, params: FlowParams | None = None, device: str = "cpu", precision: str = "float64"):
+def build_flow(net, params: FlowParams, device: str = "cpu", precision: str = "float64"):
     """(FlowModel, FlowState) for a PoreNetwork-like object (the arrays named in network.py)."""
     wp = init_warp()
-    p = params or FlowParams()
+    p = params
     prec = _precision(precision)
     dt_ = prec.np_dtype
     npo = int(np.asarray(net.pore_volume).shape[0])

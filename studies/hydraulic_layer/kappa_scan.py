@@ -9,21 +9,24 @@ reservoir at 1, top at 0, sides sealed), independent of the flow solver; the per
     OPENBLAS_NUM_THREADS=1 python studies/hydraulic_layer/kappa_scan.py cap       # Reynolds numbers, laminar cap
 """
 
+import dataclasses
 import sys
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from dempore_warp.config import load_config
+from dempore_warp import scene
+from dempore_warp.config import Config, load_config
 from dempore_warp.driver import make_packing, run_depth
-from dempore_warp.network import build_network, hydraulic_conductance, NetworkParams
+from dempore_warp.network import build_network, hydraulic_conductance
 
 MU, RHO, DP = 1.002e-3, 998.3, 3.0e6  # the permeability test's viscosity, density and pressure drop
 
 
 def network(pk, depth, ch, offset=80e-6, overlap=68e-6):
-    p = NetworkParams(ch=ch, h0=3.25e-6, hydraulic_geometry="layer", hydraulic_offset=offset, virtual_overlap=overlap)
+    p = dataclasses.replace(scene.network_params(Config()), ch=ch, h0=3.25e-6, itz_ch=None, hydraulic_geometry="layer",
+                            hydraulic_offset=offset, virtual_overlap=overlap)
     return build_network(pk.x, pk.y, pk.r, pk.width, pk.height, depth, p)
 
 

@@ -1,0 +1,122 @@
+"""The package's import graph: imports go one way (no cycles) and the physics packages never
+read the config schema (docs/architecture.md).
+
+The graph comes from the source (ast), so it holds every import, top-level and inside a
+function: a function-local import hides a cycle from Python's import machinery but not from
+the design."""
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "dempore_warp"
+PHYSICS = ("dempore_warp.dem", "dempore_warp.flow", "dempore_warp.network", "dempore_warp.coupling")
+CONFIG = "dempore_warp.config"
+
+# Cycles between modules owned by a change in progress elsewhere, each named by its modules;
+# an entry here is a known debt, and any other cycle fails.
+KNOWN_CYCLES = {
+    frozenset({"dempore_warp.specimen", "dempore_warp.grading"}),  # grading uses specimen's packing helpers
+}
+
+
+def modules():
+    """{dotted module name: path} of every module of the package."""
+    out = {}
+    for path in PACKAGE.rglob("*.py"):
+        parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        out[".".join(parts)] = path
+    return out
+
+
+def _owner(name, mods):
+    """The module of the package that a dotted import target names (a module, or a name in one)."""
+    while name not in mods and "." in name:
+        name = name.rsplit(".", 1)[0]
+    return name if name in mods else None
+
+
+def import_edges():
+    """[(importer, imported, 'file:line')]: every import of one package module by another. An
+    import of a module's own parent package (``from . import __version__``) is left out: Python
+    runs a parent package's ``__init__`` before any of its modules anyway."""
+    mods = modules()
+    edges = {}
+    for mod, path in sorted(mods.items()):
+        package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                targets = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                if node.level:
+                    base = ".".join(package[:len(package) - node.level + 1] + ([node.module] if node.module else []))
+                else:
+                    base = node.module
+                targets = [f"{base}.{a.name}" for a in node.names]
+            else:
+                continue
+            where = f"{path.relative_to(PACKAGE.parent)}:{node.lineno}"
+            for t in targets:
+                owner = _owner(t, mods)
+                if owner is not None and owner != mod and not mod.startswith(owner + "."):
+                    edges.setdefault((mod, owner, where), None)
+    return list(edges)
+
+
+def cycles(edges):
+    """The strongly connected components of more than one module (Tarjan), each a sorted list."""
+    graph = {}
+    for a, b, _ in edges:
+        graph.setdefault(a, set()).add(b)
+        graph.setdefault(b, set())
+    index, low, stack, on, found = {}, {}, [], set(), []
+
+    def visit(v):
+        index[v] = low[v] = len(index)
+        stack.append(v)
+        on.add(v)
+        for w in sorted(graph[v]):
+            if w not in index:
+                visit(w)
+                low[v] = min(low[v], low[w])
+            elif w in on:
+                low[v] = min(low[v], index[w])
+        if low[v] == index[v]:
+            comp = []
+            while True:
+                w = stack.pop()
+                on.discard(w)
+                comp.append(w)
+                if w == v:
+                    break
+            if len(comp) > 1:
+                found.append(sorted(comp))
+
+    for v in sorted(graph):
+        if v not in index:
+            visit(v)
+    return found
+
+
+def test_graph_sees_the_package():
+    edges = import_edges()
+    assert len(modules()) > 40
+    assert ("dempore_warp.driver", "dempore_warp.config") in {(a, b) for a, b, _ in edges}
+
+
+def test_no_import_cycles():
+    edges = import_edges()
+    bad = [c for c in cycles(edges) if frozenset(c) not in KNOWN_CYCLES]
+    lines = []
+    for comp in bad:
+        inside = set(comp)
+        lines.append(" <-> ".join(comp))
+        lines += [f"    {a} -> {b}  ({where})" for a, b, where in edges if a in inside and b in inside]
+    assert not bad, "import cycles:\n" + "\n".join(lines)
+
+
+def test_physics_does_not_import_config():
+    bad = [f"{a} -> {b}  ({where})" for a, b, where in import_edges()
+           if b == CONFIG and any(a == p or a.startswith(p + ".") for p in PHYSICS)]
+    assert not bad, "physics modules import the config schema:\n" + "\n".join(bad)
