@@ -17,11 +17,22 @@ import shutil
 from pathlib import Path
 from types import SimpleNamespace
 
+import h5py
 import numpy as np
 import yaml
 
+from .calibrate import calibrate as _calibrate
 from .config import Config, ConfigError, config_from_dict, config_to_dict, describe
 from .config import load_config as _load_yaml
+from .driver import export_network as _export
+from .driver import run_case
+from .output import atomic_path
+from .results import load_run
+from .scene import make_network, make_packing
+from .suite import is_suite
+from .suite import run_suite as _run_suite
+from .sweep import parse_param, parse_seeds
+from .sweep import sweep as _sweep
 
 __all__ = ["load_config", "run", "run_suite", "run_sweep", "run_calibration", "specimen", "network", "load",
            "describe_config", "export_network",
@@ -72,8 +83,6 @@ def load_config(source, set=None) -> Config:
         return config_from_dict(source, items)
     if isinstance(source, (str, Path)):
         if Path(source).is_file():
-            from .suite import is_suite
-
             try:
                 suite = is_suite(source)
             except yaml.YAMLError:
@@ -122,8 +131,6 @@ def specimen(cfg):
         Discs ``x``, ``y``, ``r`` (m), ``phase`` (0 mortar, 1 aggregate, 2 ITZ), ``clump``
         (aggregate id, -1 none), ``width``, ``height`` (m), ``n``. Deterministic for a seed.
     """
-    from .driver import make_packing
-
     return make_packing(_config(cfg).specimen)
 
 
@@ -147,8 +154,6 @@ def network(cfg, spec=None, ch=None):
         (``throat_conns``, ``throat_aperture``, ``throat_length`` m, ``throat_virtual``), the
         boundary faces and ``depth`` (t_z, m).
     """
-    from .driver import make_network
-
     cfg = _config(cfg)
     return make_network(cfg, spec if spec is not None else specimen(cfg), ch)
 
@@ -168,8 +173,6 @@ def export_network(cfg, path, log=None, quiet=True) -> dict:
     dict
         The arrays written (``pore.*``, ``throat.*`` and the metadata keys, docs/outputs-files.md).
     """
-    from .driver import export_network as _export
-
     return _export(_config(cfg), path, log=_logger(log, quiet))
 
 
@@ -199,8 +202,6 @@ def run(cfg, out=None, log=None, quiet=False, resume=False) -> "Result":
     ConfigError, ValueError, RuntimeError
         A bad config, or a run that cannot proceed (the message says why).
     """
-    from .driver import run_case
-
     cfg = copy.deepcopy(_config(cfg))
     if out is not None:
         cfg.output.dir = str(out)
@@ -230,8 +231,6 @@ def run_suite(path, set=None, out=None, jobs=1, log=None, quiet=False) -> Path:
         The report (``report.md``); each case's run folder is ``<out>/<case name>``
         (:func:`load` reopens it) and ``suite_summary.json`` lists them.
     """
-    from .suite import run_suite as _run_suite
-
     return Path(_run_suite(path, _override_items(set), out=out, log=_logger(log, quiet), jobs=jobs, quiet=quiet))
 
 
@@ -262,9 +261,6 @@ def run_sweep(config, seeds, param=None, set=None, out=None, batch=None, log=Non
         sweep.json's contents: ``runs`` (one row per specimen) and ``stats`` (mean and standard
         deviation over seeds per parameter value).
     """
-    from .sweep import parse_param, parse_seeds
-    from .sweep import sweep as _sweep
-
     seeds = parse_seeds(seeds) if isinstance(seeds, str) else [int(s) for s in seeds]
     if isinstance(param, str):
         param = parse_param(param)
@@ -297,9 +293,6 @@ def run_calibration(config, target, param="network.ch", bracket=None, set=None, 
         ``value`` (the calibrated parameter), ``metric_value``, ``evaluations`` [(x, metric)],
         ``config`` (the calibrated YAML's path).
     """
-    from .calibrate import calibrate as _calibrate
-    from .sweep import parse_seeds
-
     if isinstance(seeds, str):
         seeds = parse_seeds(seeds)
     return _calibrate(config, target, param, tuple(bracket) if bracket else None, _override_items(set), out,
@@ -323,8 +316,6 @@ def load(run_dir) -> "Result":
     FileNotFoundError
         There is no ``results.h5`` there (the message names the path looked for).
     """
-    from .results import load_run
-
     return Result(load_run(run_dir))
 
 
@@ -424,21 +415,21 @@ class Result:
 
     def plot_specimen(self, path=None):
         """The specimen coloured by phase; returns a matplotlib Figure (written to ``path`` if given)."""
-        from .plots import plot_specimen
+        from .plots import plot_specimen  # matplotlib: only when plotting
 
         p = self.packing()
         return plot_specimen(path, p, f"{self.config.get('name')}: specimen ({p.n} spheres)")
 
     def plot_stress_strain(self, path=None):
         """Uniaxial runs: axial stress against strain with the peak; returns a Figure."""
-        from .plots import plot_stress_strain
+        from .plots import plot_stress_strain  # matplotlib: only when plotting
 
         self._need("uniaxial")
         return plot_stress_strain(path, self.curve, f"{self.config.get('name')}: uniaxial compression")
 
     def plot_cracks(self, path=None, snapshot=-1):
         """Uniaxial runs: broken bonds in a snapshot (default the last); returns a Figure."""
-        from .plots import plot_cracks
+        from .plots import plot_cracks  # matplotlib: only when plotting
 
         self._need("uniaxial")
         names = sorted(self.snapshots)
@@ -449,7 +440,7 @@ class Result:
 
     def plot_permeability(self, path=None):
         """Permeability runs: kappa against ch (log-log); returns a Figure."""
-        from .plots_flow import plot_permeability
+        from .plots_flow import plot_permeability  # matplotlib: only when plotting
 
         self._need("permeability")
         return plot_permeability(path, self.summary["permeability_m2"],
@@ -457,7 +448,7 @@ class Result:
 
     def plot_sorptivity(self, path=None):
         """Sorptivity and capillary runs: Hall's i against sqrt(t), the fitted line and S; a Figure."""
-        from .plots_flow import plot_sorptivity
+        from .plots_flow import plot_sorptivity  # matplotlib: only when plotting
 
         self._need("sorptivity", "capillary")
         curve = self.arrays.get("sorptivity_curve") if self.test == "capillary" else self.curve
@@ -467,7 +458,7 @@ class Result:
 
     def plot_uptake(self, path=None):
         """Capillary runs: absorbed depth against sqrt(t), with Hall's fit of the sorptivity stage."""
-        from .plots_flow import plot_uptake
+        from .plots_flow import plot_uptake  # matplotlib: only when plotting
 
         self._need("capillary")
         return plot_uptake(path, [("capillary test", self.curve)], f"{self.config.get('name')}: absorbed liquid",
@@ -475,7 +466,7 @@ class Result:
 
     def plot_capillary_maps(self, path=None):
         """Capillary runs: the four field panels per map time; returns a Figure."""
-        from .plots_flow import plot_capillary_maps
+        from .plots_flow import plot_capillary_maps  # matplotlib: only when plotting
 
         self._need("capillary")
         p = self.packing()
@@ -484,7 +475,7 @@ class Result:
 
     def plot_liquid_fraction(self, path=None):
         """Sorptivity runs: the liquid fraction of the VPs at the map times; returns a Figure."""
-        from .plots_flow import plot_vp_maps
+        from .plots_flow import plot_vp_maps  # matplotlib: only when plotting
 
         self._need("sorptivity")
         net = SimpleNamespace(**self.arrays["network"], width=self.packing().width, height=self.packing().height)
@@ -500,7 +491,7 @@ class Result:
     def figures(self, folder=None, formats=None, dpi=None) -> dict:
         """Every figure of this run's test: {name: Figure}; written into ``folder`` when given,
         as ``<name>.<format>`` for each of ``formats`` (default ``output.figure_format``)."""
-        from .plots import finish, save_options
+        from .plots import finish, save_options  # matplotlib: only when plotting
 
         out = self.config.get("output", {})
         save = {**save_options(), **({"formats": out["figure_format"]} if "figure_format" in out else {}),
@@ -532,8 +523,6 @@ class Result:
 
 def _dataset_attrs(path) -> dict:
     """{dataset path: {attribute: value}} of every dataset in an HDF5 file."""
-    import h5py
-
     out = {}
     with h5py.File(path, "r") as f:
         def visit(name, obj):
@@ -585,8 +574,6 @@ def specimen_image(spec, pixel_size=None, pixels=500):
 def save_image(image, path, pixel_size=None):
     """Write a :func:`specimen_image` as ``.npy`` (the bool array) or ``.png``/``.tif`` (void
     white, solid black, the top of the specimen up); returns the path."""
-    from .output import atomic_path
-
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix not in (".npy", ".png", ".tif", ".tiff"):
@@ -596,7 +583,7 @@ def save_image(image, path, pixel_size=None):
             with open(tmp, "wb") as f:
                 np.save(f, np.asarray(image, dtype=bool))
         else:
-            from matplotlib.image import imsave
+            from matplotlib.image import imsave  # matplotlib: only when saving an image
 
             imsave(tmp, np.flipud(np.asarray(image, dtype=np.uint8) * 255), cmap="gray", vmin=0, vmax=255,
                    format="png" if suffix == ".png" else "tiff")

@@ -29,8 +29,13 @@ import numpy as np
 import yaml
 from scipy.optimize import brentq
 
-from .output import check_file_out
-from .config import ConfigError, apply_override, config_from_dict, config_to_dict, read_yaml
+from .cluster import Executor, check_scheduler
+from .config import ConfigError, apply_override, config_from_dict, config_to_dict, describe, read_yaml
+from .experiments.permeability import steady_permeability
+from .experiments.sorptivity import run_sorptivity
+from .output import atomic_path, check_file_out
+from .scene import make_packing, single_ch
+from .sweep import _batch_task, batch_configs, batch_keys, plan_tasks
 
 METRICS = {"permeability": "permeability_m2 of one steady Darcy run",
            "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test",
@@ -41,13 +46,9 @@ DEFAULT_BRACKET = {"network.ch": (0.25, 100.0)}
 
 def _metric(cfg, name, packing, log):
     if name == "permeability":
-        from .driver import single_ch
-        from .experiments.permeability import steady_permeability
-
         cfg.test = "permeability"
         res, _ = steady_permeability(cfg, packing, single_ch(cfg), log=lambda *a, **k: None)
         return res["permeability_m2"]
-    from .experiments.sorptivity import run_sorptivity
 
     cfg.test = "sorptivity"
     summary, _, _ = run_sorptivity(cfg, packing, log=lambda *a, **k: None)
@@ -73,9 +74,6 @@ def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan
     by rounds of batched scans; returns (x, evaluations [(x, mean)]). A round's specimens run in
     batched models of at most ``batch`` (default all, or an equal share a worker of ``executor``),
     each a task of ``executor`` (default this process)."""
-    from .cluster import Executor
-    from .sweep import _batch_task, batch_configs, plan_tasks
-
     ex = executor or Executor()
     quiet = lambda *a, **kw: None  # noqa: E731
 
@@ -122,8 +120,6 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     evaluations, and the path of the calibrated config. The trials run in this process, in
     ``jobs`` local processes or on a Dask cluster (``scheduler``, default the config's key): a
     batched round's batches at once; a single specimen's bracket ends, then its scan, at once."""
-    from .cluster import Executor, check_scheduler
-
     name, sep, text = target.partition("=")
     if not sep or name not in METRICS:
         raise ConfigError(f"--target {target!r}: expected NAME=VALUE with NAME one of {', '.join(METRICS)}")
@@ -166,8 +162,6 @@ def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, 
                batch, ex):
     t0 = time.perf_counter()
     if name == "peak_stress" or (name == "permeability" and seeds):
-        from .sweep import batch_keys
-
         test = "uniaxial" if name == "peak_stress" else "permeability"
         if param not in batch_keys(test):
             raise ConfigError(f"--param {param!r}: {name} calibrates a key a batch may vary: "
@@ -182,7 +176,6 @@ def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, 
                                  extra=f" ({mean} over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)")
     if seeds:
         raise ConfigError(f"--seeds: {name} is calibrated on one specimen (batched: peak_stress, permeability)")
-    from .driver import make_packing
 
     packing = make_packing(cfg0.specimen)
     evals = []
@@ -255,14 +248,12 @@ def _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0,
     header = (f"# calibrated by `python -m dempore_warp calibrate {config_path} --target {target} --param {param}`\n"
               f"# {param} = {x:.6g}: nearest evaluation {name} = {best[1]:.6g} at {best[0]:.6g} (target {goal:g}){extra}; "
               f"{len(evals)} evaluations in {time.perf_counter() - t0:.1f} s\n")
-    from .output import atomic_path
 
     with atomic_path(out) as tmp:
         tmp.write_text(header + yaml.safe_dump(result, sort_keys=False))
-    from .plots import plot_calibration
+    from .plots import plot_calibration  # matplotlib: only with figures
 
     units = {"permeability": "m²", "sorptivity": "mm/min$^{0.5}$", "peak_stress": "Pa"}
-    from .config import describe
 
     punit = next((r["unit"] for r in describe() if r["key"] == param), "")
     plot_calibration(out.with_suffix(".png"), evals, param + (f" ({punit})" if punit not in ("", "1") else ""), name,

@@ -22,8 +22,11 @@ import hashlib
 import json
 from pathlib import Path
 
+import h5py
 import numpy as np
+import warp as wp
 
+from .network import PoreNetwork
 from .output import atomic_path
 
 FORMAT = "dempore_warp checkpoint"
@@ -39,16 +42,12 @@ class CheckpointError(ValueError):
 
 
 def _wp_arrays(obj):
-    import warp as wp
-
     return {k: v for k, v in vars(obj).items() if isinstance(v, wp.array)}
 
 
 # ----------------------------------------------------------------------------- plain-value tree
 def _encode(v, arrays):
     """A JSON-able tagged tree of ``v``; numpy arrays go into ``arrays`` (name -> array)."""
-    from .network import PoreNetwork
-
     if v is None or isinstance(v, (bool, str)):
         return v
     if isinstance(v, (int, float)):
@@ -73,8 +72,6 @@ def _encode(v, arrays):
 
 
 def _decode(v, arrays):
-    from .network import PoreNetwork
-
     if not isinstance(v, dict):
         return v
     if len(v) != 1:
@@ -113,8 +110,6 @@ def _checksum(meta: str, arrays: dict) -> str:
 
 def write_state(path, state: dict):
     """Write the dict ``state`` as a checkpoint file (atomically)."""
-    import h5py
-
     arrays = {}
     meta = json.dumps(_encode(state, arrays))
     with atomic_path(path) as tmp:
@@ -135,8 +130,6 @@ def _text(v):
 def read_state(path) -> dict:
     """The state dict of a checkpoint file, verified first; CheckpointError if it is not a
     checkpoint, of another version, truncated or damaged."""
-    import h5py
-
     path = Path(path)
     try:
         with h5py.File(path, "r") as f:

@@ -5,12 +5,23 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import sys
+import threading
 from pathlib import Path
 
-from . import __version__
+import yaml
+
+from . import __version__, api
+from .api import describe_config
+from .calibrate import calibrate
+from .cluster import Executor, check_scheduler
 from .config import ConfigError
+from .output import OutputError, check_file_out
 from .progress import terminate as _terminate
+from .specimen import fingerprint, save_csv
+from .suite import _run_job, is_suite, run_suite
+from .sweep import parse_param, parse_seeds, sweep
 
 
 SCHEDULER_HELP = ("run the tasks on Dask: 'local' (a LocalCluster of --jobs workers, default the CPU count) or "
@@ -93,8 +104,6 @@ def main(argv=None):
     """Exit codes: 0 done, 1 the run failed, 2 bad input (config, arguments or output path),
     130 interrupted (SIGINT or SIGTERM; what was computed is written, status "interrupted")."""
     args = _parser().parse_args(argv)
-    import signal
-    import threading
 
     if threading.current_thread() is threading.main_thread():
         signal.signal(signal.SIGTERM, _terminate)
@@ -107,8 +116,6 @@ def main(argv=None):
 
 def _dispatch(args):
     if getattr(args, "scheduler", None):
-        from .cluster import check_scheduler
-
         try:
             check_scheduler(args.scheduler)
         except ConfigError as e:
@@ -125,8 +132,6 @@ def _dispatch(args):
     if args.command == "sweep":
         return _sweep(args)
     if args.command == "run":
-        from .suite import is_suite, run_suite
-
         def suite_or_none():
             return is_suite(args.config) if Path(args.config).exists() else False
 
@@ -137,7 +142,6 @@ def _dispatch(args):
             return _guarded(args, lambda: run_suite(args.config, args.overrides, out=args.out, log=_logger(args),
                                                     jobs=args.jobs, quiet=args.quiet,
                                                     scheduler=args.scheduler))[0]
-    from . import api
 
     code, cfg = _guarded(args, lambda: api.load_config(args.config, args.overrides))
     if code:
@@ -145,12 +149,9 @@ def _dispatch(args):
     log = _logger(args)
 
     def work():
-        from .output import check_file_out
-
         if args.command in ("specimen", "network"):  # checked before the slow imports and any work
             default = f"{cfg.name}_specimen.csv" if args.command == "specimen" else f"{cfg.name}_network.npz"
             out = check_file_out(args.out or default, "--out", force=getattr(args, "force", True))
-        from .specimen import fingerprint, save_csv
 
         if args.command == "specimen":
             if args.image and Path(args.image).suffix.lower() not in (".npy", ".png", ".tif", ".tiff"):
@@ -172,8 +173,6 @@ def _dispatch(args):
             return 0
         scheduler = args.scheduler or cfg.scheduler
         if scheduler and not args.resume:  # the case as one task of the Dask cluster
-            from .cluster import Executor
-            from .suite import _run_job
 
             if args.out:
                 cfg.output.dir = args.out
@@ -195,15 +194,11 @@ def _logger(args):
 
 def _config_keys(args):
     """Print the schema's keys (``config`` command)."""
-    from .api import describe_config
-
     rows = [r for r in describe_config() if r["key"].startswith(args.prefix)]
     if not rows:
         print(f"error: no config key starts with {args.prefix!r}", file=sys.stderr)
         return 2
     if args.format == "yaml":
-        import yaml
-
         section = None
         for r in rows:
             head, _, name = r["key"].rpartition(".")
@@ -235,8 +230,6 @@ def _config_keys(args):
 def _guarded(args, work):
     """(exit code, ``work()``): a bad config or output path exits 2, a failed run 1, each with
     its message on stderr (no traceback)."""
-    from .output import OutputError
-
     try:
         return 0, work()
     except OutputError as e:
@@ -252,9 +245,6 @@ def _guarded(args, work):
 
 
 def _calibrate(args):
-    from .calibrate import calibrate
-    from .sweep import parse_seeds
-
     def work():
         bracket = None
         if args.bracket:
@@ -272,8 +262,6 @@ def _calibrate(args):
 
 
 def _sweep(args):
-    from .sweep import parse_param, parse_seeds, sweep
-
     def work():
         param = parse_param(args.param) if args.param else None
         sweep(args.config, parse_seeds(args.seeds), param, args.overrides, args.out, args.batch, log=_logger(args),

@@ -19,8 +19,11 @@ batched models (``--batch``), not where the batches run.
 
 from __future__ import annotations
 
+import multiprocessing
 import os
 import re
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import as_completed as _pool_completed
 
 from .config import ConfigError
 
@@ -34,7 +37,7 @@ def check_scheduler(value, where="--scheduler"):
         return None
     if not isinstance(value, str):
         try:
-            from distributed import Client
+            from distributed import Client  # dask: optional, only with a scheduler
         except ImportError:  # pragma: no cover - a dependency of the package
             Client = ()
         if isinstance(value, Client):
@@ -58,7 +61,7 @@ class Executor:
         if self.scheduler is None:
             return
         try:
-            from distributed import Client, LocalCluster
+            from distributed import Client, LocalCluster  # dask: optional, only with a scheduler
         except ImportError as exc:  # pragma: no cover - a dependency of the package
             raise RuntimeError(f"--scheduler {self.scheduler}: dask.distributed is not installed ({exc})") from None
         if not isinstance(self.scheduler, str):
@@ -123,7 +126,7 @@ class Executor:
             def progress(done, next_name="", finished_name=""):
                 self.log(f"  [{done}/{n}] {finished_name} done")
         if self.client is not None:
-            from distributed import as_completed
+            from distributed import as_completed  # dask: optional, only with a scheduler
 
             futures = self.client.map(fn, items, pure=False)
             index = {f.key: k for k, f in enumerate(futures)}
@@ -136,17 +139,12 @@ class Executor:
                 out[k] = fut.result()
                 progress(done, finished_name=names[k])
             return out
-        from concurrent.futures import as_completed
-
         if self._pool is None:  # kept for the next map (a calibration's rounds): the workers start once
-            import multiprocessing
-            from concurrent.futures import ProcessPoolExecutor
-
             self._pool = ProcessPoolExecutor(self.jobs, mp_context=multiprocessing.get_context("spawn"))
         futures = {self._pool.submit(fn, item): k for k, item in enumerate(items)}
         out = [None] * n
         try:
-            for done, fut in enumerate(as_completed(futures), 1):
+            for done, fut in enumerate(_pool_completed(futures), 1):
                 k = futures[fut]
                 out[k] = fut.result()
                 progress(done, finished_name=names[k])

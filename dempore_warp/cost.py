@@ -17,6 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import ConfigError
+from .dem.build import sphere_mass, worst_case_dt
+from .specimen import GROWTH_RANGE
 
 LIMIT_S = 3600.0  # a run predicted to need more than this (at best) is refused without allow_long
 
@@ -52,9 +54,6 @@ def dem_dt(cfg, packing=None):
     """The DEM time step the run will take: dem.dt, or dt_safety x the worst-case bound of the
     smallest sphere (dem/build.py): a CSV's own, else d_min / 2 times the generator's growth
     factor estimate (or itz_d / 2)."""
-    from .dem.build import sphere_mass, worst_case_dt
-    from .specimen import GROWTH_RANGE
-
     if cfg.dem.dt is not None:
         return float(cfg.dem.dt)
     sc = cfg.specimen

@@ -5,17 +5,29 @@ importable from here too (``driver.make_packing`` and the rest), as the workflow
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from . import __version__
+from .checkpoint import Checkpointer
 from .config import config_to_dict
-from .output import json_text, write_hdf5
+from .cost import check_cost
+from .experiments.capillary import run_capillary
+from .experiments.permeability import run_permeability
+from .experiments.sorptivity import run_sorptivity
+from .experiments.uniaxial import run_uniaxial
+from .network import SIDE_NAMES, to_openpnm
+from .output import RunLock, Staging, atomic_path, check_run_dir, json_text, write_hdf5
 from .progress import stage as stage_line
 from .scene import (flow_params, itz_discs, make_network, make_packing, network_params,  # noqa: F401 (re-exported)
                     run_depth, sealed_groups, single_ch)
 from .specimen import fingerprint, itz_region, measure_porosity, mortar_region
+from .vtk_out import write_sphere_series
+from .wp_runtime import resolve_device
 
 
 # the paper's permeability at ch = 1 and ch = 20 (docs/validation.md, T4 and T5), by specimen porosity
@@ -33,10 +45,6 @@ NPZ_UNITS = {"pore.coords": "m", "pore.volume": "m^3", "pore.area": "m^2", "pore
 def network_metadata(cfg, net):
     """The ``meta.*`` entries of a network export: t_z, viscosity, the Darcy geometry (flow length
     L and cross-section A, kappa = Q mu L / (A dP)), the units of every key, the config (YAML)."""
-    import json
-
-    import yaml
-
     along = cfg.network.inlet_side in ("bottom", "top")
     length, across = (net.height, net.width) if along else (net.width, net.height)
     return {"meta.depth": np.float64(net.depth), "meta.viscosity": np.float64(cfg.fluid.liquid_viscosity),
@@ -51,9 +59,6 @@ def network_metadata(cfg, net):
 def export_network(cfg, path, log=print):
     """Write the config's pore network as an OpenPNM-style ``.npz`` (see ``network.to_openpnm``)
     with the ``meta.*`` entries of :func:`network_metadata`; returns the arrays written."""
-    from .network import SIDE_NAMES, to_openpnm
-    from .output import atomic_path
-
     packing = make_packing(cfg.specimen, log=log)
     net = make_network(cfg, packing)
     data = to_openpnm(net, cfg.fluid.liquid_viscosity, SIDE_NAMES.index(cfg.network.inlet_side),
@@ -75,13 +80,9 @@ def run_case(cfg, log=print, resume=False) -> dict:
     the files go through a staging folder and are published together (output.Staging). An
     interrupt (SIGINT, or SIGTERM through the CLI) anywhere writes what was computed, with
     status "interrupted"."""
-    from .output import RunLock, Staging, check_run_dir
-    from .wp_runtime import resolve_device
-
     if resume and cfg.test != "capillary":
         raise ValueError(f"--resume: only capillary runs write checkpoints (this config's test is {cfg.test!r}; "
                          f"its runs take seconds to a minute)")
-    from .cost import check_cost
 
     packing = make_packing(cfg.specimen, log=log) if cfg.specimen.file else None  # a file: its own radii
     check_cost(cfg, packing, log=log)
@@ -101,8 +102,6 @@ def run_case(cfg, log=print, resume=False) -> dict:
 def _run_locked(cfg, out, stage, log, resume, packing=None):
     """run_case in its locked run folder: an interrupt publishes what was computed, any other
     failure leaves the folder's previous files as they were."""
-    import shutil
-
     progress = {"stage": "making the specimen", "save": None}
     try:
         try:
@@ -163,13 +162,11 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
     progress.update(stage=f"running the {cfg.test} test", save=save_results)
     out = folder
     if cfg.test == "uniaxial":
-        from .experiments.uniaxial import run_uniaxial
-
         summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
         summary = save_results(summary, {"curve": curve, "snapshots": {
             f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
         if cfg.output.figures:
-            from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options
+            from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
 
             save = save_options(cfg.output)
             plot_specimen(out / "specimen.png", packing,
@@ -178,8 +175,6 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
             plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
                         f"{cfg.name}: broken bonds at the end", save=save)
         if cfg.output.vtk:
-            from .vtk_out import write_sphere_series
-
             write_sphere_series(out / "vtk", packing, snapshots)
         stage.publish(summary)
         if summary["peak_stress_Pa"] is None:
@@ -191,12 +186,10 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
                 f"{summary['wall_time_s']:.1f} s")
         return summary
     if cfg.test == "permeability":
-        from .experiments.permeability import run_permeability
-
         summary, arrays, _ = run_permeability(cfg, packing, log=log)
         summary = save_results(summary, arrays)
         if cfg.output.figures:
-            from .plots import save_options
+            from .plots import save_options  # matplotlib: only with figures
             from .plots_flow import plot_permeability
 
             plot_permeability(out / "permeability.png", summary["permeability_m2"],
@@ -208,14 +201,12 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
             log(f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2")
         return summary
     if cfg.test == "sorptivity":
-        from .experiments.sorptivity import run_sorptivity
-
         summary, arrays, (net, m, d) = run_sorptivity(cfg, packing, log=log)
         summary = save_results(summary, {**arrays, "network": {
             "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
             "pore_volume": net.pore_volume}})
         if cfg.output.figures:
-            from .plots import save_options
+            from .plots import save_options  # matplotlib: only with figures
             from .plots_flow import plot_sorptivity, plot_vp_maps
 
             save = save_options(cfg.output)
@@ -246,9 +237,6 @@ def checkpoint_config_text(cfg):
 
 
 def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
-    from .checkpoint import Checkpointer
-    from .experiments.capillary import run_capillary
-
     out, folder = stage.folder, stage.dir
     if resume and not (out / CHECKPOINT).exists() and _interrupted_before_checkpoint(out):
         log(f"--resume: the run in {out} stopped before its first checkpoint; starting from the beginning")
@@ -260,7 +248,7 @@ def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
         "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
         "pore_volume": net.pore_volume, "throat_conns": net.throat_conns, "throat_aperture": net.throat_aperture}})
     if cfg.output.figures and arrays["maps"]:
-        from .plots import save_options
+        from .plots import save_options  # matplotlib: only with figures
         from .plots_flow import plot_capillary_maps, plot_uptake
 
         save = save_options(cfg.output)
@@ -283,8 +271,6 @@ def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
 
 def _interrupted_before_checkpoint(out):
     """Whether the run folder's summary says its capillary run was interrupted."""
-    import json
-
     try:
         s = json.loads((out / "summary.json").read_text())
     except (OSError, ValueError):

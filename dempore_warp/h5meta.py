@@ -146,7 +146,7 @@ def group_description(path: str) -> str:
 
 def annotate(f):
     """Write the attributes of every group and dataset of an open h5py File."""
-    import h5py
+    import h5py  # h5py: only when annotating a file (the names and units above need none)
 
     f.attrs["conventions"] = CONVENTIONS
 

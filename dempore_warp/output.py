@@ -14,6 +14,8 @@ import json
 import os
 import secrets
 import shutil
+import signal
+import threading
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -22,6 +24,7 @@ import numpy as np
 import yaml
 
 from . import __version__
+from .h5meta import annotate
 
 SUMMARY = "summary.json"
 LOCK = ".lock"
@@ -140,7 +143,7 @@ class RunLock:
 
     def acquire(self):
         try:
-            import fcntl
+            import fcntl  # POSIX only
         except ImportError:  # no POSIX locks: the pid file alone
             fcntl = None
         while True:
@@ -195,9 +198,6 @@ class RunLock:
 def deferred_interrupts():
     """SIGINT and SIGTERM wait until the block ends (then raise KeyboardInterrupt): a short
     critical section, such as publishing a run's files, is never cut in the middle."""
-    import signal
-    import threading
-
     if threading.current_thread() is not threading.main_thread():
         yield
         return
@@ -307,8 +307,6 @@ def write_hdf5(path, config: dict, groups: dict, attrs: dict | None = None):
     version in ``dempore_warp_version``; every dataset gets ``units`` and ``description``
     attributes and every group a ``description`` (:mod:`dempore_warp.h5meta`).
     """
-    from .h5meta import annotate
-
     with atomic_path(path) as tmp:
         with h5py.File(tmp, "w") as f:
             f.attrs["config"] = yaml.safe_dump(config, sort_keys=False)

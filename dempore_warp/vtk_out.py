@@ -83,7 +83,7 @@ def _write_text_atomic(path, text):
 def sphere_cloud(x, y, r, phase, vx=None, vy=None, extra=None):
     """Point cloud of discs: centres (m) at z = 0, point data ``radius`` (m), ``phase`` and,
     when vx and vy (m/s) are given, ``velocity`` (n, 3). extra: dict name -> (n,) or (n, k)."""
-    import pyvista as pv
+    import pyvista as pv  # pyvista: optional, only for these meshes
 
     x = np.asarray(x, dtype=np.float64).ravel()
     n = x.shape[0]
@@ -105,7 +105,7 @@ def network_mesh(net, fields=None):
     """PolyData of the VP triangles of net (points: node_coords at z = 0, one triangle cell per
     pore) with cell data ``pore_volume`` (m^3), ``pore_area`` (m^2) and every entry of fields
     (dict name -> (n_pores,) or (n_pores, k) array; a wrong length raises ValueError)."""
-    import pyvista as pv
+    import pyvista as pv  # pyvista: optional, only for these meshes
 
     if net.node_coords is None:
         raise ValueError("network_mesh: the network has no node_coords")
@@ -124,7 +124,7 @@ def channel_mesh(net, fields=None):
     throat (throat_conns), cell data ``aperture`` (m), ``virtual`` (int8), ``length`` (m) and
     every entry of fields (dict name -> (n_throats,) or (n_throats, k) array; ValueError on a
     wrong length)."""
-    import pyvista as pv
+    import pyvista as pv  # pyvista: optional, only for these meshes
 
     conns = np.asarray(net.throat_conns, dtype=np.int64).reshape(-1, 2)
     lines = np.column_stack([np.full(len(conns), 2, dtype=np.int64), conns]).ravel()
@@ -142,7 +142,7 @@ def contact_mesh(x, y, i, j, state, fn, fs=None, rest_overlap=None):
     contact (i, j), cell data ``state`` (int8: 0 frictional, 1 bonded, 2 broken), ``broken``
     (int8), ``normal_force`` (N, compression positive) and, when given, ``shear_force`` (N)
     and ``rest_overlap`` (m)."""
-    import pyvista as pv
+    import pyvista as pv  # pyvista: optional, only for these meshes
 
     x = np.asarray(x, dtype=np.float64).ravel()
     n = x.shape[0]

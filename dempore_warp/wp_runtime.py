@@ -53,7 +53,7 @@ def init_warp(device=None):
     printed; for a CUDA device it is, and :func:`resolve_device` says what to do.
     """
     global _initialised
-    import warp as wp
+    import warp as wp  # here: its log level is set before its first message
 
     if not _initialised:
         wp.config.log_level = wp.LOG_WARNING

@@ -9,12 +9,14 @@ mode) and host views of what the pore network needs (centres, contact forces, br
 from __future__ import annotations
 
 import numpy as np
+import warp as wp
 
 from ..dem.compensated import plate_positions, positions
 from ..dem.build import DemParams, build_dem
 from ..dem.snapshot import contact_pairs, world_bond_counts
 from ..dem.step import DemRunner
 from ..dem.types import CONTACT_BONDED, CONTACT_BROKEN
+from . import pressure_forces
 from .geometry import ContactTable
 from .pressure_forces import PressureLoad
 
@@ -24,10 +26,6 @@ class Skeleton:
     POST_PEAK = 0.5  # preload: a plate stress below this x its peak means the specimen failed
 
     def __init__(self, cfg, packing, chunk=100):
-        import warp as wp
-
-        from . import pressure_forces
-
         self.packing = packing
         self.m, self.d = build_dem(packing.x, packing.y, packing.r, packing.clump, packing.width, packing.height,
                                    DemParams.from_config(cfg.dem), device=cfg.device, precision=cfg.precision,

@@ -30,6 +30,7 @@ from ..coupling.coupled import CoupledFlow, SkeletonLost
 from ..coupling.skeleton import Skeleton
 from ..network import SIDE_NAMES
 from ..progress import Progress, RunInterrupted, stage
+from ..vtk_out import VtkSeries
 from ..scene import flow_params, itz_discs, make_network, network_params, run_depth, sealed_groups
 from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
 from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci, run_sorptivity
@@ -145,8 +146,6 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0, "hall": hall}, 0
     vtk = None
     if cfg.output.vtk:
-        from ..vtk_out import VtkSeries
-
         resumed = checkpoint is not None and checkpoint.resumed  # a new series: the first one stays valid
         vtk = VtkSeries(Path(folder or cfg.run_dir()) / "vtk", prefix=cfg.name + ("_resumed" if resumed else ""))
     if checkpoint is not None and checkpoint.resumed:

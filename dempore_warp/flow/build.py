@@ -9,6 +9,8 @@ import numpy as np
 
 from ..network import SIDE_NAMES
 from ..wp_runtime import init_warp, precision as _precision
+from .eos import update_pressure
+from .explicit import reset_balance
 from .types import FlowModel, FlowState
 
 
@@ -156,9 +158,6 @@ def initial_state(m, d, pressure, saturation):
 
 def set_masses(m, d, liquid, gas, guess=None):
     """Set the phase masses (kg), solve the EOS, reset the mass balance and the clock."""
-    from .eos import update_pressure
-    from .explicit import reset_balance
-
     dt_ = m.precision.np_dtype
     d.vp_liquid_mass.assign(np.asarray(liquid, dtype=np.float64).astype(dt_))
     d.vp_gas_mass.assign(np.asarray(gas, dtype=np.float64).astype(dt_))
