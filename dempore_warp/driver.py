@@ -1,93 +1,37 @@
-"""The YAML-configured driver: make the specimen, run the case's test, write every output."""
+"""The YAML-configured driver: make the specimen, run the case's test, write every output.
+
+The config -> physics mapping (specimen, network, parameters) is scene.py's; its functions are
+importable from here too (``driver.make_packing`` and the rest), as the workflows use them."""
 
 from __future__ import annotations
 
+import json
+import shutil
 from pathlib import Path
 
 import numpy as np
+import yaml
 
 from . import __version__
+from .checkpoint import Checkpointer
 from .config import config_to_dict
-from .output import json_text, write_hdf5
+from .cost import check_cost
+from .experiments.capillary import run_capillary
+from .experiments.permeability import run_permeability
+from .experiments.sorptivity import run_sorptivity
+from .experiments.uniaxial import run_uniaxial
+from .network import SIDE_NAMES, to_openpnm
+from .output import RunLock, Staging, atomic_path, check_run_dir, json_text, write_hdf5
 from .progress import stage as stage_line
-from .specimen import (check_geometry, fingerprint, generate_specimen, itz_region, load_csv, measure_porosity,
-                       mortar_region)
+from .scene import (flow_params, itz_discs, make_network, make_packing, network_params,  # noqa: F401 (re-exported)
+                    run_depth, sealed_groups, single_ch)
+from .specimen import fingerprint, itz_region, measure_porosity, mortar_region
+from .vtk_out import write_sphere_series
+from .wp_runtime import resolve_device
 
 
 # the paper's permeability at ch = 1 and ch = 20 (docs/validation.md, T4 and T5), by specimen porosity
 PAPER_KAPPA_RANGE = {0.05: (2e-17, 3.8e-14), 0.2: (2e-16, 2e-13)}
-
-
-def make_packing(sc, log=None):
-    """The specimen of a ``specimen`` config section: loaded from ``file`` or generated, then
-    checked (``specimen.check_geometry``: every test gets the same checks). ``log``: progress
-    lines of a long generation."""
-    if sc.file:
-        packing = load_csv(sc.file, width=sc.width, height=sc.height)
-        check_geometry(packing, f"specimen.file '{sc.file}'")
-        return packing
-    packing = generate_specimen(
-        sc.kind, seed=sc.seed, width=sc.width, height=sc.height, n_spheres=sc.n_spheres, d_min=sc.d_min,
-        d_max=sc.d_max, porosity=sc.porosity, aggregate_spheres=sc.aggregate_spheres,
-        aggregate_size=sc.aggregate_size, itz_layers=sc.itz_layers, itz_d=sc.itz_d, itz_porosity=sc.itz_porosity,
-        log=log, generator=sc.generator, grading=sc.grading,
-    )
-    check_geometry(packing, f"specimen (generated {sc.kind}, seed {sc.seed})")
-    return packing
-
-
-def single_ch(cfg, ch=None):
-    """The one aperture factor a run uses: ``ch`` if given, else ``network.ch`` (not a sweep)."""
-    if ch is not None:
-        return float(ch)
-    if isinstance(cfg.network.ch, list):
-        if len(cfg.network.ch) != 1:
-            raise ValueError(f"config key 'network.ch': got the sweep {cfg.network.ch}, but this needs one "
-                             f"number (pick one with --set network.ch={cfg.network.ch[0]:g})")
-        return float(cfg.network.ch[0])
-    return float(cfg.network.ch)
-
-
-def run_depth(cfg, packing):
-    """t_z: ``dem.depth`` or ``dem.depth_rule`` (fluid volumes and DEM stresses use one depth)."""
-    from .dem.build import default_depth
-
-    return cfg.dem.depth if cfg.dem.depth is not None else default_depth(packing.r, packing.phase, cfg.dem.depth_rule)
-
-
-def network_params(cfg, ch=None):
-    from .network import NetworkParams
-
-    nc = cfg.network
-    return NetworkParams(ch=single_ch(cfg, ch), gamma=nc.gamma, beta=nc.beta, h_inf=nc.h_inf, h0=nc.h0,
-                         contact_gap=nc.contact_gap, v_min_fraction=nc.v_min_fraction, sigma_mode=nc.sigma_mode,
-                         young_modulus=cfg.dem.young_modulus, wall_sigma_e=nc.wall_sigma_e, itz_h0=nc.itz_h0,
-                         itz_contact_gap=nc.itz_contact_gap, itz_ch=nc.itz_ch,
-                         hydraulic_geometry=nc.hydraulic_geometry, hydraulic_offset=nc.hydraulic_offset,
-                         virtual_overlap=nc.virtual_overlap)
-
-
-def make_network(cfg, packing, ch=None):
-    """The pore network of a config's specimen at rest (stress-free bonds: no contact forces).
-
-    t_z is the run's stress depth (``run_depth``). ``ch`` overrides ``network.ch`` (one value
-    of a sweep).
-    """
-    from .network import build_network
-
-    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, run_depth(cfg, packing),
-                         network_params(cfg, ch), sealed_groups=sealed_groups(cfg, packing),
-                         itz_discs=itz_discs(packing))
-
-
-def itz_discs(packing):
-    """(n,) bool: the ITZ discs (phase 2), or None when there are none."""
-    return packing.phase == 2 if (packing.phase == 2).any() else None
-
-
-def sealed_groups(cfg, packing):
-    """The clump ids when ``network.aggregate`` is sealed (docs/model.md §5, N6), else None."""
-    return packing.clump if cfg.network.aggregate == "sealed" and (packing.clump >= 0).any() else None
 
 
 # units of the network export's arrays (the .npz's "meta.units", docs/outputs-files.md)
@@ -101,10 +45,6 @@ NPZ_UNITS = {"pore.coords": "m", "pore.volume": "m^3", "pore.area": "m^2", "pore
 def network_metadata(cfg, net):
     """The ``meta.*`` entries of a network export: t_z, viscosity, the Darcy geometry (flow length
     L and cross-section A, kappa = Q mu L / (A dP)), the units of every key, the config (YAML)."""
-    import json
-
-    import yaml
-
     along = cfg.network.inlet_side in ("bottom", "top")
     length, across = (net.height, net.width) if along else (net.width, net.height)
     return {"meta.depth": np.float64(net.depth), "meta.viscosity": np.float64(cfg.fluid.liquid_viscosity),
@@ -119,9 +59,6 @@ def network_metadata(cfg, net):
 def export_network(cfg, path, log=print):
     """Write the config's pore network as an OpenPNM-style ``.npz`` (see ``network.to_openpnm``)
     with the ``meta.*`` entries of :func:`network_metadata`; returns the arrays written."""
-    from .network import SIDE_NAMES, to_openpnm
-    from .output import atomic_path
-
     packing = make_packing(cfg.specimen, log=log)
     net = make_network(cfg, packing)
     data = to_openpnm(net, cfg.fluid.liquid_viscosity, SIDE_NAMES.index(cfg.network.inlet_side),
@@ -143,13 +80,9 @@ def run_case(cfg, log=print, resume=False) -> dict:
     the files go through a staging folder and are published together (output.Staging). An
     interrupt (SIGINT, or SIGTERM through the CLI) anywhere writes what was computed, with
     status "interrupted"."""
-    from .output import RunLock, Staging, check_run_dir
-    from .wp_runtime import resolve_device
-
     if resume and cfg.test != "capillary":
         raise ValueError(f"--resume: only capillary runs write checkpoints (this config's test is {cfg.test!r}; "
                          f"its runs take seconds to a minute)")
-    from .cost import check_cost
 
     packing = make_packing(cfg.specimen, log=log) if cfg.specimen.file else None  # a file: its own radii
     check_cost(cfg, packing, log=log)
@@ -169,8 +102,6 @@ def run_case(cfg, log=print, resume=False) -> dict:
 def _run_locked(cfg, out, stage, log, resume, packing=None):
     """run_case in its locked run folder: an interrupt publishes what was computed, any other
     failure leaves the folder's previous files as they were."""
-    import shutil
-
     progress = {"stage": "making the specimen", "save": None}
     try:
         try:
@@ -231,13 +162,11 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
     progress.update(stage=f"running the {cfg.test} test", save=save_results)
     out = folder
     if cfg.test == "uniaxial":
-        from .experiments.uniaxial import run_uniaxial
-
         summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
         summary = save_results(summary, {"curve": curve, "snapshots": {
             f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
         if cfg.output.figures:
-            from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options
+            from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
 
             save = save_options(cfg.output)
             plot_specimen(out / "specimen.png", packing,
@@ -246,8 +175,6 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
             plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
                         f"{cfg.name}: broken bonds at the end", save=save)
         if cfg.output.vtk:
-            from .vtk_out import write_sphere_series
-
             write_sphere_series(out / "vtk", packing, snapshots)
         stage.publish(summary)
         if summary["peak_stress_Pa"] is None:
@@ -259,12 +186,10 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
                 f"{summary['wall_time_s']:.1f} s")
         return summary
     if cfg.test == "permeability":
-        from .experiments.permeability import run_permeability
-
         summary, arrays, _ = run_permeability(cfg, packing, log=log)
         summary = save_results(summary, arrays)
         if cfg.output.figures:
-            from .plots import save_options
+            from .plots import save_options  # matplotlib: only with figures
             from .plots_flow import plot_permeability
 
             plot_permeability(out / "permeability.png", summary["permeability_m2"],
@@ -276,14 +201,12 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
             log(f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2")
         return summary
     if cfg.test == "sorptivity":
-        from .experiments.sorptivity import run_sorptivity
-
         summary, arrays, (net, m, d) = run_sorptivity(cfg, packing, log=log)
         summary = save_results(summary, {**arrays, "network": {
             "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
             "pore_volume": net.pore_volume}})
         if cfg.output.figures:
-            from .plots import save_options
+            from .plots import save_options  # matplotlib: only with figures
             from .plots_flow import plot_sorptivity, plot_vp_maps
 
             save = save_options(cfg.output)
@@ -314,9 +237,6 @@ def checkpoint_config_text(cfg):
 
 
 def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
-    from .checkpoint import Checkpointer
-    from .experiments.capillary import run_capillary
-
     out, folder = stage.folder, stage.dir
     if resume and not (out / CHECKPOINT).exists() and _interrupted_before_checkpoint(out):
         log(f"--resume: the run in {out} stopped before its first checkpoint; starting from the beginning")
@@ -328,7 +248,7 @@ def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
         "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
         "pore_volume": net.pore_volume, "throat_conns": net.throat_conns, "throat_aperture": net.throat_aperture}})
     if cfg.output.figures and arrays["maps"]:
-        from .plots import save_options
+        from .plots import save_options  # matplotlib: only with figures
         from .plots_flow import plot_capillary_maps, plot_uptake
 
         save = save_options(cfg.output)
@@ -351,8 +271,6 @@ def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
 
 def _interrupted_before_checkpoint(out):
     """Whether the run folder's summary says its capillary run was interrupted."""
-    import json
-
     try:
         s = json.loads((out / "summary.json").read_text())
     except (OSError, ValueError):
