@@ -199,14 +199,17 @@ def _config_keys(args):
         print(f"error: no config key starts with {args.prefix!r}", file=sys.stderr)
         return 2
     if args.format == "yaml":
-        section = None
+        section = []  # the open (nested) sections
         for r in rows:
             head, _, name = r["key"].rpartition(".")
-            if head != section:
-                section = head
-                if head:
-                    print(f"{head}:")
-            pad = "  " * head.count(".") + ("  " if head else "")
+            parts = head.split(".") if head else []
+            same = 0
+            while same < min(len(parts), len(section)) and parts[same] == section[same]:
+                same += 1
+            for depth in range(same, len(parts)):  # open the sections this key needs
+                print(f"{'  ' * depth}{parts[depth]}:")
+            section = parts
+            pad = "  " * len(parts)
             unit = f" [{r['unit']}]" if r["unit"] else ""
             value = yaml.safe_dump(r["default"], default_flow_style=True).strip().removesuffix("...").strip()
             print(f"{pad}{name}: {value}    # {r['doc']}{unit}; {r['allowed']}")
