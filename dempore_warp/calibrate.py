@@ -30,6 +30,7 @@ import yaml
 from scipy.optimize import brentq
 
 from .cluster import Executor, check_scheduler
+from .cost import CALIBRATE_EVALS, check_runs
 from .config import ConfigError, apply_override, config_from_dict, config_to_dict, describe, read_yaml
 from .experiments.permeability import steady_permeability
 from .experiments.sorptivity import run_sorptivity
@@ -150,6 +151,9 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     lo, hi = bracket or DEFAULT_BRACKET.get(param, wide)
     if not 0 < lo < hi:
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
+    n_spec = len(list(seeds)) if seeds else 1
+    check_runs([cfg0] * n_spec, "calibration", "--bracket, --seeds or the config's run length",
+               runs_each=CALIBRATE_EVALS, workers=jobs or 1, log=log)
     scheduler = check_scheduler(scheduler) or check_scheduler(cfg0.scheduler, "config key 'scheduler'")
     with Executor(scheduler, jobs, log=lambda *a, **k: None) as ex:
         if ex.client is not None or ex.jobs > 1:

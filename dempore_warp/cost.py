@@ -18,14 +18,17 @@ import numpy as np
 
 from .config import ConfigError
 from .dem.build import sphere_mass, worst_case_dt
-from .specimen import GROWTH_RANGE
+from .specimen import GROWTH_RANGE, pick_generator
 
 LIMIT_S = 3600.0  # a run predicted to need more than this (at best) is refused without allow_long
 
 # (seconds a step at least, seconds per sphere or VP and step): optimistic throughputs
 DEM_STEP = {"cpu": (2e-5, 5e-8), "cuda": (1e-5, 5e-10)}
 FLOW_STEP = {"cpu": (1e-3, 5e-6), "cuda": (5e-3, 5e-8)}
-GENERATION = (2e-3, 0.45)  # s per sphere at 400 spheres, exponent of the L-BFGS-B iterations' growth
+GENERATION = (2e-3, 0.45)  # exact generator: s per sphere at 400 spheres, exponent of the L-BFGS-B iterations' growth
+SCALABLE_GENERATION = 3e-4  # scalable generator: s per sphere (6.3 s at 1e4, 50 s at 1e5: docs/performance.md)
+PERMEABILITY_STEPS = 10    # implicit steps a permeability run takes to confirm its steady state, at least
+CALIBRATE_EVALS = 4        # runs of a calibration at least: its bracket's two ends and two root steps
 VP_PER_SPHERE = 2.0        # a Delaunay network has about two triangles a sphere
 RELAX_CHUNK = 100          # quasi_static: DEM steps of one relaxation at least (Skeleton's chunk)
 
@@ -77,9 +80,12 @@ def estimate(cfg, packing=None):
     n_vp = VP_PER_SPHERE * n
     stages = []
     if packing is None and not sc.file:
-        coef, expo = GENERATION
-        stages.append(Stage("specimen generation", None, coef * n * (n / 400.0) ** expo,
-                            {"specimen.n_spheres": sc.n_spheres}))
+        if pick_generator(sc.generator, n) == "scalable":
+            seconds = SCALABLE_GENERATION * n
+        else:
+            coef, expo = GENERATION
+            seconds = coef * n * (n / 400.0) ** expo
+        stages.append(Stage("specimen generation", None, seconds, {"specimen.n_spheres": sc.n_spheres}))
     dt = dem_dt(cfg, packing)
     dt_key = {"dem.dt": cfg.dem.dt} if cfg.dem.dt is not None else {"dem.dt": None, "dem.dt_safety": cfg.dem.dt_safety}
 
@@ -95,6 +101,11 @@ def estimate(cfg, packing=None):
         uc = cfg.uniaxial
         dem("uniaxial compression", math.ceil(uc.max_strain / (uc.strain_rate * dt)) + uc.settle_steps,
             {"uniaxial.strain_rate": uc.strain_rate, "uniaxial.max_strain": uc.max_strain})
+    elif cfg.test == "permeability":
+        n_ch = len(cfg.network.ch) if isinstance(cfg.network.ch, list) else 1
+        steps = PERMEABILITY_STEPS * n_ch
+        stages.append(Stage("permeability flow", steps, steps * _per_step(FLOW_STEP, dev, n_vp),
+                            {"network.ch": cfg.network.ch}))
     elif cfg.test == "sorptivity" and cfg.flow.scheme == "implicit":
         flow("sorptivity flow", cfg.sorptivity.duration, cfg.flow.dt_max,
              {"flow.dt_max": cfg.flow.dt_max, "sorptivity.duration": cfg.sorptivity.duration})
@@ -127,6 +138,26 @@ def _fmt_time(s):
     if s < 2 * 86400:
         return f"{s / 3600:.3g} h"
     return f"{s / 86400:.3g} days"
+
+
+def check_runs(cfgs, what, keys, runs_each=1, workers=1, log=None):
+    """Refuse (ConfigError) a sweep or calibration whose runs (``cfgs``, each taken ``runs_each``
+    times at least, shared by ``workers`` processes) are predicted to exceed LIMIT_S together,
+    naming the count, the cost of one run and ``keys`` (what to change), unless the first
+    config's ``allow_long``; returns the predicted seconds."""
+    each = [sum(s.seconds for s in estimate(c)) for c in cfgs]
+    total = runs_each * sum(each) / max(int(workers), 1)
+    if total <= LIMIT_S or not cfgs:
+        return total
+    msg = (f"predicted cost of the {what} on {cfgs[0].device}: about {_fmt_time(total)} at best "
+           f"({runs_each * len(cfgs)} runs, the longest about {_fmt_time(max(each))} at best"
+           f"{f', in {workers} processes' if workers > 1 else ''}), more than the {_fmt_time(LIMIT_S)} a run may "
+           f"take without asking; change {keys}, or set allow_long: true (--set allow_long=true) to run it anyway")
+    if cfgs[0].allow_long:
+        if log is not None:
+            log(f"warning: {msg.split(', more than')[0]} (allow_long: true)")
+        return total
+    raise ConfigError(msg)
 
 
 def check_cost(cfg, packing=None, log=None):

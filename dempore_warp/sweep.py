@@ -32,6 +32,7 @@ import numpy as np
 
 from . import blas
 from .config import ConfigError, apply_override, config_from_dict, read_yaml
+from .cost import check_runs
 from .dem.build import SWEEPABLE_PARAMS
 from .specimen import fingerprint
 
@@ -311,6 +312,7 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
 
     raw = read_yaml(config_path)
     cfgs, labels = sweep_configs(raw, Path(config_path).parent, seeds, param, overrides)
+    check_runs(cfgs, "sweep", "--seeds or --param", workers=jobs or 1, log=log)
     out = check_run_dir(out if out else Path("runs") / f"{cfgs[0].name}_sweep", "sweep output folder (--out)")
     with RunLock(out):
         return _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, scheduler, jobs)

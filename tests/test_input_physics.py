@@ -153,8 +153,6 @@ def test_porosity_below_the_reach_of_the_diameters_stops_with_the_range():
 # ----------------------------------------------------------------------------- cost
 ABSURD = [
     ("uniaxial_mortar", ["dem.dt=1e-12"], r"uniaxial compression: at least 2e\+10 steps.*dem\.dt = 1e-12"),
-    ("uniaxial_mortar", ["specimen.n_spheres=100000"],
-     r"specimen generation: about .* \(specimen\.n_spheres = 100000\)"),
     ("sorptivity_mortar", ["flow.dt_max=1e-9"], r"sorptivity flow: at least 9e\+10 steps.*flow\.dt_max = 1e-09"),
     ("capillary_mortar", ["mechanics.mode=dynamic"], r"dynamic DEM: at least .* steps.*mechanics\.mode = 'dynamic'"),
     ("capillary_mortar", ["load.stress=10e6", "dem.dt=1e-12"], r"plate preload: at least 5\.95e\+08 steps"),
@@ -181,6 +179,42 @@ def test_cost_floor_of_the_uniaxial_test_is_its_step_count():
     (stage,) = [s for s in estimate(cfg) if s.name == "uniaxial compression"]
     assert stage.steps == 500000
     assert stage.seconds == pytest.approx(500000 * max(DEM_STEP["cpu"][0], DEM_STEP["cpu"][1] * 400))
+
+
+def test_generation_cost_follows_the_generator_the_sphere_count_picks():
+    """The exact generator's floor grows faster than linearly, the scalable one's linearly."""
+    from dempore_warp.cost import GENERATION, SCALABLE_GENERATION, estimate
+    from dempore_warp.specimen import EXACT_MAX_SPHERES
+
+    def generation(n):
+        cfg = load_config("configs/uniaxial_mortar.yaml", [f"specimen.n_spheres={n}"])
+        return next(s.seconds for s in estimate(cfg) if s.name == "specimen generation")
+
+    assert generation(400) == pytest.approx(GENERATION[0] * 400)
+    n = EXACT_MAX_SPHERES
+    assert generation(n) == pytest.approx(GENERATION[0] * n * (n / 400) ** GENERATION[1])
+    assert generation(100000) == pytest.approx(SCALABLE_GENERATION * 100000)
+
+
+def test_a_sweep_and_a_calibration_whose_runs_add_up_past_the_limit_are_refused(tmp_path):
+    """Each run is below the limit; their count (x the calibration's fewest evaluations) is not."""
+    from dempore_warp.calibrate import calibrate
+    from dempore_warp.config import ConfigError
+    from dempore_warp.cost import CALIBRATE_EVALS, LIMIT_S, check_runs, estimate
+    from dempore_warp.sweep import sweep
+
+    one = sum(s.seconds for s in estimate(load_config("configs/uniaxial_mortar.yaml")))
+    seeds = list(range(1, int(LIMIT_S / one) + 2))
+    with pytest.raises(ConfigError, match=rf"sweep on cpu: .*{len(seeds)} runs.*change --seeds or --param"):
+        sweep("configs/uniaxial_mortar.yaml", seeds, out=tmp_path / "sweep", **QUIET)
+    assert not (tmp_path / "sweep").exists()
+    with pytest.raises(ConfigError, match=rf"calibration on cpu: .*{CALIBRATE_EVALS} runs"):
+        calibrate("configs/sorptivity_mortar.yaml", "sorptivity=0.4", param="flow.pc_prefactor",
+                  overrides=["flow.dt_max=2e-4"], out=tmp_path / "cal.yaml", **QUIET)
+    assert not (tmp_path / "cal.yaml").exists()
+    # the total is the runs' floors added up and shared by the workers
+    cfg = load_config("configs/uniaxial_mortar.yaml")
+    assert check_runs([cfg] * 3, "sweep", "--seeds", workers=3) == pytest.approx(one)
 
 
 def test_allow_long_runs_an_absurd_config_with_a_warning():
