@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
 import re
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures import as_completed as _pool_completed
@@ -148,11 +149,24 @@ class Executor:
                 k = futures[fut]
                 out[k] = fut.result()
                 progress(done, finished_name=names[k])
-        except BaseException:
+        except BaseException as exc:
             for fut in futures:
                 fut.cancel()
+            if isinstance(exc, KeyboardInterrupt):
+                self._stop_workers()
             raise
         return out
+
+    def _stop_workers(self):
+        """Ctrl-C or SIGTERM here: SIGTERM to every worker process, which stops its task as
+        Ctrl-C does (what it computed is written) and starts none of those still queued to it
+        (progress.terminate); ``close`` then waits for them. A SIGTERM sent to this process
+        alone would otherwise leave the workers running their cases to the end."""
+        for proc in list(getattr(self._pool, "_processes", {}).values()):
+            try:
+                os.kill(proc.pid, signal.SIGTERM)
+            except (OSError, AttributeError):  # already gone
+                pass
 
     def cancel(self, futures):
         try:

@@ -23,10 +23,20 @@ def fmt_duration(seconds) -> str:
     return f"{seconds / 3600:.1f} h"
 
 
+STOP = {"requested": False}  # set by ``terminate``: a worker told to stop starts no further task
+
+
 def terminate(signum, frame):
     """SIGTERM handler: stops a run as Ctrl-C does (KeyboardInterrupt), so what was computed is
-    written. The CLI's main process and the suite's workers install it."""
+    written, and marks the process as stopping (``STOP``). The CLI's main process and the
+    suite's workers install it."""
+    STOP["requested"] = True
     raise KeyboardInterrupt
+
+
+def stop_between_tasks(signum, frame):
+    """SIGTERM handler of an idle suite worker: marks it as stopping (no further task starts)."""
+    STOP["requested"] = True
 
 
 def stage(log, name, detail=""):

@@ -63,17 +63,25 @@ def _run_job(job, log=None):
     import signal
     import threading
 
-    from .progress import terminate as _terminate
+    from .progress import STOP, stop_between_tasks, terminate as _terminate
 
-    if threading.current_thread() is threading.main_thread():  # a Dask worker runs tasks in threads
-        signal.signal(signal.SIGTERM, _terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does
     cfg, title, quiet = job
+    main = threading.current_thread() is threading.main_thread()  # a Dask worker runs tasks in threads
+    if main:
+        signal.signal(signal.SIGTERM, _terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does
     if log is not None:  # in this process
         log(title)
         return run_case(cfg, log=log)
-    print(f"{title}: started", flush=True)
-    return run_case(cfg, log=(lambda *a, **k: None) if quiet else
-                    (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
+    try:
+        if STOP["requested"]:  # this worker was told to stop: a case still queued to it does not start
+            return {"name": cfg.name, "test": cfg.test, "status": "interrupted",
+                    "stop_reason": "not started: the suite was interrupted"}
+        print(f"{title}: started", flush=True)
+        return run_case(cfg, log=(lambda *a, **k: None) if quiet else
+                        (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
+    finally:
+        if main:
+            signal.signal(signal.SIGTERM, stop_between_tasks)
 
 
 def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):

@@ -152,3 +152,41 @@ def test_interrupted_sweep_writes_its_files_and_exits_130(tmp_path, monkeypatch)
     result = json.loads((tmp_path / "sweep.json").read_text())
     assert result["status"] == "interrupted" and len(result["runs"]) == 2
     assert (tmp_path / "sweep.csv").exists() and not (tmp_path / ".lock").exists()
+
+
+def test_sigterm_to_a_suite_stops_its_workers_and_starts_no_queued_case(tmp_path):
+    """SIGTERM to the parent of a `--jobs 2` suite alone (as `kill PID` sends it): the cases in
+    the workers stop as interrupted, the cases still queued never start, no worker outlives the
+    parent, and the exit code is 130."""
+    import time
+
+    cases = [("uniaxial_mortar", "a"), ("uniaxial_aggregate", "b"), ("uniaxial_itz", "c"), ("uniaxial_mortar", "d")]
+    suite = tmp_path / "suite.yaml"
+    suite.write_text("suite: sig\ncases:\n" + "".join(
+        f"  - config: {ROOT / 'configs' / c}.yaml\n    set: {{name: {n}, output.figures: false}}\n" for c, n in cases))
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "dempore_warp", "run", str(suite), "--jobs", "2", "--out",
+                             str(tmp_path / "out")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    started = set()
+    for line in proc.stdout:
+        if line.rstrip().endswith(": started"):
+            started.add(line.split(":")[0])
+        if len(started) == 2 and " step " in line:  # both workers are stepping their first cases
+            break
+    workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
+                                              text=True).stdout.split()]
+    assert workers, "the suite runs its cases in worker processes"
+    t0 = time.perf_counter()
+    proc.send_signal(signal.SIGTERM)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130 and "Traceback" not in err, err
+    assert time.perf_counter() - t0 < 60, "the workers stopped their cases instead of finishing them"
+    for name in ("c", "d"):  # queued behind the two running cases
+        assert not (tmp_path / "out" / name / "summary.json").exists(), f"case {name} started after the interrupt"
+    for name in ("a", "b"):
+        assert json.loads((tmp_path / "out" / name / "summary.json").read_text())["status"] == "interrupted"
+    time.sleep(1.0)
+    alive = [p for p in workers if Path(f"/proc/{p}").exists() and "zombie" not in
+             Path(f"/proc/{p}/status").read_text().lower()]
+    assert not alive, f"worker processes outlived the suite: {alive}"
