@@ -86,3 +86,25 @@ def test_report_flags_a_permeability_run_that_never_got_steady(tmp_path):
     assert "not steady" not in ch1 and ch1.rstrip(" |").endswith("yes")
     # 4e-13 is inside T5's band (2e-13 x3), but the run never got steady: not met
     assert "not steady at 10 s" in ch20 and "-3.8e-07" in ch20 and ch20.rstrip(" |").endswith("no")
+
+
+def test_the_paper_scenes_check_orders_their_own_variants_on_a_reported_metric():
+    """configs/paper.yaml's scenes T12-T14: each `expect` orders labels its variants have, on a
+    metric the report prints; scene_check reads 'met' as a strict increase along them, and an
+    absent value as undecided."""
+    from dempore_warp.report import SCENE_METRICS, scene_check
+
+    paper = yaml.safe_load((Path(__file__).resolve().parents[1] / "configs" / "paper.yaml").read_text())
+    targets = set()
+    for sc in paper["scenes"]:
+        exp = sc["expect"]
+        labels = [v["label"] for v in sc["variants"]]
+        assert set(exp["increasing"]) <= set(labels), sc["name"]
+        assert exp["metric"] in SCENE_METRICS, sc["name"]
+        targets.add(sc["target"])
+        runs = [(lab, None, {exp["metric"]: float(k)}) for k, lab in enumerate(exp["increasing"])]
+        assert scene_check(sc, runs)[2] is True
+        falling = [(lab, None, {exp["metric"]: -float(k)}) for k, lab in enumerate(exp["increasing"])]
+        assert scene_check(sc, falling)[2] is False
+        assert scene_check(sc, [(lab, None, {}) for lab in labels])[2] is None
+    assert targets == {"T12", "T13", "T14"}
