@@ -140,6 +140,11 @@ class DemConfig:
                           choices=DEPTH_RULES)
     bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
                             "1", ge=1)
+    aggregate_strength_ratio: float = opt(1.0, "T_c and C_c of the aggregate (phase 1) spheres' bonds as a fraction "
+                                          "of the mortar's; a pair takes the min of its two spheres' (YADE), so this "
+                                          "sets the aggregate-mortar interface", "1", gt=0)
+    itz_strength_ratio: float = opt(1.0, "T_c and C_c of the ITZ (phase 2) spheres' bonds as a fraction of the "
+                                    "mortar's; a pair takes the min of its two spheres'", "1", gt=0)
     contact_moments: bool = opt(False, "bending moments at intact bonds (YADE's cohesive moment law)")
     rolling_stiffness_ratio: float = opt(2.0, "alpha_r: rolling stiffness k_r = alpha_r K_s R_min^2 (YADE alphaKr)",
                                          "1", ge=0)

@@ -10,9 +10,9 @@ from dempore_warp.dem.snapshot import contact_pairs
 from dempore_warp.dem.step import DemRunner
 
 
-def scene(x, y, r, clump=None, plates=(-1.0, 1.0), box=1e-2, precision="float64", **params):
+def scene(x, y, r, clump=None, plates=(-1.0, 1.0), box=1e-2, precision="float64", phase=None, **params):
     clump = np.full(len(r), -1) if clump is None else clump
-    m, d = build_dem(x, y, r, clump, box, box, DemParams(**params), precision=precision)
+    m, d = build_dem(x, y, r, clump, box, box, DemParams(**params), precision=precision, phase=phase)
     set_plates(d, np.asarray(plates, float))  # far away unless a test wants them
     return m, d, DemRunner(m, d, chunk=1, capture=False)
 

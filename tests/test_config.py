@@ -89,6 +89,8 @@ def test_unknown_nested_key_with_suggestion():
         ({"specimen": {"porosity": 1}}, "specimen.porosity", "got 1", "a number in (0, 1)"),
         ({"specimen": {"porosity": 1.5}}, "specimen.porosity", "got 1.5", "a number in (0, 1)"),
         ({"dem": {"dt_safety": 0}}, "dem.dt_safety", "got 0", "a number in (0, 1]"),
+        ({"dem": {"aggregate_strength_ratio": 0}}, "dem.aggregate_strength_ratio", "got 0", "a number > 0"),
+        ({"dem": {"itz_strength_ratio": "weak"}}, "dem.itz_strength_ratio", "got 'weak'", "a number > 0"),
         ({"test": "shear"}, "test", "got 'shear'", "one of 'uniaxial'"),
         ({"precision": "float16"}, "precision", "got 'float16'", "one of 'float32', 'float64'"),
         ({"uniaxial": {"moving_plate": "left"}}, "uniaxial.moving_plate", "got 'left'",

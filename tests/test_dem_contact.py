@@ -49,9 +49,9 @@ def test_restitution_with_local_damping(alpha):
     assert v1 / -v0 == pytest.approx(math.sqrt((1 - alpha) / (1 + alpha)), rel=5e-3)
 
 
-def _pull_apart(speed, steps, **kw):
+def _pull_apart(speed, steps, phase=None, **kw):
     gap = R1 + R2 - 2e-6
-    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, **kw)
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, phase=phase, **kw)
     set_velocity(d, [[-speed, 0.0], [speed, 0.0]])  # huge masses: near-kinematic motion
     hist = []
     for _ in range(steps):
@@ -61,14 +61,27 @@ def _pull_apart(speed, steps, **kw):
     return m, d, run, hist
 
 
-def test_bond_breaks_in_tension_at_tc_rmin2_and_never_rebonds():
+# per-phase bond strengths (docs/model.md §3): (phases of the two spheres, dem keys, the pair's
+# factor on T_c and C_c by the min rule: YADE's)
+PHASE_PAIRS = {
+    "mortar-mortar": (None, {}, 1.0),
+    "mortar-aggregate": ([0, 1], {"aggregate_strength_ratio": 0.5}, 0.5),
+    "ITZ-mortar, ITZ stronger": ([2, 0], {"itz_strength_ratio": 2.0}, 1.0),
+    "ITZ-ITZ": ([2, 2], {"itz_strength_ratio": 0.3, "aggregate_strength_ratio": 0.5}, 0.3),
+    "mortar-mortar, ratios set": ([0, 0], {"itz_strength_ratio": 0.3, "aggregate_strength_ratio": 0.5}, 1.0),
+}
+
+
+@pytest.mark.parametrize("pair", list(PHASE_PAIRS))
+def test_bond_breaks_in_tension_at_tc_rmin2_and_never_rebonds(pair):
+    phase, keys, factor = PHASE_PAIRS[pair]
     speed = 1e-2
-    m, d, run, hist = _pull_apart(speed, 400, damping=0.0)
+    m, d, run, hist = _pull_apart(speed, 400, phase=phase, damping=0.0, **keys)
     states = np.array([h[0] for h in hist])
     fn = np.array([h[1] for h in hist])
     k_break = int(np.argmax(states == 2))
     assert states[0] == 1 and k_break > 0, "the bond must break during the pull"
-    limit = 28e6 * min(R1, R2) ** 2
+    limit = factor * 28e6 * min(R1, R2) ** 2
     step_increment = kn_pair(E, R1, R2) * 2 * speed * m.dt
     # last intact step carried at most the limit; the breaking step exceeded it by one increment at most
     assert -fn[k_break - 1] <= limit
@@ -87,10 +100,12 @@ def test_bond_breaks_in_tension_at_tc_rmin2_and_never_rebonds():
         assert first_contact(m, d)["fn"] >= 0.0
 
 
-def test_shear_failure_at_cohesion_plus_friction_then_sliding_bound():
+@pytest.mark.parametrize("pair", list(PHASE_PAIRS))
+def test_shear_failure_at_cohesion_plus_friction_then_sliding_bound(pair):
     """Shear + slow compression: the bond breaks at |F_s| = C_c R^2 + F_n tan(mu); then |F_s| = F_n tan(mu)."""
+    phase, keys, factor = PHASE_PAIRS[pair]
     gap = R1 + R2 - 2e-6
-    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, damping=0.0)
+    m, d, run = scene([0.0, gap], [0.0, 0.0], [R1, R2], density=1e12, dt=1e-7, damping=0.0, phase=phase, **keys)
     set_velocity(d, [[2e-3, -2e-2], [-2e-3, 2e-2]])
     hist = []
     for _ in range(6000):
@@ -105,7 +120,7 @@ def test_shear_failure_at_cohesion_plus_friction_then_sliding_bound():
     k = int(np.argmax(st == 2))
     assert k > 0
     tan_mu = math.tan(math.radians(18.0))
-    limit_prev = 180e6 * min(R1, R2) ** 2 + fn[k - 1] * tan_mu
+    limit_prev = factor * 180e6 * min(R1, R2) ** 2 + fn[k - 1] * tan_mu
     assert fn[k - 1] > 0
     assert abs(fs[k - 1]) <= limit_prev
     ks = 0.2 * kn_pair(E, R1, R2)

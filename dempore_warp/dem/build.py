@@ -34,6 +34,8 @@ class DemParams:
     depth: float | None = None
     depth_rule: str = "mean_diameter"
     bond_range: float = 1.0
+    aggregate_strength_ratio: float = 1.0
+    itz_strength_ratio: float = 1.0
     rest_overlap_memory: bool = True
     contact_moments: bool = False
     rolling_stiffness_ratio: float = 2.0
@@ -78,6 +80,26 @@ def default_depth(r, phase=None, rule="mean_diameter"):
     return float(np.mean(factors[rule] * r))
 
 
+PHASE_AGGREGATE, PHASE_ITZ = 1, 2  # specimen.py's phase codes (0 = mortar)
+
+
+def sphere_strength_factor(n, phase, params):
+    """(n,) factor on T_c and C_c of each sphere's bonds: ``aggregate_strength_ratio`` on the
+    aggregate spheres, ``itz_strength_ratio`` on the ITZ spheres, 1 on the mortar. The contact law
+    takes the min of a pair's two spheres' strengths (YADE's rule), so a ratio below 1 sets the
+    strength of every bond that phase takes part in (aggregate-mortar: the interface) and one above
+    1 raises only the bonds within the phase (ITZ-ITZ; a clump's own spheres are never bonded)."""
+    factor = np.ones(n)
+    if phase is None:
+        return factor
+    phase = np.asarray(phase)
+    if phase.shape != (n,):
+        raise ValueError(f"packing column 'phase' has {phase.size} values for {n} spheres")
+    factor[phase == PHASE_AGGREGATE] = params.aggregate_strength_ratio
+    factor[phase == PHASE_ITZ] = params.itz_strength_ratio
+    return factor
+
+
 def worst_case_dt(r, mass, young, partners=MAX_CLOSE_PARTNERS):
     """Stability bound for any later state: each sphere pressed by ``partners`` much larger ones
     (K_n -> 2 E r each) and a plate. A crushed specimen packs small spheres like this, so the
@@ -87,10 +109,12 @@ def worst_case_dt(r, mass, young, partners=MAX_CLOSE_PARTNERS):
 
 # DemParams fields a batch may vary from one specimen to the next (they become per-sphere arrays or
 # host-side numbers); every other field is one kernel constant shared by the whole batch
-PER_SPECIMEN_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth", "depth_rule", "dt")
+PER_SPECIMEN_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth", "depth_rule", "dt",
+                       "aggregate_strength_ratio", "itz_strength_ratio")
 # the numeric ones a sweep or a batched calibration may set per specimen (not dt: the batch steps
 # at the smallest of its specimens' dt)
-SWEEPABLE_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth")
+SWEEPABLE_PARAMS = ("young_modulus", "tensile_strength", "cohesion", "density", "depth", "aggregate_strength_ratio",
+                    "itz_strength_ratio")
 
 
 @dataclass
@@ -161,10 +185,11 @@ def _prepare(s: SpecimenInput, params: DemParams, index: int):
             f"of this packing (2 sqrt(m/sum K_n)); use dem.dt <= {params.dt_safety * dt_crit:.3g} or dem.dt: null"
         )
     n = len(r)
+    strength = sphere_strength_factor(n, s.phase, params)
     return {
         "x": x, "y": y, "r": r, "clump": clump, "mass": mass, "inv_mass": inv_mass, "inv_inertia": inv_inertia,
-        "young": np.full(n, params.young_modulus), "tensile": np.full(n, params.tensile_strength),
-        "cohesion": np.full(n, params.cohesion), "clump_start": start, "clump_members": members,
+        "young": np.full(n, params.young_modulus), "tensile": params.tensile_strength * strength,
+        "cohesion": params.cohesion * strength, "clump_start": start, "clump_members": members,
         "clump_offset": offset, "clump_x": c_x, "clump_mass": c_mass, "clump_inertia": c_inertia,
         "n_clumps": len(clump_ids), "dt": dt, "dt_crit": dt_crit, "dt_worst": dt_worst,
         "depth": params.depth if params.depth is not None else default_depth(r, s.phase, params.depth_rule),

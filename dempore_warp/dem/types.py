@@ -51,8 +51,8 @@ class DemModel:
     inv_mass: object  # (n,) 1/kg, 0 for clump members (moved by their clump)
     inv_inertia: object  # (n,) 1/(kg m^2), 0 for clump members
     young: object  # (n,) Pa, E of the contact law
-    tensile: object  # (n,) Pa, T_c
-    cohesion: object  # (n,) Pa, C_c
+    tensile: object  # (n,) Pa, T_c of the sphere's phase (a bond takes the min of its two spheres')
+    cohesion: object  # (n,) Pa, C_c of the sphere's phase (likewise)
     clump_of: object  # (n,) int32, -1 = free sphere
     # contact law constants
     stiffness_ratio: float  # K_s / K_n
