@@ -5,8 +5,11 @@
 suite: paper
 cases:
   - config: uniaxial_mortar.yaml
+    seeds: 1-10                 # T1/T2 on the mean of seeds 1-10 (one batched model), besides seed 1's run
   - config: uniaxial_aggregate.yaml
+    seeds: 1-10
   - config: uniaxial_itz.yaml
+    seeds: 1-10
   - config: permeability_p05.yaml
   - config: permeability_p20.yaml
   - config: sorptivity_mortar.yaml

@@ -184,7 +184,7 @@ def _dispatch(args):
             cfg.output.dir = str(cfg.run_dir().resolve())
             with Executor(scheduler, log=log) as ex:
                 log(f"{cfg.name}: one task in {ex.describe()} -> {cfg.output.dir}")
-                summary = ex.map(_run_job, [(cfg, cfg.name, args.quiet)], [cfg.name])[0]
+                summary = ex.map(_run_job, [(cfg, cfg.name, args.quiet, None)], [cfg.name])[0]
             return 130 if summary.get("status") == "interrupted" else 0
         res = api.run(cfg, out=args.out, log=log, quiet=args.quiet, resume=args.resume)
         return 130 if res.summary.get("status") == "interrupted" else 0

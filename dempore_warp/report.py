@@ -16,11 +16,11 @@ from .output import atomic_path
 # why a band is missed (docs/validation.md), printed under the table for every target that has a "no";
 # the fields in braces are filled from the run's own numbers (``why``)
 WHY = {
-    "T1": "one seed's peak scatters by +-10 % between seeds and follows the CPU's OpenBLAS kernels (its packing); "
-          "the band is met by the seed means (`python -m dempore_warp sweep configs/uniaxial_<kind>.yaml --seeds "
-          "1-10`, docs/validation.md).",
-    "T2": "one seed's peak is chaotic (+-10 % between seeds); the band is on the mean of >= 10 seeds "
-          "(`python -m dempore_warp sweep configs/uniaxial_<kind>.yaml --seeds 1-10`).",
+    "T1": "one seed's peak scatters by +-10 % between seeds and follows the CPU's OpenBLAS kernels (its packing), so "
+          "the rows are seed means where the suite's uniaxial cases have `seeds` (configs/paper.yaml); a mean outside "
+          "the band is a miss of the DEM calibration (docs/validation.md, DEM calibration).",
+    "T2": "one seed's peak is chaotic (+-10 % between seeds); the band is on the mean of >= 10 seeds, which the row "
+          "gives where the uniaxial cases have `seeds: 1-10` (configs/paper.yaml; docs/validation.md).",
     "T4": "the growth of kappa with ch follows from how many contacts stay closed (network.virtual_overlap) in "
           "series with the open gaps; {t4_growth}with network.hydraulic_geometry midplane the open gaps do not "
           "percolate and kappa hardly grows.",
@@ -101,21 +101,47 @@ def _band(v, lo, hi):
 ROW_KEYS = ("target", "quantity", "paper", "band", "measured", "met")
 
 
+def _seed_mean(s):
+    """(peak, how many seeds, text) of a uniaxial case: the mean of its ``seed_sweep`` when it
+    has one (a suite case with ``seeds``), else its own seed's peak."""
+    sw = s.get("seed_sweep")
+    if sw and sw.get("peak_stress_mean_Pa") is not None:
+        mean, sd = sw["peak_stress_mean_Pa"], sw.get("peak_stress_std_Pa")
+        n = sum(p is not None and math.isfinite(p) for p in sw["peak_stress_Pa"])
+        one = s.get("peak_stress_Pa")
+        text = (f"{mean / 1e6:.1f} ± {(sd or 0.0) / 1e6:.1f} MPa (mean ± std of seeds {sw['seeds'][0]}–"
+                f"{sw['seeds'][-1]}; seed {s.get('seed', '?')}: {_fmt(one and one / 1e6, ' MPa')})")
+        return mean, n, text
+    p = s.get("peak_stress_Pa")
+    return p, 1, _fmt(p and p / 1e6, " MPa")
+
+
+def strength_rows(uni):
+    """T1 per specimen and T2 over the three: on the seed means where the cases ran a seed sweep
+    (the bands are on the mean of >= 10 seeds), else on each case's own seed."""
+    rows, means = [], {}
+    for kind, s in uni.items():
+        p, n, text = _seed_mean(s)
+        means[kind] = (p, n)
+        what = f"peak stress, {kind}" + (f" ({n} seeds)" if n > 1 else "")
+        rows.append(("T1", what, "52-62 MPa", "45-70 MPa", text, _yes(_band(p, 45e6, 70e6))))
+    if {"mortar", "aggregate", "itz"} <= set(uni):
+        pk = {k: means[k][0] for k in uni}
+        n = min(means[k][1] for k in ("mortar", "aggregate", "itz"))
+        what = f"strength order (mean of {n} seeds)" if n > 1 else "strength order (one seed; the band is on a seed mean)"
+        ok = None if any(pk[k] is None for k in ("mortar", "aggregate", "itz")) else pk["aggregate"] > pk["mortar"] > pk["itz"]
+        order = " > ".join(sorted((k for k in pk if pk[k] is not None), key=pk.get, reverse=True))
+        rows.append(("T2", what, "aggregate > mortar > ITZ", "same order (seed mean)", order, _yes(ok)))
+    return rows
+
+
 def target_rows(results, scene_results):
     """The report's table: (target, quantity, paper, band, measured, met) per row, met as
     "yes" / "no" / "n/a"."""
     rows = []
 
     uni = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "uniaxial"}
-    for kind, s in uni.items():
-        p = s.get("peak_stress_Pa")
-        rows.append(("T1", f"peak stress, {kind}", "52-62 MPa", "45-70 MPa", _fmt(p and p / 1e6, " MPa"),
-                     _yes(_band(p, 45e6, 70e6))))
-    if {"mortar", "aggregate", "itz"} <= set(uni):
-        pk = {k: uni[k]["peak_stress_Pa"] for k in uni}
-        rows.append(("T2", "strength order (one seed; the band is on a seed mean)", "aggregate > mortar > ITZ",
-                     "same order (seed mean)",
-                     " > ".join(sorted(pk, key=pk.get, reverse=True)), _yes(pk["aggregate"] > pk["mortar"] > pk["itz"])))
+    rows += strength_rows(uni)
     for cfg, s in results:
         if cfg.test != "permeability":
             continue

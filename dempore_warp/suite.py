@@ -4,6 +4,7 @@
     cases:                        # run in order; config paths relative to the suite file
       - config: uniaxial_mortar.yaml
         set: {specimen.seed: 2}   # optional overrides of that case
+        seeds: 1-10               # optional, uniaxial cases: also a batched sweep of these seeds
     scenes:                       # comparisons: each runs its variants and draws one plot
       - name: gas_content
         target: T13
@@ -17,7 +18,11 @@
 cluster ('local' or tcp://host:port, ``cluster.py``), whose workers write the run folders (a
 folder all of them and this machine share: docs/cluster.md).
 Each case writes to ``<out>/<case name>/``; the report is ``<out>/report.md`` with every number
-next to the paper's (docs/validation.md) and the figures.
+next to the paper's (docs/validation.md) and the figures. A uniaxial case with ``seeds`` runs its
+config once (its folder and figures, as any case) and then those seeds as one batched model
+(``sweep.run_batched``): its summary's ``seed_sweep`` holds every seed's peak and their mean and
+standard deviation (also in ``<case>/seed_sweep.json``), which the report's T1/T2 rows use, since
+one seed's peak scatters by +-10 % (docs/validation.md).
 """
 
 from __future__ import annotations
@@ -33,6 +38,8 @@ from .progress import fmt_duration
 from .report import ROW_KEYS, scene_rows, target_rows, write_report
 
 SUITE_KEYS = {"suite", "cases", "scenes", "out", "scheduler"}
+CASE_KEYS = {"config", "set", "seeds"}
+SEED_SWEEP_TESTS = ("uniaxial",)  # the tests a case's ``seeds`` may batch
 
 
 def is_suite(path) -> bool:
@@ -48,6 +55,9 @@ def _overrides(mapping):
 def _load(base, entry, where, extra):
     if not isinstance(entry, dict) or "config" not in entry:
         raise ConfigError(f"suite key '{where}': got {entry!r}, allowed: a mapping with 'config' (and 'set')")
+    unknown = set(entry) - CASE_KEYS
+    if unknown:
+        raise ConfigError(f"suite key '{where}.{sorted(unknown)[0]}': unknown, allowed: {sorted(CASE_KEYS)}")
     path = base / entry["config"]
     if not path.exists():
         raise ConfigError(f"suite key '{where}.config': got {entry['config']!r}, allowed: a file next to the suite "
@@ -55,11 +65,78 @@ def _load(base, entry, where, extra):
     return load_config(path, _overrides(entry.get("set")) + list(extra))
 
 
+def _case_seeds(entry, cfg, where):
+    """The seeds of a case's ``seeds`` key ('1-10', '1,3,5' or a list of integers), or None; only a
+    uniaxial case takes them."""
+    from .sweep import parse_seeds
+
+    text = entry.get("seeds") if isinstance(entry, dict) else None
+    if text is None:
+        return None
+    if cfg.test not in SEED_SWEEP_TESTS:
+        raise ConfigError(f"suite key '{where}.seeds': the case's test is {cfg.test!r}; seeds batch the "
+                          f"{', '.join(SEED_SWEEP_TESTS)} test only")
+    if isinstance(text, list):
+        text = ",".join(str(v) for v in text)
+    try:
+        seeds = parse_seeds(text)
+    except ConfigError as exc:
+        raise ConfigError(f"suite key '{where}.seeds': {exc}") from None
+    if len(seeds) < 2 or len(set(seeds)) != len(seeds):
+        raise ConfigError(f"suite key '{where}.seeds': got {text!r}, allowed: two or more distinct seeds, e.g. 1-10")
+    return seeds
+
+
+def seed_sweep(cfg, seeds, log=print):
+    """The uniaxial test of ``cfg`` on every seed of ``seeds`` in one batched model: each seed's
+    peak, their mean and sample standard deviation, the wall time; written to the case's folder as
+    ``seed_sweep.json``."""
+    import copy
+
+    import numpy as np
+
+    from .sweep import run_batched
+
+    cfgs = []
+    for seed in seeds:
+        c = copy.deepcopy(cfg)
+        c.specimen.seed = int(seed)
+        cfgs.append(c)
+    t0 = time.perf_counter()
+    log(f"{cfg.name}: batched sweep of seeds {seeds[0]}..{seeds[-1]} ({len(seeds)} specimens)")
+    runs = run_batched(cfgs, log=lambda *a, **k: None, jobs=1)
+    peaks = np.array([r["peak_stress_Pa"] if r["peak_stress_Pa"] is not None else np.nan for r in runs], float)
+    ok = peaks[np.isfinite(peaks)]
+    result = {"seeds": [int(s) for s in seeds], "peak_stress_Pa": peaks.tolist(),
+              "youngs_modulus_Pa": [r["youngs_modulus_Pa"] for r in runs],
+              "specimen_fingerprint": [r["specimen_fingerprint"] for r in runs],
+              "peak_stress_mean_Pa": float(ok.mean()) if len(ok) else None,
+              "peak_stress_std_Pa": float(ok.std(ddof=1)) if len(ok) > 1 else None,
+              "wall_time_s": time.perf_counter() - t0,
+              "status": "interrupted" if any(r.get("status") == "interrupted" for r in runs) else "completed"}
+    write_json(Path(cfg.output.dir) / "seed_sweep.json", result)
+    sd = result["peak_stress_std_Pa"]
+    log(f"{cfg.name}: peak {result['peak_stress_mean_Pa'] / 1e6:.2f}" + (f" +- {sd / 1e6:.2f}" if sd else "")
+        + f" MPa over {len(ok)} seeds in {result['wall_time_s']:.0f} s")
+    return result
+
+
+def run_case_seeds(cfg, seeds, log=print):
+    """run_case of ``cfg`` and, with ``seeds``, its batched seed sweep in the summary (``seed_sweep``)."""
+    from .driver import run_case
+
+    summary = run_case(cfg, log=log)
+    if seeds and summary.get("status") != "interrupted":
+        sweep = seed_sweep(cfg, seeds, log=log)
+        summary = {**summary, "seed_sweep": sweep}
+        if sweep["status"] == "interrupted":
+            summary["status"] = "interrupted"
+    return summary
+
+
 def _run_job(job, log=None):
     """One case as a task (here, in a worker process or on a Dask worker): its progress lines carry
     the case's name."""
-    from .driver import run_case
-
     import signal
     import threading
 
@@ -67,22 +144,21 @@ def _run_job(job, log=None):
 
     if threading.current_thread() is threading.main_thread():  # a Dask worker runs tasks in threads
         signal.signal(signal.SIGTERM, _terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does
-    cfg, title, quiet = job
+    cfg, title, quiet, seeds = job  # seeds: a uniaxial case's batched sweep, or None
     if log is not None:  # in this process
         log(title)
-        return run_case(cfg, log=log)
+        return run_case_seeds(cfg, seeds, log=log)
     print(f"{title}: started", flush=True)
-    return run_case(cfg, log=(lambda *a, **k: None) if quiet else
-                    (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
+    return run_case_seeds(cfg, seeds, log=(lambda *a, **k: None) if quiet else
+                          (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
 
 
 def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
-    """run_case of every (config, title), in order in this process (jobs 1), in ``jobs`` worker
-    processes or on a Dask cluster (the cases are independent); the summaries in the same order."""
+    """run_case_seeds of every (config, title, seeds), in order in this process (jobs 1), in ``jobs``
+    worker processes or on a Dask cluster (the cases are independent); the summaries in the same order."""
     import copy
 
     from .cluster import Executor
-    from .driver import run_case
 
     t0, n = time.perf_counter(), len(jobs_list)
 
@@ -95,25 +171,25 @@ def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
 
     if scheduler is None and (jobs <= 1 or len(jobs_list) <= 1):
         out = []
-        for k, (cfg, title) in enumerate(jobs_list):
+        for k, (cfg, title, seeds) in enumerate(jobs_list):
             if k:
                 overall(k, title)
             log(title)
-            out.append(run_case(cfg, log=log))
+            out.append(run_case_seeds(cfg, seeds, log=log))
             if out[-1].get("status") == "interrupted":  # Ctrl-C stops the suite, not just its case
                 raise KeyboardInterrupt
         overall(n)
         return out
     items = []
-    for cfg, title in jobs_list:
+    for cfg, title, seeds in jobs_list:
         if scheduler is not None:  # a worker may run in another folder: where to write, absolute
             cfg = copy.deepcopy(cfg)
             cfg.output.dir = str(Path(cfg.output.dir).resolve())
-        items.append((cfg, title, quiet))
+        items.append((cfg, title, quiet, seeds))
     with Executor(scheduler, jobs if len(jobs_list) > 1 else 1, log=log) as ex:
         if ex.client is not None or ex.jobs > 1:
             log(f"{len(items)} runs in {ex.describe()}")
-        summaries = ex.map(_run_job, items, [title for _, title in jobs_list], here={"log": log}, progress=overall)
+        summaries = ex.map(_run_job, items, [title for _, title, _ in jobs_list], here={"log": log}, progress=overall)
     if any(s.get("status") == "interrupted" for s in summaries):  # Ctrl-C stops the suite
         raise KeyboardInterrupt
     return summaries
@@ -133,7 +209,9 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
     out = Path(out or data.get("out") or Path("runs") / str(data["suite"]))
     base = path.parent
     # every config is checked before any work
-    cases = [_load(base, e, f"cases[{k}]", overrides) for k, e in enumerate(data.get("cases") or [])]
+    entries = data.get("cases") or []
+    cases = [_load(base, e, f"cases[{k}]", overrides) for k, e in enumerate(entries)]
+    case_seeds = [_case_seeds(e, c, f"cases[{k}]") for k, (e, c) in enumerate(zip(entries, cases))]
     scenes = []
     for k, sc in enumerate(data.get("scenes") or []):
         variants = []
@@ -146,15 +224,16 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
     with RunLock(out):
         t0 = time.perf_counter()
         jobs_list = []
-        for k, cfg in enumerate(cases):
+        for k, (cfg, seeds) in enumerate(zip(cases, case_seeds)):
             cfg.output.dir = str(out / cfg.name)
-            jobs_list.append((cfg, f"[{k + 1}/{len(cases)}] {cfg.name} ({cfg.test})"))
+            what = f", seeds {seeds[0]}..{seeds[-1]}" if seeds else ""
+            jobs_list.append((cfg, f"[{k + 1}/{len(cases)}] {cfg.name} ({cfg.test}{what})", seeds))
         for sc, variants in scenes:
             for label, cfg in variants:
                 cfg.output.dir = str(out / sc["name"] / "".join(ch if ch.isalnum() else "_" for ch in label))
-                jobs_list.append((cfg, f"scene {sc['name']}: {label}"))
+                jobs_list.append((cfg, f"scene {sc['name']}: {label}", None))
         summaries = _run_all(jobs_list, jobs, log, quiet, scheduler)
-        results = [(cfg, summ) for (cfg, _), summ in zip(jobs_list[: len(cases)], summaries)]
+        results = [(cfg, summ) for (cfg, _, _), summ in zip(jobs_list[: len(cases)], summaries)]
         scene_results, k = [], len(cases)
         for sc, variants in scenes:
             runs = [(label, cfg, summaries[k + j]) for j, (label, cfg) in enumerate(variants)]

@@ -86,3 +86,73 @@ def test_report_flags_a_permeability_run_that_never_got_steady(tmp_path):
     assert "not steady" not in ch1 and ch1.rstrip(" |").endswith("yes")
     # 4e-13 is inside T5's band (2e-13 x3), but the run never got steady: not met
     assert "not steady at 10 s" in ch20 and "-3.8e-07" in ch20 and ch20.rstrip(" |").endswith("no")
+
+
+SMALL_UNIAXIAL = {"specimen.n_spheres": 60, "specimen.width": 3e-3, "specimen.height": 3e-3, "dem.dt": 2.5e-8,
+                  "uniaxial.strain_rate": 5.0, "uniaxial.record_every": 100, "output.figures": False}
+
+
+def test_a_uniaxial_case_with_seeds_reports_the_seed_mean(tmp_path):
+    """``seeds`` runs the case and then a batched sweep of those seeds: seed_sweep.json holds each
+    seed's own packing and peak, and the T1 row is their mean and sample standard deviation."""
+    import numpy as np
+    import pytest
+
+    cfg_dir = Path(__file__).resolve().parents[1] / "configs"
+    suite = {"suite": "seeds", "cases": [{"config": str(cfg_dir / "uniaxial_mortar.yaml"), "set": SMALL_UNIAXIAL,
+                                          "seeds": "1-3"}]}
+    path = tmp_path / "suite.yaml"
+    path.write_text(yaml.safe_dump(suite))
+    out = tmp_path / "out"
+    assert main(["run", str(path), "--out", str(out), "--quiet"]) == 0
+    sw = json.loads((out / "uniaxial_mortar" / "seed_sweep.json").read_text())
+    one = json.loads((out / "uniaxial_mortar" / "summary.json").read_text())
+    peaks = np.array(sw["peak_stress_Pa"])
+    assert sw["seeds"] == [1, 2, 3] and len(set(sw["specimen_fingerprint"])) == 3
+    assert sw["specimen_fingerprint"][0] == one["specimen_fingerprint"]  # seed 1 is the case's own packing
+    # a batched world follows its single run until bonds break (tests/test_dem_batch.py)
+    assert peaks[0] == pytest.approx(one["peak_stress_Pa"], rel=0.15)
+    row = next(r for r in json.loads((out / "suite_summary.json").read_text())["targets"] if r["target"] == "T1")
+    assert row["quantity"] == "peak stress, mortar (3 seeds)"
+    assert row["measured"].startswith(f"{peaks.mean() / 1e6:.1f} ± {peaks.std(ddof=1) / 1e6:.1f} MPa")
+    assert row["met"] == _band_met(peaks.mean(), 45e6, 70e6)
+
+
+def test_seeds_are_refused_on_a_test_that_does_not_batch_them(tmp_path, capsys):
+    cfg = str(Path(__file__).resolve().parents[1] / "configs" / "capillary_mortar.yaml")
+    for seeds, what in (("1-3", "seeds batch the uniaxial test only"), ("x", "cases[0].seeds")):
+        path = tmp_path / "bad.yaml"
+        case = {"config": cfg, "seeds": seeds}
+        if seeds == "x":
+            case["config"] = cfg.replace("capillary", "uniaxial")
+        path.write_text(yaml.safe_dump({"suite": "bad", "cases": [case]}))
+        assert main(["run", str(path), "--out", str(tmp_path / "o")]) == 2
+        err = capsys.readouterr().err
+        assert "cases[0].seeds" in err and what in err
+        assert not (tmp_path / "o").exists()
+
+
+def test_t2_follows_the_seed_means_not_seed_1():
+    """Seed 1's order (mortar strongest) differs from the seed means' (aggregate > mortar > ITZ):
+    with seed sweeps the T2 row is on the means."""
+    from dempore_warp.report import strength_rows
+
+    def case(one, peaks):
+        mean, sd = float(np.mean(peaks)), float(np.std(peaks, ddof=1))
+        return {"peak_stress_Pa": one, "seed": 1, "seed_sweep": {
+            "seeds": list(range(1, len(peaks) + 1)), "peak_stress_Pa": peaks, "peak_stress_mean_Pa": mean,
+            "peak_stress_std_Pa": sd}}
+
+    import numpy as np
+
+    uni = {"mortar": case(70e6, [70e6, 50e6, 56e6]), "aggregate": case(60e6, [60e6, 62e6, 58e6]),
+           "itz": case(50e6, [50e6, 52e6, 54e6])}
+    rows = strength_rows(uni)
+    t2 = next(r for r in rows if r[0] == "T2")
+    assert t2[1] == "strength order (mean of 3 seeds)"
+    assert t2[4] == "aggregate > mortar > itz" and t2[5] == "yes"
+    t1 = {r[1]: r for r in rows if r[0] == "T1"}
+    assert t1["peak stress, mortar (3 seeds)"][4] == "58.7 ± 10.3 MPa (mean ± std of seeds 1–3; seed 1: 70 MPa)"
+    # without sweeps: one seed's order, one seed's peak
+    rows = strength_rows({k: {"peak_stress_Pa": v["peak_stress_Pa"]} for k, v in uni.items()})
+    assert next(r for r in rows if r[0] == "T2")[4] == "mortar > aggregate > itz"
