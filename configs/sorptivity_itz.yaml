@@ -18,6 +18,8 @@ specimen:
 dem:
   depth_rule: mean_radius     # t_z = mean mortar radius, as the uniaxial configs
   bond_range: 1.1             # as the uniaxial configs (the DEM calibration)
+  aggregate_strength_ratio: 0.75  # as the uniaxial configs: the aggregate-mortar interface
+  itz_strength_ratio: 2.19    # as the uniaxial configs: ITZ-ITZ bonds
   dt: null
 network:
   ch: 2.5946                  # calibrated: kappa(mortar) = 4e-16 m^2 (T6)

@@ -4,8 +4,10 @@
 #     rest overlap (stress-free start), a broken bond keeps its rest overlap;
 #   - bonds also between near-contacts, closer than 1.1 (R_a + R_b) at t = 0 (bond_range);
 #   - stress depth t_z = mean radius of the mortar spheres (depth_rule): with t_z = mean diameter
-#     every stress is half as large.
-#   Measured over 10 seeds: mortar 63.7, + aggregate 69.7, + ITZ 53.6 MPa (paper 52-62).
+#     every stress is half as large;
+#   - the aggregate-mortar interface at 0.75 x the mortar's T_c and C_c, the ITZ-ITZ bonds at
+#     2.19 x (aggregate_strength_ratio, itz_strength_ratio; a pair takes the min of its two discs').
+#   Seeds 1-10 (mean +- std): mortar 65.6 +- 5.8, + aggregate 68.8 +- 7.3, + ITZ 54.3 +- 3.1 MPa (paper 52-62).
 name: uniaxial_mortar
 test: uniaxial
 device: cpu
@@ -29,7 +31,9 @@ dem:
   dt_safety: 0.5
   depth: null
   depth_rule: mean_radius     # t_z (docs/validation.md: sensitivity of the peak to it)
-  bond_range: 1.1             # bonds at t = 0 between pairs closer than 1.1 (R_a + R_b): YADE's interaction detection factor at bond creation
+  bond_range: 1.1             # bonds at t = 0 between pairs closer than 1.1 (R_a + R_b); 1.0 leaves the loose ITZ at 43 MPa (docs/validation.md)
+  aggregate_strength_ratio: 0.75  # T_c, C_c of the aggregate-mortar interface / the mortar's (calibrated: it is the weaker link)
+  itz_strength_ratio: 2.19    # ITZ-ITZ bonds: mean mortar radius / ITZ radius, undoing T_c R^2's size effect at a fixed t_z
   contact_moments: false
   rest_overlap_memory: true
 uniaxial:

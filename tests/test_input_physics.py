@@ -41,7 +41,7 @@ def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak():
     peak = float(re.search(r"peak of (\S+) Pa", str(exc.value)).group(1))
     ucfg = load_config("configs/uniaxial_mortar.yaml", [
         "specimen.file=null", "specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3",
-        "dem.depth_rule=mean_radius", "dem.bond_range=1.1", "dem.dt=null", f"uniaxial.strain_rate={rate}",
+        "dem.depth_rule=mean_radius", f"dem.bond_range={cfg.dem.bond_range}", "dem.dt=null", f"uniaxial.strain_rate={rate}",
         "uniaxial.moving_plate=both", "output.figures=false"])
     assert make_packing(ucfg.specimen).x.tolist() == pk.x.tolist()  # the same packing
     u, _, _, _ = run_uniaxial(ucfg, pk, **QUIET)
