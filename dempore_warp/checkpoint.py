@@ -220,7 +220,10 @@ class Checkpointer:
             d.step, d.time, d.counters = data["dem_scalars"]
         cf.start(net=data["net"])
         for a in _FLOW_STATE:
-            getattr(cf.fd, a).assign(data["flow"][a])
+            v = np.asarray(data["flow"][a])
+            if a == "boundary_mass" and len(v) < cf.fd.boundary_mass.shape[0]:  # totals only: no sides
+                v = np.concatenate([v, np.zeros(cf.fd.boundary_mass.shape[0] - len(v))])
+            getattr(cf.fd, a).assign(v)
         for a in _FLOW_GEOMETRY:
             getattr(cf.fm, a).assign(data["geometry"][a])
         cf.fd.initial_mass, cf.fd.step, cf.fd.time = data["flow_scalars"]

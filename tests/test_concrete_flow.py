@@ -2,7 +2,9 @@
 graded aggregates sealed as barriers, ITZ channels, a dry specimen wetted from the bottom.
 Oracles: conservation (stored liquid - initial = boundary inflow - outflow, at round-off), the
 absorbed depth i = (stored - initial) / (rho0 x inlet area) against the inflow integral, no liquid
-leaving through any face, and liquid only near the inlet face."""
+leaving through any face, conservation at the inlet (the absorbed liquid is what entered through
+the inlet side's faces; the sealed sides and the gas vent pass none), and liquid only near the inlet
+face."""
 
 from pathlib import Path
 
@@ -43,3 +45,22 @@ def test_concrete_sorptivity_conserves_liquid_and_takes_it_only_through_the_inle
     assert 0 < s["front_final_mm"] < 0.5 * SIDE * 1e3
     sat = res.arrays["maps"]["t_0.2"]["saturation"]
     assert sat.max() > 0.5 and s["mean_saturation_final"] < 0.5
+
+
+def test_concrete_sorptivity_takes_the_liquid_through_the_inlet_side_only(run):
+    cfg, res = run
+    s = res.summary
+    bal = s["mass_balance"]["liquid"]
+    inlet = cfg.network.inlet_side
+    inflow, outflow = s["inflow_by_side_kg"], s["outflow_by_side_kg"]
+    assert set(inflow) == set(outflow) == {"bottom", "top", "left", "right"}
+    gained = bal["stored"] - bal["stored0"]
+    # the sides' sums are the balance's totals
+    assert sum(inflow.values()) == pytest.approx(bal["inflow"], rel=1e-12)
+    assert sum(outflow.values()) == pytest.approx(bal["outflow"], rel=1e-12, abs=1e-300)
+    # the absorbed liquid came in through the inlet side, to round-off; none through the others
+    assert abs(gained - inflow[inlet]) <= 1e-12 * inflow[inlet]
+    for side in inflow:
+        if side != inlet:
+            assert inflow[side] <= 1e-12 * inflow[inlet]
+        assert outflow[side] <= 1e-9 * inflow[inlet]

@@ -10,7 +10,8 @@ only); liquid at ``inlet_pressure`` on ``network.inlet_side``, gas at ``outlet_p
   the inlet) reaches ``fit_front_fraction`` of the specimen (the linear part of the paper);
 - pc_max_Pa: the largest capillary pressure pc_coef / h of a channel
   that held a meniscus (one side wet, the other not) at a sample time;
-- maps of liquid fraction and pressure at ``map_times``; the mass balance per phase.
+- maps of liquid fraction and pressure at ``map_times``; the mass balance per phase and the
+  liquid mass that entered and left through each side (``inflow_by_side_kg``, ``outflow_by_side_kg``).
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..scene import flow_params, make_network
-from ..flow import build_flow
+from ..flow import boundary_by_side, build_flow
 from ..network import SIDE_NAMES
 from ..progress import Progress
 from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
@@ -121,6 +122,7 @@ def run_sorptivity(cfg, packing, log=print):
                                   sc.fit_front_fraction)
     arrays["curve"]["fitted"] = np.asarray(sel, dtype=np.int8)
     bal = runner.mass_balance()
+    sides = boundary_by_side(d, SIDE_NAMES)["liquid"]
     if re_max > cfg.flow.reynolds_limit:
         log(f"warning: channel Reynolds number {re_max:.3g} exceeds flow.reynolds_limit = "
             f"{cfg.flow.reynolds_limit:g} (not laminar)")
@@ -132,7 +134,10 @@ def run_sorptivity(cfg, packing, log=print):
         "pc_max_Pa": pc_max,
         "pc_max_network_Pa": float(m.pc_coef / net.throat_aperture.min()),
         "mass_balance_rel_error": max(abs(bal["liquid"]["relative_error"]), abs(bal["gas"]["relative_error"])),
-        "mass_balance": bal, "simulated_time_s": float(d.time), "steps": int(runner.steps),
+        "mass_balance": bal,
+        "inflow_by_side_kg": {k: v["inflow"] for k, v in sides.items()},
+        "outflow_by_side_kg": {k: v["outflow"] for k, v in sides.items()},
+        "simulated_time_s": float(d.time), "steps": int(runner.steps),
         "retries": int(runner.retries), "max_reynolds": re_max, "depth_m": float(net.depth),
         "n_pores": net.n_pores, "wall_time_s": timer(),
     }

@@ -8,10 +8,10 @@
 """
 
 from .build import FlowParams, build_flow, initial_state, set_masses
-from .explicit import FlowRunner, explicit_step, mass_balance, reset_balance, stable_dt
+from .explicit import FlowRunner, boundary_by_side, explicit_step, mass_balance, reset_balance, stable_dt
 from .implicit import ImplicitRunner, ImplicitSystem, implicit_step
 from .types import FlowModel, FlowState
 
 __all__ = ["FlowParams", "build_flow", "initial_state", "set_masses", "FlowRunner", "explicit_step",
-           "mass_balance", "reset_balance", "stable_dt", "FlowModel", "FlowState",
+           "boundary_by_side", "mass_balance", "reset_balance", "stable_dt", "FlowModel", "FlowState",
            "ImplicitRunner", "ImplicitSystem", "implicit_step"]

@@ -11,7 +11,7 @@ from ..network import SIDE_NAMES
 from ..wp_runtime import init_warp, precision as _precision
 from .eos import update_pressure
 from .explicit import reset_balance
-from .types import FlowModel, FlowState
+from .types import BOUNDARY_SLOTS, FlowModel, FlowState
 
 
 # The flow's own constants (no config key): FlowParams' values of them in every run (scene.flow_params)
@@ -133,7 +133,7 @@ def build_flow(net, params: FlowParams, device: str = "cpu", precision: str = "f
         alpha_liquid=zeros(npo), alpha_gas=zeros(npo),
         throat_flux_liquid=zeros(len(conns)), throat_flux_gas=zeros(len(conns)),
         face_flux_liquid=zeros(nb), face_flux_gas=zeros(nb),
-        boundary_mass=zeros(4, wp.float64), clipped_mass=zeros(2, wp.float64),
+        boundary_mass=zeros(BOUNDARY_SLOTS, wp.float64), clipped_mass=zeros(2, wp.float64),
     )
     initial_state(m, d, p.initial_pressure, p.initial_saturation)
     return m, d

@@ -27,7 +27,7 @@ from . import eos as _eos_module
 from . import fluxes as _fluxes_module
 from .eos import update_pressure
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes
-from .types import IN_GAS, IN_LIQUID, OUT_GAS, OUT_LIQUID
+from .types import IN_GAS, IN_LIQUID, OUT_GAS, OUT_LIQUID, side_slot
 
 wp.set_module_options({"enable_backward": False})
 
@@ -195,6 +195,15 @@ def mass_balance(m, d):
         res[name] = {"stored": stored[k], "stored0": s0, "inflow": float(b[i_in]), "outflow": float(b[i_out]),
                      "clipped": float(c[k]), "error": float(err), "relative_error": float(err / scale)}
     return res
+
+
+def boundary_by_side(d, side_names=("bottom", "top", "left", "right")):
+    """Per phase and side: the mass (kg, float64) that entered and left through that side's
+    faces since the balance was reset; the sides' sums are the totals of ``mass_balance``."""
+    b = d.boundary_mass.numpy()
+    return {name: {s: {"inflow": float(b[side_slot(k, i_in)]), "outflow": float(b[side_slot(k, i_out)])}
+                   for k, s in enumerate(side_names)}
+            for name, i_in, i_out in (("liquid", IN_LIQUID, OUT_LIQUID), ("gas", IN_GAS, OUT_GAS))}
 
 
 def reset_balance(d):

@@ -248,6 +248,7 @@ def scatter_throats(
 def scatter_faces(
     # Model:
     face_pore: wp.array(dtype=wp.int32),
+    face_side: wp.array(dtype=wp.int32),
     dt: Any,
     # Data in:
     alpha_l: wp.array(dtype=Any),
@@ -260,22 +261,28 @@ def scatter_faces(
     rate_g: wp.array(dtype=Any),
     boundary_mass: wp.array(dtype=wp.float64),
 ):
-    """Face fluxes into the VP rates; ``boundary_mass`` += dt * |flux| (in, in, out, out)."""
+    """Face fluxes into the VP rates; ``boundary_mass`` += dt * |flux| in its totals (slots
+    IN_LIQUID, IN_GAS, OUT_LIQUID, OUT_GAS) and in the face's side's (``types.side_slot``)."""
     f = wp.tid()
     i = int(face_pore[f])
+    b = 4 + 4 * int(face_side[f])
     ml = flux_l[f]
     mg = flux_g[f]
     zero = type(ml)(0.0)
     if ml > zero:
         ml = ml * alpha_l[i]
         wp.atomic_add(boundary_mass, 2, wp.float64(dt) * wp.float64(ml))
+        wp.atomic_add(boundary_mass, b + 2, wp.float64(dt) * wp.float64(ml))
     elif ml < zero:
         wp.atomic_add(boundary_mass, 0, -wp.float64(dt) * wp.float64(ml))
+        wp.atomic_add(boundary_mass, b, -wp.float64(dt) * wp.float64(ml))
     if mg > zero:
         mg = mg * alpha_g[i]
         wp.atomic_add(boundary_mass, 3, wp.float64(dt) * wp.float64(mg))
+        wp.atomic_add(boundary_mass, b + 3, wp.float64(dt) * wp.float64(mg))
     elif mg < zero:
         wp.atomic_add(boundary_mass, 1, -wp.float64(dt) * wp.float64(mg))
+        wp.atomic_add(boundary_mass, b + 1, -wp.float64(dt) * wp.float64(mg))
     flux_l[f] = ml
     flux_g[f] = mg
     wp.atomic_sub(rate_l, i, ml)
@@ -323,6 +330,6 @@ def scatter_fluxes(m, d, dt):
                   outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.rate_liquid, d.rate_gas], device=m.device)
     if m.n_faces:
         wp.launch(scatter_faces, m.n_faces,
-                  inputs=[m.face_pore, m.precision.s(dt), d.alpha_liquid, d.alpha_gas],
+                  inputs=[m.face_pore, m.face_side, m.precision.s(dt), d.alpha_liquid, d.alpha_gas],
                   outputs=[d.face_flux_liquid, d.face_flux_gas, d.rate_liquid, d.rate_gas, d.boundary_mass],
                   device=m.device)

@@ -16,8 +16,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-# slots of FlowState.boundary_mass (float64, kg, cumulative since the state was made)
+# slots of FlowState.boundary_mass (float64, kg, cumulative since the state was made): the
+# totals over all faces, then the same four of each side (0 bottom, 1 top, 2 left, 3 right)
 IN_LIQUID, IN_GAS, OUT_LIQUID, OUT_GAS = 0, 1, 2, 3
+BOUNDARY_SLOTS = 4 + 4 * 4
+
+
+def side_slot(side, slot):
+    """Index in FlowState.boundary_mass of ``slot`` (IN_LIQUID, ...) of the faces on ``side`` (0-3)."""
+    return 4 + 4 * int(side) + int(slot)
 
 
 @dataclass
@@ -96,7 +103,7 @@ class FlowState:
     throat_flux_gas: object
     face_flux_liquid: object  # (nb,) kg/s, VP -> reservoir, as applied (limited)
     face_flux_gas: object
-    boundary_mass: object  # (4,) float64 kg: IN_LIQUID, IN_GAS, OUT_LIQUID, OUT_GAS
+    boundary_mass: object  # (BOUNDARY_SLOTS,) float64 kg: IN_LIQUID, ..., OUT_GAS, then by side (side_slot)
     clipped_mass: object  # (2,) float64 kg added by clamping round-off negatives to 0 (l, g)
     initial_mass: tuple = (0.0, 0.0)  # stored (liquid, gas) kg when the balance was last reset
     step: int = 0
