@@ -4,7 +4,7 @@ Every measure is recomputed here from the discs (numpy / scipy), not read from t
 
 import numpy as np
 import pytest
-from scipy.ndimage import binary_dilation, binary_erosion
+from scipy.ndimage import binary_dilation, binary_erosion, binary_fill_holes
 from scipy.spatial import cKDTree
 
 from dempore_warp.config import ConfigError, GradingConfig
@@ -68,6 +68,20 @@ def test_clumps_do_not_overlap_and_are_rigid_bodies(conc):
     other = cl[pr[:, 0]] != cl[pr[:, 1]]
     gap = np.hypot(*(P[pr[other, 0]] - P[pr[other, 1]]).T) - r[pr[other, 0]] - r[pr[other, 1]]
     assert np.all(gap >= 0.25e-3 * (1 - 1e-9))          # one ITZ disc between any two clumps
+
+
+def test_filled_aggregates_are_solid(conc):
+    """An aggregate above 4 mm (outline filled with smaller discs) encloses no void: the holes of
+    its discs' union (binary_fill_holes on a raster of 25 um cells) are < 0.5 % of its area."""
+    filled = 0
+    for k in np.unique(conc.clump[conc.clump >= 0]):
+        m = conc.clump == k
+        if m.sum() <= 12:                                    # the paper's 12-disc clump: not filled
+            continue
+        filled += 1
+        cov = raster(conc.x[m], conc.y[m], conc.r[m], SIDE, N)
+        assert (binary_fill_holes(cov) & ~cov).sum() < 0.005 * cov.sum()
+    assert filled > 0
 
 
 def regions(conc):
