@@ -127,8 +127,11 @@ def _run_locked(cfg, out, stage, log, resume, packing=None):
 
 def _run_case(cfg, out, stage, progress, log, resume, packing=None):
     folder = stage.dir  # every file but the checkpoint is written here, then published
-    stage_line(log, "specimen", f"{cfg.specimen.file}" if cfg.specimen.file else
-               f"generating {cfg.specimen.kind}, {cfg.specimen.n_spheres} spheres, seed {cfg.specimen.seed}")
+    sp = cfg.specimen
+    what = (f"{sp.width * 1e3:g} x {sp.height * 1e3:g} mm, aggregates {sp.grading.d_min * 1e3:g}-"
+            f"{sp.grading.d_max * 1e3:g} mm at {sp.grading.fraction:.0%}" if sp.kind == "concrete"
+            else f"{sp.n_spheres} spheres")
+    stage_line(log, "specimen", f"{sp.file}" if sp.file else f"generating {sp.kind}, {what}, seed {sp.seed}")
     if packing is None:
         packing = make_packing(cfg.specimen, log=log)
     porosity = measure_porosity(packing)
@@ -169,8 +172,9 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
             from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
 
             save = save_options(cfg.output)
-            plot_specimen(out / "specimen.png", packing,
-                          f"{cfg.name}: specimen ({packing.n} spheres, p = {porosity:.3f})", save=save)
+            pr = ", ".join(f"{k.split('_')[1]} {v:.3f}" for k, v in region_porosity.items())
+            plot_specimen(out / "specimen.png", packing, f"{cfg.name}: specimen ({packing.n} spheres, p = "
+                          f"{porosity:.3f}{'; ' + pr if pr else ''})", save=save)
             plot_stress_strain(out / "stress_strain.png", curve, f"{cfg.name}: uniaxial compression", save=save)
             plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
                         f"{cfg.name}: broken bonds at the end", save=save)

@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
-from matplotlib.collections import LineCollection, PatchCollection
+from matplotlib.collections import EllipseCollection, LineCollection, PatchCollection
 from matplotlib.figure import Figure
 from matplotlib.lines import Line2D
 from matplotlib.patches import Circle, Rectangle
@@ -21,6 +21,7 @@ PHASE_COLOURS = {0: "#9a9a9a", 1: "#404040", 2: "#d8d8d8"}  # mortar grey, aggre
 PHASE_NAMES = {0: "mortar", 1: "aggregate", 2: "ITZ"}
 FIGURE_FORMATS = ("png", "pdf", "svg")
 DEFAULT_DPI = 200
+MANY_DISCS = 3000  # above it discs are drawn without outlines, rasterized (_discs)
 
 
 def save_options(output_cfg=None) -> dict:
@@ -48,8 +49,18 @@ def finish(fig, path=None, save=None):
 
 
 def _discs(ax, x, y, r, colours, alpha=1.0):
-    patches = [Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(x, y, r)]
-    ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="k", linewidths=0.2, alpha=alpha))
+    """The discs (m) in mm: up to MANY_DISCS as circles with black outlines; more as one
+    EllipseCollection without outlines (an outline would cover discs a few pixels wide),
+    rasterized so that a PDF or SVG stays small."""
+    if len(r) <= MANY_DISCS:
+        patches = [Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(x, y, r)]
+        ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="k", linewidths=0.2,
+                                          alpha=alpha))
+        return
+    d = 2e3 * np.asarray(r, float)
+    ax.add_collection(EllipseCollection(d, d, np.zeros_like(d), units="xy",
+                                        offsets=np.column_stack([x, y]) * 1e3, offset_transform=ax.transData,
+                                        facecolors=colours, edgecolors="none", alpha=alpha, rasterized=True))
 
 
 def _frame(ax, width, height, title):
@@ -68,15 +79,27 @@ def _legend_below(ax, handles, ncol=3):
               frameon=False)
 
 
-def plot_specimen(path, packing, title="", save=None):
-    """The discs coloured by phase (mortar, aggregate, ITZ); ``packing``: x, y, r, phase, width, height (m)."""
-    fig, ax = new_figure((5, 5.4))
+def plot_specimen(path, packing, title="", save=None, scale_bar_mm=None, size=5.0):
+    """The discs coloured by phase (mortar, aggregate, ITZ); ``packing``: x, y, r, phase, width, height (m).
+    ``scale_bar_mm``: a bar of that length (mm) under the specimen instead of the axes' ticks;
+    ``size``: the figure's width (inches)."""
+    fig, ax = new_figure((size, size * 1.08))
     phase = np.asarray(packing.phase)
     _discs(ax, packing.x, packing.y, packing.r, [PHASE_COLOURS[int(p)] for p in phase])
     handles = [Line2D([], [], ls="", marker="o", color=PHASE_COLOURS[int(ph)], mec="k", ms=7,
                       label=f"{PHASE_NAMES[int(ph)]} ({int((phase == ph).sum())})") for ph in np.unique(phase)]
     _frame(ax, packing.width, packing.height, title)
-    _legend_below(ax, handles)
+    if scale_bar_mm:
+        w, h = packing.width * 1e3, packing.height * 1e3
+        ax.set_axis_off()
+        ax.plot([0, scale_bar_mm], [-0.03 * h] * 2, "k-", lw=3, solid_capstyle="butt", clip_on=False)
+        ax.text(0.5 * scale_bar_mm, -0.045 * h, f"{scale_bar_mm:g} mm", ha="center", va="top", fontsize=9)
+        ax.set_ylim(-0.03 * h - 0.3, h + 0.3)
+        ax.set_xlim(-0.3, w + 0.3)
+        ax.legend(handles=handles, loc="upper right", bbox_to_anchor=(1.0, -0.01), ncol=3, fontsize=8,
+                  frameon=False)
+    else:
+        _legend_below(ax, handles)
     fig.tight_layout()
     return finish(fig, path, save)
 
@@ -113,8 +136,9 @@ def plot_cracks(path, packing, snap, width, height, title="", save=None):
     opening = dist - (r[i] + r[j] - np.asarray(snap["contact_rest_overlap"]))  # > 0: faces apart
     is_open = broken & (opening > 0.02 * np.minimum(r[i], r[j]))
     handles = []
-    for sel, colour, lw, label in ((broken & ~is_open, "orange", 0.8, "broken, closed"),
-                                   (is_open, "red", 1.8, "broken, open (crack)")):
+    thin = min(1.0, (0.01 / max(width, height)) ** 0.5)  # thinner lines in a box wider than 10 mm
+    for sel, colour, lw, label in ((broken & ~is_open, "orange", 0.8 * thin, "broken, closed"),
+                                   (is_open, "red", 1.8 * thin, "broken, open (crack)")):
         # a crack face per broken bond: a segment across the bond at its contact point, as wide as the smaller sphere
         pi, pj = np.stack([x[i[sel]], y[i[sel]]], 1), np.stack([x[j[sel]], y[j[sel]]], 1)
         ri, rj = r[i[sel]], r[j[sel]]

@@ -8,13 +8,13 @@ and at the dpi of ``save`` (``output.figure_format``, ``output.dpi``).
 from __future__ import annotations
 
 import numpy as np
-from matplotlib.collections import PolyCollection
+from matplotlib.collections import PatchCollection, PolyCollection
 from matplotlib import colormaps
 from matplotlib.colors import BoundaryNorm, ListedColormap, LogNorm
 from matplotlib.patches import Circle
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter
 
-from .plots import finish, new_figure
+from .plots import MANY_DISCS, finish, new_figure
 
 
 def plot_permeability(path, rows, title="", paper_range=None, save=None):
@@ -92,7 +92,8 @@ def plot_vp_maps(path, net, panels, label, cmap="Blues", vmin=None, vmax=None, t
     axes = fig.axes
     coll = None
     for k, (ax, (sub, _), vals) in enumerate(zip(axes, panels, values)):
-        coll = PolyCollection(tri, array=vals, cmap=cmap, edgecolors="face", linewidths=0.1)
+        coll = PolyCollection(tri, array=vals, cmap=cmap, edgecolors="face", linewidths=0.1,
+                              rasterized=len(tri) > MANY_DISCS)  # a PDF / SVG of 1e4 VPs stays small
         coll.set_clim(vmin, vmax)
         ax.add_collection(coll)
         ax.set_xlim(0, net.width * 1e3)
@@ -174,21 +175,22 @@ def plot_capillary_maps(path, maps, width, height, title="", spheres=None, save=
             tri = np.asarray(e["node_coords"])[np.asarray(e["pore_triangle"])] * 1e3
             vals = _panel_values(e, key, scale)
             vals = vals if key == "capillary_pressure_Pa" else np.ma.masked_invalid(vals)
+            many = dict(edgecolors="face", linewidths=0.1, rasterized=len(tri) > MANY_DISCS)
             if key == "saturated":
-                coll = PolyCollection(tri, array=vals, cmap=SATURATED_CMAP, norm=SATURATED_NORM, edgecolors="face",
-                                      linewidths=0.1)
+                coll = PolyCollection(tri, array=vals, cmap=SATURATED_CMAP, norm=SATURATED_NORM, **many)
             elif key == "capillary_pressure_Pa":
                 cm = colormaps[cmap].with_extremes(bad=NO_MENISCUS)
-                coll = PolyCollection(tri, array=vals, cmap=cm, norm=LogNorm(lo, hi), edgecolors="face",
-                                      linewidths=0.1)
+                coll = PolyCollection(tri, array=vals, cmap=cm, norm=LogNorm(lo, hi), **many)
             else:
-                coll = PolyCollection(tri, array=vals, cmap=cmap, edgecolors="face", linewidths=0.1)
+                coll = PolyCollection(tri, array=vals, cmap=cmap, **many)
                 coll.set_clim(lo, hi)
             ax.add_collection(coll)
             if spheres is not None:
                 x, y, rad, ph = (np.asarray(a) for a in spheres)
-                for xi, yi, ri in zip(x[ph > 0], y[ph > 0], rad[ph > 0]):
-                    ax.add_patch(Circle((xi * 1e3, yi * 1e3), ri * 1e3, fill=False, lw=0.3, color="0.3"))
+                sel = ph > 0
+                ax.add_collection(PatchCollection(
+                    [Circle((xi * 1e3, yi * 1e3), ri * 1e3) for xi, yi, ri in zip(x[sel], y[sel], rad[sel])],
+                    facecolors="none", edgecolors="0.3", linewidths=0.3, rasterized=int(sel.sum()) > MANY_DISCS))
             ax.set_xlim(0, width * 1e3)
             ax.set_ylim(0, height * 1e3)
             ax.set_aspect("equal")
