@@ -1,9 +1,10 @@
-# Sorptivity of a graded concrete, 30 x 30 mm on a CPU (minutes): the reduced variant of
+# Sorptivity of a graded concrete, 30 x 30 mm (17,332 VPs): the reduced variant of
 # concrete_100mm_sorptivity.yaml, Fuller-graded aggregates 2-8 mm at 45 % of the area (the grading of
 # specimen_concrete_30mm.yaml), the same network, fluid and flow constants (those of
 # sorptivity_itz.yaml). Dry specimen, liquid at 0.14 MPa along the bottom, gas vented on the top.
-# 120 s: S from the early uptake (the front reaches a few mm; the whole 30 mm would take
-# (30 mm x 0.10 / 0.405)^2 = 55 min).
+# 120 s: S from the early uptake (measured at 2 s: front 3.0 mm, i = 0.224 mm, S = 1.21 mm/min^0.5).
+# On one CPU core a step takes about 2 s, so the 120 s take hours there; --set
+# sorptivity.duration=2.0 runs in about 7 min (docs/performance.md).
 name: concrete_30mm_sorptivity
 test: sorptivity
 device: cpu
