@@ -1,6 +1,6 @@
 # Uniaxial compression of a graded concrete at real size, 100 x 100 mm: Fuller-graded aggregates
 # (2-16 mm, 45 % of the area) as rigid clumps, each in an ITZ band of 3 layers of d = 0.25 mm discs at
-# 20 %, in mortar of the paper's discs at 5 % (docs/model.md §2); about 1e5 discs, for a GPU.
+# 20 %, in mortar of the paper's discs at 5 % (docs/model.md §2); 82,463 discs (seed 1), for a GPU.
 # The DEM constants are the paper's and the calibration choices of uniaxial_itz.yaml
 # (docs/validation.md, "DEM calibration"):
 #   - dense 5 % packing by overlaps, bonds with their rest overlap (stress-free start), a broken
