@@ -21,6 +21,7 @@ captured steps including neighbour rebuilds and error checks, after a warm-up ch
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import resource
@@ -32,6 +33,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), ".."))
 from dempore_warp import wp_runtime  # noqa: E402
+from dempore_warp.config import DemConfig  # noqa: E402
 from dempore_warp.dem.build import DemParams, build_dem  # noqa: E402
 from dempore_warp.dem.forces import launch_contact_forces  # noqa: E402
 from dempore_warp.dem.step import DemRunner  # noqa: E402
@@ -107,7 +109,7 @@ def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
     wp = wp_runtime.init_warp()
     x, y, r, w, h = hex_packing(n)
     t0 = time.perf_counter()
-    m, d = build_dem(x, y, r, np.full(n, -1), w, h, DemParams(bond_range=1.05, max_contacts_per_sphere=12),
+    m, d = build_dem(x, y, r, np.full(n, -1), w, h, dataclasses.replace(DemParams.from_config(DemConfig()), bond_range=1.05, max_contacts_per_sphere=12),
                      device=device, precision=precision)
     setup = time.perf_counter() - t0
     d.plate_v.assign(np.array([0.0, -1.0 * h], dtype=m.precision.np_dtype))

@@ -20,34 +20,36 @@ from .types import CONTACT_BONDED, N_ERRORS, DemModel, DemState
 
 @dataclass
 class DemParams:
-    """Contact-law and integration settings (SI); mirrors the ``dem`` config section."""
+    """Contact-law and integration settings (SI); mirrors the ``dem`` config section, whose
+    schema holds the defaults: build one with ``from_config`` (tests: from the schema's
+    defaults, ``DemParams.from_config(DemConfig())``)."""
 
-    young_modulus: float = 16.8e9
-    stiffness_ratio: float = 0.20
-    cohesion: float = 180e6
-    tensile_strength: float = 28e6
-    friction_angle_deg: float = 18.0
-    density: float = 2600.0
-    damping: float = 0.20
-    dt: float | None = 5e-8
-    dt_safety: float = 0.3
-    depth: float | None = None
-    depth_rule: str = "mean_diameter"
-    bond_range: float = 1.0
-    aggregate_strength_ratio: float = 1.0
-    itz_strength_ratio: float = 1.0
-    rest_overlap_memory: bool = True
-    contact_moments: bool = False
-    rolling_stiffness_ratio: float = 2.0
-    rolling_strength_ratio: float = 0.0
-    skin: float = 0.1
-    max_contacts_per_sphere: int = 16
-    max_speed: float = 100.0
+    young_modulus: float
+    stiffness_ratio: float
+    cohesion: float
+    tensile_strength: float
+    friction_angle_deg: float
+    density: float
+    damping: float
+    dt: float | None
+    dt_safety: float
+    depth: float | None
+    depth_rule: str
+    bond_range: float
+    aggregate_strength_ratio: float
+    itz_strength_ratio: float
+    rest_overlap_memory: bool
+    contact_moments: bool
+    rolling_stiffness_ratio: float
+    rolling_strength_ratio: float
+    skin: float
+    max_contacts_per_sphere: int
+    max_speed: float
 
     @classmethod
     def from_config(cls, dem_cfg) -> "DemParams":
-        names = cls.__dataclass_fields__
-        return cls(**{k: getattr(dem_cfg, k) for k in names if hasattr(dem_cfg, k)})
+        """The ``dem`` config section's values (every field is a key of it)."""
+        return cls(**{k: getattr(dem_cfg, k) for k in cls.__dataclass_fields__})
 
 
 MAX_CLOSE_PARTNERS = 6  # discs touching one disc in 2D (hexagonal ring)
