@@ -8,6 +8,8 @@
   closed-form amount.
 - Solids -> fluid: the effective stress of a virtual channel is the contact stress minus the
   mean pressure of its two pores.
+- Pressure-driven filling (the inlet-pressure scene's mechanism): sooner through wider channels
+  and at a higher inlet pressure, the time as 1 / (inlet - initial pressure).
 """
 
 import math
@@ -200,3 +202,33 @@ def test_effective_stress_is_the_contact_stress_minus_the_mean_pore_pressure():
     np.testing.assert_allclose(net.throat_sigma_e[sel], sigma, rtol=1e-12, atol=1e-6)
     np.testing.assert_allclose(net.throat_aperture[sel], virtual_aperture(sigma, params, net.throat_h0[sel]),
                                rtol=1e-12)
+
+
+def test_pressure_driven_filling_is_faster_through_wider_channels_and_at_higher_pressure():
+    """The mechanism of the inlet-pressure scene (T14, high pressure): where the inlet pressure
+    dominates the capillary pull, filling is Darcy flow, so a network of wider channels
+    (conductance ~ h^3) and a higher inlet pressure each fill the specimen sooner, the time going
+    as 1 / (inlet - initial pressure). Checked on a tiny mortar through the whole capillary case."""
+    from dempore_warp.config import load_config
+    from dempore_warp.driver import run_case
+
+    base = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
+            "capillary.duration=0.4", "capillary.samples=40", "capillary.map_times=[0.4]", "output.vtk=false",
+            "output.figures=false"]
+
+    def t_full(tmp, *sets):
+        cfg = load_config("configs/capillary_mortar.yaml", base + list(sets) + [f"output.dir={tmp}"])
+        s = run_case(cfg, **QUIET)
+        assert s["mass_balance_rel_error"] < 1e-12
+        return s["time_to_gas_replaced_s"]
+
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        narrow = t_full(f"{tmp}/a", "capillary.inlet_pressure=4e6", "network.ch=2.5946")
+        wide = t_full(f"{tmp}/b", "capillary.inlet_pressure=4e6", "network.ch=5.0")
+        low = t_full(f"{tmp}/c", "capillary.inlet_pressure=2e6", "network.ch=2.5946")
+    assert narrow is not None and wide is not None and low is not None
+    assert wide < narrow < low
+    # Darcy: the filling time goes as 1 / (inlet - initial pressure), (4 - 0.1) / (2 - 0.1) MPa
+    assert low / narrow == pytest.approx(3.9 / 1.9, rel=0.1)
