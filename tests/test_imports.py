@@ -12,8 +12,8 @@ PACKAGE = Path(__file__).resolve().parents[1] / "dempore_warp"
 PHYSICS = ("dempore_warp.dem", "dempore_warp.flow", "dempore_warp.network", "dempore_warp.coupling")
 CONFIG = "dempore_warp.config"
 
-# Cycles between modules owned by a change in progress elsewhere, each named by its modules;
-# an entry here is a known debt, and any other cycle fails.
+# Known cycles, each named by its modules: an entry here is a debt to pay, and any other cycle
+# fails.
 KNOWN_CYCLES = {
     frozenset({"dempore_warp.specimen", "dempore_warp.grading"}),  # grading uses specimen's packing helpers
 }
