@@ -95,7 +95,7 @@ def seed_sweep(cfg, seeds, log=print):
 
     import numpy as np
 
-    from .sweep import run_batched
+    from .sweep import run_batched, seed_stats
 
     cfgs = []
     for seed in seeds:
@@ -107,11 +107,12 @@ def seed_sweep(cfg, seeds, log=print):
     runs = run_batched(cfgs, log=lambda *a, **k: None, jobs=1)
     peaks = np.array([r["peak_stress_Pa"] if r["peak_stress_Pa"] is not None else np.nan for r in runs], float)
     ok = peaks[np.isfinite(peaks)]
+    stats = seed_stats(runs)[0]
     result = {"seeds": [int(s) for s in seeds], "peak_stress_Pa": peaks.tolist(),
               "youngs_modulus_Pa": [r["youngs_modulus_Pa"] for r in runs],
               "specimen_fingerprint": [r["specimen_fingerprint"] for r in runs],
-              "peak_stress_mean_Pa": float(ok.mean()) if len(ok) else None,
-              "peak_stress_std_Pa": float(ok.std(ddof=1)) if len(ok) > 1 else None,
+              "peak_stress_mean_Pa": stats["peak_stress_mean_Pa"],
+              "peak_stress_std_Pa": stats["peak_stress_std_Pa"],
               "wall_time_s": time.perf_counter() - t0,
               "status": "interrupted" if any(r.get("status") == "interrupted" for r in runs) else "completed"}
     write_json(Path(cfg.output.dir) / "seed_sweep.json", result)

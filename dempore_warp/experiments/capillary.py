@@ -71,11 +71,7 @@ def uptake_time(t, absorbed, fraction):
     late[-3:] = True  # at least the last three samples
     if a[late].min() < 0.999 * a[-1]:  # still rising over the last tenth: not complete
         return None
-    goal = fraction * a[-1]
-    k = int(np.argmax(a >= goal))
-    if k == 0 or a[k] == a[k - 1]:
-        return float(t[k])
-    return float(t[k - 1] + (t[k] - t[k - 1]) * (goal - a[k - 1]) / (a[k] - a[k - 1]))
+    return first_crossing(t, a, fraction * a[-1])
 
 
 def gas_replaced(mean_saturation):
