@@ -46,7 +46,8 @@ fluid:
 flow:
   scheme: implicit
   ds_max: 0.2
-  dt_max: 1.0                 # as sorptivity_itz.yaml (the capillary stage's capillary.sorptivity_dt_max)
+  dt_max: 10.0                # 10 x sorptivity_itz.yaml's 1 s: a VP at the front fills in a time that grows
+                              # with the front's depth (dx/dt = x / 2t), and the front is ~10 x deeper here
   pc_prefactor: 0.50          # calibrated: S(mortar) = 0.405 mm/min^0.5 (T7)
   capillary_law: slit         # P_c = 2 sigma cos(theta) / h, the meniscus between the channel's plates
   linear_solver: auto         # iterative (device Newton, AMG + BiCGSTAB) from 20000 VPs, else direct
