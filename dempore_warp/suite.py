@@ -17,7 +17,8 @@
 ``--scheduler ADDRESS`` (or a top-level ``scheduler:`` key) runs each of them as one task of a Dask
 cluster ('local' or tcp://host:port, ``cluster.py``), whose workers write the run folders (a
 folder all of them and this machine share: docs/cluster.md).
-Each case writes to ``<out>/<case name>/``; the report is ``<out>/report.md`` with every number
+A case or variant whose config (its output folder aside) and seeds repeat an earlier one's runs
+once, and its folder is a copy of that run's. Each case writes to ``<out>/<case name>/``; the report is ``<out>/report.md`` with every number
 next to the paper's (docs/validation.md) and the figures. A uniaxial case with ``seeds`` runs its
 config once (its folder and figures, as any case) and then those seeds as one batched model
 (``sweep.run_batched``): its summary's ``seed_sweep`` holds every seed's peak and their mean and
@@ -204,6 +205,38 @@ def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
     return summaries
 
 
+def _first_alike(jobs_list):
+    """For each job, the index of the first job with the same config (its output folder aside) and
+    seeds: a scene variant that repeats another run (e.g. the same mortar start in two scenes) is
+    computed once."""
+    import copy
+    import dataclasses
+
+    seen, first = {}, []
+    for k, (cfg, _, seeds) in enumerate(jobs_list):
+        c = copy.deepcopy(cfg)
+        c.output.dir = ""
+        first.append(seen.setdefault((repr(dataclasses.asdict(c)), tuple(seeds or ())), k))
+    return first
+
+
+def _share_alike(jobs_list, first, ran, log):
+    """Every job's summary: those that ran, and for a repeat its original's, with the original's
+    run folder copied into the repeat's (each scene folder stays complete)."""
+    import shutil
+
+    out = []
+    for k, (cfg, title, _) in enumerate(jobs_list):
+        summ = ran[first[k]]
+        if first[k] != k:
+            src, dst = Path(jobs_list[first[k]][0].output.dir), Path(cfg.output.dir)
+            if src.is_dir() and not dst.exists():
+                shutil.copytree(src, dst)
+            log(f"{title}: the same run as {jobs_list[first[k]][1]} (its folder copied)")
+        out.append(summ)
+    return out
+
+
 def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, scheduler=None):
     """Run the suite's cases and scenes (here, in ``jobs`` processes or on the Dask ``scheduler``,
     default the suite's ``scheduler`` key); write report.md and suite_summary.json; the report's path."""
@@ -241,7 +274,10 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
             for label, cfg in variants:
                 cfg.output.dir = str(out / sc["name"] / "".join(ch if ch.isalnum() else "_" for ch in label))
                 jobs_list.append((cfg, f"scene {sc['name']}: {label}", None))
-        summaries = _run_all(jobs_list, jobs, log, quiet, scheduler)
+        first = _first_alike(jobs_list)
+        ran = _run_all([j for k, j in enumerate(jobs_list) if first[k] == k], jobs, log, quiet, scheduler)
+        summaries = _share_alike(jobs_list, first, dict(zip([k for k in range(len(first)) if first[k] == k], ran)),
+                                 log)
         results = [(cfg, summ) for (cfg, _, _), summ in zip(jobs_list[: len(cases)], summaries)]
         scene_results, k = [], len(cases)
         for sc, variants in scenes:

@@ -178,3 +178,22 @@ def test_t2_follows_the_seed_means_not_seed_1():
     # without sweeps: one seed's order, one seed's peak
     rows = strength_rows({k: {"peak_stress_Pa": v["peak_stress_Pa"]} for k, v in uni.items()})
     assert next(r for r in rows if r[0] == "T2")[4] == "mortar > aggregate > itz"
+
+
+def test_a_repeated_run_is_computed_once_and_its_folder_shared(tmp_path):
+    from dempore_warp.config import load_config
+    from dempore_warp.suite import _first_alike, _share_alike
+
+    cfg_dir = Path(__file__).resolve().parents[1] / "configs"
+    cfgs = [load_config(cfg_dir / "capillary_mortar.yaml", overrides=[f"capillary.initial_saturation={s}"])
+            for s in (0.97, 0.90, 0.97)]
+    for k, c in enumerate(cfgs):
+        c.output.dir = str(tmp_path / f"run{k}")
+    jobs = [(c, f"job {k}", None) for k, c in enumerate(cfgs)] + [(cfgs[0], "job 0 seeds", [1, 2])]
+    assert _first_alike(jobs) == [0, 1, 0, 3]  # the output folder aside, job 2 is job 0; seeds differ
+    (tmp_path / "run0").mkdir()
+    (tmp_path / "run0" / "summary.json").write_text("{}")
+    lines = []
+    out = _share_alike(jobs, [0, 1, 0, 3], {0: {"a": 1}, 1: {"a": 2}, 3: {"a": 3}}, lines.append)
+    assert [o["a"] for o in out] == [1, 2, 1, 3]
+    assert (tmp_path / "run2" / "summary.json").exists() and "the same run as job 0" in lines[0]
