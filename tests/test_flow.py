@@ -5,13 +5,24 @@ from types import SimpleNamespace
 import numpy as np
 
 from dempore_warp.flow import FlowRunner, build_flow, stable_dt
-from dempore_warp.flow.build import gas_density, liquid_density, set_masses
+from dempore_warp.flow.build import set_masses
 from model_params import paper_flow_params, paper_network_params
 
 P0 = 1e5
 RT_M = 8.314462618 * 293.16 / 0.02897
 DEPTH = 5e-4
 BOTTOM, TOP, LEFT, RIGHT = 0, 1, 2, 3
+
+
+def liquid_density(m, p_abs):
+    """Closed form rho0 exp(c_l (p - p0)) at the absolute pressure p (Pa): the oracle of the
+    liquid's EOS."""
+    return m.rho0 * np.exp(m.c_l * (np.asarray(p_abs, dtype=np.float64) - m.p0))
+
+
+def gas_density(m, p_abs):
+    """Ideal gas p M / (R T) at the absolute pressure p (Pa), without the vacuum floor."""
+    return np.asarray(p_abs, dtype=np.float64) * m.molar_mass / (m.gas_constant * m.temperature)
 
 
 def make_net(volumes, conns=(), apertures=(), lengths=(), faces=(), depth=DEPTH):

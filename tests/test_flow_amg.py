@@ -12,7 +12,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import build_flow, stable_dt
-from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
+from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
 from dempore_warp.network import grid_network
 from test_flow import mixed_state
 from model_params import paper_flow_params, paper_network_params
@@ -35,7 +35,7 @@ def _assembled(m, d, dt, preconditioner="amg", amg_precision="float64"):
     """DeviceSystem with J assembled at the state d (and the AMG updated)."""
     ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision=amg_precision)
     ws.load(d, dt)
-    ws.evaluate(ws.q, ws.s, _wet(m, d), True, 0)
+    ws.evaluate(ws.q, ws.s, _wet(m, d), jacobian=True, into=CURRENT)
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
     if ws.amg is not None:
         ws.amg.update()

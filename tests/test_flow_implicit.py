@@ -7,8 +7,7 @@ from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt
-from dempore_warp.flow.build import liquid_density
-from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, make_net, mixed_state
+from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, gas_density, liquid_density, make_net, mixed_state
 from model_params import paper_flow_params, paper_network_params
 
 MU_L = 10.02e-4
@@ -212,7 +211,7 @@ def drain_case():
     """Gas at 0.3 MPa on top - C (gas) - A (tiny, wet) - B (wet) - liquid at 0.1 MPa below: gas
     enters A across the meniscus C-A and pushes A's liquid into B, faster than one step of
     1e-3 s. Returns (m, d, wet flags frozen for the step: A and B wet)."""
-    from dempore_warp.flow.build import gas_density, set_masses
+    from dempore_warp.flow.build import set_masses
 
     V = np.array([1e-13, 1e-16, 1e-13])
     net = make_net(V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4],
@@ -247,7 +246,7 @@ def bubble_pair_case():
     the gas bubble of Y and push it across the wide channel into X, which drains within a step
     while Y fills: with the flags frozen for a step, X and Y swap flags every step (the
     aggregate's ping-pong pair, docs/numerics.md §2)."""
-    from dempore_warp.flow.build import gas_density, set_masses
+    from dempore_warp.flow.build import set_masses
 
     V = np.array([1e-12, 2e-13, 2e-13, 1e-12])
     hn, hw, L, qR = 1.4e-6, 4.6e-6, 1e-4, 4e4

@@ -11,10 +11,10 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import ImplicitRunner, build_flow, stable_dt
-from dempore_warp.flow.build import gas_density, liquid_density, set_masses
-from dempore_warp.flow.newton_device import DeviceSystem
+from dempore_warp.flow.build import set_masses
+from dempore_warp.flow.newton_device import CURRENT, DeviceSystem
 from dempore_warp.network import grid_network
-from test_flow import P0, mixed_state
+from test_flow import P0, gas_density, liquid_density, mixed_state
 from test_flow_amg import SATURATED, _csr, _wet
 from model_params import paper_flow_params, paper_network_params
 
@@ -27,7 +27,7 @@ def grid():
 def _evaluated(m, d, dt, **kw):
     ws = DeviceSystem(m, **kw)
     ws.load(d, dt)
-    ws.evaluate(ws.q, ws.s, _wet(m, d), True, 0)
+    ws.evaluate(ws.q, ws.s, _wet(m, d), jacobian=True, into=CURRENT)
     return ws
 
 

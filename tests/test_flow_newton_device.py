@@ -11,10 +11,9 @@ import warp.sparse as wsp
 
 from dempore_warp.config import ConfigError, load_config
 from dempore_warp.flow import ImplicitRunner, build_flow
-from dempore_warp.flow.build import liquid_density
 from dempore_warp.flow.implicit import StepFailed, implicit_step
-from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
-from test_flow import BOTTOM, P0, TOP, make_net, mixed_state
+from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
+from test_flow import BOTTOM, P0, TOP, liquid_density, make_net, mixed_state
 from test_flow_implicit import _assert_sane, _reference_steady, drain_case, series_case
 from model_params import paper_flow_params, paper_network_params
 
@@ -136,7 +135,7 @@ def test_a_newton_iteration_reads_back_once(small_net, monkeypatch):
     m, d = mixed_state(small_net)
     ws = DeviceSystem(m, linear_maxiter=5)
     ws.load(d, 1e-8)
-    ws.evaluate(ws.q, ws.s, wet, True, 0)
+    ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
     rhs = ws.rhs.numpy()
     rhs[3, 0] = np.nan
     ws.rhs.assign(rhs)
@@ -156,7 +155,7 @@ def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
     ws = DeviceSystem(m)
     wet = wp.array(np.ones(m.n_pores, np.int32), dtype=wp.int32) if all_wet else _wet(m, d)
     ws.load(d, 1e-8)
-    ws.evaluate(ws.q, ws.s, wet, True, 0)
+    ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
     n = ws.n
     off, col, val = ws.A.offsets.numpy(), ws.A.columns.numpy(), ws.A.values.numpy()
@@ -170,7 +169,7 @@ def test_device_jacobian_is_the_residual_derivative(small_net, all_wet):
     def residual(q, s):  # R / C at the base point's C (J's rows are over that C)
         ws.q.assign(q)
         ws.s.assign(s)
-        ws.evaluate(ws.q, ws.s, wet, False, 0)
+        ws.evaluate(ws.q, ws.s, wet, jacobian=False, into=CURRENT)
         return -(ws.rhs.numpy() * (ws.c_now.numpy() / C)[:, None]).ravel()
 
     sat = s0 * 1.0

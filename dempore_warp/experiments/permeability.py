@@ -20,7 +20,8 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import spsolve
 
-from ..flow.build import initial_state, liquid_density
+from ..flow.build import initial_state
+from ..flow.laws import liquid_density_np
 from ..scene import flow_params, make_network
 from ..flow import build_flow
 from ..network import SIDE_NAMES, hydraulic_conductance
@@ -43,8 +44,8 @@ def steady_guess(net, m, faces, picard=3):
     p = np.full(n, float(pf.mean()))
     eps = 1e-30 * (G.max() if len(G) else 1.0)  # ties isolated VPs to the mean pressure
     for _ in range(picard):
-        w = liquid_density(m, np.maximum(p[c[:, 0]], p[c[:, 1]])) * G
-        wf = liquid_density(m, np.maximum(p[fp], pf)) * Gf
+        w = liquid_density_np(m, np.maximum(p[c[:, 0]], p[c[:, 1]]) - m.p0) * G
+        wf = liquid_density_np(m, np.maximum(p[fp], pf) - m.p0) * Gf
         rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp, np.arange(n)]
         cols = np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0], fp, np.arange(n)]
         A = sp.csr_matrix((np.r_[w, w, -w, -w, wf, np.full(n, eps)], (rows, cols)), shape=(n, n))
@@ -57,7 +58,7 @@ def channel_reynolds(net, m, pressure):
     pressures (Pa) of a saturated network: Re = rho h^3 |dp| / (6 mu^2 L)."""
     c = net.throat_conns
     dp = np.abs(pressure[c[:, 0]] - pressure[c[:, 1]])
-    rho = liquid_density(m, np.maximum(pressure[c[:, 0]], pressure[c[:, 1]]))
+    rho = liquid_density_np(m, np.maximum(pressure[c[:, 0]], pressure[c[:, 1]]) - m.p0)
     return rho * net.throat_aperture ** 3 * dp / (6.0 * m.mu_l ** 2 * net.throat_length)
 
 
@@ -164,7 +165,7 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
             break
         prev = q_out
         t_check = min(2.0 * t_check, pc.max_time / 20.0)
-    rho_out = float(liquid_density(m, pc.outlet_pressure))
+    rho_out = float(liquid_density_np(m, pc.outlet_pressure - m.p0))
     tl = runner.step_rates()[0]
     bal = runner.mass_balance()
     wall = timer()

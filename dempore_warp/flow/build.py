@@ -11,6 +11,7 @@ from ..network import SIDE_NAMES
 from ..wp_runtime import init_warp, precision as _precision
 from .eos import update_pressure
 from .explicit import reset_balance
+from .laws import gas_density_np, liquid_density_np
 from .types import BOUNDARY_SLOTS, FlowModel, FlowState
 
 
@@ -139,21 +140,14 @@ def build_flow(net, params: FlowParams, device: str = "cpu", precision: str = "f
     return m, d
 
 
-def liquid_density(m, p_abs):
-    return m.rho0 * np.exp(m.c_l * (np.asarray(p_abs, dtype=np.float64) - m.p0))
-
-
-def gas_density(m, p_abs):
-    return np.asarray(p_abs, dtype=np.float64) * m.molar_mass / (m.gas_constant * m.temperature)
-
-
 def initial_state(m, d, pressure, saturation):
     """Set masses from absolute pressure(s) and saturation(s) (scalars or (np,) arrays), solve the
-    EOS, and reset the mass balance. m_l = s V rho_l(p), m_g = (1 - s) V rho_g(p)."""
+    EOS, and reset the mass balance. m_l = s V rho_l(q), m_g = (1 - s) V rho_g(q), q = p - p0 (laws.py)."""
     V = d.vp_volume.numpy().astype(np.float64)
     pa = np.broadcast_to(np.asarray(pressure, dtype=np.float64), V.shape)
     s = np.broadcast_to(np.asarray(saturation, dtype=np.float64), V.shape)
-    set_masses(m, d, s * V * liquid_density(m, pa), (1.0 - s) * V * gas_density(m, pa), guess=pa)
+    q = pa - m.p0
+    set_masses(m, d, s * V * liquid_density_np(m, q), (1.0 - s) * V * gas_density_np(m, q), guess=pa)
 
 
 def set_masses(m, d, liquid, gas, guess=None):

@@ -2,7 +2,7 @@
 
     m_l / rho_l(p) + m_g / rho_g(p) = V,  rho_l = rho0 exp(c_l (p - P0)),  rho_g = p M / (R T).
 
-Pressures are gauge, q = p - P0. Cases:
+Pressures are gauge, q = p - P0; the densities are laws.py's. Cases:
 - m_g = 0 (liquid only): q = ln(m_l / (rho0 V)) / c_l, exactly, and s = 1 exactly (the liquid
   fills V; s formed as m_l / rho_l(q) / V can come out 1 - 2e-16, which would leave J's gas rows
   coupled to a gas-free VP: newton_device.LiquidSolve).
@@ -28,29 +28,17 @@ from typing import Any
 
 import warp as wp
 
+from .laws import FlowLaws, gas_density, liquid_density, make_flow_laws
+
 wp.set_module_options({"enable_backward": False})
-
-
-@wp.func
-def liquid_density(q: Any, rho0: Any, c_l: Any):
-    return rho0 * wp.exp(c_l * q)
-
-
-@wp.func
-def gas_density(q: Any, p0: Any, rt_over_m: Any):
-    return (p0 + q) / rt_over_m
 
 
 @wp.kernel
 def vp_pressure(
     # Model:
-    rho0: Any,
-    c_l: Any,
-    p0: Any,
-    rt_over_m: Any,
+    c: FlowLaws,
     tol: Any,
     max_iter: int,
-    p_floor: Any,
     # Data in:
     m_l: wp.array(dtype=Any),
     m_g: wp.array(dtype=Any),
@@ -67,13 +55,18 @@ def vp_pressure(
     zero = type(V)(0.0)
     one = type(V)(1.0)
     half = type(V)(0.5)
+    rho0 = type(V)(c.rho0)
+    c_l = type(V)(c.c_l)
+    p0 = type(V)(c.p0)
+    rt_over_m = type(V)(c.rt_over_m)
+    qf = type(V)(c.q_floor)
     q = pressure[i]
+    # the single-phase pressures below invert liquid_density and gas_density (laws.py)
     if ml <= zero:
-        q = wp.max(mg * rt_over_m / V, p_floor) - p0
+        q = wp.max(mg * rt_over_m / V - p0, qf)
     elif mg <= zero:
         q = wp.log(ml / (rho0 * V)) / c_l
     else:
-        qf = p_floor - p0
         # f(q) = V_l(q) + V_g(max(q, qf)) - V is decreasing; bracket lo (f >= 0) .. hi (f <= 0)
         lo = wp.log(ml / (rho0 * V)) / c_l
         qg = mg * rt_over_m / V - p0
@@ -82,8 +75,8 @@ def vp_pressure(
         hi = wp.max(wp.log(ml / (rho0 * half * V)) / c_l, mg * rt_over_m / (half * V) - p0)
         q = wp.min(wp.max(q, lo), hi)
         for _k in range(max_iter):
-            vl = ml / liquid_density(q, rho0, c_l)
-            vg = mg / gas_density(wp.max(q, qf), p0, rt_over_m)
+            vl = ml / liquid_density(q, c)
+            vg = mg / gas_density(q, c)
             f = vl + vg - V
             if wp.abs(f) <= tol * V:
                 break
@@ -101,7 +94,7 @@ def vp_pressure(
                 break
             q = qn
     pressure[i] = q
-    s = ml / liquid_density(q, rho0, c_l) / V
+    s = ml / liquid_density(q, c) / V
     if mg <= zero and ml > zero:
         s = one
     saturation[i] = wp.min(wp.max(s, zero), one)
@@ -112,8 +105,7 @@ def update_pressure(m, d):
     p = m.precision
     wp.launch(
         vp_pressure, m.n_pores,
-        inputs=[p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.eos_tol), int(m.eos_max_iter), p.s(m.vacuum_floor),
-                d.vp_liquid_mass, d.vp_gas_mass, d.vp_volume, d.vp_pressure],
+        inputs=[make_flow_laws(m), p.s(m.eos_tol), int(m.eos_max_iter), d.vp_liquid_mass, d.vp_gas_mass, d.vp_volume, d.vp_pressure],
         outputs=[d.vp_saturation],
         device=m.device,
     )

@@ -25,6 +25,8 @@ with these rules (a, b: the two sides; a VP or a reservoir; s = clipped saturati
 - neither wet: both phases, upwinded: up = the side of higher pressure; M_l = rho_l(up) k
   s_up / mu_l dP, M_g = rho_g(up) k (1 - s_up) / mu_g dP.
 Gas densities are taken at max(p, vacuum_floor), as the EOS takes them (eos.py).
+The laws themselves (densities, conductance, P_c, the content factors, upwinding and the
+branches above, with their partials for the Newton) are laws.py's; this module launches them.
 Outflow limiting (explicit.py): pass 1 stores the raw fluxes and sums each VP's outgoing rate
 per phase; the limiter alpha = min(1, m / (dt * out)) of the *donor* VP then scales that
 channel's flux of that phase (pass 2, scatter). Reservoirs are never limited.
@@ -34,71 +36,20 @@ from __future__ import annotations
 
 from typing import Any
 
-import numpy as np
 import warp as wp
 
-from .eos import gas_density, liquid_density
+from .laws import RATE, FlowLaws, channel_rates, conductance, conductance_np, make_flow_laws
 
 wp.set_module_options({"enable_backward": False})
 
 
 @wp.func
-def channel_rates(
-    h: Any, L: Any, tz: Any,
-    pa: Any, sa: Any, pb: Any, sb: Any,
-    rho0: Any, c_l: Any, p0: Any, rt_over_m: Any, mu_l: Any, mu_g: Any,
-    pc_coef: Any, s_wet: Any, entry: Any, q_floor: Any, b_outside: int,
-):
-    """(liquid, gas) mass rates a -> b in kg/s; pc_coef = FlowModel.pc_coef (P_c = pc_coef / h).
-    b_outside = 1: b is a reservoir (no capillary pull from a wet VP out into a gas reservoir)."""
-    zero = type(h)(0.0)
-    one = type(h)(1.0)
-    k = h * h * h * tz / (type(h)(12.0) * L)
-    wa = sa >= s_wet
-    wb = sb >= s_wet
-    ml = zero
-    mg = zero
-    if wa and wb:
-        dp = pa - pb
-        q_up = pa
-        s_up = sa
-        if dp < zero:
-            q_up = pb
-            s_up = sb
-        ml = liquid_density(q_up, rho0, c_l) * k * wp.clamp(s_up, zero, one) / mu_l * dp
-    elif wa or wb:
-        pc = pc_coef / h
-        p_wet = pa
-        p_gas = pb
-        s_w = sa
-        s_g = sb
-        sign = one  # +1: wet side is a
-        if wb:
-            p_wet = pb
-            p_gas = pa
-            s_w = sb
-            s_g = sa
-            sign = -one
-        pull = pc
-        if wa and b_outside != 0:
-            pull = zero
-        drive = p_wet - p_gas + pull
-        if drive > zero:
-            ml = sign * liquid_density(p_wet, rho0, c_l) * k * wp.clamp(s_w, zero, one) / mu_l * drive
-        else:
-            excess = p_gas - p_wet - entry * pc
-            if excess > zero:
-                mg = -sign * gas_density(wp.max(p_gas, q_floor), p0, rt_over_m) * k * (one - wp.clamp(s_g, zero, one)) / mu_g * excess
-    else:
-        dp = pa - pb
-        q_up = pa
-        s_up = sa
-        if dp < zero:
-            q_up = pb
-            s_up = sb
-        ml = liquid_density(q_up, rho0, c_l) * k * s_up / mu_l * dp
-        mg = gas_density(wp.max(q_up, q_floor), p0, rt_over_m) * k * (one - s_up) / mu_g * dp
-    return ml, mg
+def wet_flag(s: Any, s_wet: Any):
+    """1 where a side (a VP or a reservoir) of liquid fraction s is wet (s >= s_wet), else 0."""
+    w = int(0)
+    if s >= s_wet:
+        w = 1
+    return w
 
 
 @wp.kernel
@@ -125,16 +76,7 @@ def throat_fluxes(
     aperture: wp.array(dtype=Any),
     length: wp.array(dtype=Any),
     tz: Any,
-    rho0: Any,
-    c_l: Any,
-    p0: Any,
-    rt_over_m: Any,
-    mu_l: Any,
-    mu_g: Any,
-    pc_coef: Any,
-    s_wet: Any,
-    entry: Any,
-    q_floor: Any,
+    c: FlowLaws,
     # Data in:
     pressure: wp.array(dtype=Any),
     saturation: wp.array(dtype=Any),
@@ -144,11 +86,16 @@ def throat_fluxes(
     out_l: wp.array(dtype=Any),
     out_g: wp.array(dtype=Any),
 ):
+    """Raw (unlimited) mass rates i -> j of throat t; each donor's outgoing sums (out_l, out_g)."""
     t = wp.tid()
     i = int(throat_i[t])
     j = int(throat_j[t])
-    ml, mg = channel_rates(aperture[t], length[t], tz, pressure[i], saturation[i], pressure[j], saturation[j],
-                           rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, q_floor, 0)
+    h = aperture[t]
+    s_wet = type(h)(c.s_wet)
+    fl, fg = channel_rates(pressure[i], saturation[i], pressure[j], saturation[j], wet_flag(saturation[i], s_wet),
+                           wet_flag(saturation[j], s_wet), h, conductance(h, length[t], tz), 0, c)
+    ml = fl[RATE]
+    mg = fg[RATE]
     flux_l[t] = ml
     flux_g[t] = mg
     zero = type(ml)(0.0)
@@ -172,16 +119,7 @@ def face_fluxes(
     res_pressure: wp.array(dtype=Any),
     res_fraction: wp.array(dtype=Any),
     tz: Any,
-    rho0: Any,
-    c_l: Any,
-    p0: Any,
-    rt_over_m: Any,
-    mu_l: Any,
-    mu_g: Any,
-    pc_coef: Any,
-    s_wet: Any,
-    entry: Any,
-    q_floor: Any,
+    c: FlowLaws,
     # Data in:
     pressure: wp.array(dtype=Any),
     saturation: wp.array(dtype=Any),
@@ -191,14 +129,20 @@ def face_fluxes(
     out_l: wp.array(dtype=Any),
     out_g: wp.array(dtype=Any),
 ):
+    """Raw mass rates out of the VP through face f into its reservoir (0 where sealed)."""
     f = wp.tid()
     i = int(face_pore[f])
     zero = type(tz)(0.0)
     ml = zero
     mg = zero
     if face_open[f] != 0:
-        ml, mg = channel_rates(aperture[f], length[f], tz, pressure[i], saturation[i], res_pressure[f],
-                               res_fraction[f], rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, s_wet, entry, q_floor, 1)
+        h = aperture[f]
+        s_wet = type(h)(c.s_wet)
+        fl, fg = channel_rates(pressure[i], saturation[i], res_pressure[f], res_fraction[f],
+                               wet_flag(saturation[i], s_wet), wet_flag(res_fraction[f], s_wet), h,
+                               conductance(h, length[f], tz), 1, c)
+        ml = fl[RATE]
+        mg = fg[RATE]
     flux_l[f] = ml
     flux_g[f] = mg
     if ml > zero:
@@ -290,26 +234,19 @@ def scatter_faces(
 
 
 def host_conductances(m):
-    """k = h^3 t_z / (12 L) (m^3, times 1/mu a conductance) of the throats and of the faces (sealed
-    faces 0), float64 on the host."""
+    """k = h^3 t_z / (12 L) (m^3, times 1/mu a conductance; laws.conductance_np) of the throats
+    and of the faces (sealed faces 0), float64 on the host."""
     def k(h, L):
-        return h.numpy().astype(np.float64) ** 3 * m.depth / (12.0 * L.numpy().astype(np.float64))
+        return conductance_np(h.numpy(), L.numpy(), m.depth)
     return (k(m.throat_aperture, m.throat_length),
             k(m.face_aperture, m.face_length) * (m.face_open.numpy() != 0))
-
-
-def _flow_consts(m):
-    p = m.precision
-    return [p.s(m.depth), p.s(m.rho0), p.s(m.c_l), p.s(m.p0), p.s(m.rt_over_m), p.s(m.mu_l), p.s(m.mu_g),
-            p.s(m.pc_coef), p.s(m.s_wet), p.s(m.gas_entry_factor),
-            p.s(m.vacuum_floor - m.p0)]
 
 
 def raw_fluxes(m, d):
     """Pass 1: zero the VP sums, unlimited channel / face fluxes and outgoing sums per VP."""
     wp.launch(zero_rates, m.n_pores, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas],
               device=m.device)
-    c = _flow_consts(m)
+    c = [m.precision.s(m.depth), make_flow_laws(m)]
     if m.n_throats:
         wp.launch(throat_fluxes, m.n_throats,
                   inputs=[m.throat_i, m.throat_j, m.throat_aperture, m.throat_length, *c,

@@ -2,7 +2,7 @@
 Newton on (pressure, saturation) per VP, then a conservative mass update.
 
 Unknowns per VP: gauge pressure q and liquid volume fraction s (in [0, 1]). The EOS holds by
-construction, m_l = rho_l(q) s V, m_g = rho_g(max(q, q_floor)) (1 - s) V (eos.py), and the
+construction, m_l = rho_l(q) s V, m_g = rho_g(max(q, q_floor)) (1 - s) V (laws.py), and the
 residuals are the phase mass balances of backward Euler,
     R_phase,i = m_phase,i(q_i, s_i) - m_phase,i^n + dt * (net outflow of the phase)(q, s),
 with every channel and face flux evaluated at the new state: pressures, upwind densities and
@@ -13,8 +13,8 @@ frozen for the step; inside a step every law is continuous in (q, s): the upwind
 the sign of q_a - q_b at the iterate (the flux is 0 where it switches), and a meniscus carries
 liquid for a drive D = q_wet - q_gas + P_c > 0, gas for an excess q_gas - q_wet - f P_c > 0, and
 nothing in between (pinned); both vanish at their threshold.
-Newton: the Jacobian is analytic (host, float64, scipy.sparse; the laws and their partials from
-newton_laws.phase_laws in a CPU kernel, ``ImplicitSystem.channel_laws``), rows scaled by rho V,
+Newton: the Jacobian is analytic (host, float64, scipy.sparse; the laws and their partials are
+laws.py's, evaluated by CPU kernels: ``ImplicitSystem.laws``), rows scaled by rho V,
 solved by ``splu`` in COLAMD's column order, computed once per network (``lu_solve``); an
 update keeps s in [0, 1] and moves q by at most half the pressure scale; a backtracking line
 search on the rms residual, scaled by the compressibilities of its base point (a trial's own
@@ -38,6 +38,8 @@ The alternatives measured against these choices are in docs/numerics.md §7.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
 import warp as wp
@@ -45,36 +47,127 @@ from scipy.sparse.linalg import splu
 
 from .eos import update_pressure
 from .explicit import FlowDiverged, mass_balance, update_masses
-from .build import gas_density, liquid_density
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
 from .newton_common import (DS_CHOP, LINE_SEARCH, MAX_NEWTON, PREDICTORS, ROUNDOFF, STALL_TOL,  # noqa: F401
                             STALL_WINDOW, StepFailed, newton_done, stalled)
 from .newton_device import DeviceSteps, DeviceSystem, device_implicit_step
-from .newton_laws import channel_laws, make_laws
+from .laws import make_flow_laws
+from .newton_kernels import VP_C, VP_DRHO_G, VP_DRHO_L, VP_LAWS, VP_RHO_G, VP_RHO_L, channel_laws, vp_laws
 
 PREDICT_MAX = 4.0  # largest dt / dt_last of the linear predictor (a step after one cut short by an output time)
 
 
+@dataclass
+class PhaseRates:
+    """One phase's mass rates a -> b of a set of channels (kg/s; a throat's i -> j, a face's VP ->
+    reservoir) and their partials in the pressures (kg/s/Pa, gauge) and liquid fractions (kg/s)
+    of sides a and b: laws.channel_rates."""
+
+    rate: np.ndarray
+    d_qa: np.ndarray
+    d_qb: np.ndarray
+    d_sa: np.ndarray
+    d_sb: np.ndarray
+
+
+@dataclass
+class ChannelRates:
+    """Both phases' PhaseRates of a set of channels (the throats, or the open faces)."""
+
+    liquid: PhaseRates
+    gas: PhaseRates
+
+    @classmethod
+    def from_rows(cls, rows):
+        """From newton_kernels.channel_laws' (10, nc) output: the liquid's 5 rows, then the gas's."""
+        rows = rows.copy()
+        return cls(PhaseRates(*rows[:5]), PhaseRates(*rows[5:]))
+
+
+@dataclass
+class VPLaws:
+    """The VP laws at an iterate (host float64, per VP; laws.py): densities (kg/m^3), their
+    partials in q (kg/m^3/Pa) and the compressibility C (1/Pa)."""
+
+    rho_l: np.ndarray
+    drho_l: np.ndarray
+    rho_g: np.ndarray
+    drho_g: np.ndarray
+    compressibility: np.ndarray
+
+
+@dataclass
+class JacobianPattern:
+    """J's CSC structure (ImplicitSystem.jacobian): ``slot`` maps each entry of
+    jacobian_pattern into ``indices`` (row of each stored value; ``indptr`` the column starts)."""
+
+    slot: np.ndarray
+    indices: np.ndarray
+    indptr: np.ndarray
+    nnz: int
+
+
+class HostLaws:
+    """The host Newton's laws on the CPU device: newton_kernels.channel_laws over the throats and
+    over the open faces, newton_kernels.vp_laws over the VPs, each launch recorded once on arrays
+    whose numpy views take the iterate in and the laws out."""
+
+    def __init__(self, ws):
+        m, cpu, f64, i32 = ws.m, "cpu", wp.float64, wp.int32
+
+        def a(x, dtype=f64):
+            return wp.array(np.ascontiguousarray(x), dtype=dtype, device=cpu)
+
+        n, nt, nf = m.n_pores, len(ws.throat_i), len(ws.face_pore)
+        q, s, wet = wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=i32,
+                                                                                                      device=cpu)
+        c = make_flow_laws(m)
+        throats = (a(ws.throat_i, i32), a(ws.throat_j, i32), a(ws.throat_aperture), a(ws.throat_conductance),
+                   a(np.zeros(nt)), a(np.zeros(nt)), a(np.zeros(nt, np.int32), i32), 0)
+        faces = (a(ws.face_pore, i32), a(ws.face_pore, i32), a(ws.face_aperture), a(ws.face_conductance),
+                 a(ws.face_pressure), a(ws.face_fraction), a(ws.face_wet.astype(np.int32), i32), 1)
+        outs = [wp.zeros((10, nt), dtype=f64, device=cpu), wp.zeros((10, nf), dtype=f64, device=cpu),
+                wp.zeros((VP_LAWS, n), dtype=f64, device=cpu)]
+        self.cmds = [wp.launch(channel_laws, len(g[0]), inputs=[*g, c, q, s, wet], outputs=[o], device=cpu,
+                               record_cmd=True) for g, o in zip((throats, faces), outs[:2]) if len(g[0])]
+        if n:
+            self.cmds.append(wp.launch(vp_laws, n, inputs=[c, q, s], outputs=[outs[2]], device=cpu, record_cmd=True))
+        self.q, self.s, self.wet = q.numpy(), s.numpy(), wet.numpy()
+        self.throat_rows, self.face_rows, self.vp_rows = (o.numpy() for o in outs)
+        self._keep = (throats, faces, outs, q, s, wet)  # the recorded launches' arrays
+
+    def __call__(self, q, s, wet):
+        """(throats' ChannelRates, open faces' ChannelRates, VPLaws) at the iterate (q, s) with
+        the wet flags ``wet``."""
+        self.q[:], self.s[:], self.wet[:] = q, s, wet
+        for cmd in self.cmds:
+            cmd.launch()
+        v = self.vp_rows.copy()
+        return (ChannelRates.from_rows(self.throat_rows), ChannelRates.from_rows(self.face_rows),
+                VPLaws(v[VP_RHO_L], v[VP_DRHO_L], v[VP_RHO_G], v[VP_DRHO_G], v[VP_C]))
+
+
 class ImplicitSystem:
-    """Host copies of the network geometry and the constants of the channel laws."""
+    """Host copies of the network geometry (float64; the faces' arrays are of the open faces
+    alone) and the host Newton's laws."""
 
     def __init__(self, m, pattern=None, orders=None):
         self.m = m
-        self.ti = m.throat_i.numpy().astype(np.int64)
-        self.tj = m.throat_j.numpy().astype(np.int64)
-        self.th = m.throat_aperture.numpy().astype(np.float64)
-        fo = m.face_open.numpy() != 0
-        self.face_open = fo
-        self.fp = m.face_pore.numpy().astype(np.int64)[fo]
-        self.fh = m.face_aperture.numpy().astype(np.float64)[fo]
-        self.tk, fk = host_conductances(m)
-        self.fk = fk[fo]
-        self.fq = m.face_pressure.numpy().astype(np.float64)[fo]
-        self.fs = m.face_liquid_fraction.numpy().astype(np.float64)[fo]
-        self.qf = m.vacuum_floor - m.p0
-        self.pattern = pattern  # J's CSC structure (jacobian): the topology's, kept across geometry changes
+        self.throat_i = m.throat_i.numpy().astype(np.int64)
+        self.throat_j = m.throat_j.numpy().astype(np.int64)
+        self.throat_aperture = m.throat_aperture.numpy().astype(np.float64)
+        is_open = m.face_open.numpy() != 0
+        self.face_open = is_open  # over all faces
+        self.face_pore = m.face_pore.numpy().astype(np.int64)[is_open]
+        self.face_aperture = m.face_aperture.numpy().astype(np.float64)[is_open]
+        self.throat_conductance, face_conductance = host_conductances(m)  # k = h^3 t_z / (12 L), m^3
+        self.face_conductance = face_conductance[is_open]
+        self.face_pressure = m.face_pressure.numpy().astype(np.float64)[is_open]  # reservoir, gauge Pa
+        self.face_fraction = m.face_liquid_fraction.numpy().astype(np.float64)[is_open]  # reservoir's liquid
+        self.face_wet = self.face_fraction >= m.s_wet
+        self.pattern = pattern  # JacobianPattern (jacobian): the topology's, kept across geometry changes
         self.orders = {} if orders is None else orders  # lu_solve's column orders, by matrix size (the same)
-        self._laws = None  # channel_laws' constants and CPU arrays, built at the first call
+        self._laws = None  # HostLaws, built at the first evaluation
         self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
         self.predicted_starts = 0  # implicit_steps that started from the predicted iterate
         self.liquid_solves = 0  # Newton iterations solved on the liquid rows alone (no gas: implicit_step)
@@ -82,7 +175,7 @@ class ImplicitSystem:
     def jacobian_pattern(self):
         """(rows, cols) of J's entries in the order implicit_step lists their values: the VP
         accumulation terms, each phase's throat terms (q then s columns), the face terms."""
-        n, ti, tj, fp = self.m.n_pores, self.ti, self.tj, self.fp
+        n, ti, tj, fp = self.m.n_pores, self.throat_i, self.throat_j, self.face_pore
         idx = np.arange(n)
         rows, cols = [idx, idx, n + idx, n + idx], [idx, n + idx, idx, n + idx]
         for r0 in (0, n):
@@ -102,9 +195,10 @@ class ImplicitSystem:
             rows, cols = self.jacobian_pattern()
             keys, slot = np.unique(cols * n2 + rows, return_inverse=True)  # CSC order: by column, then row
             indptr = np.searchsorted(keys // n2, np.arange(n2 + 1)).astype(np.int32)
-            self.pattern = (slot, (keys % n2).astype(np.int32), indptr, len(keys))
-        slot, indices, indptr, nnz = self.pattern
-        return sp.csc_matrix((np.bincount(slot, weights=vals, minlength=nnz), indices, indptr), shape=(n2, n2))
+            self.pattern = JacobianPattern(slot, (keys % n2).astype(np.int32), indptr, len(keys))
+        pt = self.pattern
+        return sp.csc_matrix((np.bincount(pt.slot, weights=vals, minlength=pt.nnz), pt.indices, pt.indptr),
+                             shape=(n2, n2))
 
     def lu_solve(self, A, rhs):
         """A x = rhs by SuperLU with COLAMD's column order, computed at the first call for A's
@@ -123,56 +217,45 @@ class ImplicitSystem:
         x[order] = y
         return x
 
-    # -- densities (gauge q) and their derivatives --
-    def rho_l(self, q):
-        return liquid_density(self.m, self.m.p0 + q)
-
-    def rho_g(self, q):  # at max(q, floor), as eos.py
-        return gas_density(self.m, self.m.p0 + np.maximum(q, self.qf))
-
-    def drho_g(self, q):
-        return np.where(q > self.qf, 1.0, 0.0) / self.m.rt_over_m
+    def laws(self, q, s, wet):
+        """(throats' ChannelRates, open faces' ChannelRates, VPLaws) at the iterate (q, s) (gauge
+        Pa, liquid fractions) with the frozen wet flags ``wet``: laws.py's functions, the device
+        Newton's own, through newton_kernels.channel_laws and vp_laws on the CPU device
+        (tests/test_flow_host_laws.py checks them against numpy on every branch)."""
+        if self._laws is None:
+            self._laws = HostLaws(self)
+        return self._laws(q, s, wet)
 
     def channel_laws(self, q, s, wet):
-        """(throats, open faces): each a list of the 10 (nc,) arrays (F_l, dF_l/dqa, dF_l/dqb,
-        dF_l/dsa, dF_l/dsb, F_g, ...) of the mass rates a -> b (throat i -> j, VP -> reservoir)
-        and their partials at the iterate (q, s) with the wet flags ``wet``: the device Newton's
-        laws (newton_laws.phase_laws, mirroring fluxes.channel_rates) in one CPU kernel per set
-        (tests/test_flow_host_laws.py checks them against numpy on every branch)."""
-        if self._laws is None:  # the constants, the geometry, the iterate's buffers and the launches, once
-            m, cpu, f64, i32 = self.m, "cpu", wp.float64, wp.int32
-            a = lambda x, dt=f64: wp.array(np.ascontiguousarray(x), dtype=dt, device=cpu)  # noqa: E731
-            nt, n = len(self.ti), m.n_pores
-            state = [wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=f64, device=cpu),
-                     wp.zeros(n, dtype=i32, device=cpu)]
-            c = make_laws(m, ROUNDOFF)
-            sets = ((a(self.ti, i32), a(self.tj, i32), a(self.th), a(self.tk), a(np.zeros(nt)), a(np.zeros(nt)),
-                     a(np.zeros(nt, np.int32), i32), 0),
-                    (a(self.fp, i32), a(self.fp, i32), a(self.fh), a(self.fk), a(self.fq), a(self.fs),
-                     a((self.fs >= m.s_wet).astype(np.int32), i32), 1))
-            outs = [wp.zeros((10, len(g[0])), dtype=f64, device=cpu) for g in sets]
-            cmds = [wp.launch(channel_laws, len(g[0]), inputs=[*g, c, *state], outputs=[o], device=cpu,
-                              record_cmd=True) if len(g[0]) else None for g, o in zip(sets, outs)]
-            self._laws = ([x.numpy() for x in state], [o.numpy() for o in outs], cmds)
-        (qv, sv, wv), outs, cmds = self._laws
-        qv[:], sv[:], wv[:] = q, s, wet
-        for cmd in cmds:
-            if cmd is not None:
-                cmd.launch()
-        return [list(o.copy()) for o in outs]
+        """(throats' ChannelRates, open faces' ChannelRates) at the iterate (``laws``)."""
+        return self.laws(q, s, wet)[:2]
 
 
 def _net_out(ws, Ft, Ff, n):
     """Net mass rate out of each VP: throat fluxes Ft (i -> j), face fluxes Ff (out of the VP)."""
-    return (np.bincount(ws.ti, weights=Ft, minlength=n) - np.bincount(ws.tj, weights=Ft, minlength=n)
-            + np.bincount(ws.fp, weights=Ff, minlength=n))
+    return (np.bincount(ws.throat_i, weights=Ft, minlength=n) - np.bincount(ws.throat_j, weights=Ft, minlength=n)
+            + np.bincount(ws.face_pore, weights=Ff, minlength=n))
 
 
 def _net_abs(ws, Ft, Ff, n):
     """Sum of the magnitudes of each VP's throat and face fluxes (the scale of its round-off)."""
     a, b = np.abs(Ft), np.abs(Ff)
-    return (np.bincount(ws.ti, weights=a, minlength=n) + np.bincount(ws.tj, weights=a, minlength=n)
-            + np.bincount(ws.fp, weights=b, minlength=n))
+    return (np.bincount(ws.throat_i, weights=a, minlength=n) + np.bincount(ws.throat_j, weights=a, minlength=n)
+            + np.bincount(ws.face_pore, weights=b, minlength=n))
+
+
+@dataclass
+class Evaluation:
+    """The laws and residuals of the host Newton at one iterate: the channels' rates, the VP laws,
+    the phase residuals R_l, R_g (mass balances over rho V: volume fractions) and their round-off
+    floor ``noise``."""
+
+    throats: ChannelRates
+    faces: ChannelRates
+    vp: VPLaws
+    R_l: np.ndarray
+    R_g: np.ndarray
+    noise: np.ndarray
 
 
 def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
@@ -188,7 +271,7 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     block (n x n instead of 2n x 2n; ``system.liquid_solves`` counts them): the same update."""
     ws = system if system is not None else ImplicitSystem(m)
     n, dt = m.n_pores, float(dt)
-    ti, tj, fp = ws.ti, ws.tj, ws.fp
+    ti, tj, fp = ws.throat_i, ws.throat_j, ws.face_pore
     ml0 = d.vp_liquid_mass.numpy().astype(np.float64)
     mg0 = d.vp_gas_mass.numpy().astype(np.float64)
     q = d.vp_pressure.numpy().astype(np.float64)
@@ -197,26 +280,23 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
     if guess is not None:
         q, s = np.asarray(guess[0], dtype=np.float64), np.asarray(guess[1], dtype=np.float64)
-    f_wet = ws.fs >= m.s_wet
-    no_gas_in = bool(liquid_solve) and bool(np.all(f_wet)) and bool(np.all(mg0 == 0.0))
+    no_gas_in = bool(liquid_solve) and bool(np.all(ws.face_wet)) and bool(np.all(mg0 == 0.0))
     scale_l = 1.0 / (m.rho0 * V)
     scale_g = 1.0 / (((m.p0 + 0.0) / m.rt_over_m) * V)
-    dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + (float(np.max(np.abs(ws.fq))) if len(ws.fq) else 0.0))
+    fq_max = float(np.max(np.abs(ws.face_pressure))) if len(ws.face_pressure) else 0.0
+    dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + fq_max)
 
     def evaluate(q, s):
-        lt, lf = ws.channel_laws(q, s, wet)
-        rl, rg = ws.rho_l(q), ws.rho_g(q)
-        Rl = (rl * s * V - ml0 + dt * _net_out(ws, lt[0], lf[0], n)) * scale_l
-        Rg = (rg * (1.0 - s) * V - mg0 + dt * _net_out(ws, lt[5], lf[5], n)) * scale_g
+        throats, faces, vp = ws.laws(q, s, wet)
+        Fl_t, Fl_f, Fg_t, Fg_f = throats.liquid.rate, faces.liquid.rate, throats.gas.rate, faces.gas.rate
+        ml, mg = vp.rho_l * s * V, vp.rho_g * (1.0 - s) * V
+        Rl = (ml - ml0 + dt * _net_out(ws, Fl_t, Fl_f, n)) * scale_l
+        Rg = (mg - mg0 + dt * _net_out(ws, Fg_t, Fg_f, n)) * scale_g
         # the round-off floor of each residual: its masses and its channel fluxes carry ~eps relative
         # error, which a VP of tiny V (the volume floor) turns into a large pressure error
-        Nl = ROUNDOFF * (rl * s * V + ml0 + dt * _net_abs(ws, lt[0], lf[0], n)) * scale_l
-        Ng = ROUNDOFF * (rg * (1.0 - s) * V + mg0 + dt * _net_abs(ws, lt[5], lf[5], n)) * scale_g
-        return lt, lf, Rl, Rg, rl, rg, np.maximum(Nl, Ng)
-
-    def compress(q, s):
-        s = np.clip(s, 0.0, 1.0)
-        return m.c_l * s + (1.0 - s) / np.maximum(m.p0 + q, m.vacuum_floor)
+        Nl = ROUNDOFF * (ml + ml0 + dt * _net_abs(ws, Fl_t, Fl_f, n)) * scale_l
+        Ng = ROUNDOFF * (mg + mg0 + dt * _net_abs(ws, Fg_t, Fg_f, n)) * scale_g
+        return Evaluation(throats, faces, vp, Rl, Rg, np.maximum(Nl, Ng))
 
     def norm(Rl, Rg, C, noise=None):
         """(largest, rms) residual as a pressure error (Pa): volume fraction / compressibility C.
@@ -227,42 +307,41 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
         big = e if noise is None else np.maximum(e - noise / C, 0.0)
         return float(np.max(big)), float(np.sqrt(np.mean(e * e)))
 
-    lt, lf, Rl, Rg, rl, rg, noise = evaluate(q, s)
-    err, l2 = norm(Rl, Rg, compress(q, s), noise)
+    ev = evaluate(q, s)
+    err, l2 = norm(ev.R_l, ev.R_g, ev.vp.compressibility, ev.noise)
     if predicted is not None:
         qp, sp_ = np.asarray(predicted[0], dtype=np.float64), np.asarray(predicted[1], dtype=np.float64)
         cand = evaluate(qp, sp_)
-        err_p, l2_p = norm(cand[2], cand[3], compress(qp, sp_), cand[6])
+        err_p, l2_p = norm(cand.R_l, cand.R_g, cand.vp.compressibility, cand.noise)
         if err_p < err:
-            q, s, (lt, lf, Rl, Rg, rl, rg, noise), err, l2 = qp, sp_, cand, err_p, l2_p
+            q, s, ev, err, l2 = qp, sp_, cand, err_p, l2_p
             ws.predicted_starts += 1
     tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
     history = [err]
     for it in range(max_newton + 1):
         ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
         if newton_done(it, history, tol, max_newton, accept_tol,
-                       lambda: int(np.argmax(np.maximum(np.abs(Rl), np.abs(Rg))))):
+                       lambda: int(np.argmax(np.maximum(np.abs(ev.R_l), np.abs(ev.R_g))))):
             break
         # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1); the order of
         # the blocks is that of ImplicitSystem.jacobian_pattern
-        vals = [m.c_l * rl * s * V * scale_l, rl * V * scale_l, ws.drho_g(q) * (1.0 - s) * V * scale_g,
-                -rg * V * scale_g]
-        for ph, off, sc in ((lt, 0, scale_l), (lt, 5, scale_g)):
-            _, dqa, dqb, dsa, dsb = ph[off:off + 5]
-            for a, b in ((dqa, dqb), (dsa, dsb)):
+        vp = ev.vp
+        vals = [vp.drho_l * s * V * scale_l, vp.rho_l * V * scale_l, vp.drho_g * (1.0 - s) * V * scale_g,
+                -vp.rho_g * V * scale_g]
+        for ph, sc in ((ev.throats.liquid, scale_l), (ev.throats.gas, scale_g)):
+            for a, b in ((ph.d_qa, ph.d_qb), (ph.d_sa, ph.d_sb)):
                 # row i: +dt dF; row j: -dt dF; columns i (side a), j (side b)
                 vals += [dt * a * sc[ti], dt * b * sc[ti], -dt * a * sc[tj], -dt * b * sc[tj]]
-        for off, sc in ((0, scale_l), (5, scale_g)):
-            _, dqa, _, dsa, _ = lf[off:off + 5]
-            vals += [dt * dqa * sc[fp], dt * dsa * sc[fp]]
+        for ph, sc in ((ev.faces.liquid, scale_l), (ev.faces.gas, scale_g)):
+            vals += [dt * ph.d_qa * sc[fp], dt * ph.d_sa * sc[fp]]
         J = ws.jacobian(np.concatenate(vals))
         liquid = no_gas_in and bool(np.all(wet)) and bool(np.all(s == 1.0))
         try:
             if liquid:
-                dx = np.concatenate([ws.lu_solve(J[:n, :n].tocsc(), -Rl), np.zeros(n)])
+                dx = np.concatenate([ws.lu_solve(J[:n, :n].tocsc(), -ev.R_l), np.zeros(n)])
                 ws.liquid_solves += 1
             else:
-                dx = ws.lu_solve(J, -np.concatenate([Rl, Rg]))
+                dx = ws.lu_solve(J, -np.concatenate([ev.R_l, ev.R_g]))
         except RuntimeError as exc:  # singular
             raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
         if not np.all(np.isfinite(dx)):
@@ -270,30 +349,29 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
         dq = np.clip(dx[:n], -dq_max, dq_max)
         ds = np.clip(dx[n:], -DS_CHOP, DS_CHOP)
         lam = 1.0
-        C0 = compress(q, s)  # the line search's merit keeps the scaling of its base point
-        _, l2 = norm(Rl, Rg, C0)
+        C0 = ev.vp.compressibility  # the line search's merit keeps the scaling of its base point
+        _, l2 = norm(ev.R_l, ev.R_g, C0)
         for _ls in range(LINE_SEARCH):
             qt, st = q + lam * dq, np.clip(s + lam * ds, 0.0, 1.0)
             trial = evaluate(qt, st)
-            _, l2_t = norm(trial[2], trial[3], C0)
+            _, l2_t = norm(trial.R_l, trial.R_g, C0)
             if l2_t < l2 or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
-        q, s = qt, st
-        lt, lf, Rl, Rg, rl, rg, noise = trial
-        err, l2 = norm(Rl, Rg, compress(q, s), noise)
+        q, s, ev = qt, st, trial
+        err, l2 = norm(ev.R_l, ev.R_g, ev.vp.compressibility, ev.noise)
         history.append(err)
     # conservative mass update from the fluxes at the converged state
     dtype = m.precision.np_dtype
     fl_full = np.zeros(m.n_faces)
     fg_full = np.zeros(m.n_faces)
-    fl_full[ws.face_open], fg_full[ws.face_open] = lf[0], lf[5]
+    fl_full[ws.face_open], fg_full[ws.face_open] = ev.faces.liquid.rate, ev.faces.gas.rate
     wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=m.device)
     d.alpha_liquid.fill_(1.0)
     d.alpha_gas.fill_(1.0)
     if m.n_throats:
-        d.throat_flux_liquid.assign(lt[0].astype(dtype))
-        d.throat_flux_gas.assign(lt[5].astype(dtype))
+        d.throat_flux_liquid.assign(ev.throats.liquid.rate.astype(dtype))
+        d.throat_flux_gas.assign(ev.throats.gas.rate.astype(dtype))
     if m.n_faces:
         d.face_flux_liquid.assign(fl_full.astype(dtype))
         d.face_flux_gas.assign(fg_full.astype(dtype))
@@ -331,6 +409,37 @@ def pick_predictor(choice, linear_solver):
     if choice != "auto":
         return choice
     return "linear" if linear_solver == "iterative" else "none"
+
+
+@dataclass
+class StepStart:
+    """Host copies of the state's masses, pressure, saturation and boundary counters at a step's
+    start, with its clock: what undoes a rejected host step."""
+
+    FIELDS = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
+    copies: dict  # FlowState field name -> host copy
+    step: int
+    time: float
+
+    @classmethod
+    def of(cls, d):
+        return cls({f: getattr(d, f).numpy().copy() for f in cls.FIELDS}, d.step, d.time)
+
+    def restore(self, d):
+        for f, v in self.copies.items():
+            getattr(d, f).assign(v)
+        d.step, d.time = self.step, self.time
+
+
+@dataclass
+class WarmHistory:
+    """What the host runner's warm start and predictor remember of the last accepted step k:
+    the wet flags of step k-1 (None before a second step) and of step k, q and s at its start."""
+
+    wet_before: np.ndarray | None
+    wet_last: np.ndarray
+    q_last: np.ndarray
+    s_last: np.ndarray
 
 
 class ImplicitRunner:
@@ -384,7 +493,7 @@ class ImplicitRunner:
         self.retries = 0
         self.newton_iterations = 0  # of every trial step
         self.warm_start = bool(warm_start)
-        self._history = None  # host LU: (flags of step k-1, of step k, q and s at step k's start)
+        self._history = None  # host LU: WarmHistory of the last accepted step
         self.last_failure = ""
         self._rejected = False
         wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
@@ -426,14 +535,10 @@ class ImplicitRunner:
         return self.system.linear_iterations if self.iterative else 0
 
     def _save(self):
-        d = self.d
-        return [(a, a.numpy().copy()) for a in (d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation,
-                                                 d.boundary_mass, d.clipped_mass)], d.step, d.time
+        return StepStart.of(self.d)
 
     def _restore(self, saved):
-        arrays, self.d.step, self.d.time = saved
-        for a, v in arrays:
-            a.assign(v)
+        saved.restore(self.d)
 
     def _trial(self, dt):
         """Take the Newton step; returns (ds, finite) or raises StepFailed (state untouched)."""
@@ -446,7 +551,7 @@ class ImplicitRunner:
             finally:
                 self.newton_iterations += self.system.newton_iterations
             return self._dev.change()
-        s0 = self._saved[0][3][1].astype(np.float64)
+        s0 = self._start.copies["vp_saturation"].astype(np.float64)
         guess, predicted = self._guess(s0, dt)
         try:
             implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=guess, predicted=predicted,
@@ -460,7 +565,7 @@ class ImplicitRunner:
     def step(self, dt):
         """One trial step of dt with the saturation check; returns (accepted, ds)."""
         dev = self._dev if self.iterative else None
-        self._saved = dev.save() if dev else self._save()
+        self._start = dev.save() if dev else self._save()
         try:
             ds, finite = self._trial(dt)
         except StepFailed as exc:
@@ -472,17 +577,18 @@ class ImplicitRunner:
         elif not ok:
             self.last_failure = f"saturation change {ds:.3g} > ds_max {self.ds_max:g}"
         if not ok and dev:
-            dev.restore(self._saved)
+            dev.restore(self._start)
         elif not ok:
-            self._restore(self._saved)
+            self._restore(self._start)
         elif dev:
             dev.remember()
             dev.update_wet(self.s_dry)
         else:
             s1 = self.d.vp_saturation.numpy().astype(np.float64)
-            arrays = self._saved[0]
-            self._history = (None if self._history is None else self._history[1], self._wet.copy(),
-                             arrays[2][1].astype(np.float64), arrays[3][1].astype(np.float64))
+            start = self._start.copies
+            self._history = WarmHistory(None if self._history is None else self._history.wet_last, self._wet.copy(),
+                                        start["vp_pressure"].astype(np.float64),
+                                        start["vp_saturation"].astype(np.float64))
             self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= self.s_dry))
         if ok:
             self.last_dt = float(dt)
@@ -501,33 +607,36 @@ class ImplicitRunner:
         if h is None:
             return None, None
         ratio = self._predict_ratio(dt)
-        back = (h[0] == self._wet) & (h[1] != self._wet) if self.warm_start and h[0] is not None else None
-        q = self._saved[0][2][1].astype(np.float64)
+        back = ((h.wet_before == self._wet) & (h.wet_last != self._wet)
+                if self.warm_start and h.wet_before is not None else None)
+        q = self._start.copies["vp_pressure"].astype(np.float64)
         s = s0.copy()
         guess = None
         if back is not None and back.any():
-            q[back], s[back] = h[2][back], h[3][back]
+            q[back], s[back] = h.q_last[back], h.s_last[back]
             guess = q, s
         if ratio is None:
             return guess, None
-        held = h[1] == self._wet
+        held = h.wet_last == self._wet
         qp = q.copy()
-        qp[held] += ratio * (q[held] - h[2][held])
+        qp[held] += ratio * (q[held] - h.q_last[held])
         return guess, (qp, s)
 
     @property
     def warm_history(self):
-        """What the warm start remembers (host arrays; checkpoints save and restore it)."""
+        """What the warm start remembers, as host arrays (flags of step k-1 or None, flags of
+        step k, q and s at step k's start) or None; checkpoints save and restore it."""
         if self.iterative:
             return self._dev.history()
-        return self._history
+        h = self._history
+        return None if h is None else (h.wet_before, h.wet_last, h.q_last, h.s_last)
 
     @warm_history.setter
     def warm_history(self, h):
         if self.iterative:
             self._dev.set_history(h)
         else:
-            self._history = None if h is None else tuple(None if a is None else np.asarray(a) for a in h)
+            self._history = None if h is None else WarmHistory(*(None if a is None else np.asarray(a) for a in h))
 
     def advance(self, t_end, callback=None):
         """Advance to t_end; callback() (if given) is called after every trial step (progress)."""

@@ -3,8 +3,8 @@ array on the device and an iterative linear solve (``flow.linear_solver: iterati
 
 Same unknowns, residuals, laws, scaling, update limits, line search and convergence tests as
 implicit.py (its module doc); what differs is where they run and how J dx = -R is solved:
-- the laws and their analytic partials are a Warp function (``newton_laws.phase_laws``,
-  mirroring ``ImplicitSystem.laws``), evaluated per throat and per boundary face;
+- the laws and their analytic partials are laws.py's Warp functions (the host Newton's too:
+  ``ImplicitSystem.laws``), evaluated per throat and per boundary face (newton_kernels.py);
 - J is a block-sparse matrix of 2 x 2 blocks (rows: liquid, gas mass balance; columns: q, s),
   one diagonal block per VP and four per throat (i,i), (i,j), (j,i), (j,j); its topology is
   built once per network (warp.sparse triplet map) and its values refilled in place;
@@ -28,7 +28,7 @@ The Newton iterate is float64 whatever the state's precision, as on the host.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 import scipy.sparse as sp
@@ -44,10 +44,13 @@ from .explicit import update_masses
 from .fluxes import host_conductances, scatter_fluxes, zero_rates
 from .launches import Launches
 from .newton_common import DS_CHOP, LINE_SEARCH, MAX_NEWTON, PRECONDITIONERS, ROUNDOFF, StepFailed, newton_done
-from .newton_laws import face_eval, make_laws, row_scales, throat_eval, vp_residual, vp_start
+from .laws import make_flow_laws
+from .newton_kernels import (JACOBIAN, JACOBIAN_AND_DIAGONAL, NO_JACOBIAN, face_eval, row_scales, throat_eval,
+                             vp_residual, vp_start)
 
 wp.set_module_options({"enable_backward": False})
 
+CURRENT, TRIAL = 0, 1  # DeviceSystem's two buffer sets: the current iterate's, a line-search trial's
 REDUCE_BLOCK = 256  # threads a block of the reductions on cuda (launch_rows)
 REPORT = 10  # where DeviceSystem.norms holds the linear solve's report (3 values) and finite flag (1)
 NORMS = REPORT + 4
@@ -144,6 +147,16 @@ def split_flux(src: wp.array(dtype=wp.vec2d), dst_l: wp.array(dtype=Any), dst_g:
     dst_g[i] = type(dst_g[i])(v[1])
 
 
+class Norms(NamedTuple):
+    """The residual norms of one evaluation (Pa): the largest above its round-off floor, the rms,
+    the rms at the base point's scaling (the line search's merit), and the largest |q|."""
+
+    largest: float
+    rms: float
+    rms_at_base: float
+    q_max: float
+
+
 class DeviceSystem:
     """Device arrays of one network's Newton: geometry, the J topology, the linear solver and
     the work buffers. ``refresh_geometry()`` when h or L change in place (V is read each step).
@@ -163,15 +176,18 @@ class DeviceSystem:
         self.L = Launches(dev)  # the per-step launches, recorded once and replayed (launches.py)
         self.linear_tol, self.linear_maxiter = float(linear_tol), int(linear_maxiter)
         f64 = wp.float64
-        self.tk, self.th = wp.zeros(nt, dtype=f64, device=dev), wp.zeros(nt, dtype=f64, device=dev)
-        self.fk, self.fh = wp.zeros(nf, dtype=f64, device=dev), wp.zeros(nf, dtype=f64, device=dev)
+        # float64 copies of the channels' geometry (refresh_geometry) and the reservoirs (gauge Pa, liquid fraction)
+        self.throat_conductance = wp.zeros(nt, dtype=f64, device=dev)  # k = h^3 t_z / (12 L), m^3
+        self.throat_aperture = wp.zeros(nt, dtype=f64, device=dev)
+        self.face_conductance = wp.zeros(nf, dtype=f64, device=dev)  # 0 where sealed
+        self.face_aperture = wp.zeros(nf, dtype=f64, device=dev)
         self.refresh_geometry()
         fq = m.face_pressure.numpy().astype(np.float64)
-        self.fq = wp.array(fq, dtype=f64, device=dev)
-        self.fs = wp.array(m.face_liquid_fraction.numpy().astype(np.float64), dtype=f64, device=dev)
+        self.face_pressure = wp.array(fq, dtype=f64, device=dev)
+        self.face_fraction = wp.array(m.face_liquid_fraction.numpy().astype(np.float64), dtype=f64, device=dev)
         open_ = m.face_open.numpy() != 0
-        self.fq_max = float(np.max(np.abs(fq[open_]))) if open_.any() else 0.0
-        self.laws = make_laws(m, ROUNDOFF)
+        self.face_pressure_max = float(np.max(np.abs(fq[open_]))) if open_.any() else 0.0
+        self.laws = make_flow_laws(m)
         z = lambda shape, dtype=f64: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
         self.V, self.ml0, self.mg0, self.scl, self.scg, self.jscl, self.jscg = (z(n) for _ in range(7))
         self.q, self.s, self.qt, self.st = (z(n) for _ in range(4))
@@ -237,10 +253,10 @@ class DeviceSystem:
         moves; the topology, and with it J's, does not)."""
         m = self.m
         tk, fk = host_conductances(m)
-        self.tk.assign(tk)
-        self.fk.assign(fk)
-        self.th.assign(m.throat_aperture.numpy().astype(np.float64))
-        self.fh.assign(m.face_aperture.numpy().astype(np.float64))
+        self.throat_conductance.assign(tk)
+        self.face_conductance.assign(fk)
+        self.throat_aperture.assign(m.throat_aperture.numpy().astype(np.float64))
+        self.face_aperture.assign(m.face_aperture.numpy().astype(np.float64))
 
     @property
     def amg(self):
@@ -249,7 +265,7 @@ class DeviceSystem:
         if self._amg is None and self.preconditioner == "amg" and self.n:
             m = self.m
             other = self.liquid.amg if self.liquid is not None else None
-            self._amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), self.tk.numpy(),
+            self._amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), self.throat_conductance.numpy(),
                                           row_scales=(self.jscl, self.jscg), precision=self.amg_precision,
                                           labels=other.labels if other is not None else None)
         return self._amg
@@ -266,39 +282,43 @@ class DeviceSystem:
         self.L.launch(row_scales, n, [self.V, self.laws, self.scl, self.scg])
         self.dt = wp.float64(dt)
 
-    def evaluate(self, q, s, wet, jac, out, read=True):
-        """Fluxes, residuals and norms at (q, s) into the buffer set ``out`` (0: current, 1:
-        trial); with ``jac`` also the blocks of J and their inverses. Returns the 4 norms
+    def evaluate(self, q, s, wet, *, jacobian, into, read=True):
+        """Fluxes, residuals and norms at (q, s) into the buffer set ``into`` (CURRENT or TRIAL);
+        with ``jacobian`` also the blocks of J and their inverses. Returns the Norms
         (``read_norms``), or with ``read`` False nothing: the host does not wait for it."""
         m, n, c, dt = self.m, self.n, self.laws, self.dt
-        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == 0 else
-                                         (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
-        j = 0 if not jac else 1 if self.preconditioner == "amg" else 2  # the AMG has its own diagonal blocks
+        out = into
+        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == CURRENT
+                                         else (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
+        # the AMG has its own diagonal blocks
+        j = NO_JACOBIAN if not jacobian else JACOBIAN if self.preconditioner == "amg" else JACOBIAN_AND_DIAGONAL
         L = self.L
         L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, self.jscl, self.jscg, self.blocks, self.diag])
         if self.nt:
-            L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.th, self.tk, self.jscl, self.jscg, c, dt, n, j,
+            L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.throat_aperture, self.throat_conductance,
+                                            self.jscl, self.jscg, c, dt, n, j,
                                             q, s, wet, tflux, self.blocks, self.diag])
         norms = self._norms[out]
         norms.zero_()
         if self.nf:
-            L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.fh, self.fk, self.fq, self.fs, self.jscl,
+            L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.face_aperture, self.face_conductance,
+                                          self.face_pressure, self.face_fraction, self.jscl,
                                           self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag,
                                           norms])
-        launch_rows(L, vp_residual, n, [n, c, dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
+        launch_rows(L, vp_residual, n, [n, c, wp.float64(ROUNDOFF), dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
                                         self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, norms])
-        if jac and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
+        if jacobian and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
         return self.read_norms(out) if read else None
 
     def read_norms(self, out, v=None):
         """The last evaluation's norms of buffer set ``out`` (one read-back, or from ``v``, the
         whole norms array read once): largest residual above round-off, rms, rms at the base
-        point's scaling, largest |q|; sets ``gas_free``."""
+        point's scaling, largest |q| (Norms); sets ``gas_free``."""
         v = self._norms[out].numpy() if v is None else v[self._first[out]:self._first[out] + 5]
         n = max(self.n, 1)
         self.gas_free[out] = bool(v[4] == 0.0)
-        return float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3])
+        return Norms(float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3]))
 
     def swap(self):
         """The trial becomes the current iterate."""
@@ -327,7 +347,7 @@ class DeviceSystem:
         """The solve's launches, dx scaled back and checked: nothing read back."""
         # the solver's absolute floor was fixed at 0.1 newton_tol p0: scale the system so that it is 0.1 tol
         self._sigma = sigma = self.atol / (0.1 * tol)
-        if self.liquid_solve and self.gas_free[0]:
+        if self.liquid_solve and self.gas_free[CURRENT]:
             if self.liquid is None:
                 self.liquid = LiquidSolve(self)
             self.liquid_solves += 1
@@ -474,7 +494,7 @@ class LiquidSolve:
         self.amg = None
         if ws.preconditioner == "amg":
             m = ws.m
-            self.amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), ws.tk.numpy(),
+            self.amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), ws.throat_conductance.numpy(),
                                          row_scales=(ws.jscl, ws.jscg), precision=ws.amg_precision,
                                          labels=ws._amg.labels if ws._amg is not None else None)
         self.device_loop = ws.device_loop
@@ -526,20 +546,21 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
         wp.copy(ws.qt, ws.q)
         wp.copy(ws.st, ws.s)
         ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
-        ws.evaluate(ws.q, ws.s, wet, False, 0, read=False)  # both launched, then one read-back of both
-        ws.evaluate(ws.qt, ws.st, wet, True, 1, read=False)
+        # both launched, then one read-back of both
+        ws.evaluate(ws.q, ws.s, wet, jacobian=False, into=CURRENT, read=False)
+        ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
         both = ws.norms.numpy()
-        big, l2, _, qmax = ws.read_norms(1, both)
-        big0 = ws.read_norms(0, both)[0]
-        if big < big0:
+        start = ws.read_norms(TRIAL, both)
+        if start.largest < ws.read_norms(CURRENT, both).largest:
             ws.swap()
             ws.predicted_starts += 1
         else:
-            big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+            start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
     else:
-        big, l2, _, qmax = ws.evaluate(ws.q, ws.s, wet, True, 0)
+        start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
+    big, l2, qmax = start.largest, start.rms, start.q_max
     tol = newton_tol * (m.p0 + qmax if n else m.p0)
-    dq_max = 0.5 * (m.p0 + qmax + ws.fq_max)
+    dq_max = 0.5 * (m.p0 + qmax + ws.face_pressure_max)
     history = [big]
     for it in range(max_newton + 1):
         ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
@@ -553,21 +574,21 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
             ws.L.launch(newton_update, n, trial)
             # every trial also assembles J: the last one is the next iterate, whose J is then ready
             if _ls == 0:  # launched on the solve's dx before its report is read: one read-back for both
-                ws.evaluate(ws.qt, ws.st, wet, True, 1, read=False)
+                ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
                 v = ws.norms.numpy()
                 ws.finish_solve(v)
                 if ws.fell_back:  # BiCGSTAB stalled, dx came from the host LU: the trial again
                     ws.L.launch(newton_update, n, trial)
-                    big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
+                    got = ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
                 else:
-                    big_t, l2_t, l2_base, _ = ws.read_norms(1, v)
+                    got = ws.read_norms(TRIAL, v)
             else:
-                big_t, l2_t, l2_base, _ = ws.evaluate(ws.qt, ws.st, wet, True, 1)
-            if l2_base < l2 or _ls == LINE_SEARCH - 1:
+                got = ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
+            if got.rms_at_base < l2 or _ls == LINE_SEARCH - 1:
                 break
             lam *= 0.5
         ws.swap()
-        big, l2 = big_t, l2_t
+        big, l2 = got.largest, got.rms
         history.append(big)
     # conservative mass update from the fluxes at the converged state
     L = ws.L
