@@ -1,6 +1,7 @@
 """Two-phase (water / air) flow on a fixed pore network (docs/model.md §4-6, docs/numerics.md §2-4).
 
     build:    FlowParams, build_flow(net, params, device, precision) -> (FlowModel, FlowState)
+    laws:     each flow law once (densities, conductance, P_c, content factors, channel rates) with its partials
     eos:      shared VP pressure from (m_l, m_g, V); saturation for reporting
     fluxes:   channel and boundary-face mass rates with the capillary rules of docs/model.md §6
     explicit: forward Euler on masses with outflow limiting, stable_dt, FlowRunner, mass balance
