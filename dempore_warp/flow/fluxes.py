@@ -78,7 +78,7 @@ def throat_fluxes(
     tz: Any,
     c: FlowLaws,
     # Data in:
-    pressure: wp.array(dtype=Any),
+    pressure: wp.array(dtype=Any),  # gauge, Pa
     saturation: wp.array(dtype=Any),
     # Data out:
     flux_l: wp.array(dtype=Any),
@@ -116,12 +116,12 @@ def face_fluxes(
     face_open: wp.array(dtype=wp.int32),
     aperture: wp.array(dtype=Any),
     length: wp.array(dtype=Any),
-    res_pressure: wp.array(dtype=Any),
+    res_pressure: wp.array(dtype=Any),  # the reservoir's, gauge Pa
     res_fraction: wp.array(dtype=Any),
     tz: Any,
     c: FlowLaws,
     # Data in:
-    pressure: wp.array(dtype=Any),
+    pressure: wp.array(dtype=Any),  # gauge, Pa
     saturation: wp.array(dtype=Any),
     # Data out:
     flux_l: wp.array(dtype=Any),

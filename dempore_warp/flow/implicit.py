@@ -48,10 +48,10 @@ from scipy.sparse.linalg import splu
 from .eos import update_pressure
 from .explicit import FlowDiverged, mass_balance, update_masses
 from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
+from .laws import make_flow_laws
 from .newton_common import (DS_CHOP, LINE_SEARCH, MAX_NEWTON, PREDICTORS, ROUNDOFF, STALL_TOL,  # noqa: F401
                             STALL_WINDOW, StepFailed, newton_done, stalled)
 from .newton_device import DeviceSteps, DeviceSystem, device_implicit_step
-from .laws import make_flow_laws
 from .newton_kernels import VP_C, VP_DRHO_G, VP_DRHO_L, VP_LAWS, VP_RHO_G, VP_RHO_L, channel_laws, vp_laws
 
 PREDICT_MAX = 4.0  # largest dt / dt_last of the linear predictor (a step after one cut short by an output time)
@@ -225,10 +225,6 @@ class ImplicitSystem:
         if self._laws is None:
             self._laws = HostLaws(self)
         return self._laws(q, s, wet)
-
-    def channel_laws(self, q, s, wet):
-        """(throats' ChannelRates, open faces' ChannelRates) at the iterate (``laws``)."""
-        return self.laws(q, s, wet)[:2]
 
 
 def _net_out(ws, Ft, Ff, n):

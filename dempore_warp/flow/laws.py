@@ -28,6 +28,7 @@ Laws:
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -56,12 +57,19 @@ class FlowLaws:
 
 
 def make_flow_laws(m):
-    """The FlowLaws of a FlowModel ``m``."""
+    """The FlowLaws of a FlowModel ``m`` (its constants as they are at the call; one struct per
+    set of values, shared: kernels only read it)."""
+    return _flow_laws(float(m.rho0), float(m.c_l), float(m.p0), float(m.rt_over_m), float(m.mu_l), float(m.mu_g),
+                      float(m.pc_coef), float(m.gas_entry_factor), float(m.vacuum_floor - m.p0), float(m.s_wet))
+
+
+@functools.lru_cache(maxsize=64)
+def _flow_laws(rho0, c_l, p0, rt_over_m, mu_l, mu_g, pc_coef, gas_entry_factor, q_floor, s_wet):
     f64 = wp.float64
     c = FlowLaws()
-    c.rho0, c.c_l, c.p0, c.rt_over_m = f64(m.rho0), f64(m.c_l), f64(m.p0), f64(m.rt_over_m)
-    c.mu_l, c.mu_g, c.pc_coef = f64(m.mu_l), f64(m.mu_g), f64(m.pc_coef)
-    c.gas_entry_factor, c.q_floor, c.s_wet = f64(m.gas_entry_factor), f64(m.vacuum_floor - m.p0), f64(m.s_wet)
+    c.rho0, c.c_l, c.p0, c.rt_over_m = f64(rho0), f64(c_l), f64(p0), f64(rt_over_m)
+    c.mu_l, c.mu_g, c.pc_coef = f64(mu_l), f64(mu_g), f64(pc_coef)
+    c.gas_entry_factor, c.q_floor, c.s_wet = f64(gas_entry_factor), f64(q_floor), f64(s_wet)
     return c
 
 

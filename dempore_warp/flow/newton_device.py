@@ -189,7 +189,11 @@ class DeviceSystem:
         self.face_pressure_max = float(np.max(np.abs(fq[open_]))) if open_.any() else 0.0
         self.laws = make_flow_laws(m)
         z = lambda shape, dtype=f64: wp.zeros(shape, dtype=dtype, device=dev)  # noqa: E731
+        # per VP: V and the phase masses at the step's start (load); the rows' scales of R (scl, scg:
+        # 1 / (rho V)) and of J (jscl, jscg: the same over the compressibility C)
         self.V, self.ml0, self.mg0, self.scl, self.scg, self.jscl, self.jscg = (z(n) for _ in range(7))
+        # the iterate (q gauge Pa, s) and a line-search trial (qt, st); C at the base point of the line
+        # search, at the iterate and at the trial; each VP's residual as a pressure error (Pa)
         self.q, self.s, self.qt, self.st = (z(n) for _ in range(4))
         self.c_base, self.c_now, self.c_trial = z(n), z(n), z(n)
         self.err, self.err_t = z(n), z(n)
@@ -287,8 +291,7 @@ class DeviceSystem:
         with ``jacobian`` also the blocks of J and their inverses. Returns the Norms
         (``read_norms``), or with ``read`` False nothing: the host does not wait for it."""
         m, n, c, dt = self.m, self.n, self.laws, self.dt
-        out = into
-        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if out == CURRENT
+        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if into == CURRENT
                                          else (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
         # the AMG has its own diagonal blocks
         j = NO_JACOBIAN if not jacobian else JACOBIAN if self.preconditioner == "amg" else JACOBIAN_AND_DIAGONAL
@@ -298,26 +301,27 @@ class DeviceSystem:
             L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.throat_aperture, self.throat_conductance,
                                             self.jscl, self.jscg, c, dt, n, j,
                                             q, s, wet, tflux, self.blocks, self.diag])
-        norms = self._norms[out]
+        norms = self._norms[into]
         norms.zero_()
         if self.nf:
             L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.face_aperture, self.face_conductance,
                                           self.face_pressure, self.face_fraction, self.jscl,
                                           self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag,
                                           norms])
-        launch_rows(L, vp_residual, n, [n, c, wp.float64(ROUNDOFF), dt, q, s, self.V, self.ml0, self.mg0, self.scl, self.scg, self.inc_off,
+        launch_rows(L, vp_residual, n, [n, c, wp.float64(ROUNDOFF), dt, q, s, self.V, self.ml0, self.mg0, self.scl,
+                                        self.scg, self.inc_off,
                                         self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, norms])
         if jacobian and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
-        return self.read_norms(out) if read else None
+        return self.read_norms(into) if read else None
 
-    def read_norms(self, out, v=None):
-        """The last evaluation's norms of buffer set ``out`` (one read-back, or from ``v``, the
-        whole norms array read once): largest residual above round-off, rms, rms at the base
-        point's scaling, largest |q| (Norms); sets ``gas_free``."""
-        v = self._norms[out].numpy() if v is None else v[self._first[out]:self._first[out] + 5]
+    def read_norms(self, buffers, v=None):
+        """The last evaluation's norms of buffer set ``buffers`` (CURRENT or TRIAL; one
+        read-back, or from ``v``, the whole norms array read once): largest residual above
+        round-off, rms, rms at the base point's scaling, largest |q| (Norms); sets ``gas_free``."""
+        v = self._norms[buffers].numpy() if v is None else v[self._first[buffers]:self._first[buffers] + 5]
         n = max(self.n, 1)
-        self.gas_free[out] = bool(v[4] == 0.0)
+        self.gas_free[buffers] = bool(v[4] == 0.0)
         return Norms(float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3]))
 
     def swap(self):
