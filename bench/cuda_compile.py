@@ -28,7 +28,8 @@ sys.path.insert(0, ROOT)
 TESTS = ["tests/test_flow_liquid.py", "tests/test_flow_amg.py", "tests/test_flow_bicgstab.py",
          "tests/test_flow_newton_device.py", "tests/test_flow.py", "tests/test_dem_contact.py",
          "tests/test_coupling.py"]
-MODULES = ["flow.laws", "flow.newton_kernels", "flow.amg", "flow.bicgstab", "flow.newton_device", "flow.eos", "flow.explicit",
+# modules that hold kernels (flow/laws.py holds functions only: they compile in the kernels that call them)
+MODULES = ["flow.newton_kernels", "flow.amg", "flow.bicgstab", "flow.newton_device", "flow.eos", "flow.explicit",
            "flow.fluxes", "dem.contacts", "dem.forces", "dem.integrate", "dem.snapshot", "coupling.pressure_forces"]
 
 
