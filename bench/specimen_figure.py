@@ -29,7 +29,8 @@ import numpy as np  # noqa: E402
 import dempore_warp as dw  # noqa: E402
 from dempore_warp.grading import OPENING, feret, grading_deviation, union_area  # noqa: E402
 from dempore_warp.packer import covered, pocket_masks  # noqa: E402
-from dempore_warp.specimen import PHASE_AGGREGATE, PHASE_ITZ, PHASE_MORTAR, _contact_stats, load_csv  # noqa: E402
+from dempore_warp.packing_core import PHASE_AGGREGATE, PHASE_ITZ, PHASE_MORTAR, contact_stats  # noqa: E402
+from dempore_warp.specimen import load_csv  # noqa: E402
 
 
 def make_up(packing, sp, cells=4000):
@@ -51,7 +52,7 @@ def make_up(packing, sp, cells=4000):
     ks = grading_deviation(np.array([feret(c, r) for c, r in parts]), np.array([union_area(c, r) for c, r in parts]),
                            sp.grading)
     m = p.phase == PHASE_MORTAR
-    z, ov, _ = _contact_stats(p.x[m], p.y[m], p.r[m], p.clump[m])
+    z, ov, _ = contact_stats(p.x[m], p.y[m], p.r[m], p.clump[m])
     return {"discs": int(p.n), "discs_by_phase": counts, "aggregates": int(len(ids)), "grading_ks": float(ks),
             "area_fraction": {"aggregate": float(inside.mean()), "itz": float(itz.mean()),
                               "mortar": float(mortar.mean())},

@@ -18,7 +18,8 @@ import numpy as np
 
 from .config import ConfigError
 from .dem.build import sphere_mass, worst_case_dt
-from .specimen import GROWTH_RANGE, pick_generator
+from .packing_core import GROWTH_RANGE
+from .specimen import pick_generator
 
 LIMIT_S = 3600.0  # a run predicted to need more than this (at best) is refused without allow_long
 

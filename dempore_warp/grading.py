@@ -6,7 +6,7 @@
    (one seeded uniform draw inside each aggregate's own share of the area) until the aggregate
    area reaches ``fraction`` x box area: the area-weighted sizes follow F to within the largest
    aggregate's share. The size of an aggregate is its largest width (Feret diameter).
-2. Shape: the paper's aggregate (specimen._make_aggregate: 12 overlapping discs, stretched and
+2. Shape: the paper's aggregate (packing_core.make_aggregate: 12 overlapping discs, stretched and
    rotated, scaled to the size). Up to TEMPLATE_MAX those 12 discs are the clump; a larger
    aggregate's outline is filled with smaller discs (radius min(mortar d_max, half the smallest
    template radius)): a ring along the outline, inside it a triangular lattice, so that the
@@ -33,6 +33,10 @@ import time
 
 import numpy as np
 from scipy.spatial import cKDTree
+
+from . import packer
+from .config import ConfigError, GradingConfig
+from .packing_core import GROWTH_RANGE, PACK_CELL, assemble, first_growth, make_aggregate
 
 TEMPLATE_MAX = 4.0e-3     # m: aggregates up to this size are the paper's 12-disc clump
 PAPER_DENSITY = 400 / 1e-4  # mortar discs per m^2 of mortar region (the paper's 400 in 10 x 10 mm)
@@ -117,9 +121,7 @@ def _fill(c, rho, a):
 
 def make_clump(rng, size, a_cap):
     """One aggregate of Feret diameter ~``size`` centred at the origin: (centres, radii)."""
-    from .specimen import _make_aggregate
-
-    c, rho = _make_aggregate(rng, 12, 1.0, 0.0, 0.0)
+    c, rho = make_aggregate(rng, 12, 1.0, 0.0, 0.0)
     return _scaled(c, rho, size, a_cap)
 
 
@@ -135,11 +137,9 @@ def draw_aggregates(rng, area, g, a_cap):
     """Clumps [(centres at the origin, radii, Feret size, area)] largest first, until their area
     reaches ``area`` (m^2). Each takes the next share of the area: its size is the Fuller
     quantile at a seeded uniform point inside its own share (fixed point: the share is its area)."""
-    from .specimen import _make_aggregate
-
     out, done = [], 0.0
     while done < area:
-        c1, rho1 = _make_aggregate(rng, 12, 1.0, 0.0, 0.0)     # unit-size template
+        c1, rho1 = make_aggregate(rng, 12, 1.0, 0.0, 0.0)      # unit-size template
         k, v = union_area(c1, rho1), rng.uniform()
         d = g.d_max
         for _ in range(30):
@@ -152,8 +152,6 @@ def draw_aggregates(rng, area, g, a_cap):
 
 
 def _no_room(g, placed, total, d, W, H):
-    from .config import ConfigError
-
     return ConfigError(
         f"config key 'specimen.grading.fraction': got {g.fraction:g}, which the {W:g} x {H:g} m box cannot hold: "
         f"an aggregate of {d * 1e3:.3g} mm found no room after {placed} aggregates ({total:.3g} of the box); "
@@ -197,8 +195,6 @@ def place(rng, clumps, W, H, gap, g):
 
 def check_grading(g, W, H, where="specimen.grading"):
     """Refuse a grading the box cannot take, naming the key."""
-    from .config import ConfigError
-
     if g.curve != "fuller":
         raise ConfigError(f"config key '{where}.curve': got {g.curve!r}, allowed: 'fuller'")
     if not 0 < g.d_min < g.d_max:
@@ -213,12 +209,8 @@ def check_grading(g, W, H, where="specimen.grading"):
 
 def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers, itz_d, itz_porosity,
                       grading=None, log=None):
-    """The concrete specimen (module docstring) as a specimen.Packing: mortar, ITZ, then the
+    """The concrete specimen (module docstring) as a packing_core.Packing: mortar, ITZ, then the
     aggregates' discs (phase 1, clump id = aggregate index, largest first)."""
-    from . import packer
-    from .config import GradingConfig
-    from .specimen import GROWTH_RANGE, PACK_CELL, _assemble, _first_growth
-
     g = grading if grading is not None else GradingConfig()
     check_grading(g, width, height)
     say = log if log is not None else (lambda *_: None)
@@ -237,7 +229,7 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
     n_m = max(1, int(round(PAPER_DENSITY * mort_frac * width * height * (0.5e-3 / (0.5 * (d_min + d_max))) ** 2)))
     r_pool = rng.uniform(d_min, d_max, 3 * n_m + 64) / (2 * L)
     phi_sum = np.pi * np.sum(r_pool[:n_m] ** 2) / (mort_frac * W * H)
-    n_first = int(round(n_m * _first_growth(porosity, phi_sum) ** 2))   # the bulk's g^2 x the paper's count
+    n_first = int(round(n_m * first_growth(porosity, phi_sum) ** 2))   # the bulk's g^2 x the paper's count
     out = packer.pack(rng, W, H, r_pool, porosity, 1.0, fixed=fixed, w=w / L,
                       ri=0.5 * itz_d / L, itz_porosity=itz_porosity, cell=PACK_CELL,
                       growth_range=GROWTH_RANGE, log=log, opening=OPENING, pockets=True, n_mortar=min(n_first, len(r_pool)))
@@ -249,7 +241,7 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
                  aggregates=len(placed), aggregate_sizes=sizes.tolist(), aggregate_areas=areas.tolist(),
                  aggregate_fraction=float(areas.sum() / (width * height)),
                  grading_ks=grading_deviation(sizes, areas, g))
-    p = _assemble("concrete", seed, out, fixed, L, width, height, porosity, d_min, d_max, extra)
+    p = assemble("concrete", seed, out, fixed, L, width, height, porosity, d_min, d_max, extra)
     say(f"  specimen: concrete done, {p.n} discs, {time.perf_counter() - t0:.0f} s")
     return p
 

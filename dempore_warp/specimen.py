@@ -33,41 +33,35 @@ import csv
 import hashlib
 import math
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 from scipy.optimize import Bounds, minimize
 from scipy.spatial import cKDTree
 
+from . import packer
 from .blas import kernels, single_thread
+from .config import ConfigError
+from .grading import generate_concrete
+from .output import atomic_path
+from .packing_core import (
+    GROWTH_RANGE,
+    PACK_CELL,
+    PHASE_AGGREGATE,
+    PHASE_ITZ,
+    PHASE_MORTAR,
+    POROSITY_TOLERANCE,
+    Packing,
+    assemble,
+    contact_stats,
+    first_growth,
+    make_aggregate,
+    unreachable,
+)
 
-PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
 KINDS = ("mortar", "aggregate", "itz", "concrete")
 _COLUMNS = ("x", "y", "r", "phase", "clump")
 _TAU = 0.1      # smoothing length of the aggregate outline distance in the relaxation (x mean R)
-
-
-@dataclass
-class Packing:
-    """Discs in the box [0, width] x [0, height] (metres); phase 0/1/2, clump -1 = free disc."""
-
-    x: np.ndarray
-    y: np.ndarray
-    r: np.ndarray
-    phase: np.ndarray
-    clump: np.ndarray
-    width: float
-    height: float
-    info: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        self.x, self.y, self.r = (np.asarray(v, dtype=np.float64) for v in (self.x, self.y, self.r))
-        self.phase, self.clump = (np.asarray(v, dtype=np.int32) for v in (self.phase, self.clump))
-
-    @property
-    def n(self) -> int:
-        return int(self.x.shape[0])
 
 
 # ----------------------------------------------------------------------------- raster
@@ -132,12 +126,11 @@ def _regions(p: Packing):
 def _pocket_mask(p: Packing, agg, w, which):
     """Mask callable of a concrete specimen's mortar (which 0) or ITZ (1) region (packer.pocket_masks:
     narrow pockets are ITZ) on the cell-centre raster of the box that X, Y sample."""
-    from .packer import pocket_masks
 
     def mask(X, Y):
         ny, nx = np.shape(X)
-        return pocket_masks(p.width, p.height, nx, ny, (np.column_stack(agg[:2]), agg[2]), w,
-                            float(p.info["mortar_opening"]))[which]
+        return packer.pocket_masks(p.width, p.height, nx, ny, (np.column_stack(agg[:2]), agg[2]), w,
+                                   float(p.info["mortar_opening"]))[which]
     return mask
 
 
@@ -267,61 +260,11 @@ def _secant(f, x0, x1, tol, maxit, integer=False):
 
 
 # ----------------------------------------------------------------------------- generator
-GROWTH_RANGE = (0.5, 2.0)   # mortar radii may be scaled by this much to reach the porosity
 JAMMING = 0.8               # below this disc-area fraction a relaxed packing has no overlap
-POROSITY_TOLERANCE = 5e-3   # a generated porosity this far from its target is an error
 PROGRESS_AFTER = 5.0        # s: the generation logs each relaxation after this
 
 
-def _unreachable(porosity, reachable, n_spheres, d_min, d_max):
-    """A config error (exit 2 at the CLI) naming the porosity the generator cannot reach."""
-    from .config import ConfigError
-
-    return ConfigError(f"config key 'specimen.porosity': got {porosity:g}, which {n_spheres} spheres of diameters "
-            f"{d_min:g}..{d_max:g} m (scaled by at most {GROWTH_RANGE[0]:g}..{GROWTH_RANGE[1]:g}) cannot reach; "
-            f"reachable: {reachable}; change specimen.porosity, specimen.n_spheres or specimen.d_min/d_max")
-
-
-def _make_aggregate(rng, n_agg, size, W, H):
-    """Irregular elongated blob of n_agg overlapping discs (inner + outer ring, stretched,
-    rotated); largest width (Feret diameter) = size; disc-area centroid at the box centre."""
-    n_in = n_agg // 3 if n_agg >= 4 else min(n_agg, 1)
-    pts, rad = [], []
-    for n, dist, rr, jit in ((n_in, 0.25, 0.50, 0.3), (n_agg - n_in, 0.62, 0.36, 0.15)):
-        if n == 0:
-            continue
-        th = 2 * np.pi * (np.arange(n) + rng.uniform(-jit, jit, n)) / n + rng.uniform(0, 2 * np.pi)
-        dd = (dist if n > 1 else 0.0) * rng.uniform(0.9, 1.1, n)
-        pts.append(np.column_stack([dd * np.cos(th), dd * np.sin(th)]))
-        rad.append(rr * rng.uniform(0.88, 1.12, n))
-    c, rad = np.vstack(pts), np.concatenate(rad)
-    a, phi = rng.uniform(1.1, 1.25), rng.uniform(0, np.pi)
-    cx, cy = c[:, 0] * a, c[:, 1] / a
-    c = np.column_stack([cx * np.cos(phi) - cy * np.sin(phi), cx * np.sin(phi) + cy * np.cos(phi)])
-    c -= np.average(c, axis=0, weights=rad ** 2)
-    u = np.linspace(0, np.pi, 181)[:-1]
-    proj = c[:, :1] * np.cos(u) + c[:, 1:] * np.sin(u)   # (n_agg, 180) projections
-    feret = np.max(np.max(proj + rad[:, None], 0) - np.min(proj - rad[:, None], 0))
-    s = size / feret
-    return c * s + [0.5 * W, 0.5 * H], rad * s
-
-
-def _contact_stats(x, y, r, clump):
-    """Over pairs with overlap > 0 (not within a clump): coordination 2 N_c / N, mean overlap /
-    mean pair radius; and the coordination counting near-contacts (gap < 1 % of that radius)."""
-    P = np.column_stack([x, y])
-    pr = cKDTree(P).query_pairs(2.0 * r.max(), output_type="ndarray")
-    i, j = pr[:, 0], pr[:, 1]
-    rel = (r[i] + r[j] - np.hypot(*(P[i] - P[j]).T)) / (0.5 * (r[i] + r[j]))
-    other = ~((clump[i] >= 0) & (clump[i] == clump[j]))
-    s = (rel > 0) & other
-    return (2.0 * s.sum() / len(r), float(rel[s].mean()) if s.any() else 0.0,
-            2.0 * np.sum((rel > -0.01) & other) / len(r))
-
-
 def _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, d_needed):
-    from .config import ConfigError
-
     return ConfigError(
         f"config keys 'specimen.porosity' / 'specimen.n_spheres': porosity {porosity:g} with {n_spheres} spheres "
         f"of d_min..d_max = {d_min:g}..{d_max:g} m needs discs of diameter ~{d_needed:.3g} m, as wide as the "
@@ -336,8 +279,6 @@ def pick_generator(generator, n_spheres):
     """"exact" or "scalable" for a ``specimen.generator`` value ("auto": exact up to
     EXACT_MAX_SPHERES spheres, where it takes seconds, the scalable one above)."""
     if generator not in GENERATORS:
-        from .config import ConfigError
-
         raise ConfigError(f"config key 'specimen.generator': got {generator!r}, allowed: one of {GENERATORS}")
     if generator == "auto":
         return "exact" if n_spheres <= EXACT_MAX_SPHERES else "scalable"
@@ -360,13 +301,11 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     with one BLAS thread (blas.py): the same seed gives the same specimen on any number of cores,
     and on any CPU whose OpenBLAS picks the same kernels (info["blas"]; blas.py).
     A porosity out of reach of the diameters (growth factor outside GROWTH_RANGE, see
-    ``_unreachable``) raises a ValueError naming specimen.porosity and the reachable range.
+    ``packing_core.unreachable``) raises a ValueError naming specimen.porosity and the reachable range.
     ``log``: progress lines (each relaxation) once the generation has taken PROGRESS_AFTER s."""
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if kind == "concrete":
-        from .grading import generate_concrete
-
         return generate_concrete(seed=seed, width=width, height=height, d_min=d_min, d_max=d_max,
                                  porosity=porosity, itz_layers=itz_layers, itz_d=itz_d,
                                  itz_porosity=itz_porosity, grading=grading, log=log)
@@ -387,7 +326,7 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     agg, agg_c, agg_r, w = None, np.zeros((0, 2)), np.zeros(0), 0.0
     mort_mask = np.ones(X.shape, bool)
     if kind != "mortar":
-        agg_c, agg_r = _make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
+        agg_c, agg_r = make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
         agg, w = (agg_c, agg_r), (itz_layers * itz_d / L if kind == "itz" else 0.0)
         dist_grid = _outline_distance(X, Y, agg_c[:, 0], agg_c[:, 1], agg_r)
         mort_mask = dist_grid > w
@@ -399,7 +338,7 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     phi_sum = np.pi * np.sum(r0 ** 2) / (mort_mask.mean() * W * H)
     loosest = 1.0 - GROWTH_RANGE[0] ** 2 * phi_sum      # exact below jamming: the discs do not overlap
     if porosity > loosest and GROWTH_RANGE[0] ** 2 * phi_sum < JAMMING:
-        raise _unreachable(porosity, f"at most {loosest:.4g}", n_spheres, d_min, d_max)
+        raise unreachable(porosity, f"at most {loosest:.4g}", n_spheres, d_min, d_max)
     t_start, seen = time.perf_counter(), {"n": 0, "last": time.perf_counter()}
 
     def progress(what):
@@ -482,7 +421,7 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
         e = joint(min(max(t, lo_g), hi_g), n_i, sh)[0]
         if (e > 0) if t > hi_g else (e < 0):
             densest, loose = porosity + joint(hi_g, n_i, sh)[0], porosity + joint(lo_g, n_i, sh)[0]
-            raise _unreachable(porosity, f"{densest:.4g} to {loose:.4g}", n_spheres, d_min, d_max)
+            raise unreachable(porosity, f"{densest:.4g} to {loose:.4g}", n_spheres, d_min, d_max)
         return e
 
     g = math.sqrt((1.0 - porosity) / phi_sum)           # no-overlap estimate
@@ -504,7 +443,7 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     xy = state[(g, n_i, sh)][0]
     e_m, e_i = joint(g, n_i, sh)
     if abs(e_m) > POROSITY_TOLERANCE:
-        raise _unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_spheres, d_min, d_max)
+        raise unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_spheres, d_min, d_max)
     if kind == "itz" and abs(e_i) > POROSITY_TOLERANCE:
         raise ValueError(f"specimen.itz_porosity = {itz_porosity:g} cannot be reached with {n_i} discs of "
                          f"specimen.itz_d = {itz_d:g} m in {itz_layers} layers: the generator got "
@@ -515,8 +454,8 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     r = np.concatenate([g * r0, np.full(n_i, ri), agg_r]) * L
     phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, n_a])
     clump = np.repeat(np.int32([-1, 0]), [n_m + n_i, n_a])
-    z, ov, zn = _contact_stats(x, y, r, clump)
-    zm, ovm, _ = _contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
+    z, ov, zn = contact_stats(x, y, r, clump)
+    zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
     info = dict(kind=kind, seed=seed, generator_cells=cells, growth_factor=float(g),
                 growth_factor_itz=1.0, relaxations=state["evals"], relax_iterations=state["iters"],
                 n_mortar=n_m, n_itz=n_i, n_aggregate=n_a, coordination=z, coordination_near=zn,
@@ -538,14 +477,12 @@ def _generate_scalable(kind, seed, *, width, height, n_spheres, d_min, d_max, po
                        aggregate_size, itz_layers, itz_d, itz_porosity, log=None) -> Packing:
     """generate_specimen with generator "scalable" (packer.py): the same steps, aggregate and
     phases as the exact generator, for any sphere count; another packing for the same seed."""
-    from . import packer
-
     rng = np.random.default_rng(seed)
     L = 0.25 * (d_min + d_max)
     W, H = width / L, height / L
     fixed, w = None, 0.0
     if kind != "mortar":
-        fixed = _make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
+        fixed = make_aggregate(rng, int(aggregate_spheres), aggregate_size / L, W, H)
         w = itz_layers * itz_d / L if kind == "itz" else 0.0
     mort_frac = packer.region_fractions(W, H, PACK_CELL, fixed, w)[0]
     n_m = int(round(n_spheres * mort_frac))
@@ -556,59 +493,12 @@ def _generate_scalable(kind, seed, *, width, height, n_spheres, d_min, d_max, po
     phi_sum = np.pi * np.sum(r0 ** 2) / (mort_frac * W * H)
     if 2.0 * GROWTH_RANGE[1] * r0.max() >= min(W, H):
         raise _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, 2.0 * r0.max() * L)
-    out = packer.pack(rng, W, H, r0, porosity, _first_growth(porosity, phi_sum), fixed=fixed, w=w,
+    out = packer.pack(rng, W, H, r0, porosity, first_growth(porosity, phi_sum), fixed=fixed, w=w,
                       ri=0.5 * itz_d / L if kind == "itz" else 0.0, itz_porosity=itz_porosity,
                       cell=PACK_CELL, growth_range=GROWTH_RANGE, log=log)
-    return _assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max,
+    return assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max,
                      dict(aggregate_size=aggregate_size, itz_d=itz_d, itz_layers=int(itz_layers),
                           itz_porosity_target=itz_porosity, itz_width=w * L))
-
-
-PACK_CELL = 0.25   # scalable generator's raster cell, x the mean mortar radius
-
-
-def _first_growth(porosity, phi_sum):
-    """First trial growth factor of the scalable search: the no-overlap estimate, raised for a
-    dense packing by the overlap a large 5 % packing has (~8.5 %)."""
-    return math.sqrt((1.0 - porosity) / phi_sum) * (1.085 if porosity < 0.15 else 1.0)
-
-
-def _assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, extra) -> Packing:
-    """The Packing (metres) of a packer.pack result: mortar, then ITZ, then the fixed discs (one
-    clump id per aggregate: ``extra["clump_of"]``, else all clump 0); errors for a porosity out
-    of reach; info as the exact generator's."""
-    e_m, e_i, n_i = out["e_m"], out["e_i"], out["n_itz"]
-    n_m = len(out["r"]) - n_i
-    if abs(e_m) > POROSITY_TOLERANCE:
-        raise _unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_m, d_min, d_max)
-    if n_i and abs(e_i) > POROSITY_TOLERANCE:
-        raise ValueError(f"specimen.itz_porosity = {extra['itz_porosity_target']:g} cannot be reached with "
-                         f"{n_i} discs of specimen.itz_d = {extra['itz_d']:g} m: the generator got "
-                         f"{extra['itz_porosity_target'] + e_i:.4g} at best")
-    fc, fr = (np.zeros((0, 2)), np.zeros(0)) if fixed is None else fixed
-    clump_of = np.asarray(extra.pop("clump_of", np.zeros(len(fr), np.int32)), np.int32)
-    x, y = (np.concatenate([out["xy"][:, k], fc[:, k]]) * L for k in (0, 1))
-    r = np.concatenate([out["r"], fr]) * L
-    phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, len(fr)])
-    clump = np.concatenate([np.full(n_m + n_i, -1, np.int32), clump_of])
-    z, ov, zn = _contact_stats(x, y, r, clump)
-    zm, ovm, _ = _contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    info = dict(kind=kind, seed=seed, generator="scalable", generator_cells=list(out["cells"]),
-                growth_factor=float(out["g"]), growth_factor_itz=1.0, relaxations=out["evals"],
-                relax_iterations=out["iters"], n_mortar=n_m, n_itz=n_i, n_aggregate=len(fr),
-                coordination=z, coordination_near=zn, mean_overlap_over_R=ov, coordination_mortar=zm,
-                mean_overlap_over_R_mortar=ovm, d_min=d_min, d_max=d_max,
-                d_mortar_min=float(2 * r[:n_m].min()), d_mortar_max=float(2 * r[:n_m].max()),
-                porosity_target=porosity, porosity_estimate=float(porosity + e_m), blas="; ".join(kernels()))
-    if fixed is not None:
-        info.update(aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(),
-                    aggregate_r=(fr * L).tolist())
-        info.update({k: v for k, v in extra.items() if k not in ("itz_d", "itz_layers", "itz_porosity_target")})
-    if n_i:
-        info.update(itz_d=extra["itz_d"], itz_layers=extra["itz_layers"],
-                    itz_porosity_target=extra["itz_porosity_target"],
-                    itz_porosity_estimate=float(extra["itz_porosity_target"] + e_i), itz_interface_shift_m=0.0)
-    return Packing(x, y, r, phase, clump, float(width), float(height), info)
 
 
 def fingerprint(p: Packing) -> str:
@@ -674,8 +564,6 @@ def check_geometry(p: Packing, where="specimen") -> None:
 def save_csv(p: Packing, path) -> None:
     """Write header "x,y,r,phase,clump" and one row per disc (metres, %.17g: exact round trip),
     atomically (output.atomic_path)."""
-    from .output import atomic_path
-
     with atomic_path(path) as tmp, open(tmp, "w", newline="") as fh:
         fh.write(",".join(_COLUMNS) + "\n")
         for row in zip(p.x, p.y, p.r, p.phase, p.clump):

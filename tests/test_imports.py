@@ -12,12 +12,6 @@ PACKAGE = Path(__file__).resolve().parents[1] / "dempore_warp"
 PHYSICS = ("dempore_warp.dem", "dempore_warp.flow", "dempore_warp.network", "dempore_warp.coupling")
 CONFIG = "dempore_warp.config"
 
-# Known cycles, each named by its modules: an entry here is a debt to pay, and any other cycle
-# fails.
-KNOWN_CYCLES = {
-    frozenset({"dempore_warp.specimen", "dempore_warp.grading"}),  # grading uses specimen's packing helpers
-}
-
 
 def modules():
     """{dotted module name: path} of every module of the package."""
@@ -107,7 +101,7 @@ def test_graph_sees_the_package():
 
 def test_no_import_cycles():
     edges = import_edges()
-    bad = [c for c in cycles(edges) if frozenset(c) not in KNOWN_CYCLES]
+    bad = cycles(edges)
     lines = []
     for comp in bad:
         inside = set(comp)
