@@ -1,7 +1,7 @@
 """Compile every Warp module of dempore_warp for a CUDA architecture on a machine without a GPU
 (NVRTC, which Warp's wheel carries): a check that the kernels build for cuda:0 where no GPU is at hand.
 
-    python bench/cuda_compile.py [--arch 90] [--tests tests/test_flow_liquid.py ...]
+    python bench/cuda_compile.py [--arch 90] [--tests tests/flow/test_flow_liquid.py ...]
 
 Generic kernels (``dtype=Any``) exist only as the overloads a run has used, so it first runs
 test files in this process on the CPU (default: the flow's device Newton, its AMG and
@@ -25,9 +25,9 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, ROOT)
 
-TESTS = ["tests/test_flow_liquid.py", "tests/test_flow_amg.py", "tests/test_flow_bicgstab.py",
-         "tests/test_flow_newton_device.py", "tests/test_flow.py", "tests/test_dem_contact.py",
-         "tests/test_coupling.py"]
+TESTS = ["tests/flow/test_flow_liquid.py", "tests/flow/test_flow_amg.py", "tests/flow/test_flow_bicgstab.py",
+         "tests/flow/test_flow_newton_device.py", "tests/flow/test_flow.py", "tests/dem/test_dem_contact.py",
+         "tests/coupling/test_coupling.py"]
 MODULES = ["flow.newton_laws", "flow.amg", "flow.bicgstab", "flow.newton_device", "flow.eos", "flow.explicit",
            "flow.fluxes", "dem.contacts", "dem.forces", "dem.integrate", "dem.snapshot", "coupling.pressure_forces"]
 

@@ -3,7 +3,7 @@
 # beside the capillary test. Dry specimen (gas at 0.1 MPa), liquid at 0.14 MPa along the bottom, gas
 # at 0.10 MPa on the top (gas escapes), sides sealed, 90 s. The specimen, network, fluid and flow of
 # capillary_aggregate.yaml, with the stage's flow.dt_max (capillary.sorptivity_dt_max, 1 s): the stage
-# field for field (tests/test_suite_split.py), so the same steps and the same S.
+# field for field (tests/workflows/test_suite_split.py), so the same steps and the same S.
 name: sorptivity_aggregate
 test: sorptivity
 device: cpu

@@ -1,7 +1,7 @@
 """docs/config.md from the config schema: every key with its type, default, unit and allowed values.
 
 ``python -m dempore_warp.config_doc > docs/config.md`` regenerates the page;
-``tests/test_docs_config.py`` fails when the committed page is out of step with the schema.
+``tests/config/test_docs_config.py`` fails when the committed page is out of step with the schema.
 """
 
 import dataclasses
@@ -12,7 +12,7 @@ from .config import SECTIONS, Config, describe
 HEADER = """# Configuration reference
 
 Generated from the schema in `dempore_warp/config.py` by `python -m dempore_warp.config_doc > docs/config.md`;
-do not edit by hand (`tests/test_docs_config.py` checks that this page matches the schema).
+do not edit by hand (`tests/config/test_docs_config.py` checks that this page matches the schema).
 
 A run is one YAML file. Every value is in SI units (Pa, m, s, kg/m³, K); a string with a unit such
 as `"4 MPa"` is refused. Any key can be overridden on the command line with

@@ -19,6 +19,8 @@ Units are internal (the generator's length unit L, the mean mortar radius).
 """
 from __future__ import annotations
 
+import time
+
 import numpy as np
 from scipy.optimize import Bounds, minimize
 from scipy.spatial import cKDTree
@@ -220,8 +222,6 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
     The porosity is measured on a raster of cells ~``cell`` a side (unbiased for randomly placed
     discs; its standard error falls as 1 / sqrt(disc count)); the secant steps on ln g start
     with ``_slope``; every relaxation starts from the previous one's centres."""
-    import time
-
     t0, seen = time.perf_counter(), {"last": time.perf_counter(), "k": 0}
     pockets = bool(pockets and fixed is not None and len(fixed[1]) and w > 0 and opening > 0)
     R, mort_mask, itz_mask = (pocket_regions if pockets else regions)(W, H, cell, fixed, w, opening)

@@ -27,15 +27,23 @@ one seed's peak scatters by +-10 % (docs/validation.md).
 
 from __future__ import annotations
 
+import copy
+import signal
+import threading
 import time
 from pathlib import Path
 
+import h5py
+import numpy as np
 import yaml
 
+from .cluster import Executor, check_scheduler
 from .config import ConfigError, load_config, read_yaml
+from .driver import run_case
 from .output import RunLock, atomic_path, check_run_dir, write_json
-from .progress import fmt_duration
+from .progress import STOP, fmt_duration, stop_between_tasks, terminate
 from .report import ROW_KEYS, scene_rows, target_rows, write_report
+from .sweep import parse_seeds, run_batched, seed_stats
 
 SUITE_KEYS = {"suite", "cases", "scenes", "out", "scheduler"}
 CASE_KEYS = {"config", "set", "seeds"}
@@ -68,8 +76,6 @@ def _load(base, entry, where, extra):
 def _case_seeds(entry, cfg, where):
     """The seeds of a case's ``seeds`` key ('1-10', '1,3,5' or a list of integers), or None; only a
     uniaxial case takes them."""
-    from .sweep import parse_seeds
-
     text = entry.get("seeds") if isinstance(entry, dict) else None
     if text is None:
         return None
@@ -91,12 +97,6 @@ def seed_sweep(cfg, seeds, log=print):
     """The uniaxial test of ``cfg`` on every seed of ``seeds`` in one batched model: each seed's
     peak, their mean and sample standard deviation, the wall time; written to the case's folder as
     ``seed_sweep.json``."""
-    import copy
-
-    import numpy as np
-
-    from .sweep import run_batched, seed_stats
-
     cfgs = []
     for seed in seeds:
         c = copy.deepcopy(cfg)
@@ -124,8 +124,6 @@ def seed_sweep(cfg, seeds, log=print):
 
 def run_case_seeds(cfg, seeds, log=print):
     """run_case of ``cfg`` and, with ``seeds``, its batched seed sweep in the summary (``seed_sweep``)."""
-    from .driver import run_case
-
     summary = run_case(cfg, log=log)
     if seeds and summary.get("status") != "interrupted":
         sweep = seed_sweep(cfg, seeds, log=log)
@@ -138,15 +136,10 @@ def run_case_seeds(cfg, seeds, log=print):
 def _run_job(job, log=None):
     """One case as a task (here, in a worker process or on a Dask worker): its progress lines carry
     the case's name."""
-    import signal
-    import threading
-
-    from .progress import STOP, stop_between_tasks, terminate as _terminate
-
     cfg, title, quiet, seeds = job  # seeds: a uniaxial case's batched sweep, or None
     main = threading.current_thread() is threading.main_thread()  # a Dask worker runs tasks in threads
     if main:
-        signal.signal(signal.SIGTERM, _terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does
+        signal.signal(signal.SIGTERM, terminate)  # as in the main process: SIGTERM stops the case as Ctrl-C does
     if log is not None:  # in this process
         log(title)
         return run_case_seeds(cfg, seeds, log=log)
@@ -165,10 +158,6 @@ def _run_job(job, log=None):
 def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
     """run_case_seeds of every (config, title, seeds), in order in this process (jobs 1), in ``jobs``
     worker processes or on a Dask cluster (the cases are independent); the summaries in the same order."""
-    import copy
-
-    from .cluster import Executor
-
     t0, n = time.perf_counter(), len(jobs_list)
 
     def overall(done, next_name="", finished_name=""):
@@ -207,8 +196,6 @@ def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
 def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, scheduler=None):
     """Run the suite's cases and scenes (here, in ``jobs`` processes or on the Dask ``scheduler``,
     default the suite's ``scheduler`` key); write report.md and suite_summary.json; the report's path."""
-    from .cluster import check_scheduler
-
     path = Path(path)
     data = read_yaml(path, "suite file")
     unknown = set(data) - SUITE_KEYS
@@ -262,9 +249,7 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
 
 
 def _plot_scene(folder, sc, runs):
-    import h5py
-
-    from .plots_flow import plot_uptake
+    from .plots_flow import plot_uptake  # matplotlib: only when a scene is plotted
 
     curves = []
     for label, cfg, summary in runs:

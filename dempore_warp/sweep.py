@@ -28,13 +28,23 @@ import os
 import time
 from pathlib import Path
 
-import numpy as np
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
 
-from . import blas
+import numpy as np
+import yaml
+
+from . import __version__, blas
+from .cluster import Executor, check_scheduler
 from .config import ConfigError, apply_override, config_from_dict, read_yaml
 from .cost import check_runs
 from .dem.build import SWEEPABLE_PARAMS
+from .driver import make_packing, run_case, single_ch
+from .experiments.permeability import steady_permeability_batch
+from .experiments.uniaxial import run_uniaxial_batch
+from .output import RunLock, atomic_path, check_run_dir, write_json
 from .specimen import fingerprint
+from .wp_runtime import resolve_device
 
 # network keys a batched permeability run may vary per specimen: geometry only (network_union.py)
 FLOW_SWEEPABLE = ("ch", "h0", "gamma", "beta", "h_inf", "contact_gap", "itz_h0", "itz_contact_gap")
@@ -67,8 +77,6 @@ def parse_param(text):
     """'dem.tensile_strength=20e6,28e6' -> ('dem.tensile_strength', [20e6, 28e6]). Any config key
     but specimen.seed (``--seeds``); the values of a key a batch may vary are numbers, the others
     YAML scalars ('flow.scheme=implicit,explicit')."""
-    import yaml
-
     key, sep, values = str(text).partition("=")
     key = key.strip()
     if not sep or not key or not values.strip():
@@ -94,8 +102,6 @@ def parse_param(text):
 
 def _scalar(text):
     """'60' -> 60, '1e-6' -> 1e-06, 'implicit' -> 'implicit', 'true' -> True."""
-    import yaml
-
     for kind in (int, float):
         try:
             return kind(text)
@@ -128,8 +134,6 @@ def sweep_configs(raw, base_dir, seeds, param=None, overrides=()):
 
 
 def _yaml_scalar(value):
-    import yaml
-
     return yaml.safe_dump(value, default_flow_style=True).strip().removesuffix("...").strip()
 
 
@@ -184,17 +188,12 @@ def make_packings(specimen_cfgs, jobs=None):
     """The packings of many specimen sections; generated in ``jobs`` processes (default: the
     CPU count) when there are more than a few (a 400-sphere packing takes seconds), and kept for
     the next call in this process (the packings are not modified by the runs)."""
-    from .driver import make_packing
-
     keys = [repr(c) for c in specimen_cfgs]  # a parameter sweep repeats each seed's packing
     unique = {k: c for k, c in zip(keys, specimen_cfgs) if k not in _PACKINGS}
     jobs = jobs or os.cpu_count() or 1
     if len(unique) <= 2 or jobs == 1:
         made = {k: make_packing(c) for k, c in unique.items()}  # (none when all were kept)
     else:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-
         with ProcessPoolExecutor(min(jobs, len(unique)), mp_context=multiprocessing.get_context("spawn")) as pool:
             made = dict(zip(unique, pool.map(make_packing, unique.values())))
     if len(_PACKINGS) + len(made) > _PACKINGS_MAX:
@@ -206,10 +205,6 @@ def make_packings(specimen_cfgs, jobs=None):
 def run_batched(cfgs, batch=None, log=print, jobs=None):
     """Summaries of ``cfgs`` (all of one test: uniaxial, or one steady Darcy run each), ``batch``
     specimens per batched model (None: all at once); ``jobs`` processes generate the packings."""
-    from .driver import single_ch
-    from .experiments.permeability import steady_permeability_batch
-    from .experiments.uniaxial import run_uniaxial_batch
-
     size = len(cfgs) if not batch else int(batch)
     out = []
     for k in range(0, len(cfgs), size):
@@ -275,8 +270,6 @@ def seed_stats(rows, key=None):
 
 def _batch_task(item, log=None):
     """A task: one batched model of specimens; their summaries."""
-    from .wp_runtime import resolve_device
-
     cfgs, jobs = item
     for c in cfgs:
         c.device = resolve_device(c.device)
@@ -285,8 +278,6 @@ def _batch_task(item, log=None):
 
 def _case_task(item, log=None):
     """A task: one run of a test that is not batched (its run folder written); its summary."""
-    from .driver import run_case
-
     return [run_case(item, log=log or (lambda *a, **k: None))]
 
 
@@ -308,8 +299,6 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
     ``scheduler`` key); the numbers do not depend on where. The output folder is checked and
     locked before any work.
     """
-    from .output import RunLock, check_run_dir
-
     raw = read_yaml(config_path)
     cfgs, labels = sweep_configs(raw, Path(config_path).parent, seeds, param, overrides)
     check_runs(cfgs, "sweep", "--seeds or --param", workers=jobs or 1, log=log)
@@ -319,11 +308,6 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
 
 
 def _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, scheduler, jobs):
-    from . import __version__
-    from .cluster import Executor, check_scheduler
-    from .output import atomic_path, write_json
-    from .wp_runtime import resolve_device
-
     test = cfgs[0].test
     key = param[0] if param else None
     scheduler = check_scheduler(scheduler, "--scheduler") or check_scheduler(cfgs[0].scheduler, "config key 'scheduler'")
@@ -370,7 +354,7 @@ def _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, 
     with atomic_path(out / "sweep.csv") as tmp:
         tmp.write_text(buf.getvalue())
     if cfgs[0].output.figures:
-        from .plots import plot_sweep, save_options
+        from .plots import plot_sweep, save_options  # matplotlib: only with figures
 
         what = {"uniaxial": "peak stress", "permeability": "permeability"}.get(test, "uptake")
         plot_sweep(out / "sweep.png", rows, key, f"{cfgs[0].name}: {what} of {len(cfgs)} specimens",

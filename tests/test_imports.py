@@ -11,6 +11,8 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parents[1] / "dempore_warp"
 PHYSICS = ("dempore_warp.dem", "dempore_warp.flow", "dempore_warp.network", "dempore_warp.coupling")
 CONFIG = "dempore_warp.config"
+# the package modules a function may import where it needs them: they import matplotlib
+DEFERRED = ("dempore_warp.plots", "dempore_warp.plots_flow")
 
 
 def modules():
@@ -31,15 +33,19 @@ def _owner(name, mods):
     return name if name in mods else None
 
 
-def import_edges():
-    """[(importer, imported, 'file:line')]: every import of one package module by another. An
-    import of a module's own parent package (``from . import __version__``) is left out: Python
-    runs a parent package's ``__init__`` before any of its modules anyway."""
+def import_edges(local_only=False):
+    """[(importer, imported, 'file:line')]: every import of one package module by another (with
+    ``local_only``: the imports inside a function). An import of a module's own parent package
+    (``from . import __version__``) is left out: Python runs a parent package's ``__init__``
+    before any of its modules anyway."""
     mods = modules()
     edges = {}
     for mod, path in sorted(mods.items()):
         package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
-        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+        tree = ast.parse(path.read_text(), str(path))
+        roots = ([n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+                 if local_only else [tree])
+        for node in (n for root in roots for n in ast.walk(root)):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
@@ -114,3 +120,10 @@ def test_physics_does_not_import_config():
     bad = [f"{a} -> {b}  ({where})" for a, b, where in import_edges()
            if b == CONFIG and any(a == p or a.startswith(p + ".") for p in PHYSICS)]
     assert not bad, "physics modules import the config schema:\n" + "\n".join(bad)
+
+
+def test_function_local_imports_only_defer_plots():
+    """Inside a function the package imports only the plotting modules (matplotlib: loaded when a
+    figure is drawn); any other import of the package is at the top of its module."""
+    bad = [f"{a} -> {b}  ({where})" for a, b, where in import_edges(local_only=True) if b not in DEFERRED]
+    assert not bad, "function-local imports of the package (move them to the top):\n" + "\n".join(bad)

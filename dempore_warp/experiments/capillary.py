@@ -97,7 +97,7 @@ def first_crossing(t, y, level):
 def sorptivity_stage_config(cfg):
     """The config the sorptivity stage of a capillary case runs (``run_sorptivity``): the
     capillary test's inlet, vented on the opposite face, flow.dt_max = capillary.sorptivity_dt_max.
-    configs/sorptivity_<kind>.yaml are these for the paper's specimens (tests/test_suite_split.py)."""
+    configs/sorptivity_<kind>.yaml are these for the paper's specimens (tests/workflows/test_suite_split.py)."""
     return dataclasses.replace(cfg, network=dataclasses.replace(
         cfg.network, inlet_side=cfg.capillary.inlet_side,
         outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]),

@@ -13,6 +13,7 @@ import time
 
 import numpy as np
 
+from ..config import ConfigError
 from ..dem.compensated import plate_positions
 from ..dem.build import DemParams, SpecimenInput, build_dem_batch
 from ..dem.snapshot import snapshots as take_snapshots
@@ -105,8 +106,6 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     if m.compensated:  # hi + lo (dem/compensated.py): the low part resolves hi's rounding
         resolution = float(np.spacing(m.precision.np_dtype(resolution)))
     if speed.min() * m.dt < 64.0 * resolution:
-        from ..config import ConfigError
-
         fix = ("use precision: float64" if m.precision.name != "float64" else
                f"raise dem.dt (null: the stable step, {d.counters['dt_critical']:.3g} s limit) or uniaxial.strain_rate"
                if cfgs[0].dem.dt is not None else "raise uniaxial.strain_rate")

@@ -138,7 +138,7 @@ class ImplicitSystem:
         dF_l/dsa, dF_l/dsb, F_g, ...) of the mass rates a -> b (throat i -> j, VP -> reservoir)
         and their partials at the iterate (q, s) with the wet flags ``wet``: the device Newton's
         laws (newton_laws.phase_laws, mirroring fluxes.channel_rates) in one CPU kernel per set
-        (tests/test_flow_host_laws.py checks them against numpy on every branch)."""
+        (tests/flow/test_flow_host_laws.py checks them against numpy on every branch)."""
         if self._laws is None:  # the constants, the geometry, the iterate's buffers and the launches, once
             m, cpu, f64, i32 = self.m, "cpu", wp.float64, wp.int32
             a = lambda x, dt=f64: wp.array(np.ascontiguousarray(x), dtype=dt, device=cpu)  # noqa: E731
