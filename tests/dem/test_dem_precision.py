@@ -19,7 +19,7 @@ def test_float32_drift_far_below_the_coordinates_resolution(compensated, dem):
     they travel v t to float32's relative precision; without, every step rounds to 0 or one
     spacing and the distance is off by tens of percent."""
     m, d, _ = dem.scene([1e-2, 1.1e-2], [1e-2, 1e-2], [1e-4, 1e-4], plates=(-1.0, 1e-2 + 0.5e-2), precision="float32",
-                    damping=0.0, dt=5e-8)
+                        damping=0.0, dt=5e-8)
     m.compensated = compensated
     dem.set_velocity(d, [[1e-2, 0.0], [1e-2, 0.0]])
     d.plate_v.assign(np.array([0.0, -1e-2], np.float32))

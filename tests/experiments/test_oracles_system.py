@@ -156,7 +156,7 @@ def test_pressurised_pore_pushes_three_bonded_discs_apart_by_the_closed_form(dem
     x = np.array([3e-3, 3e-3 + A, 3e-3 + 0.5 * A])
     y = np.array([3e-3, 3e-3, 3e-3 + h])
     m, d, _ = dem.scene(x, y, np.full(3, R), young_modulus=E_C, depth=DEPTH, damping=0.7, dt=2e-8, bond_range=1.01,
-                    tensile_strength=1e9, cohesion=1e9)
+                        tensile_strength=1e9, cohesion=1e9)
     p = 2.0e6
     load = PressureLoad(m, np.stack([x, y], 1), np.array([[0, 1, 2]]), np.array([p]))
     runner = DemRunner(m, d, chunk=500, capture=False, external=load)
