@@ -4,7 +4,7 @@
 # (concrete_100mm_*.yaml): ch = 2.5946 (kappa of the mortar = 4e-16 m^2, T6), itz_ch = 2.8855 (kappa
 # of the p = 20 % packing = 4e-15 m^2, T6). Saturated; liquid at 4.0 MPa on the bottom, 1.0 MPa on
 # the top, sides sealed (the pressures of permeability_p05.yaml). docs/validation.md compares kappa
-# with the effective-medium estimate from the mortar's and the ITZ's kappa (tests/test_concrete_permeability.py).
+# with the effective-medium estimate from the mortar's and the ITZ's kappa (tests/specimen/test_concrete_permeability.py).
 name: concrete_30mm_permeability
 test: permeability
 device: cpu

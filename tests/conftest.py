@@ -63,6 +63,13 @@ def _paper_flow_params(boundary=None, initial_pressure=None, initial_saturation=
 
 
 @pytest.fixture(scope="session")
+def schema_flow_params():
+    """The builder of FlowParams of the schema's defaults (the calibrated model):
+    ``schema_flow_params(boundary, initial_pressure, initial_saturation, **overrides)``."""
+    return flow_params
+
+
+@pytest.fixture(scope="session")
 def paper_network_params():
     """The builder of NetworkParams with the paper's channel law: ``paper_network_params(**overrides)``."""
     return _paper_network_params

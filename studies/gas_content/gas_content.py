@@ -290,7 +290,7 @@ def analyse(out):
                                                        for f in FRACTIONS) + " |")
     lines += ["", "## The compression plateau", "",
               "Closed form for gas that stays: p_g -> p_in + P_c (the inlet faces' entry pressure), replaced "
-              "fraction 1 - p_0 / (p_in + P_c) (tests/test_flow_trapped_gas.py).", "",
+              "fraction 1 - p_0 / (p_in + P_c) (tests/flow/test_flow_trapped_gas.py).", "",
               "| variant | inlet faces' P_c median (quartiles) (MPa) | closed-form limit | compression part, max "
               "(at t) | mean gas pressure, max (MPa) |", "|---|---|---|---|---|"]
     for tag, r in res.items():

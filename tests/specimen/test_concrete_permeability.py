@@ -38,7 +38,7 @@ from dempore_warp.effective_medium import estimates, maxwell_factor, phase_areas
 from dempore_warp.experiments.permeability import steady_permeability
 from dempore_warp.scene import make_packing
 
-ROOT = Path(__file__).resolve().parents[1]
+ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs/concrete_30mm_permeability.yaml"
 SIDE = 0.02          # m: the concrete's box (about 40 aggregates of 2-4 mm)
 PHASE_SIDE = 0.007   # m: the single-phase packings' box (the paper's 400 discs per 10 x 10 mm of mortar)

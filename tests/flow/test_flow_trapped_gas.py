@@ -11,7 +11,6 @@ not depend on how much gas the VP started with."""
 import pytest
 
 from dempore_warp.flow import ImplicitRunner, build_flow
-from model_params import flow_params
 from test_flow import BOTTOM, P0, make_net
 
 H, L, V = 1.3e-6, 1e-4, 1e-13
@@ -19,10 +18,10 @@ P_RES = 1.4e5
 
 
 @pytest.mark.parametrize("s0", [0.97, 0.90, 0.70])
-def test_trapped_gas_is_compressed_isothermally_to_the_entry_pressure(s0):
+def test_trapped_gas_is_compressed_isothermally_to_the_entry_pressure(s0, schema_flow_params):
     net = make_net([V], faces=[(0, BOTTOM, H, L)])
-    m, d = build_flow(net, flow_params(boundary={"bottom": (P_RES, 1.0)}, initial_pressure=P0,
-                                       initial_saturation=s0))
+    m, d = build_flow(net, schema_flow_params(boundary={"bottom": (P_RES, 1.0)}, initial_pressure=P0,
+                                              initial_saturation=s0))
     g0 = float(d.vp_gas_mass.numpy()[0])
     r = ImplicitRunner(m, d, dt_max=1e-3)
     r.advance(0.05)
