@@ -103,13 +103,36 @@ def measure_porosity(p: Packing, cells: int = 1000, region_mask=None) -> float:
     return float(1.0 - cov[m].mean())
 
 
-def _outline_distance(X, Y, ax, ay, ar):
+def _outline_distance(X, Y, ax, ay, ar, nearest=32, chunk=65536):
     """min_k(|p - c_k| - r_k): distance from points to the union of discs (exact outside it,
-    negative inside). Same unit as the inputs."""
-    d = np.full(np.shape(X), np.inf)
-    for cx, cy, cr in zip(ax, ay, ar):
-        d = np.minimum(d, np.hypot(X - cx, Y - cy) - cr)
-    return d
+    negative inside). Same unit as the inputs.
+
+    Each point's minimum runs over its ``nearest`` closest centres (a k-d tree): a disc farther
+    than the last of them, at distance >= D, can only win where D - max r < the minimum found, and
+    only such points scan every centre within (minimum + max r). The terms are those of the
+    direct loop over all discs, so the result is the same bit for bit, in O(points log discs)
+    instead of O(points x discs) (a CSV concrete specimen has ~2e4 aggregate discs)."""
+    ax, ay, ar = (np.asarray(v, dtype=np.float64) for v in (ax, ay, ar))
+    shape = np.shape(X)
+    px, py = np.ravel(X).astype(np.float64), np.ravel(Y).astype(np.float64)
+    if len(ax) <= nearest:
+        d = np.full(px.shape, np.inf)
+        for cx, cy, cr in zip(ax, ay, ar):
+            d = np.minimum(d, np.hypot(px - cx, py - cy) - cr)
+        return d.reshape(shape)
+    tree, r_max = cKDTree(np.column_stack([ax, ay])), float(ar.max())
+    d = np.empty(px.shape)
+    for a in range(0, len(px), chunk):
+        qx, qy = px[a:a + chunk], py[a:a + chunk]
+        dist, idx = tree.query(np.column_stack([qx, qy]), k=nearest)
+        dc = (np.hypot(qx[:, None] - ax[idx], qy[:, None] - ay[idx]) - ar[idx]).min(axis=1)
+        far = np.nonzero(dist[:, -1] - r_max <= dc)[0]  # a disc beyond the nearest may still win
+        if len(far):
+            for t, cand in zip(far, tree.query_ball_point(np.column_stack([qx[far], qy[far]]), dc[far] + r_max)):
+                c = np.asarray(cand, dtype=np.intp)
+                dc[t] = min(dc[t], float((np.hypot(qx[t] - ax[c], qy[t] - ay[c]) - ar[c]).min()))
+        d[a:a + chunk] = dc
+    return d.reshape(shape)
 
 
 def _regions(p: Packing):

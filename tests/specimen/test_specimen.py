@@ -364,3 +364,18 @@ def test_shipped_packings_are_the_generators_seed_1(specs, name, kind):
     if SHIPPED_KERNELS not in p.info["blas"]:
         pytest.skip(f"this OpenBLAS picks other kernels ({p.info['blas']}): another packing for seed 1")
     assert fingerprint(q) == fingerprint(p)
+
+
+def test_outline_distance_equals_the_loop_over_every_disc():
+    """The k-d tree search of the distance to a union of discs against the direct minimum over all
+    discs (the oracle), bit for bit, with enough discs that many points need the wider search."""
+    from dempore_warp.specimen import _outline_distance
+
+    rng = np.random.default_rng(3)
+    for n in (5, 400):
+        ax, ay, ar = rng.uniform(0, 1e-2, n), rng.uniform(0, 1e-2, n), rng.uniform(1e-5, 2e-3, n)
+        X, Y = np.meshgrid(np.linspace(-1e-3, 1.1e-2, 120), np.linspace(-1e-3, 1.1e-2, 110))
+        direct = np.full(X.shape, np.inf)
+        for cx, cy, cr in zip(ax, ay, ar):
+            direct = np.minimum(direct, np.hypot(X - cx, Y - cy) - cr)
+        assert np.array_equal(_outline_distance(X, Y, ax, ay, ar), direct)
