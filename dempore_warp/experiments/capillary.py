@@ -226,6 +226,8 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     except KeyboardInterrupt:
         status, stop_reason = "interrupted", f"interrupted at t = {cf.fd.time:.4g} s of {cc.duration:g} s"
         log(f"interrupted at t = {cf.fd.time:.4g} s: writing what was computed")
+        if curve["time_s"] and cf.fd.time > curve["time_s"][-1]:  # the final values: the state reached
+            record(0)  # a row without maps
     except SkeletonLost as e:
         status, stop_reason = "skeleton_lost", str(e)
         log(f"the run ends: {e}; writing what was computed")

@@ -94,21 +94,28 @@ def run_sorptivity(cfg, packing, log=print):
     curve["time_s"].append(0.0), curve["absorbed_m"].append(0.0), curve["front_m"].append(0.0)
     curve["mean_saturation"].append(float(d.vp_saturation.numpy().mean())), curve["steps"].append(0)
     curve["pc_max_active_Pa"].append(0.0)
+
+    def sample():
+        """Append the state now to the curve; (saturation, absorbed depth)."""
+        nonlocal pc_max, re_max
+        sat = d.vp_saturation.numpy().astype(np.float64)
+        tl, _ = runner.applied_throat_rates()  # as stepped (flowcase.SchemeRunner.step_rates)
+        pcs = active_menisci(m, net, sat)
+        pc_now = float(pcs.max()) if len(pcs) else 0.0
+        pc_max = max(pc_max, pc_now)
+        re_max = max(re_max, max_reynolds(m, tl))
+        absorbed = (d.stored_mass()[0] - ml0) / m.rho0 / area
+        curve["time_s"].append(float(d.time)), curve["absorbed_m"].append(absorbed)
+        curve["front_m"].append(front_position(net, sat, inlet)), curve["mean_saturation"].append(float(sat.mean()))
+        curve["steps"].append(int(runner.steps)), curve["pc_max_active_Pa"].append(pc_now)
+        return sat, absorbed
+
     try:
         for k, t in enumerate(sample_times):
             runner.advance_to(float(t), callback=lambda: prog.update(  # progress within long intervals
                 k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s", sim_time=d.time))
             check_state(m, d, f"sorptivity, t = {d.time:.4g} s, step {runner.steps}")
-            sat = d.vp_saturation.numpy().astype(np.float64)
-            tl, _ = runner.applied_throat_rates()  # as stepped (flowcase.SchemeRunner.step_rates)
-            pcs = active_menisci(m, net, sat)
-            pc_now = float(pcs.max()) if len(pcs) else 0.0
-            pc_max = max(pc_max, pc_now)
-            re_max = max(re_max, max_reynolds(m, tl))
-            absorbed = (d.stored_mass()[0] - ml0) / m.rho0 / area
-            curve["time_s"].append(float(d.time)), curve["absorbed_m"].append(absorbed)
-            curve["front_m"].append(front_position(net, sat, inlet)), curve["mean_saturation"].append(float(sat.mean()))
-            curve["steps"].append(int(runner.steps)), curve["pc_max_active_Pa"].append(pc_now)
+            sat, absorbed = sample()
             if any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in map_times):
                 maps[f"t_{t:.6g}"] = {"time_s": float(d.time), "saturation": sat,
                                       "pressure_Pa": d.vp_pressure.numpy().astype(np.float64) + m.p0}
@@ -117,6 +124,8 @@ def run_sorptivity(cfg, packing, log=print):
     except KeyboardInterrupt:
         status = "interrupted"
         log(f"interrupted at t = {d.time:.4g} s: writing what was computed")
+        if d.time > curve["time_s"][-1]:  # the summary's final values are those of the state reached
+            sample()
     arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
     S, icpt, sel = fit_sorptivity(curve["time_s"], curve["absorbed_m"], curve["front_m"], length, sc.fit_start,
                                   sc.fit_front_fraction)

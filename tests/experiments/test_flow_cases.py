@@ -107,6 +107,37 @@ def test_sorptivity_short_run(tmp_path):
         assert (out / png).stat().st_size > 10_000
 
 
+def test_an_interrupted_sorptivity_reports_the_state_it_reached(tmp_path, monkeypatch):
+    """A Ctrl-C before the first sample: the summary's absorbed depth is the liquid taken up by
+    then (the mass balance's inflow over rho0 x the inlet's area), not the t = 0 sample's zero."""
+    from dempore_warp.experiments import flowcase
+
+    calls = {"n": 0}
+    advance = flowcase.SchemeRunner.advance_to
+
+    def cut(self, t, callback=None):
+        calls["n"] += 1
+        if calls["n"] == 1:  # part of the way to the first sample, then the interrupt
+            advance(self, 0.5 * t, callback)
+            raise KeyboardInterrupt
+        return advance(self, t, callback)
+
+    monkeypatch.setattr(flowcase.SchemeRunner, "advance_to", cut)
+    out = tmp_path / "sorp"
+    args = ["run", "configs/sorptivity_mortar.yaml", "--quiet", "--out", str(out), "--set", "sorptivity.duration=0.01",
+            "--set", "sorptivity.samples=8", "--set", "sorptivity.map_times=[0.01]"]
+    for s in TINY:
+        args += ["--set", s]
+    assert main(args) == 130
+    s = json.loads((out / "summary.json").read_text())
+    assert s["status"] == "interrupted" and s["simulated_time_s"] > 0
+    inflow = s["mass_balance"]["liquid"]["inflow"] - s["mass_balance"]["liquid"]["outflow"]
+    cfg = load_config("configs/sorptivity_mortar.yaml", overrides=TINY)
+    area = s["depth_m"] * cfg.specimen.width
+    assert s["absorbed_final_mm"] > 0
+    assert s["absorbed_final_mm"] == pytest.approx(inflow / cfg.fluid.liquid_density / area * 1e3, rel=1e-6)
+
+
 def test_calibrate_recovers_a_known_h0(tmp_path):
     base = tmp_path / "perm.yaml"
     raw = yaml.safe_load(open("configs/permeability_p05.yaml"))
