@@ -24,6 +24,8 @@ specimen:
   itz_porosity: 0.20
   grading: {curve: fuller, exponent: 0.5, d_min: 2.0e-3, d_max: 16.0e-3, fraction: 0.45}
 dem:
+  aggregate_strength_ratio: 0.75  # as the uniaxial configs: the aggregate-mortar interface
+  itz_strength_ratio: 2.19    # as the uniaxial configs: ITZ-ITZ bonds (mean mortar radius / ITZ radius)
   depth_rule: mean_radius     # t_z = mean mortar radius, as the uniaxial configs
   bond_range: 1.1             # as the uniaxial configs (the DEM calibration)
   dt: null

@@ -24,6 +24,8 @@ specimen:
   itz_porosity: 0.20
   grading: {curve: fuller, exponent: 0.5, d_min: 2.0e-3, d_max: 16.0e-3, fraction: 0.45}
 dem:
+  aggregate_strength_ratio: 0.75  # as the uniaxial configs: the aggregate-mortar interface
+  itz_strength_ratio: 2.19    # as the uniaxial configs: ITZ-ITZ bonds (mean mortar radius / ITZ radius)
   young_modulus: 16.8e9       # E_c (paper)
   stiffness_ratio: 0.20       # nu_c (paper)
   cohesion: 180.0e6           # C_c (paper)
