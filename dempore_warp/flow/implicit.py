@@ -45,13 +45,13 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
 
-from .eos import update_pressure
-from .explicit import FlowDiverged, mass_balance, update_masses
-from .fluxes import host_conductances, raw_fluxes, scatter_fluxes, zero_rates
+from .explicit import FlowDiverged, mass_balance
+from .fluxes import host_conductances, raw_fluxes
+from .launches import Launches
 from .laws import make_flow_laws
 from .newton_common import (DS_CHOP, LINE_SEARCH, MAX_NEWTON, PREDICTORS, ROUNDOFF, STALL_TOL,  # noqa: F401
-                            STALL_WINDOW, StepFailed, newton_done, stalled)
-from .newton_device import DeviceSteps, DeviceSystem, device_implicit_step
+                            STALL_WINDOW, Norms, StepFailed, conservative_update, newton_done, newton_solve, stalled)
+from .newton_device import DeviceSteps
 from .newton_kernels import VP_C, VP_DRHO_G, VP_DRHO_L, VP_LAWS, VP_RHO_G, VP_RHO_L, channel_laws, vp_laws
 
 PREDICT_MAX = 4.0  # largest dt / dt_last of the linear predictor (a step after one cut short by an output time)
@@ -168,6 +168,8 @@ class ImplicitSystem:
         self.pattern = pattern  # JacobianPattern (jacobian): the topology's, kept across geometry changes
         self.orders = {} if orders is None else orders  # lu_solve's column orders, by matrix size (the same)
         self._laws = None  # HostLaws, built at the first evaluation
+        self.launches = Launches(m.device)  # the mass update's launches on the state's device
+        self.linear_iterations = 0  # (no iterative linear solver)
         self.newton_iterations = 0  # of the last implicit_step (the iterations it did, failed or not)
         self.predicted_starts = 0  # implicit_steps that started from the predicted iterate
         self.liquid_solves = 0  # Newton iterations solved on the liquid rows alone (no gas: implicit_step)
@@ -254,6 +256,130 @@ class Evaluation:
     noise: np.ndarray
 
 
+class HostNewton:
+    """The host backend of newton_common.newton_solve for one step of dt (implicit_step's
+    arguments): the iterate (q, s) and its Evaluation as numpy arrays, J assembled from the
+    laws' partials (rows scaled by rho V), solved by ``ImplicitSystem.lu_solve``."""
+
+    def __init__(self, m, d, dt, ws, wet=None, guess=None, predicted=None, liquid_solve=True):
+        self.m, self.system, self.dt, self.n = m, ws, dt, m.n_pores
+        self.ml0 = d.vp_liquid_mass.numpy().astype(np.float64)
+        self.mg0 = d.vp_gas_mass.numpy().astype(np.float64)
+        q = d.vp_pressure.numpy().astype(np.float64)
+        s = d.vp_saturation.numpy().astype(np.float64)
+        self.V = V = d.vp_volume.numpy().astype(np.float64)
+        self.wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
+        if guess is not None:
+            q, s = np.asarray(guess[0], dtype=np.float64), np.asarray(guess[1], dtype=np.float64)
+        self.q, self.s, self.predicted = q, s, predicted
+        self.no_gas_in = bool(liquid_solve) and bool(np.all(ws.face_wet)) and bool(np.all(self.mg0 == 0.0))
+        self.scale_l = 1.0 / (m.rho0 * V)
+        self.scale_g = 1.0 / (((m.p0 + 0.0) / m.rt_over_m) * V)
+        fq_max = float(np.max(np.abs(ws.face_pressure))) if len(ws.face_pressure) else 0.0
+        self.dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + fq_max)
+
+    def evaluate(self, q, s):
+        """The Evaluation (laws, residuals, their round-off floor) at the iterate (q, s)."""
+        ws, n, dt, V = self.system, self.n, self.dt, self.V
+        throats, faces, vp = ws.laws(q, s, self.wet)
+        Fl_t, Fl_f, Fg_t, Fg_f = throats.liquid.rate, faces.liquid.rate, throats.gas.rate, faces.gas.rate
+        ml, mg = vp.rho_l * s * V, vp.rho_g * (1.0 - s) * V
+        Rl = (ml - self.ml0 + dt * _net_out(ws, Fl_t, Fl_f, n)) * self.scale_l
+        Rg = (mg - self.mg0 + dt * _net_out(ws, Fg_t, Fg_f, n)) * self.scale_g
+        # the round-off floor of each residual: its masses and its channel fluxes carry ~eps relative
+        # error, which a VP of tiny V (the volume floor) turns into a large pressure error
+        Nl = ROUNDOFF * (ml + self.ml0 + dt * _net_abs(ws, Fl_t, Fl_f, n)) * self.scale_l
+        Ng = ROUNDOFF * (mg + self.mg0 + dt * _net_abs(ws, Fg_t, Fg_f, n)) * self.scale_g
+        return Evaluation(throats, faces, vp, Rl, Rg, np.maximum(Nl, Ng))
+
+    def norms(self, ev, q, base=None):
+        """Norms of ``ev`` at the iterate with pressure q: the residual as a pressure error (Pa),
+        volume fraction / compressibility; the largest of what exceeds the round-off floor;
+        ``rms_at_base`` at the compressibilities ``base`` (default ev's own)."""
+        if self.n == 0:
+            return Norms(0.0, 0.0, 0.0, 0.0)
+        C = ev.vp.compressibility
+        e = np.maximum(np.abs(ev.R_l), np.abs(ev.R_g))
+        ec = e / C
+        rms = float(np.sqrt(np.mean(ec * ec)))
+        if base is not None:
+            eb = e / base
+            rms_at_base = float(np.sqrt(np.mean(eb * eb)))
+        else:
+            rms_at_base = rms
+        return Norms(float(np.max(np.maximum(ec - ev.noise / C, 0.0))), rms, rms_at_base, float(np.max(np.abs(q))))
+
+    def start(self):
+        self.ev = self.evaluate(self.q, self.s)
+        got = self.norms(self.ev, self.q)
+        if self.predicted is not None:
+            qp, sp_ = (np.asarray(a, dtype=np.float64) for a in self.predicted)
+            cand = self.evaluate(qp, sp_)
+            got_p = self.norms(cand, qp)
+            if got_p.largest < got.largest:
+                self.q, self.s, self.ev, got = qp, sp_, cand, got_p
+                self.system.predicted_starts += 1
+        return got
+
+    def worst_vp(self):
+        return int(np.argmax(np.maximum(np.abs(self.ev.R_l), np.abs(self.ev.R_g))))
+
+    def jacobian(self):
+        """J at the iterate (CSC), its entries in ImplicitSystem.jacobian_pattern's order: unknowns
+        q (0..n-1), s (n..2n-1); rows liquid (0..n-1), gas (n..2n-1)."""
+        ws, dt, ev, s, V = self.system, self.dt, self.ev, self.s, self.V
+        ti, tj, fp, scale_l, scale_g = ws.throat_i, ws.throat_j, ws.face_pore, self.scale_l, self.scale_g
+        vp = ev.vp
+        vals = [vp.drho_l * s * V * scale_l, vp.rho_l * V * scale_l, vp.drho_g * (1.0 - s) * V * scale_g,
+                -vp.rho_g * V * scale_g]
+        for ph, sc in ((ev.throats.liquid, scale_l), (ev.throats.gas, scale_g)):
+            for a, b in ((ph.d_qa, ph.d_qb), (ph.d_sa, ph.d_sb)):
+                # row i: +dt dF; row j: -dt dF; columns i (side a), j (side b)
+                vals += [dt * a * sc[ti], dt * b * sc[ti], -dt * a * sc[tj], -dt * b * sc[tj]]
+        for ph, sc in ((ev.faces.liquid, scale_l), (ev.faces.gas, scale_g)):
+            vals += [dt * ph.d_qa * sc[fp], dt * ph.d_sa * sc[fp]]
+        return ws.jacobian(np.concatenate(vals))
+
+    def solve(self, tol):
+        ws, n, ev = self.system, self.n, self.ev
+        J = self.jacobian()
+        liquid = self.no_gas_in and bool(np.all(self.wet)) and bool(np.all(self.s == 1.0))
+        try:
+            if liquid:
+                dx = np.concatenate([ws.lu_solve(J[:n, :n].tocsc(), -ev.R_l), np.zeros(n)])
+                ws.liquid_solves += 1
+            else:
+                dx = ws.lu_solve(J, -np.concatenate([ev.R_l, ev.R_g]))
+        except RuntimeError as exc:  # singular
+            raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
+        if not np.all(np.isfinite(dx)):
+            raise StepFailed("Newton: non-finite update")
+        self.dq = np.clip(dx[:n], -self.dq_max, self.dq_max)
+        self.ds = np.clip(dx[n:], -DS_CHOP, DS_CHOP)
+
+    def trial(self, lam):
+        self.qt, self.st = self.q + lam * self.dq, np.clip(self.s + lam * self.ds, 0.0, 1.0)
+        self.ev_t = self.evaluate(self.qt, self.st)
+        # the line search's merit keeps the scaling of its base point
+        return self.norms(self.ev_t, self.qt, base=self.ev.vp.compressibility)
+
+    def accept(self):
+        self.q, self.s, self.ev = self.qt, self.st, self.ev_t
+
+    def write_state(self, d):
+        m, ws, ev = self.m, self.system, self.ev
+        dtype = m.precision.np_dtype
+        if m.n_throats:
+            d.throat_flux_liquid.assign(ev.throats.liquid.rate.astype(dtype))
+            d.throat_flux_gas.assign(ev.throats.gas.rate.astype(dtype))
+        if m.n_faces:
+            fl_full, fg_full = np.zeros(m.n_faces), np.zeros(m.n_faces)
+            fl_full[ws.face_open], fg_full[ws.face_open] = ev.faces.liquid.rate, ev.faces.gas.rate
+            d.face_flux_liquid.assign(fl_full.astype(dtype))
+            d.face_flux_gas.assign(fg_full.astype(dtype))
+        d.vp_pressure.assign(self.q.astype(dtype))  # Newton guess for the EOS
+
+
 def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
                   guess=None, predicted=None, liquid_solve=True):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
@@ -266,119 +392,11 @@ def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=M
     are their diagonal alone and R_g = 0, so ds = 0 and the LU is that of the liquid rows' q
     block (n x n instead of 2n x 2n; ``system.liquid_solves`` counts them): the same update."""
     ws = system if system is not None else ImplicitSystem(m)
-    n, dt = m.n_pores, float(dt)
-    ti, tj, fp = ws.throat_i, ws.throat_j, ws.face_pore
-    ml0 = d.vp_liquid_mass.numpy().astype(np.float64)
-    mg0 = d.vp_gas_mass.numpy().astype(np.float64)
-    q = d.vp_pressure.numpy().astype(np.float64)
-    s = d.vp_saturation.numpy().astype(np.float64)
-    V = d.vp_volume.numpy().astype(np.float64)
-    wet = s >= m.s_wet if wet is None else np.asarray(wet, dtype=bool)
-    if guess is not None:
-        q, s = np.asarray(guess[0], dtype=np.float64), np.asarray(guess[1], dtype=np.float64)
-    no_gas_in = bool(liquid_solve) and bool(np.all(ws.face_wet)) and bool(np.all(mg0 == 0.0))
-    scale_l = 1.0 / (m.rho0 * V)
-    scale_g = 1.0 / (((m.p0 + 0.0) / m.rt_over_m) * V)
-    fq_max = float(np.max(np.abs(ws.face_pressure))) if len(ws.face_pressure) else 0.0
-    dq_max = 0.5 * (m.p0 + float(np.max(np.abs(q))) + fq_max)
-
-    def evaluate(q, s):
-        throats, faces, vp = ws.laws(q, s, wet)
-        Fl_t, Fl_f, Fg_t, Fg_f = throats.liquid.rate, faces.liquid.rate, throats.gas.rate, faces.gas.rate
-        ml, mg = vp.rho_l * s * V, vp.rho_g * (1.0 - s) * V
-        Rl = (ml - ml0 + dt * _net_out(ws, Fl_t, Fl_f, n)) * scale_l
-        Rg = (mg - mg0 + dt * _net_out(ws, Fg_t, Fg_f, n)) * scale_g
-        # the round-off floor of each residual: its masses and its channel fluxes carry ~eps relative
-        # error, which a VP of tiny V (the volume floor) turns into a large pressure error
-        Nl = ROUNDOFF * (ml + ml0 + dt * _net_abs(ws, Fl_t, Fl_f, n)) * scale_l
-        Ng = ROUNDOFF * (mg + mg0 + dt * _net_abs(ws, Fg_t, Fg_f, n)) * scale_g
-        return Evaluation(throats, faces, vp, Rl, Rg, np.maximum(Nl, Ng))
-
-    def norm(Rl, Rg, C, noise=None):
-        """(largest, rms) residual as a pressure error (Pa): volume fraction / compressibility C.
-        With ``noise`` (the residuals' round-off floor), the largest is of what exceeds it."""
-        if n == 0:
-            return 0.0, 0.0
-        e = np.maximum(np.abs(Rl), np.abs(Rg)) / C
-        big = e if noise is None else np.maximum(e - noise / C, 0.0)
-        return float(np.max(big)), float(np.sqrt(np.mean(e * e)))
-
-    ev = evaluate(q, s)
-    err, l2 = norm(ev.R_l, ev.R_g, ev.vp.compressibility, ev.noise)
-    if predicted is not None:
-        qp, sp_ = np.asarray(predicted[0], dtype=np.float64), np.asarray(predicted[1], dtype=np.float64)
-        cand = evaluate(qp, sp_)
-        err_p, l2_p = norm(cand.R_l, cand.R_g, cand.vp.compressibility, cand.noise)
-        if err_p < err:
-            q, s, ev, err, l2 = qp, sp_, cand, err_p, l2_p
-            ws.predicted_starts += 1
-    tol = newton_tol * (m.p0 + float(np.max(np.abs(q))) if n else m.p0)
-    history = [err]
-    for it in range(max_newton + 1):
-        ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
-        if newton_done(it, history, tol, max_newton, accept_tol,
-                       lambda: int(np.argmax(np.maximum(np.abs(ev.R_l), np.abs(ev.R_g))))):
-            break
-        # unknowns: q (0..n-1), s (n..2n-1); rows: liquid (0..n-1), gas (n..2n-1); the order of
-        # the blocks is that of ImplicitSystem.jacobian_pattern
-        vp = ev.vp
-        vals = [vp.drho_l * s * V * scale_l, vp.rho_l * V * scale_l, vp.drho_g * (1.0 - s) * V * scale_g,
-                -vp.rho_g * V * scale_g]
-        for ph, sc in ((ev.throats.liquid, scale_l), (ev.throats.gas, scale_g)):
-            for a, b in ((ph.d_qa, ph.d_qb), (ph.d_sa, ph.d_sb)):
-                # row i: +dt dF; row j: -dt dF; columns i (side a), j (side b)
-                vals += [dt * a * sc[ti], dt * b * sc[ti], -dt * a * sc[tj], -dt * b * sc[tj]]
-        for ph, sc in ((ev.faces.liquid, scale_l), (ev.faces.gas, scale_g)):
-            vals += [dt * ph.d_qa * sc[fp], dt * ph.d_sa * sc[fp]]
-        J = ws.jacobian(np.concatenate(vals))
-        liquid = no_gas_in and bool(np.all(wet)) and bool(np.all(s == 1.0))
-        try:
-            if liquid:
-                dx = np.concatenate([ws.lu_solve(J[:n, :n].tocsc(), -ev.R_l), np.zeros(n)])
-                ws.liquid_solves += 1
-            else:
-                dx = ws.lu_solve(J, -np.concatenate([ev.R_l, ev.R_g]))
-        except RuntimeError as exc:  # singular
-            raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
-        if not np.all(np.isfinite(dx)):
-            raise StepFailed("Newton: non-finite update")
-        dq = np.clip(dx[:n], -dq_max, dq_max)
-        ds = np.clip(dx[n:], -DS_CHOP, DS_CHOP)
-        lam = 1.0
-        C0 = ev.vp.compressibility  # the line search's merit keeps the scaling of its base point
-        _, l2 = norm(ev.R_l, ev.R_g, C0)
-        for _ls in range(LINE_SEARCH):
-            qt, st = q + lam * dq, np.clip(s + lam * ds, 0.0, 1.0)
-            trial = evaluate(qt, st)
-            _, l2_t = norm(trial.R_l, trial.R_g, C0)
-            if l2_t < l2 or _ls == LINE_SEARCH - 1:
-                break
-            lam *= 0.5
-        q, s, ev = qt, st, trial
-        err, l2 = norm(ev.R_l, ev.R_g, ev.vp.compressibility, ev.noise)
-        history.append(err)
-    # conservative mass update from the fluxes at the converged state
-    dtype = m.precision.np_dtype
-    fl_full = np.zeros(m.n_faces)
-    fg_full = np.zeros(m.n_faces)
-    fl_full[ws.face_open], fg_full[ws.face_open] = ev.faces.liquid.rate, ev.faces.gas.rate
-    wp.launch(zero_rates, n, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=m.device)
-    d.alpha_liquid.fill_(1.0)
-    d.alpha_gas.fill_(1.0)
-    if m.n_throats:
-        d.throat_flux_liquid.assign(ev.throats.liquid.rate.astype(dtype))
-        d.throat_flux_gas.assign(ev.throats.gas.rate.astype(dtype))
-    if m.n_faces:
-        d.face_flux_liquid.assign(fl_full.astype(dtype))
-        d.face_flux_gas.assign(fg_full.astype(dtype))
-    scatter_fluxes(m, d, dt)
-    wp.launch(update_masses, n, inputs=[m.precision.s(dt), d.rate_liquid, d.rate_gas],
-              outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass], device=m.device)
-    d.vp_pressure.assign(q.astype(dtype))  # Newton guess for the EOS
-    update_pressure(m, d)
-    d.step += 1
-    d.time += dt
-    return q
+    dt = float(dt)
+    newton = HostNewton(m, d, dt, ws, wet=wet, guess=guess, predicted=predicted, liquid_solve=liquid_solve)
+    newton_solve(newton, m.p0, m.n_pores, newton_tol=newton_tol, max_newton=max_newton, accept_tol=accept_tol)
+    conservative_update(m, d, dt, ws.launches, newton)
+    return newton.q
 
 
 LINEAR_SOLVERS = ("direct", "iterative")
@@ -438,6 +456,93 @@ class WarmHistory:
     s_last: np.ndarray
 
 
+class HostSteps:
+    """What ImplicitRunner needs around a host Newton step (newton_device.DeviceSteps' interface,
+    on host arrays): the step's system, a host copy of the state to undo a rejected step, the
+    weighted saturation change, the wet flags and the warm start's and predictor's history."""
+
+    def __init__(self, m, d, weight, wet, liquid_solve=True):
+        self.m, self.d, self.weight, self.liquid_solve = m, d, weight, bool(liquid_solve)
+        self.flags = wet
+        self._history = None  # WarmHistory of the last accepted step
+        self._start = None  # StepStart of the step under way
+
+    @property
+    def flags(self):
+        """Wet flags (host bool)."""
+        return self._wet
+
+    @flags.setter
+    def flags(self, wet):
+        self._wet = np.asarray(wet, dtype=bool)
+
+    def system(self, old):
+        """The Newton's ImplicitSystem for the model's geometry (J's pattern and the LU's column
+        orders kept from ``old``: the same network)."""
+        return ImplicitSystem(self.m, pattern=old.pattern if old is not None else None,
+                              orders=old.orders if old is not None else None)
+
+    def save(self):
+        self._start = StepStart.of(self.d)
+        return self._start
+
+    def restore(self, saved):
+        saved.restore(self.d)
+
+    def take(self, dt, system, ratio, warm_start, **opts):
+        """implicit_step from the warm start's and the predictor's iterates (``ratio``: the
+        predictor's dt / dt_last, or None)."""
+        guess, predicted = self._guess(ratio, warm_start)
+        implicit_step(self.m, self.d, dt, system, wet=self._wet, guess=guess, predicted=predicted,
+                      liquid_solve=self.liquid_solve, **opts)
+
+    def _guess(self, ratio, warm_start):
+        """Newton's first iterates: (the state with the warm start, or None: the state; the
+        predictor's, or None)."""
+        h = self._history
+        if h is None:
+            return None, None
+        back = ((h.wet_before == self._wet) & (h.wet_last != self._wet)
+                if warm_start and h.wet_before is not None else None)
+        q = self._start.copies["vp_pressure"].astype(np.float64)
+        s = self._start.copies["vp_saturation"].astype(np.float64)
+        guess = None
+        if back is not None and back.any():
+            q[back], s[back] = h.q_last[back], h.s_last[back]
+            guess = q, s
+        if ratio is None:
+            return guess, None
+        held = h.wet_last == self._wet
+        qp = q.copy()
+        qp[held] += ratio * (q[held] - h.q_last[held])
+        return guess, (qp, s)
+
+    def change(self):
+        """(largest weighted saturation change since save(), all pressures finite)."""
+        s0 = self._start.copies["vp_saturation"].astype(np.float64)
+        s1 = self.d.vp_saturation.numpy().astype(np.float64)
+        ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
+        return ds, bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
+
+    def remember(self):
+        """After an accepted step (before its flags are updated): keep its flags and start."""
+        start = self._start.copies
+        self._history = WarmHistory(None if self._history is None else self._history.wet_last, self._wet.copy(),
+                                    start["vp_pressure"].astype(np.float64), start["vp_saturation"].astype(np.float64))
+
+    def update_wet(self, s_dry):
+        s1 = self.d.vp_saturation.numpy().astype(np.float64)
+        self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= s_dry))
+
+    def history(self):
+        """As ImplicitRunner.warm_history: (flags k-1 or None, flags k, q, s) or None."""
+        h = self._history
+        return None if h is None else (h.wet_before, h.wet_last, h.q_last, h.s_last)
+
+    def set_history(self, h):
+        self._history = None if h is None else WarmHistory(*(None if a is None else np.asarray(a) for a in h))
+
+
 class ImplicitRunner:
     """Advance the implicit flow to a target time with dt limited by the saturation change.
 
@@ -489,106 +594,62 @@ class ImplicitRunner:
         self.retries = 0
         self.newton_iterations = 0  # of every trial step
         self.warm_start = bool(warm_start)
-        self._history = None  # host LU: WarmHistory of the last accepted step
         self.last_failure = ""
         self._rejected = False
         wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
+        # the backend: the step, its undo, saturation change, wet flags and warm-start history
         if self.iterative:
-            self._dev = DeviceSteps(m, d, self.weight, wet)
+            self._steps = DeviceSteps(m, d, self.weight, wet, system_options=dict(
+                newton_tol=self.newton_tol, linear_tol=self.linear_tol, linear_maxiter=self.linear_maxiter,
+                preconditioner=preconditioner, amg_precision=amg_precision, liquid_solve=self.liquid_solve))
         else:
-            self._wet = wet
+            self._steps = HostSteps(m, d, self.weight, wet, liquid_solve=self.liquid_solve)
         self.system = None
         self.refresh_geometry()
 
     def refresh_geometry(self):
-        """The model's V, h, L changed in place (coupling): rebuild the Newton's system."""
-        if self.iterative and self.system is not None:
-            self.system.refresh_geometry()  # same network: J's topology and the solver are kept
-        elif self.iterative:
-            self.system = DeviceSystem(self.m, newton_tol=self.newton_tol, linear_tol=self.linear_tol,
-                                       linear_maxiter=self.linear_maxiter, preconditioner=self.preconditioner,
-                                       amg_precision=self.amg_precision, liquid_solve=self.liquid_solve)
-        else:
-            old = self.system
-            self.system = ImplicitSystem(self.m, pattern=old.pattern if old is not None else None,
-                                         orders=old.orders if old is not None else None)
+        """The model's V, h, L changed in place (coupling): rebuild (or refresh) the Newton's system."""
+        self.system = self._steps.system(self.system)
 
     @property
     def wet(self):
         """Wet flags (host bool copy; checkpoints save and restore them)."""
-        return self._dev.wet.numpy() != 0 if self.iterative else self._wet
+        return self._steps.flags
 
     @wet.setter
     def wet(self, flags):
-        if self.iterative:
-            self._dev.wet.assign(np.asarray(flags).astype(np.int32))
-        else:
-            self._wet = np.asarray(flags, dtype=bool)
+        self._steps.flags = flags
 
     @property
     def linear_iterations(self):
         """Iterations of the iterative linear solver so far (0 with the direct one)."""
-        return self.system.linear_iterations if self.iterative else 0
-
-    def _save(self):
-        return StepStart.of(self.d)
-
-    def _restore(self, saved):
-        saved.restore(self.d)
-
-    def _trial(self, dt):
-        """Take the Newton step; returns (ds, finite) or raises StepFailed (state untouched)."""
-        opts = dict(newton_tol=self.newton_tol, max_newton=self.max_newton, accept_tol=self.accept_tol)
-        if self.iterative:
-            try:
-                device_implicit_step(self.m, self.d, dt, self.system, self._dev.wet,
-                                     warm=self._dev.warm_arrays() if self.warm_start else None,
-                                     predict=self._dev.predict_arrays(self._predict_ratio(dt)), **opts)
-            finally:
-                self.newton_iterations += self.system.newton_iterations
-            return self._dev.change()
-        s0 = self._start.copies["vp_saturation"].astype(np.float64)
-        guess, predicted = self._guess(s0, dt)
-        try:
-            implicit_step(self.m, self.d, dt, self.system, wet=self._wet, guess=guess, predicted=predicted,
-                          liquid_solve=self.liquid_solve, **opts)
-        finally:
-            self.newton_iterations += self.system.newton_iterations
-        s1 = self.d.vp_saturation.numpy().astype(np.float64)
-        ds = float(np.max(np.abs(s1 - s0) * self.weight)) if len(s1) else 0.0
-        return ds, bool(np.all(np.isfinite(self.d.vp_pressure.numpy())))
+        return self.system.linear_iterations
 
     def step(self, dt):
         """One trial step of dt with the saturation check; returns (accepted, ds)."""
-        dev = self._dev if self.iterative else None
-        self._start = dev.save() if dev else self._save()
+        steps = self._steps
+        start = steps.save()
+        opts = dict(newton_tol=self.newton_tol, max_newton=self.max_newton, accept_tol=self.accept_tol)
         try:
-            ds, finite = self._trial(dt)
+            steps.take(dt, self.system, self._predict_ratio(dt), self.warm_start, **opts)
         except StepFailed as exc:
             self.last_failure = str(exc)
             return False, float("inf")
+        finally:
+            self.newton_iterations += self.system.newton_iterations
+        ds, finite = steps.change()
         ok = finite and (ds <= self.ds_max or dt <= self.dt_min)
         if not finite:
             self.last_failure = "non-finite pressure"
         elif not ok:
             self.last_failure = f"saturation change {ds:.3g} > ds_max {self.ds_max:g}"
-        if not ok and dev:
-            dev.restore(self._start)
-        elif not ok:
-            self._restore(self._start)
-        elif dev:
-            dev.remember()
-            dev.update_wet(self.s_dry)
-        else:
-            s1 = self.d.vp_saturation.numpy().astype(np.float64)
-            start = self._start.copies
-            self._history = WarmHistory(None if self._history is None else self._history.wet_last, self._wet.copy(),
-                                        start["vp_pressure"].astype(np.float64),
-                                        start["vp_saturation"].astype(np.float64))
-            self._wet = (s1 >= self.m.s_wet) | (self._wet & (s1 >= self.s_dry))
-        if ok:
-            self.last_dt = float(dt)
-        return bool(ok), ds
+        if not ok:
+            steps.restore(start)
+            return False, ds
+        steps.remember()
+        steps.update_wet(self.s_dry)
+        self.last_dt = float(dt)
+        return True, ds
 
     def _predict_ratio(self, dt):
         """dt / dt_last of the linear predictor (capped), or None (no predictor, or no step yet)."""
@@ -596,43 +657,15 @@ class ImplicitRunner:
             return None
         return min(float(dt) / self.last_dt, PREDICT_MAX)
 
-    def _guess(self, s0, dt):
-        """Newton's first iterates for the host step: (the state with the warm start, or None:
-        the state; the predictor's, or None)."""
-        h = self._history
-        if h is None:
-            return None, None
-        ratio = self._predict_ratio(dt)
-        back = ((h.wet_before == self._wet) & (h.wet_last != self._wet)
-                if self.warm_start and h.wet_before is not None else None)
-        q = self._start.copies["vp_pressure"].astype(np.float64)
-        s = s0.copy()
-        guess = None
-        if back is not None and back.any():
-            q[back], s[back] = h.q_last[back], h.s_last[back]
-            guess = q, s
-        if ratio is None:
-            return guess, None
-        held = h.wet_last == self._wet
-        qp = q.copy()
-        qp[held] += ratio * (q[held] - h.q_last[held])
-        return guess, (qp, s)
-
     @property
     def warm_history(self):
         """What the warm start remembers, as host arrays (flags of step k-1 or None, flags of
         step k, q and s at step k's start) or None; checkpoints save and restore it."""
-        if self.iterative:
-            return self._dev.history()
-        h = self._history
-        return None if h is None else (h.wet_before, h.wet_last, h.q_last, h.s_last)
+        return self._steps.history()
 
     @warm_history.setter
     def warm_history(self, h):
-        if self.iterative:
-            self._dev.set_history(h)
-        else:
-            self._history = None if h is None else WarmHistory(*(None if a is None else np.asarray(a) for a in h))
+        self._steps.set_history(h)
 
     def advance(self, t_end, callback=None):
         """Advance to t_end; callback() (if given) is called after every trial step (progress)."""

@@ -28,7 +28,7 @@ The Newton iterate is float64 whatever the state's precision, as on the host.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any
 
 import numpy as np
 import scipy.sparse as sp
@@ -39,11 +39,10 @@ from scipy.sparse.linalg import splu
 from .amg import AMGPreconditioner
 from .blockops import safe_inverse
 from .bicgstab import BiCGSTAB
-from .eos import update_pressure
-from .explicit import update_masses
-from .fluxes import host_conductances, scatter_fluxes, zero_rates
+from .fluxes import host_conductances
 from .launches import Launches
-from .newton_common import DS_CHOP, LINE_SEARCH, MAX_NEWTON, PRECONDITIONERS, ROUNDOFF, StepFailed, newton_done
+from .newton_common import (DS_CHOP, MAX_NEWTON, PRECONDITIONERS, ROUNDOFF, Norms, StepFailed, conservative_update,
+                            newton_solve)
 from .laws import make_flow_laws
 from .newton_kernels import (JACOBIAN, JACOBIAN_AND_DIAGONAL, NO_JACOBIAN, face_eval, row_scales, throat_eval,
                              vp_residual, vp_start)
@@ -145,16 +144,6 @@ def split_flux(src: wp.array(dtype=wp.vec2d), dst_l: wp.array(dtype=Any), dst_g:
     v = src[i]
     dst_l[i] = type(dst_l[i])(v[0])
     dst_g[i] = type(dst_g[i])(v[1])
-
-
-class Norms(NamedTuple):
-    """The residual norms of one evaluation (Pa): the largest above its round-off floor, the rms,
-    the rms at the base point's scaling (the line search's merit), and the largest |q|."""
-
-    largest: float
-    rms: float
-    rms_at_base: float
-    q_max: float
 
 
 class DeviceSystem:
@@ -531,6 +520,84 @@ class LiquidSolve:
         ws.dx.assign(np.stack([host_lu(self.A, ws.rhs.numpy()[:, 0]), np.zeros(ws.n)], axis=1))
 
 
+class DeviceNewton:
+    """The device backend of newton_common.newton_solve for one step of dt on the DeviceSystem
+    ``ws`` (``wet``: the frozen wet flags, an int32 device array; ``warm``, ``predict``:
+    device_implicit_step's). The iterate and the trial are ws's two buffer sets; the first
+    line-search trial of an iteration is launched on the solve's dx before the solve's report
+    is read, so that one read-back serves both (redone after the host LU where BiCGSTAB stalled)."""
+
+    def __init__(self, m, d, dt, ws, wet, warm=None, predict=None):
+        self.m, self.system, self.wet, self.warm, self.predict = m, ws, wet, warm, predict
+        self.n = m.n_pores
+        ws.load(d, dt)
+
+    def start(self):
+        ws, n, wet = self.system, self.n, self.wet
+        if self.warm is not None and n:
+            ws.L.launch(warm_start, n, [*self.warm, wet, ws.q, ws.s])
+        if self.predict is not None and n:
+            # the predicted start in the trial buffers; taken where its largest residual is smaller
+            wet_last, q_last, ratio = self.predict
+            wp.copy(ws.qt, ws.q)
+            wp.copy(ws.st, ws.s)
+            ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
+            # both launched, then one read-back of both
+            ws.evaluate(ws.q, ws.s, wet, jacobian=False, into=CURRENT, read=False)
+            ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
+            both = ws.norms.numpy()
+            start = ws.read_norms(TRIAL, both)
+            if start.largest < ws.read_norms(CURRENT, both).largest:
+                ws.swap()
+                ws.predicted_starts += 1
+            else:
+                start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
+        else:
+            start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
+        self.dq_max = 0.5 * (self.m.p0 + start.q_max + ws.face_pressure_max)
+        return start
+
+    def worst_vp(self):
+        return int(np.argmax(self.system.err.numpy()))
+
+    def solve(self, tol):
+        ws = self.system
+        ws.launch_solve(tol)
+        wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
+        self._solve_read = False
+
+    def _update(self, lam):
+        ws = self.system
+        ws.L.launch(newton_update, self.n, [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(self.dq_max),
+                                            wp.float64(DS_CHOP), ws.qt, ws.st])
+
+    def trial(self, lam):
+        # every trial also assembles J: the last one is the next iterate, whose J is then ready
+        ws, wet = self.system, self.wet
+        self._update(lam)
+        if self._solve_read:
+            return ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
+        self._solve_read = True
+        ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
+        v = ws.norms.numpy()
+        ws.finish_solve(v)
+        if ws.fell_back:  # BiCGSTAB stalled, dx came from the host LU: the trial again
+            self._update(lam)
+            return ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
+        return ws.read_norms(TRIAL, v)
+
+    def accept(self):
+        self.system.swap()
+
+    def write_state(self, d):
+        ws, m, L = self.system, self.m, self.system.L
+        if m.n_throats:
+            L.launch(split_flux, m.n_throats, [ws.tflux, d.throat_flux_liquid, d.throat_flux_gas])
+        if m.n_faces:
+            L.launch(split_flux, m.n_faces, [ws.fflux, d.face_flux_liquid, d.face_flux_gas])
+        L.launch(from_f64, self.n, [ws.q, d.vp_pressure])  # Newton guess for the EOS
+
+
 def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
                          predict=None):
     """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
@@ -540,76 +607,10 @@ def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWT
     then ``predict``: (flags of step k, q at step k's start, dt / dt_k), Newton's first pressure
     extrapolated where the flags held, taken where its largest residual is the smaller
     (ImplicitRunner's predictor)."""
-    n, dt = m.n_pores, float(dt)
-    ws.load(d, dt)
-    if warm is not None and n:
-        ws.L.launch(warm_start, n, [*warm, wet, ws.q, ws.s])
-    if predict is not None and n:
-        # the predicted start in the trial buffers; taken where its largest residual is smaller
-        wet_last, q_last, ratio = predict
-        wp.copy(ws.qt, ws.q)
-        wp.copy(ws.st, ws.s)
-        ws.L.launch(predict_pressure, n, [wet_last, q_last, wet, wp.float64(ratio), ws.qt])
-        # both launched, then one read-back of both
-        ws.evaluate(ws.q, ws.s, wet, jacobian=False, into=CURRENT, read=False)
-        ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
-        both = ws.norms.numpy()
-        start = ws.read_norms(TRIAL, both)
-        if start.largest < ws.read_norms(CURRENT, both).largest:
-            ws.swap()
-            ws.predicted_starts += 1
-        else:
-            start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
-    else:
-        start = ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
-    big, l2, qmax = start.largest, start.rms, start.q_max
-    tol = newton_tol * (m.p0 + qmax if n else m.p0)
-    dq_max = 0.5 * (m.p0 + qmax + ws.face_pressure_max)
-    history = [big]
-    for it in range(max_newton + 1):
-        ws.newton_iterations = it  # so far (also when StepFailed leaves the loop)
-        if newton_done(it, history, tol, max_newton, accept_tol, lambda: int(np.argmax(ws.err.numpy()))):
-            break
-        ws.launch_solve(tol)
-        lam = 1.0
-        wp.copy(ws.c_base, ws.c_now)  # the line search's merit keeps the scaling of its base point
-        for _ls in range(LINE_SEARCH):
-            trial = [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(dq_max), wp.float64(DS_CHOP), ws.qt, ws.st]
-            ws.L.launch(newton_update, n, trial)
-            # every trial also assembles J: the last one is the next iterate, whose J is then ready
-            if _ls == 0:  # launched on the solve's dx before its report is read: one read-back for both
-                ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL, read=False)
-                v = ws.norms.numpy()
-                ws.finish_solve(v)
-                if ws.fell_back:  # BiCGSTAB stalled, dx came from the host LU: the trial again
-                    ws.L.launch(newton_update, n, trial)
-                    got = ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
-                else:
-                    got = ws.read_norms(TRIAL, v)
-            else:
-                got = ws.evaluate(ws.qt, ws.st, wet, jacobian=True, into=TRIAL)
-            if got.rms_at_base < l2 or _ls == LINE_SEARCH - 1:
-                break
-            lam *= 0.5
-        ws.swap()
-        big, l2 = got.largest, got.rms
-        history.append(big)
-    # conservative mass update from the fluxes at the converged state
-    L = ws.L
-    L.launch(zero_rates, n, [d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas])
-    d.alpha_liquid.fill_(1.0)
-    d.alpha_gas.fill_(1.0)
-    if m.n_throats:
-        L.launch(split_flux, m.n_throats, [ws.tflux, d.throat_flux_liquid, d.throat_flux_gas])
-    if m.n_faces:
-        L.launch(split_flux, m.n_faces, [ws.fflux, d.face_flux_liquid, d.face_flux_gas])
-    scatter_fluxes(m, d, dt)
-    L.launch(update_masses, n, [m.precision.s(dt), d.rate_liquid, d.rate_gas, d.vp_liquid_mass, d.vp_gas_mass,
-                                d.clipped_mass])
-    L.launch(from_f64, n, [ws.q, d.vp_pressure])  # Newton guess for the EOS
-    update_pressure(m, d)
-    d.step += 1
-    d.time += dt
+    dt = float(dt)
+    newton = DeviceNewton(m, d, dt, ws, wet, warm=warm, predict=predict)
+    newton_solve(newton, m.p0, m.n_pores, newton_tol=newton_tol, max_newton=max_newton, accept_tol=accept_tol)
+    conservative_update(m, d, dt, ws.L, newton)
 
 
 @wp.kernel
@@ -672,11 +673,14 @@ def predict_pressure(wet_last: wp.array(dtype=wp.int32), q_last: wp.array(dtype=
 
 
 class DeviceSteps:
-    """What ImplicitRunner needs around a device Newton step, kept on the device: a backup of
-    the state to undo a rejected step, the weighted saturation change, the wet flags."""
+    """What ImplicitRunner needs around a device Newton step, kept on the device: the step's
+    DeviceSystem (``system_options``: its keyword arguments), a backup of the state to undo a
+    rejected step, the weighted saturation change, the wet flags (``wet``, int32) and the warm
+    start's and predictor's history. implicit.HostSteps has the same interface on the host."""
 
-    def __init__(self, m, d, weight, wet):
+    def __init__(self, m, d, weight, wet, system_options=None):
         self.m, self.d = m, d
+        self.system_options = dict(system_options or {})
         self.L = Launches(m.device)
         self.arrays = [d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation, d.boundary_mass, d.clipped_mass]
         self.backup = [wp.empty_like(a) for a in self.arrays]
@@ -688,6 +692,30 @@ class DeviceSteps:
         self.h_q = wp.zeros(m.n_pores, dtype=wp.float64, device=m.device)
         self.h_s = wp.zeros(m.n_pores, dtype=wp.float64, device=m.device)
         self.h_count = 0
+
+    @property
+    def flags(self):
+        """Wet flags (host bool copy)."""
+        return self.wet.numpy() != 0
+
+    @flags.setter
+    def flags(self, wet):
+        self.wet.assign(np.asarray(wet).astype(np.int32))
+
+    def system(self, old):
+        """The Newton's DeviceSystem: ``old`` with its geometry refreshed (the same network: J's
+        topology and the solver are kept), or a new one."""
+        if old is None:
+            return DeviceSystem(self.m, **self.system_options)
+        old.refresh_geometry()
+        return old
+
+    def take(self, dt, system, ratio, warm_start, **opts):
+        """device_implicit_step from the warm start's and the predictor's iterates (``ratio``:
+        the predictor's dt / dt_last, or None)."""
+        device_implicit_step(self.m, self.d, dt, system, self.wet,
+                             warm=self.warm_arrays() if warm_start else None,
+                             predict=self.predict_arrays(ratio), **opts)
 
     def save(self):
         for b, a in zip(self.backup, self.arrays):

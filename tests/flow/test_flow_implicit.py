@@ -392,7 +392,7 @@ def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch,
     VP's flag held over that step (the bubble pair: its flags swap every step, its wet VPs hold
     theirs; steps of 4 and 10 ms in turn). (Here the state is always the better start: the
     bubble's modes relax within a step.)"""
-    from dempore_warp.flow import implicit
+    from dempore_warp.flow import implicit, newton_device
 
     m, d = bubble_pair_case(paper_flow_params)
     r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver, predictor="linear")
@@ -425,7 +425,7 @@ def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch,
 
         monkeypatch.setattr(implicit, "implicit_step", spy)
     else:
-        real = implicit.device_implicit_step  # the runner calls it by the name implicit.py imports
+        real = newton_device.device_implicit_step  # DeviceSteps.take calls it by newton_device's name
 
         def spy(m_, d_, dt, ws, *a, predict=None, **k):
             exp = expected(dt)
@@ -443,7 +443,7 @@ def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch,
                 del ws.evaluate
                 seen.append((*exp, qs[0], qs[1] if predict is not None else None))
 
-        monkeypatch.setattr(implicit, "device_implicit_step", spy)
+        monkeypatch.setattr(newton_device, "device_implicit_step", spy)
     for k in range(8):
         r.advance(d.time + (0.01 if k % 2 else 0.004))  # dt / dt_last: 2.5, 0.4, ...
     assert len(seen) >= 8 and sum(p is not None for _, p, _, _ in seen) >= 6
