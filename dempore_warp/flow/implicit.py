@@ -27,12 +27,16 @@ wide channels at a large dt). After ``max_newton`` iterations a residual below `
 is accepted; otherwise StepFailed (the runner halves dt). The kinks of the laws make the first
 iterations hop before Newton converges, at times only after 10-30 iterations, hence
 ``flow.max_newton`` 25 and no early rejection.
+The loop and the mass update are newton_common's (``newton_solve``, ``conservative_update``), shared
+with the device Newton; this module's ``HostNewton`` is their host backend.
 Mass update: the fluxes at the converged state, scattered pairwise (``scatter_fluxes``: what
 leaves one VP enters the other, boundary masses counted), then the EOS (``update_pressure``);
 mass is conserved to round-off whatever the Newton tolerance.
 ``ImplicitRunner`` picks dt: a step whose largest saturation change (weighted by V_i / mean V,
 capped at 1: a tiny VP may fill in one step) exceeds ds_max, or whose Newton fails, is undone and
-retried at dt / 2; after a success dt grows by at most ``grow`` towards 0.9 ds_max / ds.
+retried at dt / 2; after a success dt grows by at most ``grow`` towards 0.9 ds_max / ds. What it
+does around a step (undo, saturation change, wet flags, warm-start history) is ``HostSteps``'
+or newton_device.DeviceSteps'.
 The alternatives measured against these choices are in docs/numerics.md §7.
 """
 

@@ -2,7 +2,9 @@
 array on the device and an iterative linear solve (``flow.linear_solver: iterative``).
 
 Same unknowns, residuals, laws, scaling, update limits, line search and convergence tests as
-implicit.py (its module doc); what differs is where they run and how J dx = -R is solved:
+implicit.py (its module doc), and the same loop and mass update (newton_common's ``newton_solve``
+and ``conservative_update``, with ``DeviceNewton`` their backend); what differs is where they
+run and how J dx = -R is solved:
 - the laws and their analytic partials are laws.py's Warp functions (the host Newton's too:
   ``ImplicitSystem.laws``), evaluated per throat and per boundary face (newton_kernels.py);
 - J is a block-sparse matrix of 2 x 2 blocks (rows: liquid, gas mass balance; columns: q, s),
