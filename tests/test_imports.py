@@ -1,5 +1,7 @@
 """The package's import graph: imports go one way (no cycles) and the physics packages never
-read the config schema (docs/architecture.md).
+read the config schema (docs/architecture.md); no test module imports another test module or a
+conftest (the shared test helpers reach the tests as fixtures of tests/conftest.py and
+tests/flow/conftest.py).
 
 The graph comes from the source (ast), so it holds every import, top-level and inside a
 function: a function-local import hides a cycle from Python's import machinery but not from
@@ -9,6 +11,7 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parents[1] / "dempore_warp"
+TESTS = Path(__file__).resolve().parent
 PHYSICS = ("dempore_warp.dem", "dempore_warp.flow", "dempore_warp.network", "dempore_warp.coupling")
 CONFIG = "dempore_warp.config"
 # the package modules a function may import where it needs them: they import matplotlib
@@ -127,3 +130,46 @@ def test_function_local_imports_only_defer_plots():
     figure is drawn); any other import of the package is at the top of its module."""
     bad = [f"{a} -> {b}  ({where})" for a, b, where in import_edges(local_only=True) if b not in DEFERRED]
     assert not bad, "function-local imports of the package (move them to the top):\n" + "\n".join(bad)
+
+
+def _is_test_module(name):
+    """Whether a dotted name names a test module or a conftest (in any of its parts)."""
+    return any(part.startswith("test_") or part == "conftest" for part in name.split("."))
+
+
+def imports_of_test_modules(source, where="<source>"):
+    """['where:line  import'] for each import in ``source`` of a test module or a conftest:
+    ``import test_x``, ``from test_x import ...``, ``from conftest import ...``, and from a
+    package of the tests (``tests.flow``, or a relative one) ``import test_x`` / ``conftest``."""
+    out = []
+    for node in ast.walk(ast.parse(source, where)):
+        if isinstance(node, ast.Import):
+            bad = [a.name for a in node.names if _is_test_module(a.name)]
+        elif isinstance(node, ast.ImportFrom):
+            module = node.module or ""
+            if _is_test_module(module):
+                bad = [module]
+            elif node.level or module.split(".")[0] == "tests":
+                bad = [f"{module}.{a.name}" for a in node.names if _is_test_module(a.name)]
+            else:
+                bad = []
+        else:
+            continue
+        out += [f"{where}:{node.lineno}  {'.' * getattr(node, 'level', 0)}{b}" for b in bad]
+    return out
+
+
+def test_tests_do_not_import_test_modules():
+    """A test module imports no other test module and no conftest: the shared helpers are
+    fixtures (tests/conftest.py, tests/flow/conftest.py). The check itself sees every form of such
+    an import, at the top of a module and inside a function, and none of the package's."""
+    src = ("from test_flow import P0\nimport conftest\nfrom .test_amg import csr\nfrom tests.flow import test_flow\n"
+           "def f():\n    from conftest import flow\n"
+           "from dempore_warp.flow import build_flow\nimport numpy\nfrom . import helpers\n")
+    assert [line.split("  ")[0] for line in imports_of_test_modules(src)] == [
+        "<source>:1", "<source>:2", "<source>:3", "<source>:4", "<source>:6"]
+    paths = sorted(TESTS.rglob("*.py"))
+    assert len(paths) > 20
+    bad = [line for path in paths
+           for line in imports_of_test_modules(path.read_text(), str(path.relative_to(TESTS.parent)))]
+    assert not bad, "test modules import test modules (give the helpers as fixtures of a conftest):\n" + "\n".join(bad)

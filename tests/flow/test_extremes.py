@@ -20,7 +20,6 @@ from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt
 from dempore_warp.flow.explicit import FlowDiverged
 from dempore_warp.network import network_from_packing
 from dempore_warp.specimen import generate_specimen
-from test_flow import BOTTOM, P0, TOP, chain
 
 TINY = ["specimen.width=0.003", "specimen.height=0.003", "specimen.n_spheres=30"]
 ACCEPT_TOL = 1e3  # Pa: the implicit runner accepts a Newton residual below this (implicit.py)
@@ -37,8 +36,8 @@ def _assert_sane(d, bal, tol=1e-9):
         assert abs(bal[ph]["relative_error"]) < tol, bal
 
 
-def _assert_between(d, lo, hi):
-    q = d.vp_pressure.numpy() + P0
+def _assert_between(flow, d, lo, hi):
+    q = d.vp_pressure.numpy() + flow.P0
     assert lo <= q.min() and q.max() <= hi, (q.min(), q.max(), lo, hi)
 
 
@@ -47,16 +46,18 @@ def small_net(paper_network_params):
     return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
 
 
-# the two drives of cases 1 and 2: Darcy through a saturated network (1.4e5 -> 1e5 Pa) and capillary
-# imbibition into a dry one (liquid at P0 below, gas vented at P0 above: capillarity alone pulls)
-DRIVES = {"pressure": ({"bottom": (1.4e5, 1.0), "top": (P0, 1.0)}, 1.0),
-          "capillary": ({"bottom": (P0, 1.0), "top": (P0, 0.0)}, 0.0)}
+def _drive(flow, drive):
+    """(boundary, initial saturation) of one of the two drives of cases 1 and 2: "pressure", Darcy
+    through a saturated network (1.4e5 -> 1e5 Pa), or "capillary", imbibition into a dry one
+    (liquid at P0 below, gas vented at P0 above: capillarity alone pulls)."""
+    return {"pressure": ({"bottom": (1.4e5, 1.0), "top": (flow.P0, 1.0)}, 1.0),
+            "capillary": ({"bottom": (flow.P0, 1.0), "top": (flow.P0, 0.0)}, 0.0)}[drive]
 
 
-def _implicit_run(paper_flow_params, net, drive, t_samples):
+def _implicit_run(flow, paper_flow_params, net, drive, t_samples):
     """Implicit run sampled at t_samples: (m, d, runner, stored liquid at each sample)."""
-    bc, s0 = DRIVES[drive]
-    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=P0, initial_saturation=s0))
+    bc, s0 = _drive(flow, drive)
+    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=flow.P0, initial_saturation=s0))
     r = ImplicitRunner(m, d, dt_max=1.0, dt_init=1e-9, ds_max=0.2)
     stored = [d.stored_mass()[0]]
     for t in t_samples:
@@ -65,22 +66,22 @@ def _implicit_run(paper_flow_params, net, drive, t_samples):
     return m, d, r, np.array(stored)
 
 
-def _check_drive(net, drive, d, r, stored):
+def _check_drive(flow, net, drive, d, r, stored):
     """Physical bounds of the two drives: Darcy keeps every VP between the reservoir pressures
     (maximum principle, to the runner's accepted residual); imbibition only gains liquid (up to
     the round-off of the stored sum) and no pressure leaves +-P_c of the finest channel."""
     _assert_sane(d, r.mass_balance())
     if drive == "pressure":
-        _assert_between(d, P0 - ACCEPT_TOL, 1.4e5 + ACCEPT_TOL)
+        _assert_between(flow, d, flow.P0 - ACCEPT_TOL, 1.4e5 + ACCEPT_TOL)
     else:
         pc_max = PC_COEF / min(net.throat_aperture.min(), net.boundary_aperture.min())
-        _assert_between(d, P0 - pc_max - ACCEPT_TOL, P0 + pc_max + ACCEPT_TOL)
+        _assert_between(flow, d, flow.P0 - pc_max - ACCEPT_TOL, flow.P0 + pc_max + ACCEPT_TOL)
         assert stored[-1] > 0 and np.all(np.diff(stored) >= -1e-12 * stored[-1])
 
 
 # ----------------------------------------------------------------------------- 1. apertures
 @pytest.mark.parametrize("drive", ["pressure", "capillary"])
-def test_apertures_from_1nm_to_1mm_in_one_network(small_net, drive, paper_flow_params):
+def test_apertures_from_1nm_to_1mm_in_one_network(small_net, drive, paper_flow_params, flow):
     """Channel apertures log-uniform over 1e-9..1e-3 m (both ends present): conductances over 18
     decades, P_c up to 3e8 Pa. The implicit run stays finite and conservative, within the bounds
     of its drive."""
@@ -89,15 +90,15 @@ def test_apertures_from_1nm_to_1mm_in_one_network(small_net, drive, paper_flow_p
     h[:2] = 1e-9, 1e-3
     hf = 10 ** rng.uniform(-9, -3, len(small_net.boundary_pore))
     net = dataclasses.replace(small_net, throat_aperture=h, boundary_aperture=hf)
-    m, d, r, stored = _implicit_run(paper_flow_params, net, drive, [1e-4, 1e-2, 1.0])
-    _check_drive(net, drive, d, r, stored)
+    m, d, r, stored = _implicit_run(flow, paper_flow_params, net, drive, [1e-4, 1e-2, 1.0])
+    _check_drive(flow, net, drive, d, r, stored)
     assert d.time == pytest.approx(1.0)
 
 
 # ----------------------------------------------------------------------------- 2. volume floor
 @pytest.mark.parametrize("v_min_fraction, drive", [(0.01, "pressure"), (1e-6, "pressure"), (0.01, "capillary"),
                                                    (1e-12, "pressure")])
-def test_vps_at_the_volume_floor(v_min_fraction, drive, paper_network_params, paper_flow_params):
+def test_vps_at_the_volume_floor(v_min_fraction, drive, paper_network_params, paper_flow_params, flow):
     """VPs whose discs cover their triangle sit at the floor network.v_min_fraction x mean V. The
     run reaches t = 1 s with dt growing to the steady state's (no stall of Newton on the round-off
     of a tiny VP's residual), finite and conservative. At 1e-12 a floor VP's pressure is its
@@ -106,9 +107,9 @@ def test_vps_at_the_volume_floor(v_min_fraction, drive, paper_network_params, pa
     net = network_from_packing(pk, params=paper_network_params(v_min_fraction=v_min_fraction))
     V = net.pore_volume
     assert np.sum(V <= V.min() * (1 + 1e-9)) >= 2 and V.min() <= 1.01 * v_min_fraction * V.mean()
-    m, d, r, stored = _implicit_run(paper_flow_params, net, drive, [1e-3, 0.1, 1.0])
+    m, d, r, stored = _implicit_run(flow, paper_flow_params, net, drive, [1e-3, 0.1, 1.0])
     if v_min_fraction >= 1e-6:
-        _check_drive(net, drive, d, r, stored)
+        _check_drive(flow, net, drive, d, r, stored)
     else:
         _assert_sane(d, r.mass_balance())
     assert d.time == pytest.approx(1.0)
@@ -119,7 +120,7 @@ def test_vps_at_the_volume_floor(v_min_fraction, drive, paper_network_params, pa
 # ----------------------------------------------------------------------------- 3. dry / saturated
 @pytest.mark.parametrize("s0", [0.0, 1.0])
 @pytest.mark.parametrize("scheme", ["implicit", "explicit"])
-def test_fully_dry_and_fully_saturated_starts(s0, scheme):
+def test_fully_dry_and_fully_saturated_starts(s0, scheme, flow):
     """Sorptivity set-up (liquid 1.4e5 Pa below, gas vented at 1e5 Pa above) from s = 0 and s = 1.
     Dry: the uptake never falls and grows; saturated: single-phase Darcy, every VP between the
     reservoir pressures and the liquid gained no more than the compression to the inlet pressure.
@@ -137,50 +138,50 @@ def test_fully_dry_and_fully_saturated_starts(s0, scheme):
     if s0 == 0.0:
         assert uptake[-1] > 0 and np.all(np.diff(uptake) >= -1e-12 * uptake[-1])
         pc_max = cfg.flow.pc_prefactor * PC_COEF / net.throat_aperture.min()
-        _assert_between(d, 1e5 - pc_max - ACCEPT_TOL, 1.4e5 + pc_max + ACCEPT_TOL)
+        _assert_between(flow, d, 1e5 - pc_max - ACCEPT_TOL, 1.4e5 + pc_max + ACCEPT_TOL)
     else:
-        _assert_between(d, 1e5 - ACCEPT_TOL, 1.4e5 + ACCEPT_TOL)
+        _assert_between(flow, d, 1e5 - ACCEPT_TOL, 1.4e5 + ACCEPT_TOL)
         area = net.width * net.depth
         compression = net.pore_volume.sum() * (np.exp(m.c_l * 0.4e5) - 1.0) / area  # m, at most
         assert -1e-12 <= uptake[-1] <= compression * 1.001
 
 
 # ----------------------------------------------------------------------------- 4. explicit dt
-def _chain_run(paper_flow_params, safety, n=20, steps=1000):
+def _chain_run(flow, paper_flow_params, safety, n=20, steps=1000):
     h, L = 1e-6, 1e-4
-    net = chain(n, h=h, L=L, faces=[(0, BOTTOM, h, L), (n - 1, TOP, h, L)])
-    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (2e5, 1.0), "top": (P0, 1.0)}, c_l=1e-10, safety=safety))
+    net = flow.chain(n, h=h, L=L, faces=[(0, flow.BOTTOM, h, L), (n - 1, flow.TOP, h, L)])
+    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (2e5, 1.0), "top": (flow.P0, 1.0)}, c_l=1e-10, safety=safety))
     r = FlowRunner(m, d, chunk=100, capture=True)
     assert r.dt == pytest.approx(safety * stable_dt(m, d, safety=1.0))
     r.advance(steps)
     return m, d, r
 
 
-def test_explicit_at_the_stability_bound_is_stable_and_bounded(paper_flow_params):
+def test_explicit_at_the_stability_bound_is_stable_and_bounded(paper_flow_params, flow):
     """c_l = 1e-10 1/Pa, dt = the bound c V / sum G (explicit_safety = 1): forward Euler's update
     is then a convex combination of neighbour pressures, so every VP stays between the reservoir
     pressures (discrete maximum principle) and the chain's pressure approaches the linear
     steady profile; finite and conservative."""
-    m, d, r = _chain_run(paper_flow_params, 1.0, steps=3000)
+    m, d, r = _chain_run(flow, paper_flow_params, 1.0, steps=3000)
     _assert_sane(d, r.mass_balance())
-    _assert_between(d, P0 * (1 - 1e-12), 2e5 * (1 + 1e-12))
-    q = d.vp_pressure.numpy() + P0
+    _assert_between(flow, d, flow.P0 * (1 - 1e-12), 2e5 * (1 + 1e-12))
+    q = d.vp_pressure.numpy() + flow.P0
     n = len(q)
     linear = 2e5 - 1e5 * (np.arange(n) + 1) / (n + 1)  # n + 1 equal resistances: n - 1 throats, 2 faces
     assert np.abs(q - linear).max() < 1e-3 * 1e5
 
 
-def test_explicit_above_the_stability_bound_stops_with_a_message(paper_flow_params):
+def test_explicit_above_the_stability_bound_stops_with_a_message(paper_flow_params, flow):
     """1.1 x the bound: the chain's highest mode grows (|1 - dt lambda_max| > 1); the runner
     stops at the first check with FlowDiverged naming the step, the VP and dt against the bound,
     and the config key, instead of running on with pressures of 1e11 Pa."""
     with pytest.raises(FlowDiverged, match=r"explicit step \d+: pressure of VP \d+ .*beyond.* 1\.1 x the liquid "
                                            r"stability bound.*flow\.explicit_safety"):
-        _chain_run(paper_flow_params, 1.1)
+        _chain_run(flow, paper_flow_params, 1.1)
 
 
 # ----------------------------------------------------------------------------- 5. inlet pressure
-def test_permeability_from_0p1_kPa_to_50_MPa():
+def test_permeability_from_0p1_kPa_to_50_MPa(flow):
     """Darcy's kappa is a property of the specimen: 0.1 kPa and 50 MPa across it give the same
     kappa to within the liquid's compression (c_l dP = 5e-3); both steady, conservative."""
     from dempore_warp.experiments.permeability import steady_permeability
@@ -193,12 +194,12 @@ def test_permeability_from_0p1_kPa_to_50_MPa():
         assert res["steady"] and abs(res["mass_balance_rel_error"]) < 1e-9
         _assert_sane(d, {"liquid": {"relative_error": res["mass_balance_rel_error"]},
                          "gas": {"relative_error": 0.0}})
-        _assert_between(d, 1e5 - ACCEPT_TOL, p_in + ACCEPT_TOL)
+        _assert_between(flow, d, 1e5 - ACCEPT_TOL, p_in + ACCEPT_TOL)
         kappa.append(res["permeability_m2"])
     assert kappa[0] > 0 and kappa[1] == pytest.approx(kappa[0], rel=1e-2)
 
 
-def test_sorptivity_from_0p1_kPa_to_50_MPa():
+def test_sorptivity_from_0p1_kPa_to_50_MPa(flow):
     """Uptake of a dry specimen with the inlet 0.1 kPa and 50 MPa above the vented outlet: finite,
     conservative, monotone in time, and more uptake with more drive."""
     from dempore_warp.experiments.sorptivity import run_sorptivity
@@ -216,13 +217,13 @@ def test_sorptivity_from_0p1_kPa_to_50_MPa():
         slack = cfg.fluid.liquid_compressibility * ACCEPT_TOL * uptake[-1]
         assert uptake[-1] > 0 and np.all(np.diff(uptake) >= -slack)
         pc_max = cfg.flow.pc_prefactor * PC_COEF / net.throat_aperture.min()
-        _assert_between(d, 1e5 - pc_max - ACCEPT_TOL, p_in + pc_max + ACCEPT_TOL)
+        _assert_between(flow, d, 1e5 - pc_max - ACCEPT_TOL, p_in + pc_max + ACCEPT_TOL)
         finals.append(uptake[-1])
     assert finals[1] > finals[0]
 
 
 # ----------------------------------------------------------------------------- 6. contact angle
-def test_contact_angle_near_90_degrees():
+def test_contact_angle_near_90_degrees(flow):
     """theta = 89.9 deg: P_c -> 0 (cos = 1.7e-3). The capillary test (sealed but for the inlet
     face) runs finite and conservative, takes in liquid monotonically, and less of it than at
     theta = 0 (capillarity pulls less)."""
@@ -240,7 +241,7 @@ def test_contact_angle_near_90_degrees():
         finals[theta] = uptake[-1]
         if theta > 89:
             assert s["pc_max_Pa"] <= 2e-3 * cfg.flow.pc_prefactor * PC_COEF / net.throat_aperture.min()
-            _assert_between(d, 1e5 - 1e4, 1.4e5 + ACCEPT_TOL)  # P_c <= ~1e4 Pa
+            _assert_between(flow, d, 1e5 - 1e4, 1.4e5 + ACCEPT_TOL)  # P_c <= ~1e4 Pa
     assert finals[89.9] < finals[0.0]
 
 

@@ -1,116 +1,62 @@
 """Oracle tests of the explicit two-phase pore-network flow (dempore_warp.flow)."""
 
-from types import SimpleNamespace
-
 import numpy as np
 
 from dempore_warp.flow import FlowRunner, build_flow, stable_dt
 from dempore_warp.flow.build import set_masses
 
-P0 = 1e5
-RT_M = 8.314462618 * 293.16 / 0.02897
-DEPTH = 5e-4
-BOTTOM, TOP, LEFT, RIGHT = 0, 1, 2, 3
-
-
-def liquid_density(m, p_abs):
-    """Closed form rho0 exp(c_l (p - p0)) at the absolute pressure p (Pa): the oracle of the
-    liquid's EOS."""
-    return m.rho0 * np.exp(m.c_l * (np.asarray(p_abs, dtype=np.float64) - m.p0))
-
-
-def gas_density(m, p_abs):
-    """Ideal gas p M / (R T) at the absolute pressure p (Pa), without the vacuum floor."""
-    return np.asarray(p_abs, dtype=np.float64) * m.molar_mass / (m.gas_constant * m.temperature)
-
-
-def make_net(volumes, conns=(), apertures=(), lengths=(), faces=(), depth=DEPTH):
-    """PoreNetwork-like object from arrays; faces: (pore, side, aperture, length)."""
-    faces = list(faces)
-    return SimpleNamespace(
-        pore_volume=np.asarray(volumes, float),
-        throat_conns=np.asarray(conns, np.int64).reshape(-1, 2),
-        throat_aperture=np.asarray(apertures, float), throat_length=np.asarray(lengths, float),
-        boundary_pore=np.array([f[0] for f in faces], np.int64),
-        boundary_side=np.array([f[1] for f in faces], np.int64),
-        boundary_aperture=np.array([f[2] for f in faces], float),
-        boundary_length=np.array([f[3] for f in faces], float), depth=depth)
-
-
-def chain(n, h=1e-6, L=1e-4, V=1e-13, faces=()):
-    return make_net(np.full(n, V), [(i, i + 1) for i in range(n - 1)], np.full(n - 1, h),
-                    np.full(n - 1, L), faces)
-
-
-def mixed_state(paper_flow_params, net, seed=7, boundary=None):
-    """Flow on net from a random two-phase state (every regime somewhere: wet, dry, partly
-    filled VPs, menisci); liquid at 1.4e5 Pa on the bottom, gas at 1e5 Pa on top."""
-    m, d = build_flow(net, paper_flow_params(boundary=boundary or {"bottom": (1.4e5, 1.0), "top": (1e5, 0.0)}))
-    rng = np.random.default_rng(seed)
-    s = rng.uniform(0.0, 1.0, m.n_pores)
-    s[rng.random(m.n_pores) < 0.2] = 1.0
-    s[rng.random(m.n_pores) < 0.2] = 0.0
-    pa = P0 + rng.uniform(0.0, 2e4, m.n_pores)
-    V = net.pore_volume
-    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
-    return m, d
-
-
-def conductance(h, L, mu, depth=DEPTH):
-    return h ** 3 * depth / (12.0 * mu * L)
-
 
 # ----------------------------------------------------------------------------- 1. EOS
-def test_eos_limits_and_mixture(paper_flow_params):
+def test_eos_limits_and_mixture(paper_flow_params, flow):
     V = np.array([1e-12, 2e-13, 5e-12, 1e-12, 1e-12, 3e-13, 1e-12, 1e-12])
-    m, d = build_flow(make_net(V), paper_flow_params())
+    m, d = build_flow(flow.make_net(V), paper_flow_params())
     rng = np.random.default_rng(3)
     ml = np.zeros(len(V))
     mg = np.zeros(len(V))
-    mg[0:2] = V[0:2] * gas_density(m, [2.3e5, 0.7e5])            # gas only
-    ml[2:4] = V[2:4] * liquid_density(m, [4e6, 0.6e5]) * [1.0, 1.0001]  # liquid only
+    mg[0:2] = V[0:2] * flow.gas_density(m, [2.3e5, 0.7e5])            # gas only
+    ml[2:4] = V[2:4] * flow.liquid_density(m, [4e6, 0.6e5]) * [1.0, 1.0001]  # liquid only
     s = rng.uniform(0.01, 0.99, 4)
     pa = rng.uniform(0.5e5, 3e6, 4)
-    ml[4:] = s * V[4:] * liquid_density(m, pa) * 1.00001         # mixtures (slightly compressed)
-    mg[4:] = (1 - s) * V[4:] * gas_density(m, pa)
-    set_masses(m, d, ml, mg, guess=np.full(len(V), P0))
+    ml[4:] = s * V[4:] * flow.liquid_density(m, pa) * 1.00001         # mixtures (slightly compressed)
+    mg[4:] = (1 - s) * V[4:] * flow.gas_density(m, pa)
+    set_masses(m, d, ml, mg, guess=np.full(len(V), flow.P0))
     q = d.vp_pressure.numpy()
-    p_gas = mg[:2] * RT_M / V[:2]
-    assert np.allclose(q[:2] + P0, p_gas, rtol=1e-14, atol=0)
+    p_gas = mg[:2] * flow.RT_M / V[:2]
+    assert np.allclose(q[:2] + flow.P0, p_gas, rtol=1e-14, atol=0)
     q_liq = np.log(ml[2:4] / (m.rho0 * V[2:4])) / m.c_l
     assert np.allclose(q[2:4], q_liq, rtol=1e-12, atol=1e-9)
-    pm = q[4:] + P0
-    vol = ml[4:] / liquid_density(m, pm) + mg[4:] / gas_density(m, pm)
+    pm = q[4:] + flow.P0
+    vol = ml[4:] / flow.liquid_density(m, pm) + mg[4:] / flow.gas_density(m, pm)
     assert np.all(np.abs(vol - V[4:]) / V[4:] <= 1e-12)
     sat = d.vp_saturation.numpy()
     assert np.all(sat[:2] == 0.0) and np.allclose(sat[2:4], 1.0)
-    assert np.allclose(sat[4:], ml[4:] / liquid_density(m, pm) / V[4:], rtol=1e-12)
+    assert np.allclose(sat[4:], ml[4:] / flow.liquid_density(m, pm) / V[4:], rtol=1e-12)
 
 
-def test_eos_gas_floor_lets_liquid_carry_tension(paper_flow_params):
+def test_eos_gas_floor_lets_liquid_carry_tension(paper_flow_params, flow):
     """A wet VP with a speck of gas under suction: below the floor (vapour pressure) the gas keeps
     its floor volume and the liquid is stretched (independent brentq root of the same volume
     balance); a gas-only VP stays at the floor; above the floor nothing changes."""
     from scipy.optimize import brentq
 
     V = np.full(4, 1e-12)
-    m, d = build_flow(make_net(V), paper_flow_params())
+    m, d = build_flow(flow.make_net(V), paper_flow_params())
     floor = m.vacuum_floor
     assert 2000.0 < floor < 2500.0  # water's vapour pressure at 20 C
-    mg = np.array([1e-3, 1e-3, 0.0, 1.0]) * V * gas_density(m, P0)  # specks; VP 3 gas only
+    mg = np.array([1e-3, 1e-3, 0.0, 1.0]) * V * flow.gas_density(m, flow.P0)  # specks; VP 3 gas only
     ml = np.r_[1.0 - 2e-5 - 1e-3, 0.0, 0.0, 0.0] * V * m.rho0  # VP 0: a small suction
-    mg[3] = 1e-6 * V[3] * gas_density(m, P0)  # nearly empty: gas only, below the floor
+    mg[3] = 1e-6 * V[3] * flow.gas_density(m, flow.P0)  # nearly empty: gas only, below the floor
     ml[2] = 0.5 * V[2] * m.rho0
-    mg[2] = 0.5 * V[2] * gas_density(m, 3e5)  # an ordinary mixture well above the floor
-    sf = 1e-3 * P0 / floor  # the speck's volume fraction at the floor
+    mg[2] = 0.5 * V[2] * flow.gas_density(m, 3e5)  # an ordinary mixture well above the floor
+    sf = 1e-3 * flow.P0 / floor  # the speck's volume fraction at the floor
     ml[1] = (1.0 - sf) * (1.0 - 1e-4) * V[1] * m.rho0  # even at the floor the VP is not full
-    set_masses(m, d, ml, mg, guess=np.full(4, P0))
-    q = d.vp_pressure.numpy() + P0
+    set_masses(m, d, ml, mg, guess=np.full(4, flow.P0))
+    q = d.vp_pressure.numpy() + flow.P0
     for k in (0, 1, 2):
         def f(p):
-            return ml[k] / liquid_density(m, p) + mg[k] / gas_density(m, max(p, floor)) - V[k]
+            return ml[k] / flow.liquid_density(m, p) + mg[k] / flow.gas_density(m, max(p, floor)) - V[k]
         p_ref = brentq(f, -1e9, 1e8, xtol=1e-6, rtol=1e-14)
-        assert abs(q[k] - p_ref) <= 1e-6 * max(abs(p_ref), P0), (k, q[k], p_ref)
+        assert abs(q[k] - p_ref) <= 1e-6 * max(abs(p_ref), flow.P0), (k, q[k], p_ref)
     assert q[1] < -5e5  # liquid in tension (absolute pressure below zero)
     assert q[0] > floor  # a small suction: the speck expands, above the floor
     assert q[3] == floor
@@ -118,70 +64,70 @@ def test_eos_gas_floor_lets_liquid_carry_tension(paper_flow_params):
 
 
 # ----------------------------------------------------------------------------- 2. Poiseuille
-def test_poiseuille_channel_rates(paper_flow_params):
+def test_poiseuille_channel_rates(paper_flow_params, flow):
     h, L = 1.3e-6, 2e-4
-    net = make_net([1e-12, 1e-12, 1e-12, 1e-12], [(0, 1), (2, 3)], [h, h], [L, L],
-                   faces=[(0, BOTTOM, h, L), (1, TOP, h, L)])
+    net = flow.make_net([1e-12, 1e-12, 1e-12, 1e-12], [(0, 1), (2, 3)], [h, h], [L, L],
+                   faces=[(0, flow.BOTTOM, h, L), (1, flow.TOP, h, L)])
     pr = paper_flow_params(boundary={"bottom": (6e5, 1.0), "top": (1e5, 1.0)})
     m, d = build_flow(net, pr)
     pa = np.array([4e5, 1e5, 1.8e5, 1.2e5])
-    ml = np.r_[liquid_density(m, pa[:2]) * 1e-12, 0, 0]
-    mg = np.r_[0, 0, gas_density(m, pa[2:]) * 1e-12]
+    ml = np.r_[flow.liquid_density(m, pa[:2]) * 1e-12, 0, 0]
+    mg = np.r_[0, 0, flow.gas_density(m, pa[2:]) * 1e-12]
     set_masses(m, d, ml, mg, guess=pa)
     r = FlowRunner(m, d, dt=1e-9)
     fl, fg = r.throat_rates()
-    exp_l = liquid_density(m, 4e5) * conductance(h, L, m.mu_l) * 3e5
-    exp_g = gas_density(m, 1.8e5) * conductance(h, L, m.mu_g) * 0.6e5
+    exp_l = flow.liquid_density(m, 4e5) * flow.conductance(h, L, m.mu_l) * 3e5
+    exp_g = flow.gas_density(m, 1.8e5) * flow.conductance(h, L, m.mu_g) * 0.6e5
     assert abs(fl[0] / exp_l - 1) < 1e-10 and fg[0] == 0.0
     assert abs(fg[1] / exp_g - 1) < 1e-10 and fl[1] == 0.0
     bl, bg = r.face_rates()  # out of the VP: bottom reservoir (6e5) pushes into VP 0
-    exp_in = liquid_density(m, 6e5) * conductance(h, L, m.mu_l) * 2e5
+    exp_in = flow.liquid_density(m, 6e5) * flow.conductance(h, L, m.mu_l) * 2e5
     assert abs(-bl[0] / exp_in - 1) < 1e-10
     assert abs(bl[1]) <= 1e-10 * exp_in  # VP 1 sits at the top reservoir's pressure
 
 
 # ----------------------------------------------------------------------------- 3. Darcy
-def _steady(paper_flow_params, net, boundary, steps=3000):
-    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=P0))
+def _steady(flow, paper_flow_params, net, boundary, steps=3000):
+    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=flow.P0))
     r = FlowRunner(m, d, capture=True, chunk=500)
     r.advance(steps)
     bl, _ = r.face_rates()
     side = m.face_side.numpy()
-    return m, bl[side == BOTTOM].sum(), bl[side == TOP].sum(), r
+    return m, bl[side == flow.BOTTOM].sum(), bl[side == flow.TOP].sum(), r
 
 
-def test_darcy_series_and_parallel(paper_flow_params):
+def test_darcy_series_and_parallel(paper_flow_params, flow):
     L = 1e-4
     dP = 1e3
-    bc = {"bottom": (P0 + dP, 1.0), "top": (P0, 1.0)}
+    bc = {"bottom": (flow.P0 + dP, 1.0), "top": (flow.P0, 1.0)}
     hs = [1.0e-6, 1.25e-6, 0.85e-6]
-    G = [conductance(h, L, 10.02e-4) for h in hs]
+    G = [flow.conductance(h, L, 10.02e-4) for h in hs]
     V = 1e-13 * np.array([G[0] + G[1], G[1] + G[2]]) / G[0]
-    net = make_net(V, [(0, 1)], [hs[1]], [L], faces=[(0, BOTTOM, hs[0], L), (1, TOP, hs[2], L)])
-    m, q_in, q_out, r = _steady(paper_flow_params, net, bc)
-    rho = liquid_density(m, P0 + dP)
+    net = flow.make_net(V, [(0, 1)], [hs[1]], [L], faces=[(0, flow.BOTTOM, hs[0], L), (1, flow.TOP, hs[2], L)])
+    m, q_in, q_out, r = _steady(flow, paper_flow_params, net, bc)
+    rho = flow.liquid_density(m, flow.P0 + dP)
     closed = rho * dP / sum(1.0 / g for g in G)
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
     bal = r.mass_balance()["liquid"]
     assert abs(bal["relative_error"]) < 1e-10
 
     pairs = [(1.0e-6, 1.3e-6), (0.8e-6, 1.1e-6)]
-    Gp = [[conductance(h, L, 10.02e-4) for h in p] for p in pairs]
+    Gp = [[flow.conductance(h, L, 10.02e-4) for h in p] for p in pairs]
     Vp = 1e-13 * np.array([sum(g) for g in Gp]) / Gp[0][0]
-    net = make_net(Vp, faces=[(0, BOTTOM, pairs[0][0], L), (0, TOP, pairs[0][1], L),
-                              (1, BOTTOM, pairs[1][0], L), (1, TOP, pairs[1][1], L)])
-    m, q_in, q_out, r = _steady(paper_flow_params, net, bc)
+    net = flow.make_net(Vp, faces=[(0, flow.BOTTOM, pairs[0][0], L), (0, flow.TOP, pairs[0][1], L),
+                              (1, flow.BOTTOM, pairs[1][0], L), (1, flow.TOP, pairs[1][1], L)])
+    m, q_in, q_out, r = _steady(flow, paper_flow_params, net, bc)
     closed = rho * dP * sum(1.0 / (1.0 / a + 1.0 / b) for a, b in Gp)
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
 
 
 # ----------------------------------------------------------------------------- 4. conservation
-def test_mass_conservation_real_network(paper_network_params, paper_flow_params):
+def test_mass_conservation_real_network(paper_network_params, paper_flow_params, flow):
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
     net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
-    m, d = mixed_state(paper_flow_params, net)
+    m, d = flow.mixed_state(paper_flow_params, net)
     r = FlowRunner(m, d, capture=True, chunk=100)  # dt from stable_dt of the initial state
     for _ in range(4):
         r.advance(100)
@@ -195,11 +141,11 @@ def test_mass_conservation_real_network(paper_network_params, paper_flow_params)
 
 
 # ----------------------------------------------------------------------------- 5. diffusion
-def test_pressure_diffusion_chain_first_order(paper_flow_params):
+def test_pressure_diffusion_chain_first_order(paper_flow_params, flow):
     n, h, L, V, dP = 8, 1e-6, 1e-4, 1e-13, 100.0
-    net = chain(n, h, L, V, faces=[(0, BOTTOM, h, L)])
-    pr = paper_flow_params(boundary={"bottom": (P0 + dP, 1.0)})
-    g = conductance(h, L, pr.mu_l)
+    net = flow.chain(n, h, L, V, faces=[(0, flow.BOTTOM, h, L)])
+    pr = paper_flow_params(boundary={"bottom": (flow.P0 + dP, 1.0)})
+    g = flow.conductance(h, L, pr.mu_l)
     tau = pr.c_l * V / g
     A = np.zeros((n, n))
     for i in range(n - 1):
@@ -227,12 +173,12 @@ def test_pressure_diffusion_chain_first_order(paper_flow_params):
 
 
 # ----------------------------------------------------------------------------- 6. capillarity
-def _capillary_chain(paper_flow_params, pc_prefactor, n=6, steps=6000, every=20):
+def _capillary_chain(flow, paper_flow_params, pc_prefactor, n=6, steps=6000, every=20):
     """Dry chain (gas at P0) between a liquid reservoir (left, P0) and a gas one (right, P0).
     c_l = 1e-7 1/Pa keeps the liquid time step within reach; returns fill times per VP."""
     h, L, V = 1e-6, 1e-4, 1e-13
-    net = chain(n, h, L, V, faces=[(0, LEFT, h, L), (n - 1, RIGHT, h, L)])
-    pr = paper_flow_params(boundary={"left": (P0, 1.0), "right": (P0, 0.0)}, c_l=1e-7,
+    net = flow.chain(n, h, L, V, faces=[(0, flow.LEFT, h, L), (n - 1, flow.RIGHT, h, L)])
+    pr = paper_flow_params(boundary={"left": (flow.P0, 1.0), "right": (flow.P0, 0.0)}, c_l=1e-7,
                     initial_saturation=0.0, pc_prefactor=pc_prefactor)
     m, d = build_flow(net, pr)
     r = FlowRunner(m, d, dt=0.5 * stable_dt(m, d, liquid=True), capture=True, chunk=every)
@@ -245,11 +191,11 @@ def _capillary_chain(paper_flow_params, pc_prefactor, n=6, steps=6000, every=20)
         assert np.all(filled[:k]) and not np.any(filled[k:]), filled  # filled from the inlet on
         filled_counts.append(k)
         t_fill[filled & np.isnan(t_fill)] = d.time
-    return m, d, r, np.array(filled_counts), t_fill, V / (4 * 0.0728 / h * conductance(h, L, 10.02e-4))
+    return m, d, r, np.array(filled_counts), t_fill, V / (4 * 0.0728 / h * flow.conductance(h, L, 10.02e-4))
 
 
-def test_capillary_imbibition_washburn(paper_flow_params):
-    m, d, r, counts, t_fill, tau = _capillary_chain(paper_flow_params, 1.0)
+def test_capillary_imbibition_washburn(paper_flow_params, flow):
+    m, d, r, counts, t_fill, tau = _capillary_chain(flow, paper_flow_params, 1.0)
     assert np.all(np.diff(counts) >= 0) and counts[-1] == m.n_pores, counts
     # discrete Washburn: VP k fills through k + 1 liquid channels in series under P_c, so it
     # takes t_k - t_(k-1) = tau (k + 1), tau = V / (P_c G), and t_k ~ tau k^2 / 2 (front^2 ~ t);
@@ -261,17 +207,17 @@ def test_capillary_imbibition_washburn(paper_flow_params):
     assert bal["liquid"]["inflow"] > 0 and bal["gas"]["outflow"] > 0
     assert abs(bal["liquid"]["relative_error"]) < 1e-10 and abs(bal["gas"]["relative_error"]) < 1e-10
     # without capillarity nothing drives the liquid in (reservoir and gas both at P0)
-    _, _, r0, counts0, _, _ = _capillary_chain(paper_flow_params, 0.0, steps=400)
+    _, _, r0, counts0, _, _ = _capillary_chain(flow, paper_flow_params, 0.0, steps=400)
     assert counts0[-1] == 0
     assert r0.mass_balance()["liquid"]["inflow"] < 1e-9 * bal["liquid"]["inflow"]
 
 
-def test_meniscus_entry_rule(paper_flow_params):
+def test_meniscus_entry_rule(paper_flow_params, flow):
     h, L, V = 1e-6, 1e-4, 1e-13
     pc = 4 * 0.0728 / h
-    net = make_net([V], faces=[(0, BOTTOM, h, L)])
+    net = flow.make_net([V], faces=[(0, flow.BOTTOM, h, L)])
     # gas above the entry pressure of the liquid reservoir's meniscus, with a pinned band
-    pr = paper_flow_params(boundary={"bottom": (P0, 1.0)}, initial_pressure=P0 + 1.5 * pc,
+    pr = paper_flow_params(boundary={"bottom": (flow.P0, 1.0)}, initial_pressure=flow.P0 + 1.5 * pc,
                     initial_saturation=0.0, gas_entry_factor=2.0, c_l=1e-7)
     m, d = build_flow(net, pr)
     m0, g0 = d.vp_liquid_mass.numpy().copy(), d.vp_gas_mass.numpy().copy()

@@ -14,11 +14,6 @@ from scipy.sparse.linalg import spsolve
 from dempore_warp.flow import build_flow, stable_dt
 from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
 from dempore_warp.network import grid_network
-from test_flow import mixed_state
-
-SATURATED = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
-
-
 
 
 @pytest.fixture(scope="module")
@@ -26,27 +21,15 @@ def grid(paper_network_params):
     return grid_network(3000, paper_network_params())
 
 
-def _wet(m, d):
-    return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
-
-
-def _assembled(m, d, dt, preconditioner="amg", amg_precision="float64"):
+def _assembled(flow, m, d, dt, preconditioner="amg", amg_precision="float64"):
     """DeviceSystem with J assembled at the state d (and the AMG updated)."""
     ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision=amg_precision)
     ws.load(d, dt)
-    ws.evaluate(ws.q, ws.s, _wet(m, d), jacobian=True, into=CURRENT)
+    ws.evaluate(ws.q, ws.s, flow.wet(m, d), jacobian=True, into=CURRENT)
     wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
     if ws.amg is not None:
         ws.amg.update()
     return ws
-
-
-def _csr(level):
-    """A level's matrix (or J itself, a warp BSR) as SciPy CSR of scalars (2 n x 2 n)."""
-    n = level.nrow if hasattr(level, "nrow") else level.n
-    off = level.offsets.numpy()[:n + 1]
-    return sp.bsr_matrix((level.values.numpy()[:off[-1]], level.columns.numpy()[:off[-1]], off),
-                         shape=(2 * n, 2 * n)).tocsr()
 
 
 def _prolongation(label):
@@ -54,19 +37,19 @@ def _prolongation(label):
     return sp.kron(sp.csr_matrix((np.ones(n), (np.arange(n), label)), shape=(n, nc)), sp.identity(2)).tocsr()
 
 
-def test_galerkin_matrices_are_pt_a_p(grid, paper_flow_params):
-    m, d = mixed_state(paper_flow_params, grid)  # two-phase: J non-symmetric, every block populated somewhere
-    ws = _assembled(m, d, 1e-8)
+def test_galerkin_matrices_are_pt_a_p(grid, paper_flow_params, flow):
+    m, d = flow.mixed_state(paper_flow_params, grid)  # two-phase: J non-symmetric, every block populated somewhere
+    ws = _assembled(flow, m, d, 1e-8)
     amg = ws.amg
     assert len(amg.levels) >= 3
     # the finest level is J with its row scales undone (mass balances in kg/s)
     S = sp.diags(1.0 / np.stack([ws.jscl.numpy(), ws.jscg.numpy()], 1).ravel())
-    J = _csr(ws.A)
-    assert abs(_csr(amg.levels[0]) - S @ J).max() <= 1e-12 * abs(S @ J).max()
+    J = flow.csr(ws.A)
+    assert abs(flow.csr(amg.levels[0]) - S @ J).max() <= 1e-12 * abs(S @ J).max()
     for lev, nxt, label in zip(amg.levels, amg.levels[1:], amg.labels):
-        A, P = _csr(lev), _prolongation(label)
+        A, P = flow.csr(lev), _prolongation(label)
         ref = (P.T @ A @ P).toarray()
-        got = _csr(nxt).toarray()
+        got = flow.csr(nxt).toarray()
         assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
         # the smoother's inverses are those of the coarse diagonal blocks
         diag = np.stack([ref[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i in range(nxt.n)])
@@ -77,8 +60,8 @@ def test_galerkin_matrices_are_pt_a_p(grid, paper_flow_params):
         assert ok.sum() > nxt.n // 2 and err.max() <= 1e-9
 
 
-def test_aggregates_partition_into_connected_sets(grid, paper_flow_params):
-    m, _ = build_flow(grid, paper_flow_params(boundary=SATURATED))
+def test_aggregates_partition_into_connected_sets(grid, paper_flow_params, flow):
+    m, _ = build_flow(grid, paper_flow_params(boundary=flow.SATURATED))
     ws = DeviceSystem(m, preconditioner="amg")
     ti, tj = m.throat_i.numpy(), m.throat_j.numpy()
     n = m.n_pores
@@ -101,11 +84,11 @@ def test_aggregates_partition_into_connected_sets(grid, paper_flow_params):
     assert sizes == ws.amg.sizes and sizes[-1] <= 128 and all(b < a for a, b in zip(sizes, sizes[1:]))
 
 
-def test_amg_bicgstab_matches_sparse_lu(grid, paper_flow_params):
-    m, d = mixed_state(paper_flow_params, grid)
-    ws = _assembled(m, d, 1e-8)
+def test_amg_bicgstab_matches_sparse_lu(grid, paper_flow_params, flow):
+    m, d = flow.mixed_state(paper_flow_params, grid)
+    ws = _assembled(flow, m, d, 1e-8)
     n = ws.n
-    J = _csr(ws.A)
+    J = flow.csr(ws.A)
     assert abs(J - J.T).max() > 1e-6 * abs(J).max()  # upwinded mobilities: non-symmetric
     tol = 1e-7 * m.p0
     it, res = ws.solve(tol)
@@ -119,13 +102,13 @@ def test_amg_bicgstab_matches_sparse_lu(grid, paper_flow_params):
         assert err <= 1e-4 * np.abs(ref[:, c]).max() + 1e-12, c
 
 
-def test_float32_fine_level_is_the_rounded_float64_one(grid, paper_flow_params):
+def test_float32_fine_level_is_the_rounded_float64_one(grid, paper_flow_params, flow):
     """flow.amg_precision float32: the V-cycle reads the fine level's blocks and smoother inverses
     rounded to float32 (its coarse levels, BiCGSTAB and Newton stay float64). The rounded copies
     are those of the float64 hierarchy, the V-cycle moves by about float32's precision (so the copy
     is what it reads), and the preconditioned solve matches SciPy's LU as the float64 one does."""
-    m, d = mixed_state(paper_flow_params, grid)
-    ws = {p: _assembled(m, d, 1e-8, amg_precision=p) for p in ("float64", "float32")}
+    m, d = flow.mixed_state(paper_flow_params, grid)
+    ws = {p: _assembled(flow, m, d, 1e-8, amg_precision=p) for p in ("float64", "float32")}
     top64, top32 = ws["float64"].amg.levels[0], ws["float32"].amg.levels[0]
     assert top32.sv.dtype == wp.mat22f and top64.sv is top64.values
     nnz = top64.values.shape[0]
@@ -141,7 +124,7 @@ def test_float32_fine_level_is_the_rounded_float64_one(grid, paper_flow_params):
     a, b = z["float64"].numpy(), z["float32"].numpy()
     rel = np.abs(a - b).max() / np.abs(a).max()
     assert 1e-10 < rel < 1e-2, rel  # measured 2.3e-4: cancellations in the two-phase blocks amplify the rounding
-    J = _csr(ws["float32"].A)
+    J = flow.csr(ws["float32"].A)
     rhs = ws["float32"].rhs.numpy().reshape(-1)
     ref = spsolve(J.tocsc(), rhs).reshape(-1, 2)
     its = {}
@@ -154,23 +137,23 @@ def test_float32_fine_level_is_the_rounded_float64_one(grid, paper_flow_params):
     assert abs(its["float32"] - its["float64"]) <= 1, its
 
 
-def test_amg_cuts_bicgstab_iterations(paper_network_params, paper_flow_params):
-    m, d = build_flow(grid_network(1500, paper_network_params()), paper_flow_params(boundary=SATURATED))
+def test_amg_cuts_bicgstab_iterations(paper_network_params, paper_flow_params, flow):
+    m, d = build_flow(grid_network(1500, paper_network_params()), paper_flow_params(boundary=flow.SATURATED))
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     its = {}
     for pc in ("jacobi", "amg"):
-        ws = _assembled(m, d, dt, pc)
+        ws = _assembled(flow, m, d, dt, pc)
         its[pc], _ = ws.solve(1e-7 * m.p0)
         assert ws.fallbacks == 0
     assert its["amg"] * 5 <= its["jacobi"], its  # measured: 6 against 70
 
 
-def test_amg_step_matches_jacobi_step(grid, paper_flow_params):
+def test_amg_step_matches_jacobi_step(grid, paper_flow_params, flow):
     states = {}
     for pc in ("jacobi", "amg"):
-        m, d = mixed_state(paper_flow_params, grid)
+        m, d = flow.mixed_state(paper_flow_params, grid)
         ws = DeviceSystem(m, preconditioner=pc)
-        device_implicit_step(m, d, 1e-5, ws, _wet(m, d))
+        device_implicit_step(m, d, 1e-5, ws, flow.wet(m, d))
         assert ws.linear_solves >= 3 and ws.fallbacks == 0
         states[pc] = [getattr(d, k).numpy().copy() for k in ("vp_liquid_mass", "vp_gas_mass", "vp_pressure",
                                                               "vp_saturation")]
@@ -178,16 +161,16 @@ def test_amg_step_matches_jacobi_step(grid, paper_flow_params):
         assert np.max(np.abs(a - b)) <= 1e-7 * np.max(np.abs(a))
 
 
-def test_unknown_preconditioner(paper_network_params, paper_flow_params):
-    m, _ = build_flow(grid_network(50, paper_network_params()), paper_flow_params(boundary=SATURATED))
+def test_unknown_preconditioner(paper_network_params, paper_flow_params, flow):
+    m, _ = build_flow(grid_network(50, paper_network_params()), paper_flow_params(boundary=flow.SATURATED))
     with pytest.raises(ValueError, match="preconditioner"):
         DeviceSystem(m, preconditioner="ilu")
 
 
-def test_amg_apply_replays_from_a_captured_graph(grid, paper_flow_params):
+def test_amg_apply_replays_from_a_captured_graph(grid, paper_flow_params, flow):
     """The apply allocates nothing and never syncs: a graph captured once replays it exactly."""
-    m, d = mixed_state(paper_flow_params, grid)
-    ws = _assembled(m, d, 1e-8)
+    m, d = flow.mixed_state(paper_flow_params, grid)
+    ws = _assembled(flow, m, d, 1e-8)
     n, dev = ws.n, m.device
     rng = np.random.default_rng(1)
     x = wp.array(rng.standard_normal((n, 2)), dtype=wp.vec2d, device=dev)

@@ -14,7 +14,6 @@ from dempore_warp.flow.fluxes import raw_fluxes
 from dempore_warp.flow.implicit import ImplicitSystem
 from dempore_warp.network import network_from_packing
 from dempore_warp.specimen import generate_specimen
-from test_flow import mixed_state
 
 
 def rho_l_ref(m, q):
@@ -102,9 +101,9 @@ def _net(paper_network_params):
                                 paper_network_params())
 
 
-def test_host_laws_match_numpy_on_every_branch(paper_network_params, paper_flow_params):
+def test_host_laws_match_numpy_on_every_branch(paper_network_params, paper_flow_params, flow):
     net = _net(paper_network_params)
-    m, d = mixed_state(paper_flow_params, net)
+    m, d = flow.mixed_state(paper_flow_params, net)
     m.gas_entry_factor = 2.0  # a band of pinned menisci (1, the default, leaves only its edge)
     ws = ImplicitSystem(m)
     rng = np.random.default_rng(11)
@@ -139,10 +138,10 @@ def test_host_laws_match_numpy_on_every_branch(paper_network_params, paper_flow_
     assert min(seen.values()) > 0, seen  # every branch was compared
 
 
-def test_explicit_fluxes_match_numpy_laws(paper_network_params, paper_flow_params):
+def test_explicit_fluxes_match_numpy_laws(paper_network_params, paper_flow_params, flow):
     """fluxes.raw_fluxes (the explicit scheme, k from h and L in the kernel, wet where s >=
     s_wet) gives numpy_laws' rates at the EOS state of a mixed network."""
-    m, d = mixed_state(paper_flow_params, _net(paper_network_params))
+    m, d = flow.mixed_state(paper_flow_params, _net(paper_network_params))
     m.gas_entry_factor = 2.0
     raw_fluxes(m, d)
     q, s = d.vp_pressure.numpy(), d.vp_saturation.numpy()
@@ -163,10 +162,10 @@ def test_explicit_fluxes_match_numpy_laws(paper_network_params, paper_flow_param
     assert np.all(d.face_flux_liquid.numpy()[~fo] == 0.0)
 
 
-def test_partials_match_finite_differences(paper_network_params, paper_flow_params):
+def test_partials_match_finite_differences(paper_network_params, paper_flow_params, flow):
     """ImplicitSystem.laws' partials in q and s against central differences of its own rates,
     at states away from the kinks (no switch of upwind side or meniscus branch within the step)."""
-    m, d = mixed_state(paper_flow_params, _net(paper_network_params))
+    m, d = flow.mixed_state(paper_flow_params, _net(paper_network_params))
     ws = ImplicitSystem(m)
     rng = np.random.default_rng(5)
     n = m.n_pores
@@ -199,10 +198,10 @@ def test_partials_match_finite_differences(paper_network_params, paper_flow_para
     assert checked > 150
 
 
-def test_numpy_mirrors_match_warp_laws(paper_network_params, paper_flow_params):
+def test_numpy_mirrors_match_warp_laws(paper_network_params, paper_flow_params, flow):
     """laws.liquid_density_np, gas_density_np and conductance_np against the Warp functions they
     mirror, at many pressures (above and below the vacuum floor) and geometries."""
-    m, _ = mixed_state(paper_flow_params, _net(paper_network_params))
+    m, _ = flow.mixed_state(paper_flow_params, _net(paper_network_params))
     c = laws.make_flow_laws(m)
     rng = np.random.default_rng(2)
     q = np.concatenate([rng.uniform(-1e5, 5e6, 500), [m.vacuum_floor - m.p0, -m.p0, 0.0]])

@@ -4,20 +4,8 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
-from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import FlowRunner, ImplicitRunner, build_flow, stable_dt
-from test_flow import BOTTOM, LEFT, P0, RIGHT, TOP, chain, conductance, gas_density, liquid_density, make_net, mixed_state
-
-MU_L = 10.02e-4
-
-
-def _assert_sane(d, bal, tol=1e-10):
-    ml, mg, sat = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy(), d.vp_saturation.numpy()
-    assert np.all(ml >= 0) and np.all(mg >= 0)
-    assert np.all((sat >= 0) & (sat <= 1)) and np.all(np.isfinite(d.vp_pressure.numpy()))
-    for ph in ("liquid", "gas"):
-        assert abs(bal[ph]["relative_error"]) < tol, bal
 
 
 @pytest.fixture(scope="module")
@@ -29,108 +17,68 @@ def small_net(paper_network_params):
 
 
 # ----------------------------------------------------------------------------- 1. Darcy
-def _steady_implicit(paper_flow_params, net, boundary, dt=1e-4, t_end=5e-4):
-    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=P0))
+def _steady_implicit(flow, paper_flow_params, net, boundary, dt=1e-4, t_end=5e-4):
+    m, d = build_flow(net, paper_flow_params(boundary=boundary, initial_pressure=flow.P0))
     r = ImplicitRunner(m, d, dt_max=dt)
     steps = r.advance(t_end)
     bl, _ = r.face_rates()
     side = m.face_side.numpy()
-    return m, d, bl[side == BOTTOM].sum(), bl[side == TOP].sum(), r, steps
+    return m, d, bl[side == flow.BOTTOM].sum(), bl[side == flow.TOP].sum(), r, steps
 
 
-def series_case(L=1e-4, dP=1e3):
-    """Two VPs in series between a bottom and a top reservoir, three channels: (net, boundary,
-    dP, the closed-form liquid rate / rho_l(p_in))."""
-    hs = [1.0e-6, 1.25e-6, 0.85e-6]
-    G = [conductance(h, L, MU_L) for h in hs]
-    V = 1e-13 * np.array([G[0] + G[1], G[1] + G[2]]) / G[0]
-    net = make_net(V, [(0, 1)], [hs[1]], [L], faces=[(0, BOTTOM, hs[0], L), (1, TOP, hs[2], L)])
-    return net, {"bottom": (P0 + dP, 1.0), "top": (P0, 1.0)}, dP, dP / sum(1.0 / g for g in G)
-
-
-def test_darcy_series_and_parallel(paper_flow_params):
+def test_darcy_series_and_parallel(paper_flow_params, flow):
     L = 1e-4
-    net, bc, dP, rate = series_case(L)
-    m, d, q_in, q_out, r, steps = _steady_implicit(paper_flow_params, net, bc)
+    net, bc, dP, rate = flow.series_case(L)
+    m, d, q_in, q_out, r, steps = _steady_implicit(flow, paper_flow_params, net, bc)
     assert steps == 5  # dt = 4e3 x the pressure relaxation time c_l V / G
-    rho = liquid_density(m, P0 + dP)
+    rho = flow.liquid_density(m, flow.P0 + dP)
     closed = rho * rate
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
     bal = r.mass_balance()
-    _assert_sane(d, bal)
+    flow.assert_sane(d, bal)
     assert stable_dt(m, d) < 1e-7
 
     pairs = [(1.0e-6, 1.3e-6), (0.8e-6, 1.1e-6)]
-    Gp = [[conductance(h, L, MU_L) for h in p] for p in pairs]
+    Gp = [[flow.conductance(h, L, flow.MU_L) for h in p] for p in pairs]
     Vp = 1e-13 * np.array([sum(g) for g in Gp]) / Gp[0][0]
-    net = make_net(Vp, faces=[(0, BOTTOM, pairs[0][0], L), (0, TOP, pairs[0][1], L),
-                              (1, BOTTOM, pairs[1][0], L), (1, TOP, pairs[1][1], L)])
-    m, d, q_in, q_out, r, _ = _steady_implicit(paper_flow_params, net, bc)
+    net = flow.make_net(Vp, faces=[(0, flow.BOTTOM, pairs[0][0], L), (0, flow.TOP, pairs[0][1], L),
+                              (1, flow.BOTTOM, pairs[1][0], L), (1, flow.TOP, pairs[1][1], L)])
+    m, d, q_in, q_out, r, _ = _steady_implicit(flow, paper_flow_params, net, bc)
     closed = rho * dP * sum(1.0 / (1.0 / a + 1.0 / b) for a, b in Gp)
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
-    _assert_sane(d, r.mass_balance())
+    flow.assert_sane(d, r.mass_balance())
 
 
 # ----------------------------------------------------------------------------- 2. real network
-def _reference_steady(net, m, p_bot, p_top, mu, weighted):
-    """Independent steady pressure (gauge) of the saturated network: conductance Laplacian
-    G = depth h^3 / (12 mu L), bottom / top faces Dirichlet; weighted: mass conservation with the
-    upwind liquid density (Picard), as the model's compressible liquid has."""
-    n = len(net.pore_volume)
-    c = np.asarray(net.throat_conns).reshape(-1, 2)
-    G = net.depth * net.throat_aperture ** 3 / (12 * mu * net.throat_length)
-    bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
-    open_ = (bs == BOTTOM) | (bs == TOP)
-    Gf = (net.depth * net.boundary_aperture ** 3 / (12 * mu * net.boundary_length))[open_]
-    qf = np.where(bs[open_] == BOTTOM, p_bot - P0, p_top - P0)
-    fp = bp[open_]
-    q = np.zeros(n)
-    for _ in range(30 if weighted else 1):
-        w = np.ones(len(c))
-        wf = np.ones(len(fp))
-        if weighted:
-            w = liquid_density(m, P0 + np.maximum(q[c[:, 0]], q[c[:, 1]]))
-            wf = liquid_density(m, P0 + np.maximum(q[fp], qf))
-        g, gf = G * w, Gf * wf
-        rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp]
-        cols = np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0], fp]
-        vals = np.r_[g, g, -g, -g, gf]
-        A = sp.csr_matrix((vals, (rows, cols)), shape=(n, n))
-        b = np.bincount(fp, weights=gf * qf, minlength=n)
-        q_new = spsolve(A.tocsc(), b)
-        if np.array_equal(q_new, q):
-            break
-        q = q_new
-    return q
 
 
-def test_steady_pressure_real_network(small_net, paper_flow_params):
+def test_steady_pressure_real_network(small_net, paper_flow_params, flow):
     net = small_net
     n = len(net.pore_volume)
     c = np.asarray(net.throat_conns).reshape(-1, 2)
     ncomp, lab = connected_components(sp.coo_matrix((np.ones(len(c)), (c[:, 0], c[:, 1])), shape=(n, n)),
                                       directed=False)
     bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
-    reached = set(lab[bp[(bs == BOTTOM) | (bs == TOP)]])
+    reached = set(lab[bp[(bs == flow.BOTTOM) | (bs == flow.TOP)]])
     assert all(k in reached for k in range(ncomp))  # every VP is tied to a reservoir
     bc = {"bottom": (4e6, 1.0), "top": (1e6, 1.0)}
     m, d = build_flow(net, paper_flow_params(boundary=bc))
     r = ImplicitRunner(m, d, dt_max=1e-3)
     r.advance(1e-2)
     q = d.vp_pressure.numpy()
-    ref = _reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=True)
+    ref = flow.reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=True)
     assert np.abs(q - ref).max() / np.abs(ref).max() < 1e-8
-    lap = _reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=False)  # incompressible: ~c_l dP
+    lap = flow.reference_steady(net, m, 4e6, 1e6, m.mu_l, weighted=False)  # incompressible: ~c_l dP
     assert np.abs(q - lap).max() / np.abs(lap).max() < 1e-3
-    _assert_sane(d, r.mass_balance())
+    flow.assert_sane(d, r.mass_balance())
 
 
 # ----------------------------------------------------------------------------- 3. diffusion
-def test_pressure_diffusion_chain_stable_first_order(paper_flow_params):
+def test_pressure_diffusion_chain_stable_first_order(paper_flow_params, flow):
     n, h, L, V, dP = 8, 1e-6, 1e-4, 1e-13, 100.0
-    net = chain(n, h, L, V, faces=[(0, BOTTOM, h, L)])
-    pr = paper_flow_params(boundary={"bottom": (P0 + dP, 1.0)})
-    tau = pr.c_l * V / conductance(h, L, pr.mu_l)
+    net = flow.chain(n, h, L, V, faces=[(0, flow.BOTTOM, h, L)])
+    pr = paper_flow_params(boundary={"bottom": (flow.P0 + dP, 1.0)})
+    tau = pr.c_l * V / flow.conductance(h, L, pr.mu_l)
     A = np.zeros((n, n))
     for i in range(n - 1):
         A[i, i] -= 1; A[i + 1, i + 1] -= 1; A[i, i + 1] += 1; A[i + 1, i] += 1
@@ -167,13 +115,13 @@ def test_pressure_diffusion_chain_stable_first_order(paper_flow_params):
 
 
 # ----------------------------------------------------------------------------- 4. capillarity
-def test_capillary_imbibition_implicit_vs_explicit(paper_flow_params):
+def test_capillary_imbibition_implicit_vs_explicit(paper_flow_params, flow):
     """Dry chain, liquid reservoir 1.4e5 Pa on the left, gas at P0 on the right; c_l = 1e-7 keeps
     the explicit liquid step within reach. Absorbed liquid mass after a window, both schemes."""
     n, h, L, V = 6, 1e-6, 1e-4, 1e-13
-    net = chain(n, h, L, V, faces=[(0, LEFT, h, L), (n - 1, RIGHT, h, L)])
-    pr = paper_flow_params(boundary={"left": (1.4e5, 1.0), "right": (P0, 0.0)}, c_l=1e-7, initial_saturation=0.0)
-    tau = V / (4 * 0.0728 / h * conductance(h, L, MU_L))
+    net = flow.chain(n, h, L, V, faces=[(0, flow.LEFT, h, L), (n - 1, flow.RIGHT, h, L)])
+    pr = paper_flow_params(boundary={"left": (1.4e5, 1.0), "right": (flow.P0, 0.0)}, c_l=1e-7, initial_saturation=0.0)
+    tau = V / (4 * 0.0728 / h * flow.conductance(h, L, flow.MU_L))
     t_end = 6.0 * tau  # front in the third VP
     m, d = build_flow(net, pr)
     r = FlowRunner(m, d, dt=0.5 * stable_dt(m, d, liquid=True), capture=True, chunk=200)
@@ -187,59 +135,43 @@ def test_capillary_imbibition_implicit_vs_explicit(paper_flow_params):
     absorbed_im = im["liquid"]["inflow"] - im["liquid"]["outflow"]
     assert absorbed_ex > 2 * V * m.rho0
     assert abs(absorbed_im / absorbed_ex - 1) < 0.02, (absorbed_im, absorbed_ex, ri.steps)
-    _assert_sane(d2, im)
+    flow.assert_sane(d2, im)
     assert ri.steps < r.d.step / 5  # bound by ds_max (3 VPs x 1 / 0.02), not by the liquid stiffness
 
 
 # ----------------------------------------------------------------------------- 5. conservation
-def test_mass_conservation_real_network(small_net, paper_flow_params):
+def test_mass_conservation_real_network(small_net, paper_flow_params, flow):
     net = small_net
-    m, d = mixed_state(paper_flow_params, net)
+    m, d = flow.mixed_state(paper_flow_params, net)
     r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-9)
     for t in (1e-4, 1e-3, 2e-3):  # short: see the regime-switch step collapse in the report
         r.advance(t)
         bal = r.mass_balance()
-        _assert_sane(d, bal)
+        flow.assert_sane(d, bal)
         assert bal["liquid"]["clipped"] <= 1e-14 * bal["liquid"]["stored"]
     assert bal["liquid"]["inflow"] > 0 and bal["gas"]["outflow"] > 0
     assert r.steps > 0
 
 
 # ----------------------------------------------------------------------------- 6. frozen wet flags
-def drain_case(paper_flow_params):
-    """Gas at 0.3 MPa on top - C (gas) - A (tiny, wet) - B (wet) - liquid at 0.1 MPa below: gas
-    enters A across the meniscus C-A and pushes A's liquid into B, faster than one step of
-    1e-3 s. Returns (m, d, wet flags frozen for the step: A and B wet)."""
-    from dempore_warp.flow.build import set_masses
-
-    V = np.array([1e-13, 1e-16, 1e-13])
-    net = make_net(V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4],
-                   faces=[(0, TOP, 1e-5, 1e-4), (2, BOTTOM, 1e-6, 1e-4)])
-    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (P0, 1.0), "top": (P0 + 2e5, 0.0)}))
-    s = np.array([0.0, 1.0, 1.0])
-    pa = np.array([P0 + 2e5, P0 + 1e5, P0])
-    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
-    return m, d, np.array([False, True, True])
-
-
-def test_frozen_wet_vp_that_empties_stops_draining(paper_flow_params):
+def test_frozen_wet_vp_that_empties_stops_draining(paper_flow_params, flow):
     """A VP kept wet for the step (frozen flags) empties within it: the liquid between two wet
     VPs carries the donor's s, so its outflow vanishes at s = 0 and Newton converges (with a
     mobility of 1 it kept draining at s = 0: Newton stuck, StepFailed)."""
     from dempore_warp.flow.explicit import mass_balance
     from dempore_warp.flow.implicit import implicit_step
 
-    m, d, wet = drain_case(paper_flow_params)
+    m, d, wet = flow.drain_case(paper_flow_params)
     ml0 = d.vp_liquid_mass.numpy().copy()
     implicit_step(m, d, 1e-3, wet=wet)
     s = d.vp_saturation.numpy()
     assert s[1] < 0.05  # A emptied within the step (gas in, its liquid pushed into B)
     assert d.vp_liquid_mass.numpy()[1] < 0.05 * ml0[1]
-    _assert_sane(d, mass_balance(m, d), tol=1e-12)
+    flow.assert_sane(d, mass_balance(m, d), tol=1e-12)
 
 
 # ----------------------------------------------------------------------------- 7. flags that swap every step
-def bubble_pair_case(paper_flow_params):
+def bubble_pair_case(flow, paper_flow_params):
     """W1 - X - Y - W2: two small VPs joined by a wide channel (entry pressure P_w), each tied by a
     narrow one (P_n > P_w) to a wet VP fed by liquid at P0 + 4e4 Pa. The narrow menisci compress
     the gas bubble of Y and push it across the wide channel into X, which drains within a step
@@ -249,31 +181,31 @@ def bubble_pair_case(paper_flow_params):
 
     V = np.array([1e-12, 2e-13, 2e-13, 1e-12])
     hn, hw, L, qR = 1.4e-6, 4.6e-6, 1e-4, 4e4
-    net = make_net(V, [(0, 1), (1, 2), (2, 3)], [hn, hw, hn], [L, L, L],
-                   faces=[(0, BOTTOM, 1e-5, L), (3, BOTTOM, 1e-5, L)])
-    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (P0 + qR, 1.0)}))
+    net = flow.make_net(V, [(0, 1), (1, 2), (2, 3)], [hn, hw, hn], [L, L, L],
+                   faces=[(0, flow.BOTTOM, 1e-5, L), (3, flow.BOTTOM, 1e-5, L)])
+    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (flow.P0 + qR, 1.0)}))
     s = np.array([1.0, 1.0, 0.8, 1.0])
-    pa = np.full(4, P0 + qR)
-    set_masses(m, d, s * V * liquid_density(m, pa), (1 - s) * V * gas_density(m, pa), guess=pa)
+    pa = np.full(4, flow.P0 + qR)
+    set_masses(m, d, s * V * flow.liquid_density(m, pa), (1 - s) * V * flow.gas_density(m, pa), guess=pa)
     return m, d
 
 
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_warm_start_of_swapping_flags_keeps_the_solution(solver, paper_flow_params):
+def test_warm_start_of_swapping_flags_keeps_the_solution(solver, paper_flow_params, flow):
     """Where a VP's flags are back to those of two steps back, Newton starts from that VP's
     state at the start of the last step: the same steps (flags, dt) and the same states to
     Newton's tolerance, in under half the Newton iterations (without it each step starts from
     the swapped state, ~1e5 Pa off)."""
     runs = {}
     for warm in (False, True):
-        m, d = bubble_pair_case(paper_flow_params)
+        m, d = bubble_pair_case(flow, paper_flow_params)
         r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver, warm_start=warm)
         flags, states = [], []
         for _ in range(20):
             r.advance(d.time + 0.01)
             flags.append(r.wet.copy())
             states.append(np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()]))
-        _assert_sane(d, r.mass_balance(), tol=1e-12)
+        flow.assert_sane(d, r.mass_balance(), tol=1e-12)
         runs[warm] = (np.array(flags), np.array(states), r.newton_iterations, r.steps)
     (f0, x0, it0, n0), (f1, x1, it1, n1) = runs[False], runs[True]
     assert np.all(f0[1:, 1:3] != f0[:-1, 1:3])  # X and Y swap flags every step
@@ -284,7 +216,7 @@ def test_warm_start_of_swapping_flags_keeps_the_solution(solver, paper_flow_para
 
 
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_warm_start_memory_restores(solver, paper_flow_params):
+def test_warm_start_memory_restores(solver, paper_flow_params, flow):
     """A runner rebuilt from a checkpoint's state, flags and warm_history continues as the
     uninterrupted one (to round-off); without the history its Newton path differs (its first
     steps end elsewhere within Newton's tolerance)."""
@@ -295,7 +227,7 @@ def test_warm_start_memory_restores(solver, paper_flow_params):
             states.append(np.concatenate([d.vp_pressure.numpy(), d.vp_saturation.numpy()]))
         return np.array(states)
 
-    m, d = bubble_pair_case(paper_flow_params)
+    m, d = bubble_pair_case(flow, paper_flow_params)
     r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver)
     run(m, d, r, 0.1)
     names = ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation", "boundary_mass", "clipped_mass")
@@ -303,7 +235,7 @@ def test_warm_start_memory_restores(solver, paper_flow_params):
     saved_time, saved_step, wet, hist, dt, last_dt = d.time, d.step, r.wet.copy(), r.warm_history, r.dt, r.last_dt
     full = run(m, d, r, 0.2)
     for restore in (True, False):
-        m2, d2 = bubble_pair_case(paper_flow_params)
+        m2, d2 = bubble_pair_case(flow, paper_flow_params)
         for k in names:
             getattr(d2, k).assign(saved[k])
         d2.time, d2.step = saved_time, saved_step
@@ -320,7 +252,7 @@ def test_warm_start_memory_restores(solver, paper_flow_params):
 
 # ----------------------------------------------------------------------------- 8. the linear predictor
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver, paper_network_params, paper_flow_params):
+def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver, paper_network_params, paper_flow_params, flow):
     """Saturated pressure diffusion on a 2,000-VP grid (bench/flow.py's problem, dt = 1000 x
     the explicit bound): Newton started from the pressure extrapolated in time ends at the same
     pressures to Newton's tolerance (1e-7 x 4.1 MPa ~ 0.4 Pa), conserves mass to round-off, and
@@ -338,7 +270,7 @@ def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver, 
         for _ in range(15):
             r.advance(d.time + dt)
             ps.append(d.vp_pressure.numpy().astype(np.float64))
-        _assert_sane(d, r.mass_balance(), tol=1e-12)
+        flow.assert_sane(d, r.mass_balance(), tol=1e-12)
         runs[pred] = (np.array(ps), r.newton_iterations, r.steps)
         assert (r.system.predicted_starts >= 10) if pred == "linear" else r.system.predicted_starts == 0
     (p0, it0, n0), (p1, it1, n1) = runs["none"], runs["linear"]
@@ -385,7 +317,7 @@ def test_linear_predictor_memory_restores(paper_network_params, paper_flow_param
 
 
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch, paper_flow_params):
+def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch, paper_flow_params, flow):
     """Newton's two candidate starts, as each step forms them, against numpy: the state with
     the warm start (where the flags are back to two steps back: q, s at the last step's start),
     and the predicted one, that plus dt / dt_last x (q - q at the last step's start) where the
@@ -394,7 +326,7 @@ def test_linear_predictor_extrapolates_where_the_flags_held(solver, monkeypatch,
     bubble's modes relax within a step.)"""
     from dempore_warp.flow import implicit
 
-    m, d = bubble_pair_case(paper_flow_params)
+    m, d = bubble_pair_case(flow, paper_flow_params)
     r = ImplicitRunner(m, d, dt_max=0.01, ds_max=0.2, linear_solver=solver, predictor="linear")
     seen = []  # (expected base, expected prediction or None, base, prediction or None)
 

@@ -13,9 +13,6 @@ from dempore_warp.config import ConfigError, load_config
 from dempore_warp.flow import ImplicitRunner, build_flow
 from dempore_warp.flow.implicit import StepFailed, implicit_step
 from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
-from test_flow import BOTTOM, P0, TOP, liquid_density, make_net, mixed_state
-from test_flow_implicit import _assert_sane, _reference_steady, drain_case, series_case
-
 
 
 @pytest.fixture(scope="module")
@@ -32,10 +29,10 @@ def _wet(m, d):
     return wp.array((d.vp_saturation.numpy() >= m.s_wet).astype(np.int32), dtype=wp.int32, device=m.device)
 
 
-def test_device_step_matches_host_step(small_net, paper_flow_params):
+def test_device_step_matches_host_step(small_net, paper_flow_params, flow):
     for dt in (1e-9, 1e-8):
-        m1, d1 = mixed_state(paper_flow_params, small_net)
-        m2, d2 = mixed_state(paper_flow_params, small_net)
+        m1, d1 = flow.mixed_state(paper_flow_params, small_net)
+        m2, d2 = flow.mixed_state(paper_flow_params, small_net)
         implicit_step(m1, d1, dt)
         ws = DeviceSystem(m2)
         device_implicit_step(m2, d2, dt, ws, _wet(m2, d2))
@@ -46,17 +43,17 @@ def test_device_step_matches_host_step(small_net, paper_flow_params):
         np.testing.assert_allclose(d2.boundary_mass.numpy(), d1.boundary_mass.numpy(), rtol=1e-8, atol=1e-30)
     # BiCGSTAB cut to one iteration: the Newton iterations it cannot solve fall back to the host LU
     # of J (all but the last, whose right-hand side is near round-off: one iteration may meet it)
-    m3, d3 = mixed_state(paper_flow_params, small_net)
+    m3, d3 = flow.mixed_state(paper_flow_params, small_net)
     ws = DeviceSystem(m3, linear_maxiter=1)
     device_implicit_step(m3, d3, 1e-8, ws, _wet(m3, d3))
     assert ws.fallbacks >= max(2, ws.linear_solves - 1)
     p1, p3 = d1.vp_pressure.numpy(), d3.vp_pressure.numpy()
     assert np.max(np.abs(p1 - p3)) <= 1e-8 * np.max(np.abs(p1))
     # a step the host Newton cannot take in 4 iterations is refused by the device one too (state untouched)
-    m1, d1 = mixed_state(paper_flow_params, small_net)
+    m1, d1 = flow.mixed_state(paper_flow_params, small_net)
     with pytest.raises(StepFailed):
         implicit_step(m1, d1, 1e-6, max_newton=4)
-    m2, d2 = mixed_state(paper_flow_params, small_net)
+    m2, d2 = flow.mixed_state(paper_flow_params, small_net)
     ml = d2.vp_liquid_mass.numpy().copy()
     with pytest.raises(StepFailed):
         device_implicit_step(m2, d2, 1e-6, DeviceSystem(m2), _wet(m2, d2), max_newton=4)
@@ -72,18 +69,18 @@ def _device_loop(ws):
     return ws
 
 
-def test_device_loop_replays_one_captured_solve(small_net, paper_flow_params):
-    m1, d1 = mixed_state(paper_flow_params, small_net)
+def test_device_loop_replays_one_captured_solve(small_net, paper_flow_params, flow):
+    m1, d1 = flow.mixed_state(paper_flow_params, small_net)
     implicit_step(m1, d1, 1e-8)
     ref = {k: getattr(d1, k).numpy() for k in ("vp_pressure", "vp_saturation", "vp_liquid_mass")}
-    m2, d2 = mixed_state(paper_flow_params, small_net)
+    m2, d2 = flow.mixed_state(paper_flow_params, small_net)
     ws = _device_loop(DeviceSystem(m2, linear_maxiter=100))
     device_implicit_step(m2, d2, 1e-8, ws, _wet(m2, d2))
     assert ws.linear_solves >= 3 and ws.device_loop and ws.solver.graph is not None  # checked, kept, replayed
     for k, a in ref.items():
         assert np.max(np.abs(getattr(d2, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
     # a solve that cannot be captured (or whose graph disagrees) falls back to the host loop
-    m3, d3 = mixed_state(paper_flow_params, small_net)
+    m3, d3 = flow.mixed_state(paper_flow_params, small_net)
     ws = _device_loop(DeviceSystem(m3, linear_maxiter=100))
     own, calls = ws.solver.solve, []
 
@@ -100,13 +97,13 @@ def test_device_loop_replays_one_captured_solve(small_net, paper_flow_params):
         assert np.max(np.abs(getattr(d3, k).numpy() - a)) <= 1e-8 * np.max(np.abs(a)), k
 
 
-def test_a_newton_iteration_reads_back_once(small_net, monkeypatch, paper_flow_params):
+def test_a_newton_iteration_reads_back_once(small_net, monkeypatch, paper_flow_params, flow):
     """With the solve one captured graph, the host waits once per residual evaluation and no
     more: a Newton iteration's solve report and dx's finite flag come back with its first
     trial's norms, in one read-back."""
     import warp as wp
 
-    m, d = mixed_state(paper_flow_params, small_net)
+    m, d = flow.mixed_state(paper_flow_params, small_net)
     ws = _device_loop(DeviceSystem(m, linear_maxiter=100))
     wet = _wet(m, d)
     for _ in range(2):  # the first solves load the kernels, capture the graph and check it
@@ -131,7 +128,7 @@ def test_a_newton_iteration_reads_back_once(small_net, monkeypatch, paper_flow_p
     assert len(reads) == len(evaluations), reads
     # a right-hand side that is not finite: BiCGSTAB does not converge, nor does the host LU give a
     # finite dx; the step stops with the reason
-    m, d = mixed_state(paper_flow_params, small_net)
+    m, d = flow.mixed_state(paper_flow_params, small_net)
     ws = DeviceSystem(m, linear_maxiter=5)
     ws.load(d, 1e-8)
     ws.evaluate(ws.q, ws.s, wet, jacobian=True, into=CURRENT)
@@ -144,13 +141,13 @@ def test_a_newton_iteration_reads_back_once(small_net, monkeypatch, paper_flow_p
 
 
 @pytest.mark.parametrize("all_wet", [False, True])
-def test_device_jacobian_is_the_residual_derivative(small_net, all_wet, paper_flow_params):
+def test_device_jacobian_is_the_residual_derivative(small_net, all_wet, paper_flow_params, flow):
     """Each column of the assembled J (rows over C) against central differences of the residual;
     with ``all_wet`` every VP is flagged wet (frozen flags), so the liquid between two wet VPs
     of s in (0, 1) is checked in s too."""
     import warp as wp
 
-    m, d = mixed_state(paper_flow_params, small_net, seed=3)
+    m, d = flow.mixed_state(paper_flow_params, small_net, seed=3)
     ws = DeviceSystem(m)
     wet = wp.array(np.ones(m.n_pores, np.int32), dtype=wp.int32) if all_wet else _wet(m, d)
     ws.load(d, 1e-8)
@@ -188,46 +185,46 @@ def test_device_jacobian_is_the_residual_derivative(small_net, all_wet, paper_fl
     assert checked >= 3
 
 
-def test_iterative_runner_darcy_series(paper_flow_params):
-    net, bc, dP, rate = series_case()
-    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=P0))
+def test_iterative_runner_darcy_series(paper_flow_params, flow):
+    net, bc, dP, rate = flow.series_case()
+    m, d = build_flow(net, paper_flow_params(boundary=bc, initial_pressure=flow.P0))
     r = ImplicitRunner(m, d, dt_max=1e-4, linear_solver="iterative")
     assert r.advance(5e-4) == 5
     bl, _ = r.face_rates()
     side = m.face_side.numpy()
-    closed = liquid_density(m, P0 + dP) * rate
-    assert abs(bl[side == TOP].sum() / closed - 1) < 1e-6 and abs(-bl[side == BOTTOM].sum() / closed - 1) < 1e-6
-    _assert_sane(d, r.mass_balance())
+    closed = flow.liquid_density(m, flow.P0 + dP) * rate
+    assert abs(bl[side == flow.TOP].sum() / closed - 1) < 1e-6 and abs(-bl[side == flow.BOTTOM].sum() / closed - 1) < 1e-6
+    flow.assert_sane(d, r.mass_balance())
 
 
-def test_iterative_runner_steady_pressure(small_net, paper_flow_params):
+def test_iterative_runner_steady_pressure(small_net, paper_flow_params, flow):
     m, d = build_flow(small_net, paper_flow_params(boundary={"bottom": (4e6, 1.0), "top": (1e6, 1.0)}))
     r = ImplicitRunner(m, d, dt_max=1e-3, linear_solver="iterative")
     r.advance(1e-2)
-    ref = _reference_steady(small_net, m, 4e6, 1e6, m.mu_l, weighted=True)
+    ref = flow.reference_steady(small_net, m, 4e6, 1e6, m.mu_l, weighted=True)
     assert np.abs(d.vp_pressure.numpy() - ref).max() / np.abs(ref).max() < 1e-7
-    _assert_sane(d, r.mass_balance())
+    flow.assert_sane(d, r.mass_balance())
 
 
-def test_iterative_runner_conserves_and_follows_direct(small_net, paper_flow_params):
+def test_iterative_runner_conserves_and_follows_direct(small_net, paper_flow_params, flow):
     """Imbibition from a random state, with a failed Newton (dt_init too large for 4 Newton
     iterations) retried: conserved to round-off, the same steps and state as the direct runner."""
     runs = {}
     for solver in ("direct", "iterative"):
-        m, d = mixed_state(paper_flow_params, small_net)
+        m, d = flow.mixed_state(paper_flow_params, small_net)
         r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.05, dt_init=1e-6, linear_solver=solver, max_newton=4)
         r.advance(2e-4)
-        _assert_sane(d, r.mass_balance())
+        flow.assert_sane(d, r.mass_balance())
         runs[solver] = (r.steps, r.retries, d.vp_saturation.numpy(), r.wet.copy())
     (n1, k1, s1, w1), (n2, k2, s2, w2) = runs["direct"], runs["iterative"]
     assert k1 > 0 and (n1, k1) == (n2, k2)
     assert np.max(np.abs(s1 - s2)) < 1e-6 and np.array_equal(w1, w2)
 
 
-def test_iterative_runner_undoes_a_rejected_step(small_net, paper_flow_params):
-    m, d = mixed_state(paper_flow_params, small_net)
+def test_iterative_runner_undoes_a_rejected_step(small_net, paper_flow_params, flow):
+    m, d = flow.mixed_state(paper_flow_params, small_net)
     _, ds0 = ImplicitRunner(m, d, dt_max=1.0, ds_max=1.0).step(1e-8)  # the change of this step (direct)
-    m, d = mixed_state(paper_flow_params, small_net)
+    m, d = flow.mixed_state(paper_flow_params, small_net)
     r = ImplicitRunner(m, d, dt_max=1.0, ds_max=0.5 * ds0, linear_solver="iterative")
     arrays = (d.vp_liquid_mass, d.vp_gas_mass, d.vp_pressure, d.vp_saturation, d.boundary_mass, d.clipped_mass)
     before = [a.numpy().copy() for a in arrays]
@@ -251,22 +248,22 @@ def test_auto_linear_solver():
     assert pick_linear_solver("iterative", SimpleNamespace(device="cpu", n_pores=2)) == "iterative"
 
 
-def test_linear_solver_key(paper_flow_params):
+def test_linear_solver_key(paper_flow_params, flow):
     with pytest.raises(ConfigError, match="linear_solver"):
         load_config(Path(__file__).resolve().parents[2] / "configs" / "sorptivity_mortar.yaml", overrides=["flow.linear_solver=lu"])
     with pytest.raises(ValueError, match="linear_solver"):
-        m, d = build_flow(make_net(np.full(2, 1e-13)), paper_flow_params())
+        m, d = build_flow(flow.make_net(np.full(2, 1e-13)), paper_flow_params())
         ImplicitRunner(m, d, dt_max=1.0, linear_solver="lu")
 
 
-def test_device_frozen_wet_vp_that_empties(paper_flow_params):
+def test_device_frozen_wet_vp_that_empties(paper_flow_params, flow):
     """The drain case of test_flow_implicit (a wet-flagged VP emptied within the step) on the
     device Newton: converges, and gives the host Newton's step."""
     import warp as wp
 
-    m1, d1, wet = drain_case(paper_flow_params)
+    m1, d1, wet = flow.drain_case(paper_flow_params)
     implicit_step(m1, d1, 1e-3, wet=wet)
-    m2, d2, _ = drain_case(paper_flow_params)
+    m2, d2, _ = flow.drain_case(paper_flow_params)
     device_implicit_step(m2, d2, 1e-3, DeviceSystem(m2), wp.array(wet.astype(np.int32), dtype=wp.int32))
     for name in ("vp_liquid_mass", "vp_gas_mass", "vp_saturation"):
         a, b = getattr(d1, name).numpy(), getattr(d2, name).numpy()
