@@ -184,7 +184,7 @@ def test_a_repeated_run_is_computed_once_and_its_folder_shared(tmp_path):
     from dempore_warp.config import load_config
     from dempore_warp.suite import _first_alike, _share_alike
 
-    cfg_dir = Path(__file__).resolve().parents[1] / "configs"
+    cfg_dir = Path(__file__).resolve().parents[2] / "configs"
     cfgs = [load_config(cfg_dir / "capillary_mortar.yaml", overrides=[f"capillary.initial_saturation={s}"])
             for s in (0.97, 0.90, 0.97)]
     for k, c in enumerate(cfgs):
