@@ -13,25 +13,17 @@ import numpy as np
 import yaml
 
 from . import __version__
-from .checkpoint import Checkpointer
 from .config import config_to_dict
 from .cost import check_cost
-from .experiments.capillary import run_capillary
-from .experiments.permeability import run_permeability
-from .experiments.sorptivity import run_sorptivity
-from .experiments.uniaxial import run_uniaxial
+from .experiments import case_for
+from .experiments.case import CaseContext
 from .network import SIDE_NAMES, to_openpnm
 from .output import RunLock, Staging, atomic_path, check_run_dir, json_text, write_hdf5
 from .progress import stage as stage_line
 from .scene import (flow_params, itz_discs, make_network, make_packing, network_params,  # noqa: F401 (re-exported)
                     run_depth, sealed_groups, single_ch)
 from .specimen import fingerprint, itz_region, measure_porosity, mortar_region
-from .vtk_out import write_sphere_series
 from .wp_runtime import resolve_device
-
-
-# the paper's permeability at ch = 1 and ch = 20 (docs/validation.md, T4 and T5), by specimen porosity
-PAPER_KAPPA_RANGE = {0.05: (2e-17, 3.8e-14), 0.2: (2e-16, 2e-13)}
 
 
 # units of the network export's arrays (the .npz's "meta.units", docs/outputs-files.md)
@@ -80,7 +72,7 @@ def run_case(cfg, log=print, resume=False) -> dict:
     the files go through a staging folder and are published together (output.Staging). An
     interrupt (SIGINT, or SIGTERM through the CLI) anywhere writes what was computed, with
     status "interrupted"."""
-    if resume and cfg.test != "capillary":
+    if resume and not case_for(cfg.test).resumable:
         raise ValueError(f"--resume: only capillary runs write checkpoints (this config's test is {cfg.test!r}; "
                          f"its runs take seconds to a minute)")
 
@@ -126,6 +118,8 @@ def _run_locked(cfg, out, stage, log, resume, packing=None):
 
 
 def _run_case(cfg, out, stage, progress, log, resume, packing=None):
+    """The specimen, its porosities and provenance; the config's case (experiments.CASES) run;
+    results.h5, the case's figures and VTK written to the staging folder, published; its result lines."""
     folder = stage.dir  # every file but the checkpoint is written here, then published
     sp = cfg.specimen
     what = (f"{sp.width * 1e3:g} x {sp.height * 1e3:g} mm, aggregates {sp.grading.d_min * 1e3:g}-"
@@ -154,7 +148,7 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
     def save_results(summary, groups):
         """The summary with the specimen's porosities and the version; results.h5 written."""
         stage_line(log, "outputs", "results.h5, summary.json" + (", figures" if cfg.output.figures else "")
-                   + (", VTK" if cfg.output.vtk else "") + f" in {out}")
+                   + (", VTK" if cfg.output.vtk else "") + f" in {folder}")
         summary = {**summary, "porosity": porosity, **region_porosity, **provenance,
                    "dempore_warp_version": __version__}
         write_hdf5(folder / "results.h5", resolved, {"specimen": specimen_arrays, **groups},
@@ -163,124 +157,16 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
         return summary
 
     progress.update(stage=f"running the {cfg.test} test", save=save_results)
-    out = folder
-    if cfg.test == "uniaxial":
-        summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=log)
-        summary = save_results(summary, {"curve": curve, "snapshots": {
-            f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
-        if cfg.output.figures:
-            from .plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
-
-            save = save_options(cfg.output)
-            pr = ", ".join(f"{k.split('_')[1]} {v:.3f}" for k, v in region_porosity.items())
-            plot_specimen(out / "specimen.png", packing, f"{cfg.name}: specimen ({packing.n} spheres, p = "
-                          f"{porosity:.3f}{'; ' + pr if pr else ''})", save=save)
-            plot_stress_strain(out / "stress_strain.png", curve, f"{cfg.name}: uniaxial compression", save=save)
-            plot_cracks(out / "cracks.png", packing, snapshots[-1][1], packing.width, packing.height,
-                        f"{cfg.name}: broken bonds at the end", save=save)
-        if cfg.output.vtk:
-            write_sphere_series(out / "vtk", packing, snapshots)
-        stage.publish(summary)
-        if summary["peak_stress_Pa"] is None:
-            log(f"no load path: the plates met no resistance (peak stress none), {summary['steps']} steps in "
-                f"{summary['wall_time_s']:.1f} s")
-        else:
-            log(f"peak {summary['peak_stress_Pa'] / 1e6:.2f} MPa at strain {summary['strain_at_peak']:.4%}, "
-                f"E {summary['youngs_modulus_Pa'] / 1e9:.2f} GPa, {summary['steps']} steps in "
-                f"{summary['wall_time_s']:.1f} s")
-        return summary
-    if cfg.test == "permeability":
-        summary, arrays, _ = run_permeability(cfg, packing, log=log)
-        summary = save_results(summary, arrays)
-        if cfg.output.figures:
-            from .plots import save_options  # matplotlib: only with figures
-            from .plots_flow import plot_permeability
-
-            plot_permeability(out / "permeability.png", summary["permeability_m2"],
-                              f"{cfg.name}: Darcy permeability (p = {porosity:.3f})",
-                              paper_range=PAPER_KAPPA_RANGE.get(round(cfg.specimen.porosity, 2)),
-                              save=save_options(cfg.output))
-        stage.publish(summary)
-        for r in summary["permeability_m2"]:
-            log(f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2")
-        return summary
-    if cfg.test == "sorptivity":
-        summary, arrays, (net, m, d) = run_sorptivity(cfg, packing, log=log)
-        summary = save_results(summary, {**arrays, "network": {
-            "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
-            "pore_volume": net.pore_volume}})
-        if cfg.output.figures:
-            from .plots import save_options  # matplotlib: only with figures
-            from .plots_flow import plot_sorptivity, plot_vp_maps
-
-            save = save_options(cfg.output)
-            plot_sorptivity(out / "sorptivity.png", arrays["curve"], summary["sorptivity_mm_per_sqrt_min"],
-                            summary["fit_intercept_mm"], f"{cfg.name}: sorptivity ({cfg.flow.scheme})", save=save)
-            panels = [(f"t = {v['time_s']:.3g} s", v["saturation"]) for v in arrays["maps"].values()]
-            if panels:
-                plot_vp_maps(out / "liquid_fraction.png", net, panels, "liquid fraction s (–)", vmin=0.0, vmax=1.0,
-                             title=f"{cfg.name}: liquid fraction", save=save)
-        stage.publish(summary)
-        log(f"S = {summary['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
-            f"mass balance {summary['mass_balance_rel_error']:.1e}, {summary['steps']} steps in {summary['wall_time_s']:.1f} s")
-        return summary
-    if cfg.test == "capillary":
-        return _run_capillary(cfg, stage, packing, provenance["specimen_fingerprint"], save_results, resume, log)
-    raise ValueError(f"config key 'test': {cfg.test!r} is not implemented yet")
-
-
-CHECKPOINT = "checkpoint.h5"
-
-
-def checkpoint_config_text(cfg):
-    """The config a checkpoint is compared with on resume: the resolved config less
-    ``output.dir`` (a run folder may be moved and resumed from its new place)."""
-    d = config_to_dict(cfg)
-    d["output"] = {k: v for k, v in d["output"].items() if k != "dir"}
-    return json_text(d)
-
-
-def _run_capillary(cfg, stage, packing, packing_id, save_results, resume, log):
-    out, folder = stage.folder, stage.dir
-    if resume and not (out / CHECKPOINT).exists() and _interrupted_before_checkpoint(out):
-        log(f"--resume: the run in {out} stopped before its first checkpoint; starting from the beginning")
-        resume = False
-    ckpt = Checkpointer(out / CHECKPOINT, checkpoint_config_text(cfg), resume=resume, log=log, packing=packing_id)
-    summary, arrays, cf = run_capillary(cfg, packing, log=log, checkpoint=ckpt, folder=folder)
-    net = cf.net
-    summary = save_results(summary, {**arrays, "network": {
-        "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
-        "pore_volume": net.pore_volume, "throat_conns": net.throat_conns, "throat_aperture": net.throat_aperture}})
-    if cfg.output.figures and arrays["maps"]:
-        from .plots import save_options  # matplotlib: only with figures
-        from .plots_flow import plot_capillary_maps, plot_uptake
-
-        save = save_options(cfg.output)
-        fr = cf.packing
-        plot_capillary_maps(folder / "capillary_maps.png", arrays["maps"], net.width, net.height,
-                            f"{cfg.name}: capillary flow ({cfg.specimen.kind}, s0 = {cfg.capillary.initial_saturation:g}, "
-                            f"inlet {cfg.capillary.inlet_pressure / 1e6:g} MPa, mechanics {cfg.mechanics.mode})",
-                            spheres=(fr.x, fr.y, fr.r, fr.phase), save=save)
-        plot_uptake(folder / "uptake.png", [("capillary test", arrays["curve"])], f"{cfg.name}: absorbed liquid",
-                    sorptivity=arrays.get("sorptivity_curve"), save=save)
-    stage.publish(summary, keep_old=resume)
-    if summary["status"] == "completed":
-        ckpt.finish()
-    log(f"S = {_fmt_opt(summary['sorptivity_mm_per_sqrt_min'])} mm/min^0.5, P_c,max {summary['pc_max_Pa'] / 1e6:.3g} MPa, "
-        f"full saturation at {_fmt_opt(summary['time_to_full_saturation_s'])} s, saturated zone "
-        f"{summary['saturated_height_final_mm']:.2f} mm, mass balance {summary['mass_balance_rel_error']:.1e}, "
-        f"{summary['steps']} steps in {summary['wall_time_s']:.1f} s")
-    return summary
-
-
-def _interrupted_before_checkpoint(out):
-    """Whether the run folder's summary says its capillary run was interrupted."""
-    try:
-        s = json.loads((out / "summary.json").read_text())
-    except (OSError, ValueError):
-        return False
-    return isinstance(s, dict) and s.get("test") == "capillary" and s.get("status") == "interrupted"
-
-
-def _fmt_opt(v):
-    return "n/a" if v is None else f"{v:.4g}"
+    ctx = CaseContext(log=log, folder=folder, run_folder=stage.folder, resume=resume, porosity=porosity,
+                      region_porosity=region_porosity, specimen_fingerprint=provenance["specimen_fingerprint"])
+    result = case_for(cfg.test).run(cfg, packing, ctx)
+    result.summary = save_results(result.summary, result.groups)
+    if cfg.output.figures:
+        result.figures(cfg, folder)
+    if cfg.output.vtk:
+        result.write_vtk(folder)
+    stage.publish(result.summary, keep_old=result.keep_old)
+    result.published()
+    for line in result.result_lines():
+        log(line)
+    return result.summary

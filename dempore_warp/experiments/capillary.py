@@ -24,19 +24,24 @@ vented on the opposite face) runs first on the same specimen and network; its S 
 from __future__ import annotations
 
 import dataclasses
+import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ..checkpoint import Checkpointer
+from ..config import config_to_dict
 from ..coupling.coupled import CoupledFlow, SkeletonLost
 from ..coupling.skeleton import Skeleton
 from ..network import SIDE_NAMES
+from ..output import json_text
 from ..progress import Progress, RunInterrupted, stage
 from ..vtk_out import VtkSeries
 from ..scene import flow_params, itz_discs, make_network, network_params, run_depth, sealed_groups
+from .case import Case, CaseResult, fmt_optional
 from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
-from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci, run_sorptivity
+from .sorptivity import OPPOSITE_SIDE, active_menisci, front_position, menisci, network_group, run_sorptivity
 
 TURNED_SIDE = {"bottom": "left", "top": "right", "left": "bottom", "right": "top"}
 
@@ -274,3 +279,76 @@ def _vtk(vtk, cf, mp, tl, tg):
         "saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")},
         channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg},
         spheres={"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase})
+
+
+CHECKPOINT = "checkpoint.h5"
+
+
+def checkpoint_config_text(cfg):
+    """The config a checkpoint is compared with on resume: the resolved config less
+    ``output.dir`` (a run folder may be moved and resumed from its new place)."""
+    d = config_to_dict(cfg)
+    d["output"] = {k: v for k, v in d["output"].items() if k != "dir"}
+    return json_text(d)
+
+
+def interrupted_before_checkpoint(folder):
+    """Whether the run folder's summary says its capillary run was interrupted."""
+    try:
+        s = json.loads((folder / "summary.json").read_text())
+    except (OSError, ValueError):
+        return False
+    return isinstance(s, dict) and s.get("test") == "capillary" and s.get("status") == "interrupted"
+
+
+class CapillaryResult(CaseResult):
+    """The capillary case's outputs: the uptake curve, the maps, the network they are drawn on;
+    ``checkpoint`` is dropped once a completed run is published."""
+
+    def __init__(self, summary, arrays, cf, checkpoint, keep_old):
+        net = cf.net
+        super().__init__(summary, {**arrays, "network": {**network_group(net), "throat_conns": net.throat_conns,
+                                                          "throat_aperture": net.throat_aperture}}, keep_old=keep_old)
+        self.arrays, self.cf, self.checkpoint = arrays, cf, checkpoint
+
+    def figures(self, cfg, folder):
+        if not self.arrays["maps"]:
+            return
+        from ..plots import save_options  # matplotlib: only with figures
+        from ..plots_flow import plot_capillary_maps, plot_uptake
+
+        save, arrays, net, fr, cc = save_options(cfg.output), self.arrays, self.cf.net, self.cf.packing, cfg.capillary
+        plot_capillary_maps(folder / "capillary_maps.png", arrays["maps"], net.width, net.height,
+                            f"{cfg.name}: capillary flow ({cfg.specimen.kind}, s0 = {cc.initial_saturation:g}, "
+                            f"inlet {cc.inlet_pressure / 1e6:g} MPa, mechanics {cfg.mechanics.mode})",
+                            spheres=(fr.x, fr.y, fr.r, fr.phase), save=save)
+        plot_uptake(folder / "uptake.png", [("capillary test", arrays["curve"])], f"{cfg.name}: absorbed liquid",
+                    sorptivity=arrays.get("sorptivity_curve"), save=save)
+
+    def published(self):
+        if self.summary["status"] == "completed":
+            self.checkpoint.finish()
+
+    def result_lines(self):
+        s = self.summary
+        return [f"S = {fmt_optional(s['sorptivity_mm_per_sqrt_min'])} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} "
+                f"MPa, full saturation at {fmt_optional(s['time_to_full_saturation_s'])} s, saturated zone "
+                f"{s['saturated_height_final_mm']:.2f} mm, mass balance {s['mass_balance_rel_error']:.1e}, "
+                f"{s['steps']} steps in {s['wall_time_s']:.1f} s"]
+
+
+def capillary_case(cfg, packing, ctx):
+    """The capillary test as a case (experiments.case), checkpointed into the run folder: with
+    ``ctx.resume`` it continues from the checkpoint there, or starts again where the run was
+    interrupted before writing one. The VTK series is written while the run goes."""
+    resume, out = ctx.resume, ctx.run_folder
+    if resume and not (out / CHECKPOINT).exists() and interrupted_before_checkpoint(out):
+        ctx.log(f"--resume: the run in {out} stopped before its first checkpoint; starting from the beginning")
+        resume = False
+    ckpt = Checkpointer(out / CHECKPOINT, checkpoint_config_text(cfg), resume=resume, log=ctx.log,
+                        packing=ctx.specimen_fingerprint)
+    summary, arrays, cf = run_capillary(cfg, packing, log=ctx.log, checkpoint=ckpt, folder=ctx.folder)
+    return CapillaryResult(summary, arrays, cf, ckpt, keep_old=resume)
+
+
+CASE = Case(capillary_case, resumable=True)

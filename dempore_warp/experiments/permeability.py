@@ -26,6 +26,7 @@ from ..scene import flow_params, make_network
 from ..flow import build_flow
 from ..network import SIDE_NAMES, hydraulic_conductance
 from ..network_union import union_networks
+from .case import Case, CaseResult
 from .flowcase import SchemeRunner, Timer, check_state
 
 
@@ -224,3 +225,36 @@ def run_permeability(cfg, packing, log=print):
                         "flow_rate_m3_per_s": np.array([r["flow_rate_m3_per_s"] for r in rows])},
               "fields": fields}
     return summary, arrays, last
+
+
+# the paper's permeability at ch = 1 and ch = 20 (docs/validation.md, T4 and T5), by specimen porosity
+PAPER_KAPPA_RANGE = {0.05: (2e-17, 3.8e-14), 0.2: (2e-16, 2e-13)}
+
+
+class PermeabilityResult(CaseResult):
+    """The permeability case's outputs: kappa per ch."""
+
+    def __init__(self, summary, arrays, ctx):
+        super().__init__(summary, arrays)
+        self.ctx = ctx
+
+    def figures(self, cfg, folder):
+        from ..plots import save_options  # matplotlib: only with figures
+        from ..plots_flow import plot_permeability
+
+        plot_permeability(folder / "permeability.png", self.summary["permeability_m2"],
+                          f"{cfg.name}: Darcy permeability (p = {self.ctx.porosity:.3f})",
+                          paper_range=PAPER_KAPPA_RANGE.get(round(cfg.specimen.porosity, 2)),
+                          save=save_options(cfg.output))
+
+    def result_lines(self):
+        return [f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2" for r in self.summary["permeability_m2"]]
+
+
+def permeability_case(cfg, packing, ctx):
+    """The permeability test as a case (experiments.case)."""
+    summary, arrays, _ = run_permeability(cfg, packing, log=ctx.log)
+    return PermeabilityResult(summary, arrays, ctx)
+
+
+CASE = Case(permeability_case)

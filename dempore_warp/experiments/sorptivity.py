@@ -23,6 +23,7 @@ from ..scene import flow_params, make_network
 from ..flow import boundary_by_side, build_flow
 from ..network import SIDE_NAMES
 from ..progress import Progress
+from .case import Case, CaseResult
 from .flowcase import SchemeRunner, Timer, check_state, max_reynolds
 
 
@@ -151,3 +152,43 @@ def run_sorptivity(cfg, packing, log=print):
         "n_pores": net.n_pores, "wall_time_s": timer(),
     }
     return summary, arrays, (net, m, d)
+
+
+def network_group(net):
+    """results.h5's "network" group of a flow case: the VPs' centroids, triangles and volumes."""
+    return {"pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
+            "pore_volume": net.pore_volume}
+
+
+class SorptivityResult(CaseResult):
+    """The sorptivity case's outputs: i(t), the fit and the liquid fraction maps."""
+
+    def __init__(self, summary, arrays, net):
+        super().__init__(summary, {**arrays, "network": network_group(net)})
+        self.arrays, self.net = arrays, net
+
+    def figures(self, cfg, folder):
+        from ..plots import save_options  # matplotlib: only with figures
+        from ..plots_flow import plot_sorptivity, plot_vp_maps
+
+        save, summary, arrays = save_options(cfg.output), self.summary, self.arrays
+        plot_sorptivity(folder / "sorptivity.png", arrays["curve"], summary["sorptivity_mm_per_sqrt_min"],
+                        summary["fit_intercept_mm"], f"{cfg.name}: sorptivity ({cfg.flow.scheme})", save=save)
+        panels = [(f"t = {v['time_s']:.3g} s", v["saturation"]) for v in arrays["maps"].values()]
+        if panels:
+            plot_vp_maps(folder / "liquid_fraction.png", self.net, panels, "liquid fraction s (–)", vmin=0.0,
+                         vmax=1.0, title=f"{cfg.name}: liquid fraction", save=save)
+
+    def result_lines(self):
+        s = self.summary
+        return [f"S = {s['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} MPa, "
+                f"mass balance {s['mass_balance_rel_error']:.1e}, {s['steps']} steps in {s['wall_time_s']:.1f} s"]
+
+
+def sorptivity_case(cfg, packing, ctx):
+    """The sorptivity test as a case (experiments.case)."""
+    summary, arrays, (net, _, _) = run_sorptivity(cfg, packing, log=ctx.log)
+    return SorptivityResult(summary, arrays, net)
+
+
+CASE = Case(sorptivity_case)

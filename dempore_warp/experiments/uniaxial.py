@@ -20,6 +20,8 @@ from ..dem.snapshot import snapshots as take_snapshots
 from ..dem.snapshot import world_bond_counts
 from ..dem.step import DemRunner
 from ..progress import Progress
+from ..vtk_out import write_sphere_series
+from .case import Case, CaseResult
 
 
 def youngs_modulus(strain, stress, peak_index, lo=0.1, hi=0.5):
@@ -73,6 +75,46 @@ def run_uniaxial(cfg, packing, log=print):
     """Run the test; return (summary dict, arrays for the HDF5 file, snapshots, final model/state)."""
     [(summary, curve, snaps)], md = run_uniaxial_batch([cfg], [packing], log=log)
     return summary, curve, snaps, md
+
+
+class UniaxialResult(CaseResult):
+    """The uniaxial case's outputs: the stress-strain curve and the bond snapshots."""
+
+    def __init__(self, summary, curve, snapshots, packing, ctx):
+        super().__init__(summary, {"curve": curve, "snapshots": {
+            f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
+        self.curve, self.snapshots, self.packing, self.ctx = curve, snapshots, packing, ctx
+
+    def figures(self, cfg, folder):
+        from ..plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
+
+        save, packing = save_options(cfg.output), self.packing
+        pr = ", ".join(f"{k.split('_')[1]} {v:.3f}" for k, v in self.ctx.region_porosity.items())
+        plot_specimen(folder / "specimen.png", packing, f"{cfg.name}: specimen ({packing.n} spheres, p = "
+                      f"{self.ctx.porosity:.3f}{'; ' + pr if pr else ''})", save=save)
+        plot_stress_strain(folder / "stress_strain.png", self.curve, f"{cfg.name}: uniaxial compression", save=save)
+        plot_cracks(folder / "cracks.png", packing, self.snapshots[-1][1], packing.width, packing.height,
+                    f"{cfg.name}: broken bonds at the end", save=save)
+
+    def write_vtk(self, folder):
+        write_sphere_series(folder / "vtk", self.packing, self.snapshots)
+
+    def result_lines(self):
+        s = self.summary
+        if s["peak_stress_Pa"] is None:
+            return [f"no load path: the plates met no resistance (peak stress none), {s['steps']} steps in "
+                    f"{s['wall_time_s']:.1f} s"]
+        return [f"peak {s['peak_stress_Pa'] / 1e6:.2f} MPa at strain {s['strain_at_peak']:.4%}, "
+                f"E {s['youngs_modulus_Pa'] / 1e9:.2f} GPa, {s['steps']} steps in {s['wall_time_s']:.1f} s"]
+
+
+def uniaxial_case(cfg, packing, ctx):
+    """The uniaxial test as a case (experiments.case)."""
+    summary, curve, snapshots, _ = run_uniaxial(cfg, packing, log=ctx.log)
+    return UniaxialResult(summary, curve, snapshots, packing, ctx)
+
+
+CASE = Case(uniaxial_case)
 
 
 def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
