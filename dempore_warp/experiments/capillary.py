@@ -109,42 +109,47 @@ def sorptivity_stage_config(cfg):
         flow=dataclasses.replace(cfg.flow, dt_max=cfg.capillary.sorptivity_dt_max))
 
 
-def _sorptivity_stage(cfg, packing, log):
+CURVE_KEYS = ("time_s", "absorbed_m", "front_m", "saturated_height_m", "mean_saturation", "saturated_fraction",
+              "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
+
+
+def sorptivity_stage(cfg, packing, log):
+    """(summary, arrays) of the sorptivity test run first on the same specimen
+    (``capillary.sorptivity_test``); an interrupt there stops the whole run
+    (progress.RunInterrupted, with that stage's results)."""
+    stage(log, "sorptivity stage", "Hall's sorptivity on the same specimen (dry start, vented)")
     summary, arrays, _ = run_sorptivity(sorptivity_stage_config(cfg), packing, log=log)
+    if summary["status"] == "interrupted":
+        raise RunInterrupted(
+            f"interrupted in the sorptivity stage at t = {summary['simulated_time_s']:.4g} s "
+            f"of {cfg.sorptivity.duration:g} s",
+            ({"sorptivity_mm_per_sqrt_min": None, "sorptivity_test": summary},
+             {"sorptivity_curve": arrays["curve"]}))
     return summary, arrays
 
 
-def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
-    """(summary, arrays for HDF5, coupled flow). ``checkpoint``: a checkpoint.Checkpointer;
-    ``folder``: where the VTK series goes (default the run folder). An interrupt in the
-    sorptivity stage stops the whole run (progress.RunInterrupted, with that stage's results)."""
-    cc, mc = cfg.capillary, cfg.mechanics
-    timer = Timer()
-    hall = None
-    if cc.sorptivity_test and not (checkpoint and checkpoint.resumed):
-        stage(log, "sorptivity stage", "Hall's sorptivity on the same specimen (dry start, vented)")
-        hall = _sorptivity_stage(cfg, packing, log)
-        if hall[0]["status"] == "interrupted":
-            raise RunInterrupted(
-                f"interrupted in the sorptivity stage at t = {hall[0]['simulated_time_s']:.4g} s "
-                f"of {cfg.sorptivity.duration:g} s",
-                ({"sorptivity_mm_per_sqrt_min": None, "sorptivity_test": hall[0]},
-                 {"sorptivity_curve": hall[1]["curve"]}))
-    frame, inlet = load_frame(packing, cfg.load.direction, cc.inlet_side)
-    depth = run_depth(cfg, frame)
-    skel = None
-    if mc.mode != "none" or cfg.load.stress > 0 or cfg.load.flow_strain_rate > 0:
-        skel = Skeleton(cfg, frame, chunk=mc.coupling_interval if mc.mode == "dynamic" else 100)
-        if cfg.load.stress > 0:
-            skel.preload(cfg.load.stress, cfg.load.strain_rate, log=log)
-        if cfg.load.flow_strain_rate > 0:
-            if mc.mode != "dynamic":
-                raise ValueError(f"config key 'load.flow_strain_rate': {cfg.load.flow_strain_rate:g} 1/s needs "
-                                 f"mechanics.mode: dynamic (the plates move in the DEM's time), got {mc.mode!r}")
-            skel.drive(cfg.load.flow_strain_rate)
-    bc = {inlet: (cc.inlet_pressure, 1.0)}
-    params = flow_params(cfg, bc, cc.initial_pressure, cc.initial_saturation)
+def make_skeleton(cfg, frame, log):
+    """The DEM skeleton the flow runs in (preloaded, its plates driven), or None where the
+    apertures stay those of the packing (no mechanics, no load)."""
+    mc, load = cfg.mechanics, cfg.load
+    if mc.mode == "none" and load.stress <= 0 and load.flow_strain_rate <= 0:
+        return None
+    skel = Skeleton(cfg, frame, chunk=mc.coupling_interval if mc.mode == "dynamic" else 100)
+    if load.stress > 0:
+        skel.preload(load.stress, load.strain_rate, log=log)
+    if load.flow_strain_rate > 0:
+        if mc.mode != "dynamic":
+            raise ValueError(f"config key 'load.flow_strain_rate': {load.flow_strain_rate:g} 1/s needs "
+                             f"mechanics.mode: dynamic (the plates move in the DEM's time), got {mc.mode!r}")
+        skel.drive(load.flow_strain_rate)
+    return skel
 
+
+def make_coupled_flow(cfg, frame, inlet, depth, skel):
+    """The started coupled flow of the capillary test (t_z ``depth``, m): liquid at the inlet,
+    every other face sealed."""
+    cc, mc = cfg.capillary, cfg.mechanics
+    params = flow_params(cfg, {inlet: (cc.inlet_pressure, 1.0)}, cc.initial_pressure, cc.initial_saturation)
     # dynamic: the DEM's coupling interval cuts the flow steps short, by design (no collapse watch)
     horizon = None if mc.mode == "dynamic" else cc.duration
 
@@ -156,28 +161,45 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     cf.start(net=None if skel is not None else make_network(cfg, frame))
     if not (cf.fm.face_side.numpy() == SIDE_NAMES.index(inlet)).any():
         raise ValueError(f"capillary: the network has no boundary face on the inlet side ({inlet})")
-    net = cf.net
-    across = net.width if inlet in ("bottom", "top") else net.height
-    area = across * net.depth
-    p_high = cc.high_pressure if cc.high_pressure is not None else cc.inlet_pressure
-    ml0 = cf.fd.stored_mass()[0]
+    return cf
+
+
+def sample_schedule(cc):
+    """(sample times, map times) s: the samples quadratic in time up to ``duration``, with the
+    map times among them."""
     times = cc.duration * (np.arange(1, cc.samples + 1) / cc.samples) ** 2
     map_times = sorted({min(float(t), cc.duration) for t in cc.map_times})
-    sample_times = np.unique(np.concatenate([times, map_times]))
-    keys = ("time_s", "absorbed_m", "front_m", "saturated_height_m", "mean_saturation", "saturated_fraction",
-            "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
-    curve = {k: [] for k in keys}
-    maps, stats, k0 = {}, {"pc_max": 0.0, "re_max": 0.0, "hall": hall}, 0
-    vtk = None
-    if cfg.output.vtk:
-        resumed = checkpoint is not None and checkpoint.resumed  # a new series: the first one stays valid
-        vtk = VtkSeries(Path(folder or cfg.run_dir()) / "vtk", prefix=cfg.name + ("_resumed" if resumed else ""))
-    if checkpoint is not None and checkpoint.resumed:
-        k0, curve, maps, stats, ml0 = checkpoint.restore(cf)
-        hall = stats.get("hall")  # the sorptivity stage ran before the checkpoint
-        log(f"capillary: resumed at t = {cf.fd.time:.4g} s (sample {k0})")
+    return np.unique(np.concatenate([times, map_times])), map_times
 
-    def record(k):
+
+class Recorder:
+    """The capillary test's records: a row of the curve per sample (``record``), the maps at the
+    map times, the largest capillary pressure and Reynolds number so far (``stats``, with the
+    sorptivity stage's results under "hall"), the VTK steps. ``ml0``: the initial liquid mass, kg."""
+
+    def __init__(self, cfg, cf, inlet, sample_times, map_times, timer, vtk, hall):
+        self.cfg, self.cf, self.inlet, self.timer, self.vtk = cfg, cf, inlet, timer, vtk
+        self.sample_times, self.map_times = sample_times, map_times
+        net = cf.net
+        self.area = (net.width if inlet in ("bottom", "top") else net.height) * net.depth
+        cc = cfg.capillary
+        self.p_high = cc.high_pressure if cc.high_pressure is not None else cc.inlet_pressure
+        self.ml0 = cf.fd.stored_mass()[0]
+        self.curve = {k: [] for k in CURVE_KEYS}
+        self.maps, self.stats = {}, {"pc_max": 0.0, "re_max": 0.0, "hall": hall}
+
+    def restore(self, checkpoint):
+        """Take the records of a checkpoint (its state goes into the coupled flow); the sample to go on from."""
+        k0, self.curve, self.maps, self.stats, self.ml0 = checkpoint.restore(self.cf)
+        return k0
+
+    def save(self, checkpoint, k):
+        checkpoint.save(self.cf, k, self.curve, self.maps, self.stats, self.ml0)
+
+    def record(self, k):
+        """The row of sample k (0: the initial state, or the state an interrupt left); the maps
+        where sample k is a map time."""
+        cfg, cf, stats = self.cfg, self.cf, self.stats
         m, fd, net = cf.fm, cf.fd, cf.net
         sat = fd.vp_saturation.numpy().astype(np.float64)
         q = fd.vp_pressure.numpy().astype(np.float64)
@@ -193,50 +215,60 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
                                f"of channel {ch} (VPs {net.throat_conns[ch, 0]}-{net.throat_conns[ch, 1]}) is "
                                f"{re_now:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g} (not laminar)")
         vol = fd.vp_volume.numpy().astype(np.float64)
-        row = (float(fd.time), (fd.stored_mass()[0] - ml0) / m.rho0 / area, front_position(net, sat, inlet),
+        inlet = self.inlet
+        row = (float(fd.time), (fd.stored_mass()[0] - self.ml0) / m.rho0 / self.area, front_position(net, sat, inlet),
                front_position(net, sat, inlet, threshold=m.s_wet), float(np.sum(sat * vol) / vol.sum()),
-               float(np.mean(sat >= m.s_wet)), pc_now, float(q.max() + m.p0), int(cf.steps), timer())
-        for key, v in zip(keys, row):
-            curve[key].append(v)
-        t = sample_times[k - 1] if k > 0 else 0.0
-        if k > 0 and any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in map_times):
-            maps[f"t_{t:.6g}"] = {
+               float(np.mean(sat >= m.s_wet)), pc_now, float(q.max() + m.p0), int(cf.steps), self.timer())
+        for key, v in zip(CURVE_KEYS, row):
+            self.curve[key].append(v)
+        t = self.sample_times[k - 1] if k > 0 else 0.0
+        if k > 0 and any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in self.map_times):
+            self.maps[f"t_{t:.6g}"] = mp = {
                 "time_s": float(fd.time), "saturation": sat, "pressure_Pa": q + m.p0,
                 "capillary_pressure_Pa": vp_capillary_pressure(m, net, sat),
-                "saturated": (sat >= m.s_wet).astype(np.int8), "high_pressure": (q + m.p0 >= p_high).astype(np.int8),
+                "saturated": (sat >= m.s_wet).astype(np.int8),
+                "high_pressure": (q + m.p0 >= self.p_high).astype(np.int8),
                 "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords}
-            if vtk is not None:
-                _vtk(vtk, cf, maps[f"t_{t:.6g}"], tl, tg)
+            if self.vtk is not None:
+                _vtk(self.vtk, cf, mp, tl, tg)
 
-    resumed = checkpoint is not None and checkpoint.resumed
-    if not resumed:
-        record(0)
-    stage(log, "capillary test", f"{len(sample_times)} samples to t = {sample_times[-1]:g} s, {net.n_pores} VPs")
+
+def advance_samples(cfg, rec, k0, checkpoint, log, save_first=False):
+    """Advance the coupled flow through the samples from k0 on, recording each and saving a
+    checkpoint every ``checkpoint_minutes`` (``save_first``: one before the first sample too);
+    (status, stop reason): "completed", "interrupted" (an interrupt: the state reached is the
+    last row) or "skeleton_lost"."""
+    cf, cc, sample_times = rec.cf, cfg.capillary, rec.sample_times
     prog = Progress(len(sample_times), log=log, unit="sample", t_end=float(sample_times[-1]))
-    status, last_ckpt, stop_reason = "completed", time.perf_counter(), None
+    last_ckpt = time.perf_counter()
     try:
-        if checkpoint is not None and hall is not None and not resumed:  # --resume skips the sorptivity stage
-            checkpoint.save(cf, 0, curve, maps, stats, ml0)
+        if checkpoint is not None and save_first:
+            rec.save(checkpoint, 0)
         for k in range(k0, len(sample_times)):
             t = float(sample_times[k])
             cf.advance_to(t, callback=lambda: prog.update(
                 k, f"{cf.steps} steps, dt {cf.runner.dt:.3g} s", sim_time=cf.fd.time))
             check_state(cf.fm, cf.fd, f"capillary, t = {cf.fd.time:.4g} s, step {cf.steps}")
-            record(k + 1)
-            prog.update(k + 1, f"i = {curve['absorbed_m'][-1] * 1e3:.4f} mm, saturated zone "
-                               f"{curve['saturated_height_m'][-1] * 1e3:.2f} mm", sim_time=cf.fd.time)
+            rec.record(k + 1)
+            prog.update(k + 1, f"i = {rec.curve['absorbed_m'][-1] * 1e3:.4f} mm, saturated zone "
+                               f"{rec.curve['saturated_height_m'][-1] * 1e3:.2f} mm", sim_time=cf.fd.time)
             if checkpoint is not None and time.perf_counter() - last_ckpt >= 60.0 * cc.checkpoint_minutes:
-                checkpoint.save(cf, k + 1, curve, maps, stats, ml0)
+                rec.save(checkpoint, k + 1)
                 last_ckpt = time.perf_counter()
     except KeyboardInterrupt:
-        status, stop_reason = "interrupted", f"interrupted at t = {cf.fd.time:.4g} s of {cc.duration:g} s"
         log(f"interrupted at t = {cf.fd.time:.4g} s: writing what was computed")
-        if curve["time_s"] and cf.fd.time > curve["time_s"][-1]:  # the final values: the state reached
-            record(0)  # a row without maps
+        if rec.curve["time_s"] and cf.fd.time > rec.curve["time_s"][-1]:  # the final values: the state reached
+            rec.record(0)  # a row without maps
+        return "interrupted", f"interrupted at t = {cf.fd.time:.4g} s of {cc.duration:g} s"
     except SkeletonLost as e:
-        status, stop_reason = "skeleton_lost", str(e)
         log(f"the run ends: {e}; writing what was computed")
-    arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
+        return "skeleton_lost", str(e)
+    return "completed", None
+
+
+def capillary_summary(cfg, rec, hall, status, stop_reason, log):
+    """The capillary test's summary (summary.json) from its records."""
+    cc, mc, cf, curve, stats = cfg.capillary, cfg.mechanics, rec.cf, rec.curve, rec.stats
     bal = cf.runner.mass_balance()
     t_full = uptake_time(curve["time_s"], curve["absorbed_m"], cc.uptake_complete) if status == "completed" else None
     replaced = gas_replaced(curve["mean_saturation"])
@@ -244,7 +276,7 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
     if stats["re_max"] > cfg.flow.reynolds_limit:
         log(f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
             f"{cfg.flow.reynolds_limit:g} (not laminar)")
-    summary = {
+    return {
         "test": "capillary", "status": status, "stop_reason": stop_reason, "scheme": cfg.flow.scheme,
         "mechanics": mc.mode, "load_flow_strain_rate_per_s": cfg.load.flow_strain_rate,
         "load_stress_Pa": cfg.load.stress, "load_direction": cfg.load.direction, "inlet_side": cc.inlet_side,
@@ -264,8 +296,38 @@ def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
         "mass_balance_rel_error": max(abs(bal["liquid"]["relative_error"]), abs(bal["gas"]["relative_error"])),
         "mass_balance": bal, "simulated_time_s": float(cf.fd.time), "steps": int(cf.steps),
         "retries": int(cf.retries), "max_reynolds": stats["re_max"], "depth_m": float(cf.net.depth),
-        "n_pores": cf.net.n_pores, "coupling": cf.counters, "wall_time_s": timer(),
+        "n_pores": cf.net.n_pores, "coupling": cf.counters, "wall_time_s": rec.timer(),
     }
+
+
+def run_capillary(cfg, packing, log=print, checkpoint=None, folder=None):
+    """(summary, arrays for HDF5, coupled flow). ``checkpoint``: a checkpoint.Checkpointer;
+    ``folder``: where the VTK series goes (default the run folder). An interrupt in the
+    sorptivity stage stops the whole run (progress.RunInterrupted, with that stage's results)."""
+    cc = cfg.capillary
+    resumed = checkpoint is not None and checkpoint.resumed
+    timer = Timer()
+    hall = sorptivity_stage(cfg, packing, log) if cc.sorptivity_test and not resumed else None
+    frame, inlet = load_frame(packing, cfg.load.direction, cc.inlet_side)
+    depth = run_depth(cfg, frame)
+    cf = make_coupled_flow(cfg, frame, inlet, depth, make_skeleton(cfg, frame, log))
+    sample_times, map_times = sample_schedule(cc)
+    vtk = None
+    if cfg.output.vtk:  # a resumed run writes a new series: the first one stays valid
+        vtk = VtkSeries(Path(folder or cfg.run_dir()) / "vtk", prefix=cfg.name + ("_resumed" if resumed else ""))
+    rec = Recorder(cfg, cf, inlet, sample_times, map_times, timer, vtk, hall)
+    k0 = 0
+    if resumed:
+        k0 = rec.restore(checkpoint)
+        hall = rec.stats.get("hall")  # the sorptivity stage ran before the checkpoint
+        log(f"capillary: resumed at t = {cf.fd.time:.4g} s (sample {k0})")
+    else:
+        rec.record(0)
+    stage(log, "capillary test", f"{len(sample_times)} samples to t = {sample_times[-1]:g} s, {cf.net.n_pores} VPs")
+    # a checkpoint after the sorptivity stage: --resume skips it
+    status, stop_reason = advance_samples(cfg, rec, k0, checkpoint, log, save_first=hall is not None and not resumed)
+    summary = capillary_summary(cfg, rec, hall, status, stop_reason, log)
+    arrays = {"curve": {k: np.asarray(v) for k, v in rec.curve.items()}, "maps": rec.maps}
     if hall:
         arrays["sorptivity_curve"] = hall[1]["curve"]
     return summary, arrays, cf
