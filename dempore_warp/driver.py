@@ -148,7 +148,7 @@ def _run_case(cfg, out, stage, progress, log, resume, packing=None):
     def save_results(summary, groups):
         """The summary with the specimen's porosities and the version; results.h5 written."""
         stage_line(log, "outputs", "results.h5, summary.json" + (", figures" if cfg.output.figures else "")
-                   + (", VTK" if cfg.output.vtk else "") + f" in {folder}")
+                   + (", VTK" if cfg.output.vtk else "") + f" in {out}")  # written to the staging folder, published there
         summary = {**summary, "porosity": porosity, **region_porosity, **provenance,
                    "dempore_warp_version": __version__}
         write_hdf5(folder / "results.h5", resolved, {"specimen": specimen_arrays, **groups},
