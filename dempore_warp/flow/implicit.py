@@ -227,7 +227,7 @@ class ImplicitSystem:
         """(throats' ChannelRates, open faces' ChannelRates, VPLaws) at the iterate (q, s) (gauge
         Pa, liquid fractions) with the frozen wet flags ``wet``: laws.py's functions, the device
         Newton's own, through newton_kernels.channel_laws and vp_laws on the CPU device
-        (tests/test_flow_host_laws.py checks them against numpy on every branch)."""
+        (tests/flow/test_flow_host_laws.py checks them against numpy on every branch)."""
         if self._laws is None:
             self._laws = HostLaws(self)
         return self._laws(q, s, wet)

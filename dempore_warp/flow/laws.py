@@ -9,7 +9,7 @@ float64 in the struct and are rounded to the working precision where a law reads
 Users: fluxes.py (explicit channel fluxes), eos.py (the VP pressure), newton_kernels.py (the
 residual and the Jacobian of the device Newton, and the host Newton's CPU kernels). Where the
 host needs a law in numpy (initial masses, post-processing), the ``*_np`` mirrors below hold
-the same expression in the same order; tests/test_flow_host_laws.py checks each mirror against
+the same expression in the same order; tests/flow/test_flow_host_laws.py checks each mirror against
 its Warp function at many points.
 
 Laws:
