@@ -36,8 +36,10 @@ from dem import peak_memory_mb  # noqa: E402
 
 def bench(device, worlds, packings, cfg, precision, steps):
     wp = wp_runtime.init_warp()
-    specs = [SpecimenInput(p.x, p.y, p.r, p.clump, p.width, p.height, p.phase)
-             for p in (packings[k % len(packings)] for k in range(worlds))]
+    specs = [
+        SpecimenInput(p.x, p.y, p.r, p.clump, p.width, p.height, p.phase)
+        for p in (packings[k % len(packings)] for k in range(worlds))
+    ]
     t0 = time.perf_counter()
     m, d = build_dem_batch(specs, [DemParams.from_config(cfg.dem)] * worlds, device=device, precision=precision)
     setup = time.perf_counter() - t0
@@ -55,9 +57,18 @@ def bench(device, worlds, packings, cfg, precision, steps):
     wall = time.perf_counter() - t0
     done = n_chunks * chunk
     peak_mb = peak_memory_mb(device)
-    return {"device": str(device), "worlds": worlds, "spheres": m.n, "precision": precision, "steps": done,
-            "wall_s": round(wall, 4), "setup_s": round(setup, 2), "specimen_steps_per_s": worlds * done / wall,
-            "particle_steps_per_s": m.n * done / wall, "peak_memory_mb": round(peak_mb, 1)}
+    return {
+        "device": str(device),
+        "worlds": worlds,
+        "spheres": m.n,
+        "precision": precision,
+        "steps": done,
+        "wall_s": round(wall, 4),
+        "setup_s": round(setup, 2),
+        "specimen_steps_per_s": worlds * done / wall,
+        "particle_steps_per_s": m.n * done / wall,
+        "peak_memory_mb": round(peak_mb, 1),
+    }
 
 
 def main():
@@ -75,17 +86,22 @@ def main():
     cfg = load_config(args.config)
     packings = make_packings([load_config(args.config, [f"specimen.seed={s + 1}"]).specimen for s in range(args.seeds)])
     if not args.json:
-        print(f"{'device':8} {'worlds':>6} {'spheres':>8} {'steps':>6} {'wall s':>8} {'specimen-steps/s':>17} "
-              f"{'particle-steps/s':>17} {'peak MB':>8}")
+        print(
+            f"{'device':8} {'worlds':>6} {'spheres':>8} {'steps':>6} {'wall s':>8} {'specimen-steps/s':>17} "
+            f"{'particle-steps/s':>17} {'peak MB':>8}"
+        )
     for dev in devices:
         for w in args.worlds or [1, 4, 16]:
             res = bench(dev, w, packings, cfg, args.precision, args.steps)
             if args.json:
                 print(json.dumps(res), flush=True)
             else:
-                print(f"{res['device']:8} {w:>6} {res['spheres']:>8} {res['steps']:>6} {res['wall_s']:>8.3f} "
-                      f"{res['specimen_steps_per_s']:>17.3e} {res['particle_steps_per_s']:>17.3e} "
-                      f"{res['peak_memory_mb']:>8.1f}", flush=True)
+                print(
+                    f"{res['device']:8} {w:>6} {res['spheres']:>8} {res['steps']:>6} {res['wall_s']:>8.3f} "
+                    f"{res['specimen_steps_per_s']:>17.3e} {res['particle_steps_per_s']:>17.3e} "
+                    f"{res['peak_memory_mb']:>8.1f}",
+                    flush=True,
+                )
 
 
 if __name__ == "__main__":

@@ -25,8 +25,13 @@ def main():
     ap.add_argument("--duration", type=float, default=0.05, help="simulated time (s)")
     ap.add_argument("--set", action="append", default=[], help="config override KEY=VALUE")
     a = ap.parse_args()
-    sets = {"device": a.device, "specimen.width": a.width, "specimen.height": a.width, "output.figures": False,
-            "flow.linear_solver": "iterative"}
+    sets = {
+        "device": a.device,
+        "specimen.width": a.width,
+        "specimen.height": a.width,
+        "output.figures": False,
+        "flow.linear_solver": "iterative",
+    }
     sets.update(dict(kv.split("=", 1) for kv in a.set))
     cfg = dw.load_config("configs/concrete_100mm_sorptivity.yaml", set=sets)
     cfg.sorptivity.duration, cfg.sorptivity.map_times, cfg.sorptivity.samples = a.duration, [a.duration], 2
@@ -43,6 +48,7 @@ def main():
             finally:
                 timers[key][0] += 1
                 timers[key][1] += time.perf_counter() - t0
+
         setattr(cls, name, wrapper)
 
     timed(newton_device.DeviceSystem, "host_solve", "host LU fallback")
@@ -53,13 +59,30 @@ def main():
     rows = []
 
     def logged(self, dt):
-        n0, l0, f0, t0 = self.newton_iterations, self.linear_iterations, timers["host LU fallback"][0], time.perf_counter()
+        n0, l0, f0, t0 = (
+            self.newton_iterations,
+            self.linear_iterations,
+            timers["host LU fallback"][0],
+            time.perf_counter(),
+        )
         ok = step(self, dt)
-        rows.append((dt, ok[0], self.newton_iterations - n0, self.linear_iterations - l0,
-                     timers["host LU fallback"][0] - f0, time.perf_counter() - t0))
-        print(f"dt {dt:9.3g} s  accepted {str(ok[0]):5}  Newton {rows[-1][2]:3d}  BiCGSTAB {rows[-1][3]:5d}  "
-              f"host LU {rows[-1][4]:2d}  {rows[-1][5]:7.3f} s", flush=True)
+        rows.append(
+            (
+                dt,
+                ok[0],
+                self.newton_iterations - n0,
+                self.linear_iterations - l0,
+                timers["host LU fallback"][0] - f0,
+                time.perf_counter() - t0,
+            )
+        )
+        print(
+            f"dt {dt:9.3g} s  accepted {str(ok[0]):5}  Newton {rows[-1][2]:3d}  BiCGSTAB {rows[-1][3]:5d}  "
+            f"host LU {rows[-1][4]:2d}  {rows[-1][5]:7.3f} s",
+            flush=True,
+        )
         return ok
+
     implicit.ImplicitRunner.step = logged
     t0 = time.perf_counter()
     packing = dw.specimen(cfg)
@@ -67,8 +90,10 @@ def main():
     summary, _, (net, _, _) = sorptivity.run_sorptivity(cfg, packing, log=lambda *x, **k: None)
     t2 = time.perf_counter()
     steps = sum(r[5] for r in rows)
-    print(f"{net.n_pores} VPs on {a.device}: specimen {t1 - t0:.1f} s, run {t2 - t1:.1f} s, of which trial steps "
-          f"{steps:.1f} s ({len(rows)} trials, {sum(r[1] for r in rows)} accepted, t = {summary['simulated_time_s']:.4g} s)")
+    print(
+        f"{net.n_pores} VPs on {a.device}: specimen {t1 - t0:.1f} s, run {t2 - t1:.1f} s, of which trial steps "
+        f"{steps:.1f} s ({len(rows)} trials, {sum(r[1] for r in rows)} accepted, t = {summary['simulated_time_s']:.4g} s)"
+    )
     print(f"Newton {sum(r[2] for r in rows)}, BiCGSTAB {sum(r[3] for r in rows)}, host LU {sum(r[4] for r in rows)}")
     for k, (n, t) in timers.items():
         print(f"  {k:32s} {n:6d} calls {t:8.2f} s")

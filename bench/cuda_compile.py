@@ -25,12 +25,30 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 sys.path.insert(0, ROOT)
 
-TESTS = ["tests/flow/test_flow_liquid.py", "tests/flow/test_flow_amg.py", "tests/flow/test_flow_bicgstab.py",
-         "tests/flow/test_flow_newton_device.py", "tests/flow/test_flow.py", "tests/dem/test_dem_contact.py",
-         "tests/coupling/test_coupling.py"]
+TESTS = [
+    "tests/flow/test_flow_liquid.py",
+    "tests/flow/test_flow_amg.py",
+    "tests/flow/test_flow_bicgstab.py",
+    "tests/flow/test_flow_newton_device.py",
+    "tests/flow/test_flow.py",
+    "tests/dem/test_dem_contact.py",
+    "tests/coupling/test_coupling.py",
+]
 # modules that hold kernels (flow/laws.py holds functions only: they compile in the kernels that call them)
-MODULES = ["flow.newton_kernels", "flow.amg", "flow.bicgstab", "flow.newton_device", "flow.eos", "flow.explicit",
-           "flow.fluxes", "dem.contacts", "dem.forces", "dem.integrate", "dem.snapshot", "coupling.pressure_forces"]
+MODULES = [
+    "flow.newton_kernels",
+    "flow.amg",
+    "flow.bicgstab",
+    "flow.newton_device",
+    "flow.eos",
+    "flow.explicit",
+    "flow.fluxes",
+    "dem.contacts",
+    "dem.forces",
+    "dem.integrate",
+    "dem.snapshot",
+    "coupling.pressure_forces",
+]
 
 
 def main():

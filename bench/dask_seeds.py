@@ -43,8 +43,9 @@ def _warm():
 
 def _commit():
     try:
-        return subprocess.run(["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True,
-                              text=True, check=True).stdout.strip()
+        return subprocess.run(
+            ["git", "-C", str(ROOT), "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True
+        ).stdout.strip()
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -66,26 +67,47 @@ def main():
     rows, reference = [], None
     for n in [int(w) for w in args.workers.split(",")]:
         t0 = time.perf_counter()
-        with LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                          dashboard_address=None) as cluster, Client(cluster) as client:
+        with (
+            LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            ) as cluster,
+            Client(cluster) as client,
+        ):
             client.run(_warm)
             start = time.perf_counter() - t0
             with tempfile.TemporaryDirectory() as out:
-                res = sweep(args.config, seeds, None, args.overrides, out, args.batch, log=lambda *a, **k: None,
-                            scheduler=client)
+                res = sweep(
+                    args.config,
+                    seeds,
+                    None,
+                    args.overrides,
+                    out,
+                    args.batch,
+                    log=lambda *a, **k: None,
+                    scheduler=client,
+                )
         numbers = [(r["seed"], r["peak_stress_Pa"], r["youngs_modulus_Pa"]) for r in res["runs"]]
         reference = reference or numbers
-        row = {"workers": n, "specimens": res["specimens"], "batch": res["batch"], "tasks": res["tasks"],
-               "cluster_start_s": round(start, 2), "wall_s": round(res["wall_time_s"], 2),
-               "specimen_steps_per_s": round(res["specimen_steps_per_s"]), "same_numbers": numbers == reference,
-               "peak_mean_MPa": res["stats"][0]["peak_stress_mean_Pa"] / 1e6}
+        row = {
+            "workers": n,
+            "specimens": res["specimens"],
+            "batch": res["batch"],
+            "tasks": res["tasks"],
+            "cluster_start_s": round(start, 2),
+            "wall_s": round(res["wall_time_s"], 2),
+            "specimen_steps_per_s": round(res["specimen_steps_per_s"]),
+            "same_numbers": numbers == reference,
+            "peak_mean_MPa": res["stats"][0]["peak_stress_mean_Pa"] / 1e6,
+        }
         print(json.dumps(row), flush=True)
         rows.append(row)
     base = rows[0]["wall_s"]
     print(f"\n{date()} commit {_commit()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs")
     print(f"{'workers':>7} {'tasks':>5} {'wall s':>8} {'speed-up':>8} {'same numbers':>12}")
     for r in rows:
-        print(f"{r['workers']:>7} {r['tasks']:>5} {r['wall_s']:>8.1f} {base / r['wall_s']:>8.2f} {str(r['same_numbers']):>12}")
+        print(
+            f"{r['workers']:>7} {r['tasks']:>5} {r['wall_s']:>8.1f} {base / r['wall_s']:>8.2f} {str(r['same_numbers']):>12}"
+        )
     return 0 if all(r["same_numbers"] for r in rows) else 1
 
 

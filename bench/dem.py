@@ -109,8 +109,17 @@ def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
     wp = wp_runtime.init_warp()
     x, y, r, w, h = hex_packing(n)
     t0 = time.perf_counter()
-    m, d = build_dem(x, y, r, np.full(n, -1), w, h, dataclasses.replace(DemParams.from_config(DemConfig()), bond_range=1.05, max_contacts_per_sphere=12),
-                     device=device, precision=precision)
+    m, d = build_dem(
+        x,
+        y,
+        r,
+        np.full(n, -1),
+        w,
+        h,
+        dataclasses.replace(DemParams.from_config(DemConfig()), bond_range=1.05, max_contacts_per_sphere=12),
+        device=device,
+        precision=precision,
+    )
     setup = time.perf_counter() - t0
     d.plate_v.assign(np.array([0.0, -1.0 * h], dtype=m.precision.np_dtype))
     run = DemRunner(m, d, chunk=chunk, capture=True)
@@ -129,13 +138,24 @@ def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
     if bandwidth and str(device).startswith("cuda"):
         gbs, ms = force_kernel_bandwidth(m, d)
         name = wp.get_device(device).name
-        extra = {"gpu": name, "force_kernel_ms": round(ms, 4), "force_kernel_GB_s": round(gbs, 1),
-                 "copy_GB_s": round(copy_bandwidth(device), 1), "datasheet_peak_GB_s": datasheet_peak(name)}
+        extra = {
+            "gpu": name,
+            "force_kernel_ms": round(ms, 4),
+            "force_kernel_GB_s": round(gbs, 1),
+            "copy_GB_s": round(copy_bandwidth(device), 1),
+            "datasheet_peak_GB_s": datasheet_peak(name),
+        }
     return {
         **extra,
-        "device": str(device), "n": n, "precision": precision, "bonds": d.counters["bonds_initial"],
-        "steps": steps, "wall_s": round(wall, 4), "setup_s": round(setup, 2),
-        "particle_steps_per_s": n * steps / wall, "peak_memory_mb": round(peak_mb, 1),
+        "device": str(device),
+        "n": n,
+        "precision": precision,
+        "bonds": d.counters["bonds_initial"],
+        "steps": steps,
+        "wall_s": round(wall, 4),
+        "setup_s": round(setup, 2),
+        "particle_steps_per_s": n * steps / wall,
+        "peak_memory_mb": round(peak_mb, 1),
         "rebuilds": d.counters.get("rebuilds", 0),
     }
 
@@ -154,7 +174,9 @@ def main():
     sizes = args.n or [400, 10_000, 100_000]
     precs = args.precision or ["float64"]
     if not args.json:
-        print(f"{'device':8} {'n':>8} {'precision':9} {'steps':>7} {'wall s':>8} {'particle-steps/s':>17} {'peak MB':>8}")
+        print(
+            f"{'device':8} {'n':>8} {'precision':9} {'steps':>7} {'wall s':>8} {'particle-steps/s':>17} {'peak MB':>8}"
+        )
     for dev in devices:
         for prec in precs:
             for n in sizes:
@@ -162,10 +184,17 @@ def main():
                 if args.json:
                     print(json.dumps(res), flush=True)
                 else:
-                    print(f"{res['device']:8} {n:>8} {prec:9} {res['steps']:>7} {res['wall_s']:>8.3f} "
-                          f"{res['particle_steps_per_s']:>17.3e} {res['peak_memory_mb']:>8.1f}"
-                          + (f"  force kernel {res['force_kernel_GB_s']:.0f} GB/s (copy {res['copy_GB_s']:.0f}, "
-                             f"peak {res['datasheet_peak_GB_s']})" if "force_kernel_GB_s" in res else ""), flush=True)
+                    print(
+                        f"{res['device']:8} {n:>8} {prec:9} {res['steps']:>7} {res['wall_s']:>8.3f} "
+                        f"{res['particle_steps_per_s']:>17.3e} {res['peak_memory_mb']:>8.1f}"
+                        + (
+                            f"  force kernel {res['force_kernel_GB_s']:.0f} GB/s (copy {res['copy_GB_s']:.0f}, "
+                            f"peak {res['datasheet_peak_GB_s']})"
+                            if "force_kernel_GB_s" in res
+                            else ""
+                        ),
+                        flush=True,
+                    )
 
 
 if __name__ == "__main__":

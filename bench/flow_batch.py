@@ -36,21 +36,33 @@ def main():
     ap.add_argument("--worlds", type=int, action="append", default=None)
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--linear-solver", default="auto", choices=("auto", "direct", "iterative"))
-    ap.add_argument("--liquid-solve", default="on", choices=("on", "off"),
-                    help="iterative: Newton on the liquid rows alone (flow.liquid_solve; the Darcy runs hold no gas)")
+    ap.add_argument(
+        "--liquid-solve",
+        default="on",
+        choices=("on", "off"),
+        help="iterative: Newton on the liquid rows alone (flow.liquid_solve; the Darcy runs hold no gas)",
+    )
     args = ap.parse_args()
-    sets = [f"device={args.device}", "network.ch=1", f"flow.linear_solver={args.linear_solver}",
-            f"flow.liquid_solve={'true' if args.liquid_solve == 'on' else 'false'}"]
+    sets = [
+        f"device={args.device}",
+        "network.ch=1",
+        f"flow.linear_solver={args.linear_solver}",
+        f"flow.liquid_solve={'true' if args.liquid_solve == 'on' else 'false'}",
+    ]
     base = os.path.join(ROOT, "configs", "permeability_p05.yaml")
     cfgs = [load_config(base, sets + [f"specimen.seed={s}"]) for s in range(1, args.seeds + 1)]
     t0 = time.perf_counter()
     packs = make_packings([c.specimen for c in cfgs])
-    print(f"{len(packs)} packings in {time.perf_counter() - t0:.1f} s; device {args.device}, "
-          f"linear solver {args.linear_solver}, liquid solve {args.liquid_solve}")
+    print(
+        f"{len(packs)} packings in {time.perf_counter() - t0:.1f} s; device {args.device}, "
+        f"linear solver {args.linear_solver}, liquid solve {args.liquid_solve}"
+    )
     quiet = dict(log=lambda *a, **k: None)
     alone = [steady_permeability_batch([c], [p], [1.0], **quiet)[0][0]["permeability_m2"] for c, p in zip(cfgs, packs)]
-    print(f"{'specimens':>9} {'VPs':>8} {'steps':>6} {'wall s':>8} {'specimens/s':>12} {'VP-steps/s':>11} "
-          f"{'vs single':>10}")
+    print(
+        f"{'specimens':>9} {'VPs':>8} {'steps':>6} {'wall s':>8} {'specimens/s':>12} {'VP-steps/s':>11} "
+        f"{'vs single':>10}"
+    )
     for W in args.worlds or [1, 4, 16]:
         cs = [cfgs[k % len(cfgs)] for k in range(W)]
         ps = [packs[k % len(packs)] for k in range(W)]
@@ -62,8 +74,10 @@ def main():
         k = np.array([r["permeability_m2"] for r in res])
         ref = np.array([alone[i % len(cfgs)] for i in range(W)])
         diff = float(np.max(np.abs(k - ref) / ref))
-        print(f"{W:9d} {net.n_pores:8d} {steps:6d} {wall:8.2f} {W / wall:12.2f} {net.n_pores * steps / wall:11.3g} "
-              f"{diff:10.1e}")
+        print(
+            f"{W:9d} {net.n_pores:8d} {steps:6d} {wall:8.2f} {W / wall:12.2f} {net.n_pores * steps / wall:11.3g} "
+            f"{diff:10.1e}"
+        )
 
 
 if __name__ == "__main__":

@@ -42,9 +42,16 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     # the runner's own system is replaced by one with the loop asked for (jacobi: no AMG set-up for nothing)
     r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, linear_solver="iterative", preconditioner="jacobi")
-    r.system = DeviceSystem(m, newton_tol=r.newton_tol, linear_tol=r.linear_tol, linear_maxiter=r.linear_maxiter,
-                            preconditioner=preconditioner, device_loop=device_loop, amg_precision=precision,
-                            liquid_solve=liquid)
+    r.system = DeviceSystem(
+        m,
+        newton_tol=r.newton_tol,
+        linear_tol=r.linear_tol,
+        linear_maxiter=r.linear_maxiter,
+        preconditioner=preconditioner,
+        device_loop=device_loop,
+        amg_precision=precision,
+        liquid_solve=liquid,
+    )
     if liquid:  # the saturated problem is solved on the liquid rows alone (built here, not at the first solve)
         r.system.liquid = LiquidSolve(r.system)
     lin = r.system.liquid or r.system  # the solve that runs: its AMG, its loop
@@ -85,9 +92,11 @@ def run(net, device, preconditioner, device_loop, steps, kernels=False, precisio
     if lin.amg is not None:
         preconditioner = f"amg {precision} ({len(lin.amg.levels)} levels, coarsest {lin.amg.sizes[-1]} VPs)"
     preconditioner += ", liquid rows" if liquid else ", 2 x 2"
-    print(f"\n{net.n_pores} VPs, {preconditioner}, {loop} loop: {1e3 * wall:.2f} ms/step wall, GPU busy "
-          f"{busy:.2f} ms/step (timed run), {newton:.2f} Newton/step, {bicg:.2f} BiCGSTAB/Newton")
-    for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[:24 if kernels else 14]:
+    print(
+        f"\n{net.n_pores} VPs, {preconditioner}, {loop} loop: {1e3 * wall:.2f} ms/step wall, GPU busy "
+        f"{busy:.2f} ms/step (timed run), {newton:.2f} Newton/step, {bicg:.2f} BiCGSTAB/Newton"
+    )
+    for name, (ms, cnt) in sorted(by.items(), key=lambda kv: -kv[1][0])[: 24 if kernels else 14]:
         print(f"  {ms:9.3f} ms/step  {cnt / k:7.1f} x/step  {name}")
     return wall
 
@@ -101,8 +110,12 @@ def main():
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
     ap.add_argument("--profile", type=int, default=0, help="also the host's Python profile: its N largest entries")
-    ap.add_argument("--two-phase", action="store_true", help="also every variant with the 2 x 2 system "
-                    "(flow.liquid_solve false; the saturated problem is otherwise solved on the liquid rows)")
+    ap.add_argument(
+        "--two-phase",
+        action="store_true",
+        help="also every variant with the 2 x 2 system "
+        "(flow.liquid_solve false; the saturated problem is otherwise solved on the liquid rows)",
+    )
     args = ap.parse_args()
     default_coarse = amg.DENSE_MAX
     for n in args.vps or [10_000, 1_000_000]:
@@ -120,12 +133,24 @@ def main():
                 for loop, kern, prec, coarse in variants:
                     amg.DENSE_MAX = coarse
                     try:
-                        run(net, args.device, pc, loop, args.steps, kern, prec, args.profile if loop is None else 0,
-                            liquid)
+                        run(
+                            net,
+                            args.device,
+                            pc,
+                            loop,
+                            args.steps,
+                            kern,
+                            prec,
+                            args.profile if loop is None else 0,
+                            liquid,
+                        )
                     except Exception as exc:  # report and go on with the other variants
-                        print(f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}, liquid={liquid}: failed: "
-                              f"{type(exc).__name__}: {exc}")
+                        print(
+                            f"\n{net.n_pores} VPs, {pc} {prec}, device_loop={loop}, liquid={liquid}: failed: "
+                            f"{type(exc).__name__}: {exc}"
+                        )
             amg.DENSE_MAX = default_coarse
+
 
 if __name__ == "__main__":
     main()

@@ -27,14 +27,29 @@ from dempore_warp.specimen import generate_specimen  # noqa: E402
 def run(n, seed=1, porosity=0.05, generator="auto"):
     side = 0.01 * math.sqrt(n / 400.0)  # the paper's 400 spheres in 1 cm x 1 cm
     t0 = time.perf_counter()
-    p = generate_specimen("mortar", seed=seed, width=side, height=side, n_spheres=n, porosity=porosity,
-                          generator=generator, log=lambda *a: print(*a, flush=True))
+    p = generate_specimen(
+        "mortar",
+        seed=seed,
+        width=side,
+        height=side,
+        n_spheres=n,
+        porosity=porosity,
+        generator=generator,
+        log=lambda *a: print(*a, flush=True),
+    )
     wall = time.perf_counter() - t0
     it = p.info["relax_iterations"]
-    return {"n_spheres": p.n, "box_m": side, "wall_s": wall, "relaxations": p.info["relaxations"],
-            "relax_iterations": it, "porosity": p.info["porosity_estimate"],
-            "s_per_sphere": wall / p.n, "s_per_sphere_iteration": wall / (p.n * max(it, 1)),
-            "generator": p.info.get("generator", "exact")}
+    return {
+        "n_spheres": p.n,
+        "box_m": side,
+        "wall_s": wall,
+        "relaxations": p.info["relaxations"],
+        "relax_iterations": it,
+        "porosity": p.info["porosity_estimate"],
+        "s_per_sphere": wall / p.n,
+        "s_per_sphere_iteration": wall / (p.n * max(it, 1)),
+        "generator": p.info.get("generator", "exact"),
+    }
 
 
 def run_concrete(size, seed=1):
@@ -42,10 +57,19 @@ def run_concrete(size, seed=1):
     t0 = time.perf_counter()
     p = generate_specimen("concrete", seed=seed, width=size, height=size, log=lambda *a: print(*a, flush=True))
     i = p.info
-    return {"box_m": size, "wall_s": time.perf_counter() - t0, "n_spheres": p.n, "n_mortar": i["n_mortar"],
-            "n_itz": i["n_itz"], "n_aggregate_discs": i["n_aggregate"], "aggregates": i["aggregates"],
-            "aggregate_fraction": i["aggregate_fraction"], "grading_ks": i["grading_ks"],
-            "porosity": i["porosity_estimate"], "itz_porosity": i["itz_porosity_estimate"]}
+    return {
+        "box_m": size,
+        "wall_s": time.perf_counter() - t0,
+        "n_spheres": p.n,
+        "n_mortar": i["n_mortar"],
+        "n_itz": i["n_itz"],
+        "n_aggregate_discs": i["n_aggregate"],
+        "aggregates": i["aggregates"],
+        "aggregate_fraction": i["aggregate_fraction"],
+        "grading_ks": i["grading_ks"],
+        "porosity": i["porosity_estimate"],
+        "itz_porosity": i["itz_porosity_estimate"],
+    }
 
 
 def main():
@@ -63,10 +87,14 @@ def main():
     if args.json:
         print(json.dumps(rows, indent=1))
         return
-    print(f"{'generator':>9} {'spheres':>8} {'wall s':>8} {'relax':>6} {'iters':>7} {'porosity':>9} {'s/sphere':>10} {'s/sph-iter':>11}")
+    print(
+        f"{'generator':>9} {'spheres':>8} {'wall s':>8} {'relax':>6} {'iters':>7} {'porosity':>9} {'s/sphere':>10} {'s/sph-iter':>11}"
+    )
     for r in rows:
-        print(f"{r['generator']:>9} {r['n_spheres']:>8} {r['wall_s']:>8.1f} {r['relaxations']:>6} {r['relax_iterations']:>7} "
-              f"{r['porosity']:>9.4f} {r['s_per_sphere']:>10.2e} {r['s_per_sphere_iteration']:>11.2e}")
+        print(
+            f"{r['generator']:>9} {r['n_spheres']:>8} {r['wall_s']:>8.1f} {r['relaxations']:>6} {r['relax_iterations']:>7} "
+            f"{r['porosity']:>9.4f} {r['s_per_sphere']:>10.2e} {r['s_per_sphere_iteration']:>11.2e}"
+        )
 
 
 if __name__ == "__main__":

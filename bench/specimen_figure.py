@@ -45,20 +45,28 @@ def make_up(packing, sp, cells=4000):
     mortar, itz = pocket_masks(p.width, p.height, nx, ny, fixed, w, opening)
     inside = covered(fixed[0][:, 0], fixed[0][:, 1], fixed[1], p.width, p.height, nx, ny)
     solid = covered(p.x, p.y, p.r, p.width, p.height, nx, ny)
-    counts = {name: int((p.phase == ph).sum()) for name, ph in
-              (("mortar", PHASE_MORTAR), ("itz", PHASE_ITZ), ("aggregate", PHASE_AGGREGATE))}
+    counts = {
+        name: int((p.phase == ph).sum())
+        for name, ph in (("mortar", PHASE_MORTAR), ("itz", PHASE_ITZ), ("aggregate", PHASE_AGGREGATE))
+    }
     ids = np.unique(p.clump[agg])
     parts = [(np.column_stack([p.x[p.clump == k], p.y[p.clump == k]]), p.r[p.clump == k]) for k in ids]
-    ks = grading_deviation(np.array([feret(c, r) for c, r in parts]), np.array([union_area(c, r) for c, r in parts]),
-                           sp.grading)
+    ks = grading_deviation(
+        np.array([feret(c, r) for c, r in parts]), np.array([union_area(c, r) for c, r in parts]), sp.grading
+    )
     m = p.phase == PHASE_MORTAR
     z, ov, _ = contact_stats(p.x[m], p.y[m], p.r[m], p.clump[m])
-    return {"discs": int(p.n), "discs_by_phase": counts, "aggregates": int(len(ids)), "grading_ks": float(ks),
-            "area_fraction": {"aggregate": float(inside.mean()), "itz": float(itz.mean()),
-                              "mortar": float(mortar.mean())},
-            "void_fraction": {"itz": float(1.0 - solid[itz].mean()), "mortar": float(1.0 - solid[mortar].mean())},
-            "mortar_coordination": float(z), "mortar_mean_overlap_over_R": float(ov),
-            "raster_cells": [nx, ny]}
+    return {
+        "discs": int(p.n),
+        "discs_by_phase": counts,
+        "aggregates": int(len(ids)),
+        "grading_ks": float(ks),
+        "area_fraction": {"aggregate": float(inside.mean()), "itz": float(itz.mean()), "mortar": float(mortar.mean())},
+        "void_fraction": {"itz": float(1.0 - solid[itz].mean()), "mortar": float(1.0 - solid[mortar].mean())},
+        "mortar_coordination": float(z),
+        "mortar_mean_overlap_over_R": float(ov),
+        "raster_cells": [nx, ny],
+    }
 
 
 def _palette(path, colours):
@@ -90,10 +98,13 @@ def main():
         from dempore_warp.plots import plot_specimen
 
         a = out["area_fraction"]
-        title = (f"{sp.width * 1e3:g} × {sp.height * 1e3:g} mm: {p.n:,} discs, {out['aggregates']} aggregates "
-                 f"({a['aggregate']:.0%} of the area), ITZ {a['itz']:.0%}, mortar {a['mortar']:.0%}")
-        plot_specimen(args.png, p, title, save={"formats": ["png"], "dpi": args.dpi}, scale_bar_mm=args.bar,
-                      size=args.size)
+        title = (
+            f"{sp.width * 1e3:g} × {sp.height * 1e3:g} mm: {p.n:,} discs, {out['aggregates']} aggregates "
+            f"({a['aggregate']:.0%} of the area), ITZ {a['itz']:.0%}, mortar {a['mortar']:.0%}"
+        )
+        plot_specimen(
+            args.png, p, title, save={"formats": ["png"], "dpi": args.dpi}, scale_bar_mm=args.bar, size=args.size
+        )
         _palette(args.png, args.colours)
         out["png_bytes"] = os.path.getsize(args.png)
     print(json.dumps(out, indent=1))

@@ -47,6 +47,20 @@ for _module, _fn in ((_network_module, _network_fn), (_specimen_module, _specime
     _module.__class__ = _CallableModule
 del _module, _fn
 
-__all__ = ["__version__", "load_config", "run", "run_suite", "run_sweep", "run_calibration", "specimen", "network",
-           "load", "describe_config",
-           "export_network", "specimen_image", "save_image", "Result", "ConfigError"]
+__all__ = [
+    "__version__",
+    "load_config",
+    "run",
+    "run_suite",
+    "run_sweep",
+    "run_calibration",
+    "specimen",
+    "network",
+    "load",
+    "describe_config",
+    "export_network",
+    "specimen_image",
+    "save_image",
+    "Result",
+    "ConfigError",
+]

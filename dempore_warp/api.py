@@ -34,9 +34,22 @@ from .suite import run_suite as _run_suite
 from .sweep import parse_param, parse_seeds
 from .sweep import sweep as _sweep
 
-__all__ = ["load_config", "run", "run_suite", "run_sweep", "run_calibration", "specimen", "network", "load",
-           "describe_config", "export_network",
-           "specimen_image", "save_image", "Result", "ConfigError"]
+__all__ = [
+    "load_config",
+    "run",
+    "run_suite",
+    "run_sweep",
+    "run_calibration",
+    "specimen",
+    "network",
+    "load",
+    "describe_config",
+    "export_network",
+    "specimen_image",
+    "save_image",
+    "Result",
+    "ConfigError",
+]
 
 
 def _override_items(set):
@@ -88,8 +101,10 @@ def load_config(source, set=None) -> Config:
             except yaml.YAMLError:
                 suite = False  # load_config names the YAML error
             if suite:
-                raise ConfigError(f"{source} is a suite (several cases and a report), not a config: run it with "
-                                  f"dw.run_suite({str(source)!r})")
+                raise ConfigError(
+                    f"{source} is a suite (several cases and a report), not a config: run it with "
+                    f"dw.run_suite({str(source)!r})"
+                )
         return _load_yaml(source, items)
     raise ConfigError(f"load_config: expected a YAML path, a dict or a Config, got {type(source).__name__}")
 
@@ -267,8 +282,9 @@ def run_sweep(config, seeds, param=None, set=None, out=None, batch=None, log=Non
     return _sweep(config, seeds, param, _override_items(set), out, batch, log=_logger(log, quiet), **options)
 
 
-def run_calibration(config, target, param="network.ch", bracket=None, set=None, out=None, seeds=None, log=None,
-              quiet=False, **options) -> dict:
+def run_calibration(
+    config, target, param="network.ch", bracket=None, set=None, out=None, seeds=None, log=None, quiet=False, **options
+) -> dict:
     """Find the value of a config key that makes a test hit a target number.
 
     Parameters
@@ -295,8 +311,17 @@ def run_calibration(config, target, param="network.ch", bracket=None, set=None, 
     """
     if isinstance(seeds, str):
         seeds = parse_seeds(seeds)
-    return _calibrate(config, target, param, tuple(bracket) if bracket else None, _override_items(set), out,
-                      log=_logger(log, quiet), seeds=seeds, **options)
+    return _calibrate(
+        config,
+        target,
+        param,
+        tuple(bracket) if bracket else None,
+        _override_items(set),
+        out,
+        log=_logger(log, quiet),
+        seeds=seeds,
+        **options,
+    )
 
 
 def load(run_dir) -> "Result":
@@ -350,8 +375,9 @@ class Result:
         self.attrs = _dataset_attrs(self.path)
 
     def __repr__(self):
-        return (f"Result({self.config.get('name')!r}, test={self.test!r}, dir='{self.dir}', "
-                f"groups={sorted(self.arrays)})")
+        return (
+            f"Result({self.config.get('name')!r}, test={self.test!r}, dir='{self.dir}', groups={sorted(self.arrays)})"
+        )
 
     @property
     def test(self) -> str:
@@ -405,8 +431,12 @@ class Result:
         """The specimen as an object with x, y, r, phase, clump, width, height, n."""
         sp = self.arrays.get("specimen", {})
         sc = self.config.get("specimen", {})
-        return SimpleNamespace(**{k: np.asarray(v) for k, v in sp.items()}, width=float(sc.get("width", 0.01)),
-                               height=float(sc.get("height", 0.01)), n=len(sp.get("x", ())))
+        return SimpleNamespace(
+            **{k: np.asarray(v) for k, v in sp.items()},
+            width=float(sc.get("width", 0.01)),
+            height=float(sc.get("height", 0.01)),
+            n=len(sp.get("x", ())),
+        )
 
     # figures -----------------------------------------------------------------------------------
     def _need(self, *tests):
@@ -435,16 +465,18 @@ class Result:
         names = sorted(self.snapshots)
         name = names[snapshot] if isinstance(snapshot, int) else snapshot
         p = self.packing()
-        return plot_cracks(path, p, self.snapshots[name], p.width, p.height,
-                           f"{self.config.get('name')}: broken bonds ({name})")
+        return plot_cracks(
+            path, p, self.snapshots[name], p.width, p.height, f"{self.config.get('name')}: broken bonds ({name})"
+        )
 
     def plot_permeability(self, path=None):
         """Permeability runs: kappa against ch (log-log); returns a Figure."""
         from .plots_flow import plot_permeability  # matplotlib: only when plotting
 
         self._need("permeability")
-        return plot_permeability(path, self.summary["permeability_m2"],
-                                 f"{self.config.get('name')}: Darcy permeability")
+        return plot_permeability(
+            path, self.summary["permeability_m2"], f"{self.config.get('name')}: Darcy permeability"
+        )
 
     def plot_sorptivity(self, path=None):
         """Sorptivity and capillary runs: Hall's i against sqrt(t), the fitted line and S; a Figure."""
@@ -461,8 +493,12 @@ class Result:
         from .plots_flow import plot_uptake  # matplotlib: only when plotting
 
         self._need("capillary")
-        return plot_uptake(path, [("capillary test", self.curve)], f"{self.config.get('name')}: absorbed liquid",
-                           sorptivity=self.arrays.get("sorptivity_curve") or None)
+        return plot_uptake(
+            path,
+            [("capillary test", self.curve)],
+            f"{self.config.get('name')}: absorbed liquid",
+            sorptivity=self.arrays.get("sorptivity_curve") or None,
+        )
 
     def plot_capillary_maps(self, path=None):
         """Capillary runs: the four field panels per map time; returns a Figure."""
@@ -470,8 +506,14 @@ class Result:
 
         self._need("capillary")
         p = self.packing()
-        return plot_capillary_maps(path, self.maps, p.width, p.height, f"{self.config.get('name')}: capillary flow",
-                                   spheres=(p.x, p.y, p.r, p.phase))
+        return plot_capillary_maps(
+            path,
+            self.maps,
+            p.width,
+            p.height,
+            f"{self.config.get('name')}: capillary flow",
+            spheres=(p.x, p.y, p.r, p.phase),
+        )
 
     def plot_liquid_fraction(self, path=None):
         """Sorptivity runs: the liquid fraction of the VPs at the map times; returns a Figure."""
@@ -479,14 +521,26 @@ class Result:
 
         self._need("sorptivity")
         net = SimpleNamespace(**self.arrays["network"], width=self.packing().width, height=self.packing().height)
-        panels = [(f"t = {float(v['time_s']):.3g} s", v["saturation"])
-                  for v in sorted(self.maps.values(), key=lambda v: float(v["time_s"]))]
-        return plot_vp_maps(path, net, panels, "liquid fraction s (–)", vmin=0.0, vmax=1.0,
-                            title=f"{self.config.get('name')}: liquid fraction")
+        panels = [
+            (f"t = {float(v['time_s']):.3g} s", v["saturation"])
+            for v in sorted(self.maps.values(), key=lambda v: float(v["time_s"]))
+        ]
+        return plot_vp_maps(
+            path,
+            net,
+            panels,
+            "liquid fraction s (–)",
+            vmin=0.0,
+            vmax=1.0,
+            title=f"{self.config.get('name')}: liquid fraction",
+        )
 
-    FIGURES = {"uniaxial": ("specimen", "stress_strain", "cracks"), "permeability": ("specimen", "permeability"),
-               "sorptivity": ("specimen", "sorptivity", "liquid_fraction"),
-               "capillary": ("specimen", "capillary_maps", "uptake", "sorptivity")}
+    FIGURES = {
+        "uniaxial": ("specimen", "stress_strain", "cracks"),
+        "permeability": ("specimen", "permeability"),
+        "sorptivity": ("specimen", "sorptivity", "liquid_fraction"),
+        "capillary": ("specimen", "capillary_maps", "uptake", "sorptivity"),
+    }
 
     def figures(self, folder=None, formats=None, dpi=None) -> dict:
         """Every figure of this run's test: {name: Figure}; written into ``folder`` when given,
@@ -494,8 +548,11 @@ class Result:
         from .plots import finish, save_options  # matplotlib: only when plotting
 
         out = self.config.get("output", {})
-        save = {**save_options(), **({"formats": out["figure_format"]} if "figure_format" in out else {}),
-                **({"dpi": out["dpi"]} if "dpi" in out else {})}
+        save = {
+            **save_options(),
+            **({"formats": out["figure_format"]} if "figure_format" in out else {}),
+            **({"dpi": out["dpi"]} if "dpi" in out else {}),
+        }
         save.update({k: v for k, v in (("formats", formats), ("dpi", dpi)) if v is not None})
         figs = {}
         for name in self.FIGURES.get(self.test, ()):
@@ -516,8 +573,7 @@ class Result:
         folder = Path(folder)
         if folder.resolve() == self.dir.resolve():
             return folder
-        shutil.copytree(self.dir, folder, dirs_exist_ok=True,
-                        ignore=shutil.ignore_patterns(".*.tmp", "checkpoint.pkl"))
+        shutil.copytree(self.dir, folder, dirs_exist_ok=True, ignore=shutil.ignore_patterns(".*.tmp", "checkpoint.pkl"))
         return folder
 
 
@@ -525,6 +581,7 @@ def _dataset_attrs(path) -> dict:
     """{dataset path: {attribute: value}} of every dataset in an HDF5 file."""
     out = {}
     with h5py.File(path, "r") as f:
+
         def visit(name, obj):
             if isinstance(obj, h5py.Dataset):
                 out[name] = {k: (v.decode() if isinstance(v, bytes) else v) for k, v in obj.attrs.items()}
@@ -585,6 +642,12 @@ def save_image(image, path, pixel_size=None):
         else:
             from matplotlib.image import imsave  # matplotlib: only when saving an image
 
-            imsave(tmp, np.flipud(np.asarray(image, dtype=np.uint8) * 255), cmap="gray", vmin=0, vmax=255,
-                   format="png" if suffix == ".png" else "tiff")
+            imsave(
+                tmp,
+                np.flipud(np.asarray(image, dtype=np.uint8) * 255),
+                cmap="gray",
+                vmin=0,
+                vmax=255,
+                format="png" if suffix == ".png" else "tiff",
+            )
     return path

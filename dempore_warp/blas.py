@@ -46,8 +46,9 @@ def _libraries():
             lib = ctypes.CDLL(path)
         except OSError:
             continue
-        name = next((nm for nm in names if hasattr(lib, nm % "get_num_threads") and hasattr(lib, nm % "set_num_threads")),
-                    None)
+        name = next(
+            (nm for nm in names if hasattr(lib, nm % "get_num_threads") and hasattr(lib, nm % "set_num_threads")), None
+        )
         if name is not None:
             found.append((lib, name))
     _found = found

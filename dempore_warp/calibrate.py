@@ -38,9 +38,11 @@ from .output import atomic_path, check_file_out
 from .scene import make_packing, single_ch
 from .sweep import _batch_task, batch_configs, batch_keys, plan_tasks
 
-METRICS = {"permeability": "permeability_m2 of one steady Darcy run",
-           "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test",
-           "peak_stress": "peak_stress_Pa of the uniaxial test, the mean over --seeds (batched specimens)"}
+METRICS = {
+    "permeability": "permeability_m2 of one steady Darcy run",
+    "sorptivity": "sorptivity_mm_per_sqrt_min of the sorptivity test",
+    "peak_stress": "peak_stress_Pa of the uniaxial test, the mean over --seeds (batched specimens)",
+}
 BATCH_METRIC = {"peak_stress": "peak_stress_Pa", "permeability": "permeability_m2"}  # with --seeds
 DEFAULT_BRACKET = {"network.ch": (0.25, 100.0)}
 
@@ -69,8 +71,22 @@ def _get(d, dotted):
     return node
 
 
-def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan=8, rounds=3, rtol=1e-3,
-                      metric="peak_stress", batch=None, executor=None):
+def calibrate_batched(
+    raw,
+    base_dir,
+    goal,
+    param,
+    lo,
+    hi,
+    seeds,
+    log=print,
+    scan=8,
+    rounds=3,
+    rtol=1e-3,
+    metric="peak_stress",
+    batch=None,
+    executor=None,
+):
     """Seed mean of ``metric`` (the uniaxial peak: arithmetic; the permeability: geometric) = goal
     by rounds of batched scans; returns (x, evaluations [(x, mean)]). A round's specimens run in
     batched models of at most ``batch`` (default all, or an equal share a worker of ``executor``),
@@ -86,8 +102,12 @@ def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan
         tasks, _ = plan_tasks(cfgs, param, batch, ex.workers)
         summ = [None] * len(cfgs)
         jobs = 1 if ex.client is not None or ex.jobs > 1 else None
-        parts = ex.map(_batch_task, [([cfgs[i] for i in t], jobs) for t in tasks],
-                       [f"round {k + 1}, batch {j + 1}/{len(tasks)}" for j in range(len(tasks))], here={"log": quiet})
+        parts = ex.map(
+            _batch_task,
+            [([cfgs[i] for i in t], jobs) for t in tasks],
+            [f"round {k + 1}, batch {j + 1}/{len(tasks)}" for j in range(len(tasks))],
+            here={"log": quiet},
+        )
         for t, part in zip(tasks, parts):
             for i, s in zip(t, part):
                 summ[i] = s
@@ -99,14 +119,18 @@ def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan
             means = np.nanmean(vals, axis=1)
         evals += list(zip(xs.tolist(), means.tolist()))
         show = (lambda v: f"{v / 1e6:.2f} MPa") if metric == "peak_stress" else (lambda v: f"{v:.4g}")
-        log(f"  round {k + 1}: {len(cfgs)} specimens in {len(tasks)} batch{'es' if len(tasks) > 1 else ''}; {param} "
-            + ", ".join(f"{x:.4g}: {show(v)}" for x, v in zip(xs, means)))
+        log(
+            f"  round {k + 1}: {len(cfgs)} specimens in {len(tasks)} batch{'es' if len(tasks) > 1 else ''}; {param} "
+            + ", ".join(f"{x:.4g}: {show(v)}" for x, v in zip(xs, means))
+        )
         g = np.log(means) - math.log(goal)
         cross = np.flatnonzero(np.isfinite(g[:-1]) & np.isfinite(g[1:]) & (g[:-1] * g[1:] <= 0))
         if not len(cross):
-            raise RuntimeError(f"calibrate: {metric} = {goal:g} is not reached for {param} in [{lo:g}, {hi:g}]: "
-                               f"the seed mean spans {np.nanmin(means):.4g} .. {np.nanmax(means):.4g}; try "
-                               f"another --param or --bracket")
+            raise RuntimeError(
+                f"calibrate: {metric} = {goal:g} is not reached for {param} in [{lo:g}, {hi:g}]: "
+                f"the seed mean spans {np.nanmin(means):.4g} .. {np.nanmax(means):.4g}; try "
+                f"another --param or --bracket"
+            )
         i = int(cross[0])
         lo, hi, g_lo, g_hi = xs[i], xs[i + 1], g[i], g[i + 1]
         if hi / lo - 1.0 < rtol:
@@ -115,8 +139,21 @@ def calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=print, scan
     return math.exp(u), evals
 
 
-def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(), out=None, log=print,
-              rtol=1e-3, scan=9, seeds=None, batch=None, scheduler=None, jobs=1):
+def calibrate(
+    config_path,
+    target,
+    param="network.ch",
+    bracket=None,
+    overrides=(),
+    out=None,
+    log=print,
+    rtol=1e-3,
+    scan=9,
+    seeds=None,
+    batch=None,
+    scheduler=None,
+    jobs=1,
+):
     """Solve metric(param) = value; returns a dict with the value found, the metric there, the
     evaluations, and the path of the calibrated config. The trials run in this process, in
     ``jobs`` local processes or on a Dask cluster (``scheduler``, default the config's key): a
@@ -143,8 +180,10 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     if isinstance(x0, list):
         x0 = x0[0]
     if param != "network.ch" and isinstance(cfg0.network.ch, list) and len(cfg0.network.ch) > 1:
-        raise ConfigError(f"network.ch is the sweep {cfg0.network.ch}: calibrating {param} needs one value, "
-                          f"e.g. --set network.ch={cfg0.network.ch[0]:g}")
+        raise ConfigError(
+            f"network.ch is the sweep {cfg0.network.ch}: calibrating {param} needs one value, "
+            f"e.g. --set network.ch={cfg0.network.ch[0]:g}"
+        )
     if not isinstance(x0, (int, float)) or isinstance(x0, bool) or not x0 > 0:
         raise ConfigError(f"--param {param!r}: needs a positive number to calibrate, got {x0!r}")
     wide = (x0 / 4.0, x0 * 4.0) if name == "peak_stress" else (x0 / 20.0, x0 * 20.0)
@@ -152,32 +191,54 @@ def calibrate(config_path, target, param="network.ch", bracket=None, overrides=(
     if not 0 < lo < hi:
         raise ConfigError(f"--bracket {lo},{hi}: need 0 < LO < HI")
     n_spec = len(list(seeds)) if seeds else 1
-    check_runs([cfg0] * n_spec, "calibration", "--bracket, --seeds or the config's run length",
-               runs_each=CALIBRATE_EVALS, workers=jobs or 1, log=log)
+    check_runs(
+        [cfg0] * n_spec,
+        "calibration",
+        "--bracket, --seeds or the config's run length",
+        runs_each=CALIBRATE_EVALS,
+        workers=jobs or 1,
+        log=log,
+    )
     scheduler = check_scheduler(scheduler) or check_scheduler(cfg0.scheduler, "config key 'scheduler'")
     with Executor(scheduler, jobs, log=lambda *a, **k: None) as ex:
         if ex.client is not None or ex.jobs > 1:
             log(f"calibrate: the trials run in {ex.describe()}")
-        return _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, hi, out, log, rtol, scan,
-                          seeds, batch, ex)
+        return _calibrate(
+            config_path, raw, base_dir, cfg0, target, name, goal, param, lo, hi, out, log, rtol, scan, seeds, batch, ex
+        )
 
 
-def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, hi, out, log, rtol, scan, seeds,
-               batch, ex):
+def _calibrate(
+    config_path, raw, base_dir, cfg0, target, name, goal, param, lo, hi, out, log, rtol, scan, seeds, batch, ex
+):
     t0 = time.perf_counter()
     if name == "peak_stress" or (name == "permeability" and seeds):
         test = "uniaxial" if name == "peak_stress" else "permeability"
         if param not in batch_keys(test):
-            raise ConfigError(f"--param {param!r}: {name} calibrates a key a batch may vary: "
-                              + ", ".join(batch_keys(test)))
+            raise ConfigError(
+                f"--param {param!r}: {name} calibrates a key a batch may vary: " + ", ".join(batch_keys(test))
+            )
         seeds = list(seeds) if seeds else [cfg0.specimen.seed]
         if cfg0.test != test:
             raise ConfigError(f"--target {target!r}: needs a {test} config (test: {test}), got {cfg0.test!r}")
-        x, evals = calibrate_batched(raw, base_dir, goal, param, lo, hi, seeds, log=log, rtol=rtol, metric=name,
-                                     batch=batch, executor=ex)
+        x, evals = calibrate_batched(
+            raw, base_dir, goal, param, lo, hi, seeds, log=log, rtol=rtol, metric=name, batch=batch, executor=ex
+        )
         mean = "mean" if name == "peak_stress" else "geometric mean"
-        return _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0, out, log,
-                                 extra=f" ({mean} over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)")
+        return _write_calibrated(
+            config_path,
+            raw,
+            target,
+            param,
+            name,
+            goal,
+            x,
+            evals,
+            t0,
+            out,
+            log,
+            extra=f" ({mean} over seeds {seeds[0]}..{seeds[-1]}, {len(seeds)} specimens a value)",
+        )
     if seeds:
         raise ConfigError(f"--seeds: {name} is calibrated on one specimen (batched: peak_stress, permeability)")
 
@@ -196,8 +257,12 @@ def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, 
     def prefetch(us):
         us = [u for u in us if u not in cache and u not in ahead]
         if parallel and len(us) > 1:
-            vals = ex.map(_metric_task, [(trial(u), name, packing) for u in us],
-                          [f"{param} = {math.exp(u):.6g}" for u in us], here={"log": lambda *a, **k: None})
+            vals = ex.map(
+                _metric_task,
+                [(trial(u), name, packing) for u in us],
+                [f"{param} = {math.exp(u):.6g}" for u in us],
+                here={"log": lambda *a, **k: None},
+            )
             ahead.update(zip(us, vals))
 
     def f(u):
@@ -207,8 +272,9 @@ def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, 
         if u in ahead:
             val = ahead.pop(u)
         else:
-            val = ex.map(_metric_task, [(trial(u), name, packing)], [f"{param} = {x:.6g}"],
-                         here={"log": lambda *a, **k: None})[0]
+            val = ex.map(
+                _metric_task, [(trial(u), name, packing)], [f"{param} = {x:.6g}"], here={"log": lambda *a, **k: None}
+            )[0]
         evals.append((x, val))
         log(f"  {param} = {x:.6g}: {name} = {val:.6g} (target {goal:.6g})")
         if not (np.isfinite(val) and val > 0):
@@ -232,9 +298,11 @@ def _calibrate(config_path, raw, base_dir, cfg0, target, name, goal, param, lo, 
             prev_u, prev_f = u, fu
         if not found:
             vals = [v for _, v in evals]
-            raise RuntimeError(f"calibrate: {name} = {goal:g} is not reached for {param} in [{lo:g}, {hi:g}]: "
-                               f"the metric spans {min(vals):.4g} .. {max(vals):.4g}; try another --param or "
-                               f"--bracket")
+            raise RuntimeError(
+                f"calibrate: {name} = {goal:g} is not reached for {param} in [{lo:g}, {hi:g}]: "
+                f"the metric spans {min(vals):.4g} .. {max(vals):.4g}; try another --param or "
+                f"--bracket"
+            )
     u = brentq(f, a, b, xtol=rtol, rtol=1e-12, maxiter=60) if fa * fb < 0 else (a if fa == 0 else b)
     return _write_calibrated(config_path, raw, target, param, name, goal, math.exp(u), evals, t0, out, log)
 
@@ -249,9 +317,11 @@ def _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0,
     out = _calibrated_path(config_path, out)
     result = copy.deepcopy(raw)
     apply_override(result, f"{param}={float(f'{x:.6g}')!r}")
-    header = (f"# calibrated by `python -m dempore_warp calibrate {config_path} --target {target} --param {param}`\n"
-              f"# {param} = {x:.6g}: nearest evaluation {name} = {best[1]:.6g} at {best[0]:.6g} (target {goal:g}){extra}; "
-              f"{len(evals)} evaluations in {time.perf_counter() - t0:.1f} s\n")
+    header = (
+        f"# calibrated by `python -m dempore_warp calibrate {config_path} --target {target} --param {param}`\n"
+        f"# {param} = {x:.6g}: nearest evaluation {name} = {best[1]:.6g} at {best[0]:.6g} (target {goal:g}){extra}; "
+        f"{len(evals)} evaluations in {time.perf_counter() - t0:.1f} s\n"
+    )
 
     with atomic_path(out) as tmp:
         tmp.write_text(header + yaml.safe_dump(result, sort_keys=False))
@@ -260,9 +330,23 @@ def _write_calibrated(config_path, raw, target, param, name, goal, x, evals, t0,
     units = {"permeability": "m²", "sorptivity": "mm/min$^{0.5}$", "peak_stress": "Pa"}
 
     punit = next((r["unit"] for r in describe() if r["key"] == param), "")
-    plot_calibration(out.with_suffix(".png"), evals, param + (f" ({punit})" if punit not in ("", "1") else ""), name,
-                     goal, x, units.get(name, ""), f"calibrate {param} on {name} = {goal:g}")
+    plot_calibration(
+        out.with_suffix(".png"),
+        evals,
+        param + (f" ({punit})" if punit not in ("", "1") else ""),
+        name,
+        goal,
+        x,
+        units.get(name, ""),
+        f"calibrate {param} on {name} = {goal:g}",
+    )
     log(f"{param} = {x:.6g}: {name} = {best[1]:.6g} (target {goal:g}) -> {out} (plot {out.with_suffix('.png')})")
-    return {"param": param, "value": x, "metric": name, "metric_value": best[1], "target": goal,
-            "evaluations": evals, "config": str(out)}
-
+    return {
+        "param": param,
+        "value": x,
+        "metric": name,
+        "metric_value": best[1],
+        "target": goal,
+        "evaluations": evals,
+        "config": str(out),
+    }

@@ -32,8 +32,15 @@ from .output import atomic_path
 FORMAT = "dempore_warp checkpoint"
 VERSION = 1
 
-_FLOW_STATE = ("vp_liquid_mass", "vp_gas_mass", "vp_volume", "vp_pressure", "vp_saturation", "boundary_mass",
-               "clipped_mass")
+_FLOW_STATE = (
+    "vp_liquid_mass",
+    "vp_gas_mass",
+    "vp_volume",
+    "vp_pressure",
+    "vp_saturation",
+    "boundary_mass",
+    "clipped_mass",
+)
 _FLOW_GEOMETRY = ("throat_aperture", "throat_length", "face_aperture", "face_length")
 
 
@@ -76,7 +83,7 @@ def _decode(v, arrays):
         return v
     if len(v) != 1:
         raise ValueError("a node with several tags")
-    (tag, x), = v.items()
+    ((tag, x),) = v.items()
     if tag == "a":
         return arrays[x]
     if tag == "d":
@@ -168,22 +175,29 @@ class Checkpointer:
         if resume:
             if not self.path.exists():
                 older = self.path.with_name("checkpoint.pkl")
-                hint = (f" ({older} is of an older format, which is not read: run without --resume to start "
-                        f"over)") if older.exists() else ""
+                hint = (
+                    (f" ({older} is of an older format, which is not read: run without --resume to start over)")
+                    if older.exists()
+                    else ""
+                )
                 raise ValueError(f"--resume: no checkpoint at {self.path}{hint}")
             try:
                 self.data = read_state(self.path)
             except CheckpointError as e:
                 raise ValueError(f"--resume: {e}; run without --resume to start over") from None
             if self.data["config"] != config_text:
-                raise ValueError(f"--resume: {self.path} was written with another config; run without --resume "
-                                 f"or restore that config")
+                raise ValueError(
+                    f"--resume: {self.path} was written with another config; run without --resume "
+                    f"or restore that config"
+                )
             saved = self.data.get("packing")
             if packing is not None and saved is not None and saved != packing:
-                raise ValueError(f"--resume: {self.path} was written for the specimen with fingerprint {saved}, but "
-                                 f"this config gives {packing} here (a generated packing follows the machine's BLAS "
-                                 f"kernels, docs/reproducibility.md); resume where it was written, or write the "
-                                 f"packing there with 'python -m dempore_warp specimen' and load it by specimen.file")
+                raise ValueError(
+                    f"--resume: {self.path} was written for the specimen with fingerprint {saved}, but "
+                    f"this config gives {packing} here (a generated packing follows the machine's BLAS "
+                    f"kernels, docs/reproducibility.md); resume where it was written, or write the "
+                    f"packing there with 'python -m dempore_warp specimen' and load it by specimen.file"
+                )
 
     @property
     def resumed(self):
@@ -192,8 +206,18 @@ class Checkpointer:
     def save(self, cf, k, curve, maps, stats, ml0):
         fd, fm, r = cf.fd, cf.fm, cf.runner
         data = {
-            "config": self.config_text, "packing": self.packing, "k": k, "curve": curve, "maps": maps, "stats": stats, "ml0": ml0,
-            "net": cf.net, "counters": cf.counters, "steps": cf.steps, "retries": cf.retries, "dt": r.dt,
+            "config": self.config_text,
+            "packing": self.packing,
+            "k": k,
+            "curve": curve,
+            "maps": maps,
+            "stats": stats,
+            "ml0": ml0,
+            "net": cf.net,
+            "counters": cf.counters,
+            "steps": cf.steps,
+            "retries": cf.retries,
+            "dt": r.dt,
             "flow": {a: getattr(fd, a).numpy().copy() for a in _FLOW_STATE},
             "geometry": {a: getattr(fm, a).numpy().copy() for a in _FLOW_GEOMETRY},
             "flow_scalars": (fd.initial_mass, fd.step, fd.time),

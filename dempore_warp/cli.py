@@ -24,41 +24,68 @@ from .suite import _run_job, is_suite, run_suite
 from .sweep import parse_param, parse_seeds, sweep
 
 
-SCHEDULER_HELP = ("run the tasks on Dask: 'local' (a LocalCluster of --jobs workers, default the CPU count) or "
-                  "a scheduler's address tcp://host:8786 (docs/cluster.md); overrides the config's scheduler key")
+SCHEDULER_HELP = (
+    "run the tasks on Dask: 'local' (a LocalCluster of --jobs workers, default the CPU count) or "
+    "a scheduler's address tcp://host:8786 (docs/cluster.md); overrides the config's scheduler key"
+)
 
 
 def _parser():
-    p = argparse.ArgumentParser(prog="python -m dempore_warp", description=__doc__,
-                                epilog="exit codes: 0 done, 1 the run failed, 2 bad config, argument or output path, "
-                                       "130 interrupted by SIGINT or SIGTERM (what was computed is written, status "
-                                       "\"interrupted\"; capillary runs continue with --resume). docs/robustness.md")
+    p = argparse.ArgumentParser(
+        prog="python -m dempore_warp",
+        description=__doc__,
+        epilog="exit codes: 0 done, 1 the run failed, 2 bad config, argument or output path, "
+        "130 interrupted by SIGINT or SIGTERM (what was computed is written, status "
+        '"interrupted"; capillary runs continue with --resume). docs/robustness.md',
+    )
     p.add_argument("--version", action="version", version=f"dempore_warp {__version__}")
     sub = p.add_subparsers(dest="command", required=True)
     k = sub.add_parser("config", help="list every config key with its type, default, unit and doc")
     k.add_argument("prefix", nargs="?", default="", help="only the keys starting with this, e.g. network")
-    k.add_argument("--format", choices=("text", "yaml", "markdown"), default="text",
-                   help="text (a table), yaml (a full config of the defaults, each key's doc as a comment) "
-                        "or markdown")
-    for name, helptext in (("run", "run the case of a config"), ("specimen", "write the packing of a config as CSV"),
-                           ("network", "export the pore network of a config (OpenPNM naming, .npz)")):
+    k.add_argument(
+        "--format",
+        choices=("text", "yaml", "markdown"),
+        default="text",
+        help="text (a table), yaml (a full config of the defaults, each key's doc as a comment) or markdown",
+    )
+    for name, helptext in (
+        ("run", "run the case of a config"),
+        ("specimen", "write the packing of a config as CSV"),
+        ("network", "export the pore network of a config (OpenPNM naming, .npz)"),
+    ):
         s = sub.add_parser(name, help=helptext)
         s.add_argument("config", help="YAML config file (configs/<case>.yaml)")
-        s.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE",
-                       help="override a config value, e.g. --set device=cuda:0 --set specimen.seed=7")
+        s.add_argument(
+            "--set",
+            dest="overrides",
+            action="append",
+            default=[],
+            metavar="KEY.PATH=VALUE",
+            help="override a config value, e.g. --set device=cuda:0 --set specimen.seed=7",
+        )
         s.add_argument("--out", default=None, help="output folder (run), CSV file (specimen) or .npz (network)")
         s.add_argument("--quiet", action="store_true", help="no progress lines")
         if name == "specimen":
             s.add_argument("--force", action="store_true", help="overwrite an existing --out file")
-            s.add_argument("--image", default=None, metavar="FILE",
-                           help="also write a raster of the specimen (.npy bool array, True = void, as PoreSpy "
-                                "takes it; or .png / .tif)")
+            s.add_argument(
+                "--image",
+                default=None,
+                metavar="FILE",
+                help="also write a raster of the specimen (.npy bool array, True = void, as PoreSpy "
+                "takes it; or .png / .tif)",
+            )
             s.add_argument("--pixels", type=int, default=500, help="image pixels along the width (default 500)")
         if name == "run":
-            s.add_argument("--resume", action="store_true",
-                           help="continue from the run folder's checkpoint.h5 (capillary runs)")
-            s.add_argument("--jobs", type=_positive_int, default=1, metavar="N",
-                           help="suites: run the cases in N worker processes (default 1)")
+            s.add_argument(
+                "--resume", action="store_true", help="continue from the run folder's checkpoint.h5 (capillary runs)"
+            )
+            s.add_argument(
+                "--jobs",
+                type=_positive_int,
+                default=1,
+                metavar="N",
+                help="suites: run the cases in N worker processes (default 1)",
+            )
             s.add_argument("--scheduler", default=None, metavar="ADDRESS", help=SCHEDULER_HELP)
     c = sub.add_parser("calibrate", help="find the value of a config key that hits a target (bracketing root finder)")
     c.add_argument("config", help="YAML config file")
@@ -67,22 +94,43 @@ def _parser():
     c.add_argument("--bracket", default=None, metavar="LO,HI", help="search interval of the parameter")
     c.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     c.add_argument("--out", default=None, help="calibrated YAML (default CONFIG.calibrated.yaml next to CONFIG)")
-    c.add_argument("--seeds", default=None, help="peak_stress, permeability: seeds whose mean is calibrated, e.g. 1-16 (batched)")
-    c.add_argument("--batch", type=int, default=None, help="with --seeds: specimens per batched model (default all, "
-                                                            "or an equal share a worker)")
-    c.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="run the trials in N local processes (default 1)")
+    c.add_argument(
+        "--seeds", default=None, help="peak_stress, permeability: seeds whose mean is calibrated, e.g. 1-16 (batched)"
+    )
+    c.add_argument(
+        "--batch",
+        type=int,
+        default=None,
+        help="with --seeds: specimens per batched model (default all, or an equal share a worker)",
+    )
+    c.add_argument(
+        "--jobs", type=_positive_int, default=1, metavar="N", help="run the trials in N local processes (default 1)"
+    )
     c.add_argument("--scheduler", default=None, metavar="ADDRESS", help=SCHEDULER_HELP)
     c.add_argument("--quiet", action="store_true", help="no progress lines")
-    w = sub.add_parser("sweep", help="a test over seeds (and the values of a config key): the uniaxial and "
-                                     "permeability tests as batched models")
+    w = sub.add_parser(
+        "sweep",
+        help="a test over seeds (and the values of a config key): the uniaxial and "
+        "permeability tests as batched models",
+    )
     w.add_argument("config", help="YAML config file of a case (uniaxial and permeability: batched models)")
     w.add_argument("--seeds", default="1-8", help="seeds, e.g. 1-64 or 1,5,9 (default 1-8)")
-    w.add_argument("--param", default=None, metavar="KEY=V1,V2",
-                   help="values of a config key, e.g. dem.tensile_strength=20e6,28e6 or specimen.porosity=0.05,0.1")
-    w.add_argument("--batch", type=int, default=None,
-                   help="specimens per batched model (default all, or an equal share a worker with --jobs or "
-                        "--scheduler); it decides the numbers, where the batches run does not")
-    w.add_argument("--jobs", type=_positive_int, default=1, metavar="N", help="run the tasks in N local processes (default 1)")
+    w.add_argument(
+        "--param",
+        default=None,
+        metavar="KEY=V1,V2",
+        help="values of a config key, e.g. dem.tensile_strength=20e6,28e6 or specimen.porosity=0.05,0.1",
+    )
+    w.add_argument(
+        "--batch",
+        type=int,
+        default=None,
+        help="specimens per batched model (default all, or an equal share a worker with --jobs or "
+        "--scheduler); it decides the numbers, where the batches run does not",
+    )
+    w.add_argument(
+        "--jobs", type=_positive_int, default=1, metavar="N", help="run the tasks in N local processes (default 1)"
+    )
     w.add_argument("--scheduler", default=None, metavar="ADDRESS", help=SCHEDULER_HELP)
     w.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY.PATH=VALUE")
     w.add_argument("--out", default=None, help="output folder (default runs/<name>_sweep)")
@@ -132,6 +180,7 @@ def _dispatch(args):
     if args.command == "sweep":
         return _sweep(args)
     if args.command == "run":
+
         def suite_or_none():
             return is_suite(args.config) if Path(args.config).exists() else False
 
@@ -139,9 +188,18 @@ def _dispatch(args):
         if code:
             return code
         if suite:
-            return _guarded(args, lambda: run_suite(args.config, args.overrides, out=args.out, log=_logger(args),
-                                                    jobs=args.jobs, quiet=args.quiet,
-                                                    scheduler=args.scheduler))[0]
+            return _guarded(
+                args,
+                lambda: run_suite(
+                    args.config,
+                    args.overrides,
+                    out=args.out,
+                    log=_logger(args),
+                    jobs=args.jobs,
+                    quiet=args.quiet,
+                    scheduler=args.scheduler,
+                ),
+            )[0]
 
     code, cfg = _guarded(args, lambda: api.load_config(args.config, args.overrides))
     if code:
@@ -160,20 +218,23 @@ def _dispatch(args):
                 raise ConfigError(f"--pixels {args.pixels}: need at least 2")
             packing = api.specimen(cfg)
             save_csv(packing, out)
-            log(f"wrote {out} ({packing.n} spheres, phases {sorted(set(packing.phase.tolist()))}, "
-                f"fingerprint {fingerprint(packing)})")
+            log(
+                f"wrote {out} ({packing.n} spheres, phases {sorted(set(packing.phase.tolist()))}, "
+                f"fingerprint {fingerprint(packing)})"
+            )
             if args.image:
                 im = api.specimen_image(packing, pixels=args.pixels)
                 api.save_image(im, args.image)
-                log(f"wrote {args.image}: {im.shape[1]} x {im.shape[0]} pixels of {packing.width / im.shape[1]:.3g} m, "
-                    f"void (True / white) fraction {im.mean():.4f}")
+                log(
+                    f"wrote {args.image}: {im.shape[1]} x {im.shape[0]} pixels of {packing.width / im.shape[1]:.3g} m, "
+                    f"void (True / white) fraction {im.mean():.4f}"
+                )
             return 0
         if args.command == "network":
             api.export_network(cfg, out, log=log, quiet=args.quiet)
             return 0
         scheduler = args.scheduler or cfg.scheduler
         if scheduler and not args.resume:  # the case as one task of the Dask cluster
-
             if args.out:
                 cfg.output.dir = args.out
             cfg.output.dir = str(cfg.run_dir().resolve())
@@ -258,8 +319,19 @@ def _calibrate(args):
             if len(bracket) != 2:
                 raise ConfigError(f"--bracket {args.bracket!r}: expected LO,HI")
         seeds = parse_seeds(args.seeds) if args.seeds else None
-        calibrate(args.config, args.target, args.param, bracket, args.overrides, args.out, log=_logger(args),
-                  seeds=seeds, batch=args.batch, scheduler=args.scheduler, jobs=args.jobs)
+        calibrate(
+            args.config,
+            args.target,
+            args.param,
+            bracket,
+            args.overrides,
+            args.out,
+            log=_logger(args),
+            seeds=seeds,
+            batch=args.batch,
+            scheduler=args.scheduler,
+            jobs=args.jobs,
+        )
 
     return _guarded(args, work)[0]
 
@@ -267,8 +339,17 @@ def _calibrate(args):
 def _sweep(args):
     def work():
         param = parse_param(args.param) if args.param else None
-        sweep(args.config, parse_seeds(args.seeds), param, args.overrides, args.out, args.batch, log=_logger(args),
-              scheduler=args.scheduler, jobs=args.jobs)
+        sweep(
+            args.config,
+            parse_seeds(args.seeds),
+            param,
+            args.overrides,
+            args.out,
+            args.batch,
+            log=_logger(args),
+            scheduler=args.scheduler,
+            jobs=args.jobs,
+        )
 
     return _guarded(args, work)[0]
 

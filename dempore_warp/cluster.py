@@ -71,8 +71,9 @@ class Executor:
             return
         if self.scheduler == "local":
             n = jobs if jobs and jobs > 1 else (os.cpu_count() or 1)
-            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                   dashboard_address=None)
+            cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+            )
             self._own.append(cluster)
             self.client = Client(cluster)
             self._own.insert(0, self.client)
@@ -81,8 +82,10 @@ class Executor:
         try:
             self.client = Client(self.scheduler, timeout=connect_timeout)
         except (OSError, TimeoutError) as exc:
-            raise RuntimeError(f"--scheduler {self.scheduler}: no Dask scheduler answers there ({exc}); start one "
-                               f"with `dask scheduler` (docs/cluster.md)") from None
+            raise RuntimeError(
+                f"--scheduler {self.scheduler}: no Dask scheduler answers there ({exc}); start one "
+                f"with `dask scheduler` (docs/cluster.md)"
+            ) from None
         self._own.append(self.client)
         self.where = f"Dask scheduler {self.scheduler}"
 
@@ -96,8 +99,10 @@ class Executor:
             try:
                 self.client.wait_for_workers(1, timeout=60)
             except (OSError, TimeoutError):
-                raise RuntimeError(f"{self.where}: no worker joined in 60 s; start some with "
-                                   f"`dask worker {self.client.scheduler.address}`") from None
+                raise RuntimeError(
+                    f"{self.where}: no worker joined in 60 s; start some with "
+                    f"`dask worker {self.client.scheduler.address}`"
+                ) from None
             n = len(self.client.scheduler_info()["workers"])
         return max(1, n)
 
@@ -124,8 +129,10 @@ class Executor:
                 progress(n)
             return out
         if progress is None:
+
             def progress(done, next_name="", finished_name=""):
                 self.log(f"  [{done}/{n}] {finished_name} done")
+
         if self.client is not None:
             from distributed import as_completed  # dask: optional, only with a scheduler
 
@@ -188,4 +195,3 @@ class Executor:
     def __exit__(self, *exc):
         self.close()
         return False
-

@@ -46,10 +46,10 @@ FIGURE_FORMATS = ("png", "pdf", "svg")
 # that leaves them out gets the calibrated model (the shipped configs state the same values; a
 # test checks that they agree). The paper's raw values stay in each key's doc (PAPER_NETWORK).
 CALIBRATED_NETWORK = {
-    "ch": 2.5946,                   # kappa = 4e-16 m^2 on the p = 5 % mortar packing (T6)
-    "itz_ch": 2.8855,               # kappa = 4e-15 m^2 on the p = 20 % packing, the ITZ's (T6)
+    "ch": 2.5946,  # kappa = 4e-16 m^2 on the p = 5 % mortar packing (T6)
+    "itz_ch": 2.8855,  # kappa = 4e-15 m^2 on the p = 20 % packing, the ITZ's (T6)
     "hydraulic_geometry": "layer",  # docs/model.md §5, N8
-    "hydraulic_offset": 80.0e-6,    # with virtual_overlap: kappa(p = 5 %) at ch = 1 and 20 (T4)
+    "hydraulic_offset": 80.0e-6,  # with virtual_overlap: kappa(p = 5 %) at ch = 1 and 20 (T4)
     "virtual_overlap": 68.0e-6,
 }
 # The calibrated capillary law (``flow`` keys), likewise: S(mortar) = 0.405 mm/min^0.5 (T7).
@@ -116,8 +116,7 @@ class SpecimenConfig:
     """The specimen: generated packing (or one read from a CSV file) and its geometry."""
 
     kind: str = opt("mortar", "specimen type", choices=SPECIMEN_KINDS)
-    file: str | None = opt(None, "CSV packing (x,y,r,phase,clump) used instead of generating one",
-                           exists=True)
+    file: str | None = opt(None, "CSV packing (x,y,r,phase,clump) used instead of generating one", exists=True)
     seed: int = opt(1, "random seed of the packing generator", ge=0)
     width: float = opt(0.01, "specimen width", "m", gt=0)
     height: float = opt(0.01, "specimen height", "m", gt=0)
@@ -130,9 +129,12 @@ class SpecimenConfig:
     itz_layers: int = opt(3, "sphere layers in the interfacial transition zone", ge=1)
     itz_d: float = opt(0.25e-3, "sphere diameter in the ITZ", "m", gt=0)
     itz_porosity: float = opt(0.20, "porosity of the ITZ", "1", gt=0, lt=1)
-    generator: str = opt("auto", "packing algorithm: exact (the shipped packings), scalable (linear in the "
-                         "sphere count), auto = exact up to 2000 spheres; concrete is always scalable",
-                         choices=SPECIMEN_GENERATORS)
+    generator: str = opt(
+        "auto",
+        "packing algorithm: exact (the shipped packings), scalable (linear in the "
+        "sphere count), auto = exact up to 2000 spheres; concrete is always scalable",
+        choices=SPECIMEN_GENERATORS,
+    )
     grading: GradingConfig = section(GradingConfig, "aggregate grading of a concrete specimen")
 
     def cross_check(self, where):
@@ -152,26 +154,35 @@ class DemConfig:
     density: float = opt(2600.0, "sphere density", "kg/m^3", gt=0)
     damping: float = opt(0.20, "alpha_d, local non-viscous damping", "1", ge=0, lt=1)
     dt: float | None = opt(5e-8, "time step; null = dt_safety x the worst-case stability bound", "s", gt=0)
-    dt_safety: float = opt(0.5, "safety factor on the worst-case critical time step when dt is null",
-                           "1", gt=0, le=1)
-    max_speed: float = opt(100.0, "a sphere faster than this means the run diverged: stop with a message",
-                           "m/s", gt=0)
-    depth: float | None = opt(None, "out-of-plane thickness t_z (stress depth); null = from depth_rule",
-                              "m", gt=0)
-    depth_rule: str = opt("mean_diameter", "t_z when depth is null, from the mortar (phase 0) spheres",
-                          choices=DEPTH_RULES)
-    bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond",
-                            "1", ge=1)
-    aggregate_strength_ratio: float = opt(1.0, "T_c and C_c of the aggregate (phase 1) spheres' bonds as a fraction "
-                                          "of the mortar's; a pair takes the min of its two spheres' (YADE), so this "
-                                          "sets the aggregate-mortar interface", "1", gt=0)
-    itz_strength_ratio: float = opt(1.0, "T_c and C_c of the ITZ (phase 2) spheres' bonds as a fraction of the "
-                                    "mortar's; a pair takes the min of its two spheres'", "1", gt=0)
+    dt_safety: float = opt(0.5, "safety factor on the worst-case critical time step when dt is null", "1", gt=0, le=1)
+    max_speed: float = opt(100.0, "a sphere faster than this means the run diverged: stop with a message", "m/s", gt=0)
+    depth: float | None = opt(None, "out-of-plane thickness t_z (stress depth); null = from depth_rule", "m", gt=0)
+    depth_rule: str = opt(
+        "mean_diameter", "t_z when depth is null, from the mortar (phase 0) spheres", choices=DEPTH_RULES
+    )
+    bond_range: float = opt(1.0, "pairs closer than bond_range*(Ra+Rb) at t=0 get a bond", "1", ge=1)
+    aggregate_strength_ratio: float = opt(
+        1.0,
+        "T_c and C_c of the aggregate (phase 1) spheres' bonds as a fraction "
+        "of the mortar's; a pair takes the min of its two spheres' (YADE), so this "
+        "sets the aggregate-mortar interface",
+        "1",
+        gt=0,
+    )
+    itz_strength_ratio: float = opt(
+        1.0,
+        "T_c and C_c of the ITZ (phase 2) spheres' bonds as a fraction of the "
+        "mortar's; a pair takes the min of its two spheres'",
+        "1",
+        gt=0,
+    )
     contact_moments: bool = opt(False, "bending moments at intact bonds (YADE's cohesive moment law)")
-    rolling_stiffness_ratio: float = opt(2.0, "alpha_r: rolling stiffness k_r = alpha_r K_s R_min^2 (YADE alphaKr)",
-                                         "1", ge=0)
-    rolling_strength_ratio: float = opt(0.0, "eta: a bond also breaks when |M| > eta R_min T_c R_min^2; 0 = no limit",
-                                        "1", ge=0)
+    rolling_stiffness_ratio: float = opt(
+        2.0, "alpha_r: rolling stiffness k_r = alpha_r K_s R_min^2 (YADE alphaKr)", "1", ge=0
+    )
+    rolling_strength_ratio: float = opt(
+        0.0, "eta: a bond also breaks when |M| > eta R_min T_c R_min^2; 0 = no limit", "1", ge=0
+    )
     rest_overlap_memory: bool = opt(True, "a broken bond keeps its rest overlap (docs/model.md §3)")
     skin: float = opt(0.1, "neighbour-list skin as a fraction of the mean radius", "1", gt=0)
     max_contacts_per_sphere: int = opt(16, "contact slots per sphere", ge=4)
@@ -183,14 +194,14 @@ class UniaxialConfig:
 
     strain_rate: float = opt(1.0, "plate strain rate", "1/s", gt=0)
     max_strain: float = opt(0.02, "stop at this axial strain", "1", gt=0, lt=0.5)
-    stop_post_peak: float = opt(0.5, "after the peak, stop when stress < stop_post_peak*peak",
-                                "1", gt=0, le=1)
+    stop_post_peak: float = opt(0.5, "after the peak, stop when stress < stop_post_peak*peak", "1", gt=0, le=1)
     record_every: int = opt(200, "steps between stress-strain samples", ge=1)
     snapshots: int = opt(8, "number of state snapshots stored", ge=1)
     moving_plate: str = opt("top", "which plate moves", choices=MOVING_PLATES)
     settle_steps: int = opt(0, "relaxation steps before loading", ge=0)
-    balance_tolerance: float = opt(0.1, "a record counts for the peak only if |F_top - F_bottom| <= this x mean",
-                                   "1", gt=0)
+    balance_tolerance: float = opt(
+        0.1, "a record counts for the peak only if |F_top - F_bottom| <= this x mean", "1", gt=0
+    )
 
 
 @dataclass
@@ -199,17 +210,22 @@ class OutputConfig:
 
     dir: str | None = opt(None, "output folder; null = runs/<name>")
     figures: bool = opt(True, "write figures")
-    figure_format: list = opt(["png"], "figure file formats (one file per format)",
-                              allowed="a list of " + ", ".join(FIGURE_FORMATS))
+    figure_format: list = opt(
+        ["png"], "figure file formats (one file per format)", allowed="a list of " + ", ".join(FIGURE_FORMATS)
+    )
     dpi: int = opt(200, "resolution of raster figures (png)", "1/inch", ge=50, le=1200)
     vtk: bool = opt(False, "write VTK snapshots")
 
     def cross_check(self, where):
         formats = [self.figure_format] if isinstance(self.figure_format, str) else self.figure_format
-        if (not isinstance(formats, (list, tuple)) or not formats
-                or not all(isinstance(f, str) and f in FIGURE_FORMATS for f in formats)):
-            raise _error(f"{where}.figure_format", self.figure_format,
-                         "a non-empty list of " + ", ".join(FIGURE_FORMATS))
+        if (
+            not isinstance(formats, (list, tuple))
+            or not formats
+            or not all(isinstance(f, str) and f in FIGURE_FORMATS for f in formats)
+        ):
+            raise _error(
+                f"{where}.figure_format", self.figure_format, "a non-empty list of " + ", ".join(FIGURE_FORMATS)
+            )
         self.figure_format = list(dict.fromkeys(formats))
 
 
@@ -217,34 +233,69 @@ class OutputConfig:
 class NetworkConfig:
     """Pore network: Delaunay virtual pores and parallel-plate channels (docs/model.md §5)."""
 
-    ch: float | list = net_opt("ch", 1.0, "channel aperture factor: multiplies both gamma and beta; a list = a sweep "
-                               "(permeability)", "1", gt=0, listable=True)
+    ch: float | list = net_opt(
+        "ch",
+        1.0,
+        "channel aperture factor: multiplies both gamma and beta; a list = a sweep (permeability)",
+        "1",
+        gt=0,
+        listable=True,
+    )
     gamma: float = net_opt("gamma", 0.012, "actual channels: h = gamma * ch * gap", "1", gt=0)
-    beta: float = net_opt("beta", 1.0, "virtual channels: h = h_inf + (h0 - h_inf) exp(-beta ch sigma_e)", "1/MPa",
-                          ge=0)
+    beta: float = net_opt(
+        "beta", 1.0, "virtual channels: h = h_inf + (h0 - h_inf) exp(-beta ch sigma_e)", "1/MPa", ge=0
+    )
     h_inf: float = net_opt("h_inf", 4.5e-8, "virtual-channel aperture at infinite contact stress", "m", gt=0)
     h0: float = net_opt("h0", 3.25e-6, "virtual-channel aperture at zero contact stress", "m", gt=0)
-    contact_gap: float = net_opt("contact_gap", 0.0, "discs with a gap up to this are in contact (virtual channel)",
-                                 "m", ge=0)
+    contact_gap: float = net_opt(
+        "contact_gap", 0.0, "discs with a gap up to this are in contact (virtual channel)", "m", ge=0
+    )
     v_min_fraction: float = opt(0.01, "VP volume floor as a fraction of the mean VP volume", "1", gt=0, lt=1)
-    sigma_mode: str = net_opt("sigma_mode", "rest", "contact stress of virtual channels: rest (stress-free bonds) or "
-                              "geometric (K_n x overlap)", choices=SIGMA_MODES)
+    sigma_mode: str = net_opt(
+        "sigma_mode",
+        "rest",
+        "contact stress of virtual channels: rest (stress-free bonds) or geometric (K_n x overlap)",
+        choices=SIGMA_MODES,
+    )
     wall_sigma_e: float = opt(0.0, "contact stress of discs touching a wall", "Pa", ge=0)
-    itz_h0: float | None = opt(None, "h0 of channels with an ITZ disc (calibrated on the p = 20 % permeability); "
-                               "null = h0", "m", gt=0)
+    itz_h0: float | None = opt(
+        None, "h0 of channels with an ITZ disc (calibrated on the p = 20 % permeability); null = h0", "m", gt=0
+    )
     itz_contact_gap: float | None = opt(None, "contact_gap of channels with an ITZ disc; null = contact_gap", "m", ge=0)
-    itz_ch: float | None = net_opt("itz_ch", None, "channel aperture factor of channels with an ITZ disc (calibrated on the p = 20 % "
-                               "permeability); null = ch", "1", gt=0)
-    hydraulic_geometry: str = net_opt("hydraulic_geometry", "midplane", "geometry of the channels: midplane (the discs' mid-plane gaps) or layer "
-                                  "(the discs read as a layer of spheres: gaps widened by hydraulic_offset, contacts "
-                                  "virtual where the overlap reaches virtual_overlap)",
-                                  choices=("midplane", "layer"))
-    hydraulic_offset: float = net_opt("hydraulic_offset", 0.0, "layer: hydraulic gap of two discs = their mid-plane gap + this (a disc and a "
-                                  "wall: half of it)", "m", ge=0)
-    virtual_overlap: float = net_opt("virtual_overlap", 0.0, "layer: a contact is a virtual channel when the discs' overlap is at least this "
-                                 "(at most hydraulic_offset)", "m", ge=0)
-    aggregate: str = opt("sealed", "channels between the discs of a rigid aggregate: sealed (a barrier, the paper) "
-                         "or porous (like mortar)", choices=("sealed", "porous"))
+    itz_ch: float | None = net_opt(
+        "itz_ch",
+        None,
+        "channel aperture factor of channels with an ITZ disc (calibrated on the p = 20 % permeability); null = ch",
+        "1",
+        gt=0,
+    )
+    hydraulic_geometry: str = net_opt(
+        "hydraulic_geometry",
+        "midplane",
+        "geometry of the channels: midplane (the discs' mid-plane gaps) or layer "
+        "(the discs read as a layer of spheres: gaps widened by hydraulic_offset, contacts "
+        "virtual where the overlap reaches virtual_overlap)",
+        choices=("midplane", "layer"),
+    )
+    hydraulic_offset: float = net_opt(
+        "hydraulic_offset",
+        0.0,
+        "layer: hydraulic gap of two discs = their mid-plane gap + this (a disc and a wall: half of it)",
+        "m",
+        ge=0,
+    )
+    virtual_overlap: float = net_opt(
+        "virtual_overlap",
+        0.0,
+        "layer: a contact is a virtual channel when the discs' overlap is at least this (at most hydraulic_offset)",
+        "m",
+        ge=0,
+    )
+    aggregate: str = opt(
+        "sealed",
+        "channels between the discs of a rigid aggregate: sealed (a barrier, the paper) or porous (like mortar)",
+        choices=("sealed", "porous"),
+    )
     inlet_side: str = opt("bottom", "side of the inlet reservoir (export)", choices=SIDES)
     outlet_side: str = opt("top", "side of the outlet reservoir (export)", choices=SIDES)
 
@@ -252,8 +303,11 @@ class NetworkConfig:
         if self.h_inf >= self.h0:
             raise _error(f"{where}.h_inf", self.h_inf, f"less than {where}.h0 = {self.h0}")
         if self.hydraulic_geometry == "layer" and self.virtual_overlap > self.hydraulic_offset:
-            raise _error(f"{where}.virtual_overlap", self.virtual_overlap,
-                         f"at most {where}.hydraulic_offset = {self.hydraulic_offset}")
+            raise _error(
+                f"{where}.virtual_overlap",
+                self.virtual_overlap,
+                f"at most {where}.hydraulic_offset = {self.hydraulic_offset}",
+            )
         if self.inlet_side == self.outlet_side:
             raise _error(f"{where}.outlet_side", self.outlet_side, f"a side other than the inlet ({self.inlet_side})")
 
@@ -277,39 +331,72 @@ class FluidConfig:
 class FlowConfig:
     """Time integration and capillary rules of the pore-network flow (docs/model.md §6, docs/numerics.md)."""
 
-    scheme: str = opt("implicit", "implicit (backward Euler in pressure) or explicit (forward Euler, the reference)",
-                      choices=FLOW_SCHEMES)
+    scheme: str = opt(
+        "implicit",
+        "implicit (backward Euler in pressure) or explicit (forward Euler, the reference)",
+        choices=FLOW_SCHEMES,
+    )
     ds_max: float = opt(0.05, "implicit: largest change of saturation per step (x V / mean V)", "1", gt=0, le=1)
     dt_max: float = opt(1.0, "implicit: largest time step", "s", gt=0)
     dt_init: float = opt(1e-6, "implicit: first time step", "s", gt=0)
-    linear_solver: str = opt("auto", "implicit: Newton's linear solve: direct (host sparse LU), iterative (Newton on "
-                             "the device, BiCGSTAB + flow.preconditioner) or auto (iterative from 20000 VPs, "
-                             "else direct)", choices=LINEAR_SOLVERS)
-    preconditioner: str = opt("amg", "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
-                              "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
-                              choices=PRECONDITIONERS)
-    amg_precision: str = opt("float32", "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
-                             "(float32: half its matrix traffic; the Krylov solve and Newton stay float64)",
-                             choices=AMG_PRECISIONS)
-    predictor: str = opt("auto", "implicit: Newton's first pressure: linear (extrapolated in time from the last "
-                         "step, where the VP's wet flag held), none (the state at the step's start) or auto (linear "
-                         "with the iterative solver, none with the direct one)", choices=PREDICTORS)
+    linear_solver: str = opt(
+        "auto",
+        "implicit: Newton's linear solve: direct (host sparse LU), iterative (Newton on "
+        "the device, BiCGSTAB + flow.preconditioner) or auto (iterative from 20000 VPs, "
+        "else direct)",
+        choices=LINEAR_SOLVERS,
+    )
+    preconditioner: str = opt(
+        "amg",
+        "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
+        "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
+        choices=PRECONDITIONERS,
+    )
+    amg_precision: str = opt(
+        "float32",
+        "implicit, iterative, amg: precision of the fine level's blocks in the V-cycle "
+        "(float32: half its matrix traffic; the Krylov solve and Newton stay float64)",
+        choices=AMG_PRECISIONS,
+    )
+    predictor: str = opt(
+        "auto",
+        "implicit: Newton's first pressure: linear (extrapolated in time from the last "
+        "step, where the VP's wet flag held), none (the state at the step's start) or auto (linear "
+        "with the iterative solver, none with the direct one)",
+        choices=PREDICTORS,
+    )
     linear_tol: float = opt(1e-6, "implicit, iterative: relative residual of the linear solve", "1", gt=0, lt=1)
-    liquid_solve: bool = opt(True, "implicit: where the network holds no gas (every VP saturated and wet, no open "
-                             "gas face), Newton's linear solve (host LU or device BiCGSTAB) is the liquid rows' alone "
-                             "(one unknown a VP instead of two: the same update, a quarter of the matrix)")
-    linear_maxiter: int = opt(500, "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the "
-                              "host LU solves that iteration)", gt=0)
-    max_newton: int = opt(25, "implicit: Newton iterations of a step before it is retried at dt / 2 (the kinks of "
-                          "the capillary laws can take 10-30)", gt=0)
+    liquid_solve: bool = opt(
+        True,
+        "implicit: where the network holds no gas (every VP saturated and wet, no open "
+        "gas face), Newton's linear solve (host LU or device BiCGSTAB) is the liquid rows' alone "
+        "(one unknown a VP instead of two: the same update, a quarter of the matrix)",
+    )
+    linear_maxiter: int = opt(
+        500,
+        "implicit, iterative: most BiCGSTAB iterations per Newton iteration (then the host LU solves that iteration)",
+        gt=0,
+    )
+    max_newton: int = opt(
+        25,
+        "implicit: Newton iterations of a step before it is retried at dt / 2 (the kinks of "
+        "the capillary laws can take 10-30)",
+        gt=0,
+    )
     explicit_safety: float = opt(0.5, "explicit: dt = this x the stability bound c V / sum G", "1", gt=0, le=1)
     s_wet: float = opt(0.999, "a VP is wet (liquid-filled) at saturation >= s_wet", "1", gt=0, le=1)
     gas_entry_factor: float = opt(1.0, "gas enters a wet VP when p_gas - p_wet > factor x P_c", "1", ge=0)
-    pc_prefactor: float = net_opt("pc_prefactor", 1.0, "P_c = prefactor x (the capillary_law's P_c)", "1",
-                                  table=CALIBRATED_FLOW, gt=0)
-    capillary_law: str = net_opt("capillary_law", "tube", "meniscus of a channel of aperture h: tube (P_c = 2 sigma cos(theta) / r_t, "
-                             "r_t = h / 2) or slit (between plates: P_c = 2 sigma cos(theta) / h)",
-                             table=CALIBRATED_FLOW, choices=("tube", "slit"))
+    pc_prefactor: float = net_opt(
+        "pc_prefactor", 1.0, "P_c = prefactor x (the capillary_law's P_c)", "1", table=CALIBRATED_FLOW, gt=0
+    )
+    capillary_law: str = net_opt(
+        "capillary_law",
+        "tube",
+        "meniscus of a channel of aperture h: tube (P_c = 2 sigma cos(theta) / r_t, "
+        "r_t = h / 2) or slit (between plates: P_c = 2 sigma cos(theta) / h)",
+        table=CALIBRATED_FLOW,
+        choices=("tube", "slit"),
+    )
     reynolds_limit: float = opt(10.0, "warn when a channel's Reynolds number rho v 2h / mu exceeds it", "1", gt=0)
     reynolds_stop: bool = opt(False, "stop the run (instead of warning) when the Reynolds limit is exceeded")
 
@@ -320,20 +407,32 @@ class PermeabilityConfig:
 
     inlet_pressure: float = opt(4.0e6, "liquid reservoir pressure at the inlet (absolute)", "Pa", gt=0)
     outlet_pressure: float = opt(1.0e6, "liquid reservoir pressure at the outlet (absolute)", "Pa", gt=0)
-    steady_tol: float = opt(1e-4, "steady when |Q_in - Q_out| / Q_out and the change of Q per check are below this",
-                            "1", gt=0, lt=1)
+    steady_tol: float = opt(
+        1e-4, "steady when |Q_in - Q_out| / Q_out and the change of Q per check are below this", "1", gt=0, lt=1
+    )
     max_time: float = opt(10.0, "stop (with an error) if not steady after this simulated time", "s", gt=0)
-    laminar_cap: bool = opt(False, "narrow each channel whose steady flow would exceed flow.reynolds_limit to the "
-                            "aperture that carries it at the limit (a laminar primary flow at this pressure "
-                            "difference)")
-    chosen_ch: float | None = opt(None, "the aperture factor calibrated on this specimen's chosen permeability "
-                                  "(the report's T6 row reads kappa there; it must be one of network.ch); "
-                                  "null = 1", "1", gt=0)
+    laminar_cap: bool = opt(
+        False,
+        "narrow each channel whose steady flow would exceed flow.reynolds_limit to the "
+        "aperture that carries it at the limit (a laminar primary flow at this pressure "
+        "difference)",
+    )
+    chosen_ch: float | None = opt(
+        None,
+        "the aperture factor calibrated on this specimen's chosen permeability "
+        "(the report's T6 row reads kappa there; it must be one of network.ch); "
+        "null = 1",
+        "1",
+        gt=0,
+    )
 
     def cross_check(self, where):
         if self.inlet_pressure <= self.outlet_pressure:
-            raise _error(f"{where}.outlet_pressure", self.outlet_pressure,
-                         f"a number < {where}.inlet_pressure = {self.inlet_pressure!r}")
+            raise _error(
+                f"{where}.outlet_pressure",
+                self.outlet_pressure,
+                f"a number < {where}.inlet_pressure = {self.inlet_pressure!r}",
+            )
 
 
 @dataclass
@@ -346,11 +445,13 @@ class SorptivityConfig:
     outlet_pressure: float = opt(1.0e5, "gas reservoir pressure (absolute)", "Pa", gt=0)
     duration: float = opt(90.0, "simulated time", "s", gt=0)
     samples: int = opt(60, "samples of i(t), evenly spaced in sqrt(t)", ge=4)
-    map_times: list = opt([5.0, 20.0, 45.0, 90.0], "times of the liquid-fraction maps (clipped to duration)", "s",
-                          gt=0, listable=True)
+    map_times: list = opt(
+        [5.0, 20.0, 45.0, 90.0], "times of the liquid-fraction maps (clipped to duration)", "s", gt=0, listable=True
+    )
     fit_start: float = opt(1.0, "the sorptivity fit starts at this time", "s", ge=0)
-    fit_front_fraction: float = opt(0.9, "the fit ends when the wet front reaches this fraction of the height",
-                                    "1", gt=0, le=1)
+    fit_front_fraction: float = opt(
+        0.9, "the fit ends when the wet front reaches this fraction of the height", "1", gt=0, le=1
+    )
 
 
 @dataclass
@@ -364,63 +465,106 @@ class CapillaryConfig:
     inlet_side: str = opt("bottom", "the face in contact with the water (the others are sealed)", choices=SIDES)
     duration: float = opt(90.0, "simulated time", "s", gt=0)
     samples: int = opt(60, "samples of the time series, evenly spaced in sqrt(t)", ge=4)
-    map_times: list = opt([1.0, 10.0, 90.0], "times of the four-panel maps (clipped to duration)", "s", gt=0,
-                          listable=True)
-    high_pressure: float | None = opt(None, "VPs at or above this absolute pressure form the high hydraulic "
-                                      "pressure zone; null = the inlet pressure", "Pa", gt=0)
-    gas_replaced_fraction: float = opt(0.5, "time to replace this fraction of the initial gas volume by liquid "
-                                       "(time_to_gas_replaced_s): a filling time that exists while trapped gas "
-                                       "still creeps out", "1", gt=0, le=1)
-    uptake_complete: float = opt(0.99, "time to full saturation: the absorbed liquid reaches this fraction of "
-                                 "its final value (the trapped gas bounds it)", "1", gt=0, lt=1)
-    sorptivity_dt_max: float = opt(1.0, "flow.dt_max of the sorptivity stage: its S does not depend on it "
-                                   "(studies/tradeoff), and a small one costs Newton retries in the dry front",
-                                   "s", gt=0)
-    sorptivity_test: bool = opt(True, "also run the sorptivity test (dry start, gas vented on the opposite "
-                                "face, the sorptivity section) on the same specimen: Hall's S of the summary")
-    checkpoint_minutes: float = opt(5.0, "write checkpoint.h5 (--resume) at the first sample after this much "
-                                    "wall time, and after the sorptivity stage", "min", gt=0)
+    map_times: list = opt(
+        [1.0, 10.0, 90.0], "times of the four-panel maps (clipped to duration)", "s", gt=0, listable=True
+    )
+    high_pressure: float | None = opt(
+        None,
+        "VPs at or above this absolute pressure form the high hydraulic pressure zone; null = the inlet pressure",
+        "Pa",
+        gt=0,
+    )
+    gas_replaced_fraction: float = opt(
+        0.5,
+        "time to replace this fraction of the initial gas volume by liquid "
+        "(time_to_gas_replaced_s): a filling time that exists while trapped gas "
+        "still creeps out",
+        "1",
+        gt=0,
+        le=1,
+    )
+    uptake_complete: float = opt(
+        0.99,
+        "time to full saturation: the absorbed liquid reaches this fraction of "
+        "its final value (the trapped gas bounds it)",
+        "1",
+        gt=0,
+        lt=1,
+    )
+    sorptivity_dt_max: float = opt(
+        1.0,
+        "flow.dt_max of the sorptivity stage: its S does not depend on it "
+        "(studies/tradeoff), and a small one costs Newton retries in the dry front",
+        "s",
+        gt=0,
+    )
+    sorptivity_test: bool = opt(
+        True,
+        "also run the sorptivity test (dry start, gas vented on the opposite "
+        "face, the sorptivity section) on the same specimen: Hall's S of the summary",
+    )
+    checkpoint_minutes: float = opt(
+        5.0,
+        "write checkpoint.h5 (--resume) at the first sample after this much wall time, and after the sorptivity stage",
+        "min",
+        gt=0,
+    )
 
 
 @dataclass
 class MechanicsConfig:
     """How the skeleton takes part in a flow test (docs/model.md §8)."""
 
-    mode: str = opt("none", "none (rigid skeleton), quasi_static (relax the DEM after each flow step) or "
-                    "dynamic (DEM steps with the flow sub-cycled)", choices=MECHANICS_MODES)
+    mode: str = opt(
+        "none",
+        "none (rigid skeleton), quasi_static (relax the DEM after each flow step) or "
+        "dynamic (DEM steps with the flow sub-cycled)",
+        choices=MECHANICS_MODES,
+    )
     relax_max_steps: int = opt(2000, "quasi_static: DEM steps per relaxation at most", ge=1)
     relax_speed: float = opt(1e-5, "quasi_static: relaxed when the fastest sphere is slower", "m/s", gt=0)
     coupling_interval: int = opt(100, "dynamic: DEM steps between two flow updates", ge=1)
     rebuild_on_break: bool = opt(True, "remesh (new Delaunay triangulation) when a bond breaks")
-    rebuild_displacement: float = opt(0.2, "remesh when a sphere moved this fraction of the mean radius since "
-                                      "the last mesh", "1", gt=0)
+    rebuild_displacement: float = opt(
+        0.2, "remesh when a sphere moved this fraction of the mean radius since the last mesh", "1", gt=0
+    )
 
 
 @dataclass
 class LoadConfig:
     """An external mechanical load held by the plates during a flow test."""
 
-    stress: float = opt(0.0, "compressive plate stress applied before the flow and then held (0: none)", "Pa",
-                        ge=0)
-    direction: str = opt("vertical", "load direction; horizontal = the specimen turned by 90 degrees under "
-                         "the plates (the water face turns with it)", choices=LOAD_DIRECTIONS)
+    stress: float = opt(0.0, "compressive plate stress applied before the flow and then held (0: none)", "Pa", ge=0)
+    direction: str = opt(
+        "vertical",
+        "load direction; horizontal = the specimen turned by 90 degrees under "
+        "the plates (the water face turns with it)",
+        choices=LOAD_DIRECTIONS,
+    )
     strain_rate: float = opt(1.0, "plate strain rate while loading", "1/s", gt=0)
-    flow_strain_rate: float = opt(0.0, "plate strain rate kept during the flow (mechanics.mode: dynamic): the "
-                                  "specimen is crushed while the liquid flows, the plates stop once it has failed "
-                                  "(stress < half its peak); 0 = plates held", "1/s", ge=0)
+    flow_strain_rate: float = opt(
+        0.0,
+        "plate strain rate kept during the flow (mechanics.mode: dynamic): the "
+        "specimen is crushed while the liquid flows, the plates stop once it has failed "
+        "(stress < half its peak); 0 = plates held",
+        "1/s",
+        ge=0,
+    )
 
 
 @dataclass
 class Config:
     """A whole run."""
 
-    name: str = opt("run", "run name: output goes to runs/<name>/", pattern=r"[\w.-]+",
-                    allowed="a folder name of letters, digits, '_', '.' or '-'")
+    name: str = opt(
+        "run",
+        "run name: output goes to runs/<name>/",
+        pattern=r"[\w.-]+",
+        allowed="a folder name of letters, digits, '_', '.' or '-'",
+    )
     test: str = opt("uniaxial", "which test to simulate", choices=TESTS)
-    device: str = opt("cpu", "Warp device", pattern=r"cpu|cuda(:\d+)?",
-                      allowed="'cpu', 'cuda' or 'cuda:N'")
-    precision: str = opt("float64", "floating-point precision of the simulation",
-                         choices=PRECISIONS)
+    device: str = opt("cpu", "Warp device", pattern=r"cpu|cuda(:\d+)?", allowed="'cpu', 'cuda' or 'cuda:N'")
+    precision: str = opt("float64", "floating-point precision of the simulation", choices=PRECISIONS)
     specimen: SpecimenConfig = section(SpecimenConfig, "specimen geometry and packing")
     dem: DemConfig = section(DemConfig, "DEM contact law and integration")
     uniaxial: UniaxialConfig = section(UniaxialConfig, "uniaxial compression test")
@@ -433,13 +577,19 @@ class Config:
     mechanics: MechanicsConfig = section(MechanicsConfig, "skeleton mechanics during flow")
     load: LoadConfig = section(LoadConfig, "mechanical load held during flow")
     output: OutputConfig = section(OutputConfig, "output files")
-    allow_long: bool = opt(False, "run even when the predicted cost is absurd (more than an hour at best: "
-                           "docs/checks.md); otherwise such a run stops up front naming the keys to change")
-    scheduler: str | None = opt(None, "where sweep, calibrate and suites run their tasks: none (this process, "
-                                "or --jobs local processes), 'local' (a Dask LocalCluster) or a Dask scheduler's "
-                                "address tcp://host:port; --scheduler overrides it",
-                                pattern=r"local|(tcp|tls|inproc|ucx|ws|wss)://\S+",
-                                allowed="'local' or a Dask address such as tcp://host:8786")
+    allow_long: bool = opt(
+        False,
+        "run even when the predicted cost is absurd (more than an hour at best: "
+        "docs/checks.md); otherwise such a run stops up front naming the keys to change",
+    )
+    scheduler: str | None = opt(
+        None,
+        "where sweep, calibrate and suites run their tasks: none (this process, "
+        "or --jobs local processes), 'local' (a Dask LocalCluster) or a Dask scheduler's "
+        "address tcp://host:port; --scheduler overrides it",
+        pattern=r"local|(tcp|tls|inproc|ucx|ws|wss)://\S+",
+        allowed="'local' or a Dask address such as tcp://host:8786",
+    )
 
     def run_dir(self) -> Path:
         """Folder the run writes to: ``output.dir`` or ``runs/<name>``."""
@@ -451,14 +601,12 @@ SECTIONS = {f.name: f.type for f in dataclasses.fields(Config) if dataclasses.is
 
 _TYPE_WORDS = {float: "a number", int: "an integer", bool: "true or false", str: "a string"}
 _PREFIXES = {"G": 1e9, "M": 1e6, "k": 1e3, "c": 1e-2, "m": 1e-3, "u": 1e-6, "µ": 1e-6, "n": 1e-9}
-_UNITS = {"Pa": 1.0, "m": 1.0, "s": 1.0, "N": 1.0, "kg/m^3": 1.0, "kg/m3": 1.0, "1/s": 1.0,
-          "/s": 1.0, "%": 0.01}
+_UNITS = {"Pa": 1.0, "m": 1.0, "s": 1.0, "N": 1.0, "kg/m^3": 1.0, "kg/m3": 1.0, "1/s": 1.0, "/s": 1.0, "%": 0.01}
 _NUMBER_WITH_UNIT = re.compile(r"\s*([-+]?(?:\d+\.?\d*|\.\d+)(?:[eE][-+]?\d+)?)\s*(\S.*?)\s*")
 
 
 def _error(key, value, allowed, hint=""):
-    return ConfigError(f"config key '{key}': got {value!r}, allowed: {allowed}"
-                       + (f" ({hint})" if hint else ""))
+    return ConfigError(f"config key '{key}': got {value!r}, allowed: {allowed}" + (f" ({hint})" if hint else ""))
 
 
 def _unknown(where, key, fields):
@@ -466,8 +614,7 @@ def _unknown(where, key, fields):
     close = difflib.get_close_matches(str(key), list(fields), n=1)
     maybe = f" (did you mean '{close[0]}'?)" if close else ""
     level = f"in section '{where}'" if where else "at the top level"
-    return ConfigError(f"config key '{dotted}': unknown key{maybe}; "
-                       f"allowed keys {level}: {', '.join(fields)}")
+    return ConfigError(f"config key '{dotted}': unknown key{maybe}; allowed keys {level}: {', '.join(fields)}")
 
 
 def _unwrap_optional(tp):
@@ -506,8 +653,7 @@ def _allowed(f):
         lo = next(((k, m[k]) for k in ("gt", "ge") if k in m), None)
         hi = next(((k, m[k]) for k in ("lt", "le") if k in m), None)
         if lo and hi:
-            text += (f" in {'(' if lo[0] == 'gt' else '['}{_fmt(lo[1])}, "
-                     f"{_fmt(hi[1])}{')' if hi[0] == 'lt' else ']'}")
+            text += f" in {'(' if lo[0] == 'gt' else '['}{_fmt(lo[1])}, {_fmt(hi[1])}{')' if hi[0] == 'lt' else ']'}"
         elif lo or hi:
             k, v = lo or hi
             text += f" {dict(gt='>', ge='>=', lt='<', le='<=')[k]} {_fmt(v)}"
@@ -556,8 +702,7 @@ def _resolve_file(value, key, base_dir):
     for candidate in tried:
         if candidate.is_file():
             return str(candidate.resolve())
-    raise _error(key, value, "the path of an existing file",
-                 "tried: " + ", ".join(str(p) for p in tried))
+    raise _error(key, value, "the path of an existing file", "tried: " + ", ".join(str(p) for p in tried))
 
 
 def _check_value(f, given, key, base_dir):
@@ -590,9 +735,11 @@ def _check_scalar(f, base, given, key, base_dir):
         scalar = isinstance(given, (int, float))
         hint = "quote it to make it a string" if base is str and scalar else ""
         raise _error(key, given, _allowed(f), hint)
-    obeys = (all(op(value, m[k]) for k, op in _BOUNDS.items() if k in m)
-             and value in m.get("choices", (value,))
-             and ("pattern" not in m or re.fullmatch(m["pattern"], value)))
+    obeys = (
+        all(op(value, m[k]) for k, op in _BOUNDS.items() if k in m)
+        and value in m.get("choices", (value,))
+        and ("pattern" not in m or re.fullmatch(m["pattern"], value))
+    )
     if not obeys:
         raise _error(key, given, _allowed(f))
     if m.get("exists"):
@@ -605,8 +752,9 @@ def _build(cls, data, where, base_dir):
     if data is None:
         data = {}
     if not isinstance(data, dict):
-        raise _error(where or "<top level>", data,
-                     "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(cls)))
+        raise _error(
+            where or "<top level>", data, "a mapping with keys " + ", ".join(f.name for f in dataclasses.fields(cls))
+        )
     fields = {f.name: f for f in dataclasses.fields(cls)}
     for name in data:
         if name not in fields:
@@ -645,8 +793,10 @@ def apply_override(d, item):
             return
         cls = fields[name].type
         if not dataclasses.is_dataclass(cls):
-            raise ConfigError(f"override {item!r}: config key '{'.'.join(names[:i + 1])}' "
-                              f"is a value, not a section, so it has no key '{names[i + 1]}'")
+            raise ConfigError(
+                f"override {item!r}: config key '{'.'.join(names[: i + 1])}' "
+                f"is a value, not a section, so it has no key '{names[i + 1]}'"
+            )
         if not isinstance(node.get(name), dict):
             node[name] = {}
         node = node[name]
@@ -679,7 +829,8 @@ def _mapping_without_duplicates(loader, node, deep=False):
         try:
             if key in seen:
                 raise yaml.constructor.ConstructorError(
-                    None, None, f"key {key!r} is given twice (lines {seen[key]} and {line})", key_node.start_mark)
+                    None, None, f"key {key!r} is given twice (lines {seen[key]} and {line})", key_node.start_mark
+                )
             seen[key] = line
         except TypeError:  # an unhashable key: the base constructor names it
             continue
@@ -703,8 +854,9 @@ def read_yaml(path, what="config file"):
         text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(f"{what} '{path}': not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); "
-                          f"save it as UTF-8") from None
+        raise ConfigError(
+            f"{what} '{path}': not UTF-8 text (byte 0x{raw[exc.start]:02x} on line {line}); save it as UTF-8"
+        ) from None
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as exc:
@@ -713,11 +865,9 @@ def read_yaml(path, what="config file"):
         problem = getattr(exc, "problem", None) or str(exc)
         raise ConfigError(f"{what} '{path}': invalid YAML{where}: {problem}") from None
     if data is None:
-        raise ConfigError(f"{what} '{path}': is empty (no keys); a config needs at least 'test' "
-                          f"(see configs/*.yaml)")
+        raise ConfigError(f"{what} '{path}': is empty (no keys); a config needs at least 'test' (see configs/*.yaml)")
     if not isinstance(data, dict):
-        raise ConfigError(f"{what} '{path}': the top level must be a mapping of keys, "
-                          f"got {type(data).__name__}")
+        raise ConfigError(f"{what} '{path}': the top level must be a mapping of keys, got {type(data).__name__}")
     return data
 
 
@@ -742,7 +892,14 @@ def describe(cls=Config, prefix=""):
             continue
         base, optional = _unwrap_optional(f.type)
         tname = "float | list" if f.metadata.get("listable") else getattr(base, "__name__", str(base))
-        rows.append({"key": key, "type": tname + (" | None" if optional else ""),
-                     "default": f.metadata.get("default", f.default), "unit": f.metadata.get("unit", ""),
-                     "doc": f.metadata["doc"], "allowed": _allowed(f)})
+        rows.append(
+            {
+                "key": key,
+                "type": tname + (" | None" if optional else ""),
+                "default": f.metadata.get("default", f.default),
+                "unit": f.metadata.get("unit", ""),
+                "doc": f.metadata["doc"],
+                "allowed": _allowed(f),
+            }
+        )
     return rows

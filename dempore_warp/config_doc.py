@@ -33,7 +33,7 @@ def _default(value):
     if isinstance(value, bool):
         return f"`{str(value).lower()}`"
     if isinstance(value, str):
-        return f"`{value}`" if value else "`\"\"`"
+        return f"`{value}`" if value else '`""`'
     return f"`{value!r}`"
 
 
@@ -44,15 +44,18 @@ def markdown():
     out = [HEADER]
     top = [r for r in rows if "." not in r["key"]]
     groups = [("Top level", "", top)] + [
-        (name, docs.get(name, ""), [r for r in rows if r["key"].startswith(name + ".")]) for name in SECTIONS]
+        (name, docs.get(name, ""), [r for r in rows if r["key"].startswith(name + ".")]) for name in SECTIONS
+    ]
     for title, doc, group in groups:
         out += [f"## {'`' + title + '`' if title != 'Top level' else title}", ""]
         if doc:
             out += [doc[0].upper() + doc[1:] + ".", ""]
         out += ["| key | type | default | unit | allowed | meaning |", "|---|---|---|---|---|---|"]
         for r in group:
-            out.append(f"| `{r['key']}` | {_cell(r['type'])} | {_cell(_default(r['default']))} | "
-                       f"{_cell(r['unit'])} | {_cell(r['allowed'])} | {_cell(r['doc'])} |")
+            out.append(
+                f"| `{r['key']}` | {_cell(r['type'])} | {_cell(_default(r['default']))} | "
+                f"{_cell(r['unit'])} | {_cell(r['allowed'])} | {_cell(r['doc'])} |"
+            )
         out.append("")
     return "\n".join(out)
 

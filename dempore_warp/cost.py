@@ -28,10 +28,10 @@ DEM_STEP = {"cpu": (2e-5, 5e-8), "cuda": (1e-5, 5e-10)}
 FLOW_STEP = {"cpu": (1e-3, 5e-6), "cuda": (5e-3, 5e-8)}
 GENERATION = (2e-3, 0.45)  # exact generator: s per sphere at 400 spheres, exponent of the L-BFGS-B iterations' growth
 SCALABLE_GENERATION = 3e-4  # scalable generator: s per sphere (6.3 s at 1e4, 50 s at 1e5: docs/performance.md)
-PERMEABILITY_STEPS = 10    # implicit steps a permeability run takes to confirm its steady state, at least
-CALIBRATE_EVALS = 4        # runs of a calibration at least: its bracket's two ends and two root steps
-VP_PER_SPHERE = 2.0        # a Delaunay network has about two triangles a sphere
-RELAX_CHUNK = 100          # quasi_static: DEM steps of one relaxation at least (Skeleton's chunk)
+PERMEABILITY_STEPS = 10  # implicit steps a permeability run takes to confirm its steady state, at least
+CALIBRATE_EVALS = 4  # runs of a calibration at least: its bracket's two ends and two root steps
+VP_PER_SPHERE = 2.0  # a Delaunay network has about two triangles a sphere
+RELAX_CHUNK = 100  # quasi_static: DEM steps of one relaxation at least (Skeleton's chunk)
 
 
 @dataclass
@@ -64,7 +64,7 @@ def dem_dt(cfg, packing=None):
     if packing is not None:
         r = float(np.min(packing.r))
     else:  # the generator's growth factor when the discs do not overlap (specimen.py, step 4)
-        mean_r2 = (sc.d_min ** 2 + sc.d_min * sc.d_max + sc.d_max ** 2) / 12.0
+        mean_r2 = (sc.d_min**2 + sc.d_min * sc.d_max + sc.d_max**2) / 12.0
         covered = sc.n_spheres * math.pi * mean_r2 / (sc.width * sc.height)
         g = min(max(math.sqrt((1.0 - sc.porosity) / covered), GROWTH_RANGE[0]), GROWTH_RANGE[1])
         r = 0.5 * g * sc.d_min
@@ -100,34 +100,59 @@ def estimate(cfg, packing=None):
 
     if cfg.test == "uniaxial":
         uc = cfg.uniaxial
-        dem("uniaxial compression", math.ceil(uc.max_strain / (uc.strain_rate * dt)) + uc.settle_steps,
-            {"uniaxial.strain_rate": uc.strain_rate, "uniaxial.max_strain": uc.max_strain})
+        dem(
+            "uniaxial compression",
+            math.ceil(uc.max_strain / (uc.strain_rate * dt)) + uc.settle_steps,
+            {"uniaxial.strain_rate": uc.strain_rate, "uniaxial.max_strain": uc.max_strain},
+        )
     elif cfg.test == "permeability":
         n_ch = len(cfg.network.ch) if isinstance(cfg.network.ch, list) else 1
         steps = PERMEABILITY_STEPS * n_ch
-        stages.append(Stage("permeability flow", steps, steps * _per_step(FLOW_STEP, dev, n_vp),
-                            {"network.ch": cfg.network.ch}))
+        stages.append(
+            Stage("permeability flow", steps, steps * _per_step(FLOW_STEP, dev, n_vp), {"network.ch": cfg.network.ch})
+        )
     elif cfg.test == "sorptivity" and cfg.flow.scheme == "implicit":
-        flow("sorptivity flow", cfg.sorptivity.duration, cfg.flow.dt_max,
-             {"flow.dt_max": cfg.flow.dt_max, "sorptivity.duration": cfg.sorptivity.duration})
+        flow(
+            "sorptivity flow",
+            cfg.sorptivity.duration,
+            cfg.flow.dt_max,
+            {"flow.dt_max": cfg.flow.dt_max, "sorptivity.duration": cfg.sorptivity.duration},
+        )
     elif cfg.test == "capillary":
         cc, mc, lc = cfg.capillary, cfg.mechanics, cfg.load
         if cc.sorptivity_test and cfg.flow.scheme == "implicit":
-            flow("sorptivity stage", cfg.sorptivity.duration, cc.sorptivity_dt_max,
-                 {"capillary.sorptivity_dt_max": cc.sorptivity_dt_max, "sorptivity.duration": cfg.sorptivity.duration})
+            flow(
+                "sorptivity stage",
+                cfg.sorptivity.duration,
+                cc.sorptivity_dt_max,
+                {"capillary.sorptivity_dt_max": cc.sorptivity_dt_max, "sorptivity.duration": cfg.sorptivity.duration},
+            )
         if lc.stress > 0:
             strain = lc.stress / cfg.dem.young_modulus  # the specimen is stiffer than its contacts
-            dem("plate preload", math.ceil(strain / (lc.strain_rate * dt)),
-                {"load.stress": lc.stress, "load.strain_rate": lc.strain_rate})
+            dem(
+                "plate preload",
+                math.ceil(strain / (lc.strain_rate * dt)),
+                {"load.stress": lc.stress, "load.strain_rate": lc.strain_rate},
+            )
         if cfg.flow.scheme == "implicit":
-            steps = flow("capillary flow", cc.duration, cfg.flow.dt_max,
-                         {"flow.dt_max": cfg.flow.dt_max, "capillary.duration": cc.duration})
+            steps = flow(
+                "capillary flow",
+                cc.duration,
+                cfg.flow.dt_max,
+                {"flow.dt_max": cfg.flow.dt_max, "capillary.duration": cc.duration},
+            )
             if mc.mode == "quasi_static":
-                dem("quasi-static relaxations", steps * RELAX_CHUNK,
-                    {"mechanics.mode": mc.mode, "flow.dt_max": cfg.flow.dt_max})
+                dem(
+                    "quasi-static relaxations",
+                    steps * RELAX_CHUNK,
+                    {"mechanics.mode": mc.mode, "flow.dt_max": cfg.flow.dt_max},
+                )
         if mc.mode == "dynamic":
-            dem("dynamic DEM", math.ceil(cc.duration / dt),
-                {"mechanics.mode": mc.mode, "capillary.duration": cc.duration})
+            dem(
+                "dynamic DEM",
+                math.ceil(cc.duration / dt),
+                {"mechanics.mode": mc.mode, "capillary.duration": cc.duration},
+            )
     return stages
 
 
@@ -150,10 +175,12 @@ def check_runs(cfgs, what, keys, runs_each=1, workers=1, log=None):
     total = runs_each * sum(each) / max(int(workers), 1)
     if total <= LIMIT_S or not cfgs:
         return total
-    msg = (f"predicted cost of the {what} on {cfgs[0].device}: about {_fmt_time(total)} at best "
-           f"({runs_each * len(cfgs)} runs, the longest about {_fmt_time(max(each))} at best"
-           f"{f', in {workers} processes' if workers > 1 else ''}), more than the {_fmt_time(LIMIT_S)} a run may "
-           f"take without asking; change {keys}, or set allow_long: true (--set allow_long=true) to run it anyway")
+    msg = (
+        f"predicted cost of the {what} on {cfgs[0].device}: about {_fmt_time(total)} at best "
+        f"({runs_each * len(cfgs)} runs, the longest about {_fmt_time(max(each))} at best"
+        f"{f', in {workers} processes' if workers > 1 else ''}), more than the {_fmt_time(LIMIT_S)} a run may "
+        f"take without asking; change {keys}, or set allow_long: true (--set allow_long=true) to run it anyway"
+    )
     if cfgs[0].allow_long:
         if log is not None:
             log(f"warning: {msg.split(', more than')[0]} (allow_long: true)")
@@ -174,12 +201,17 @@ def check_cost(cfg, packing=None, log=None):
         if s.seconds < 0.01 * total:
             continue
         steps = f"at least {s.steps:.3g} steps, " if s.steps is not None else ""
-        keys = ", ".join(f"{k} = null" if v is None else f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v:g}"
-                         for k, v in s.keys.items())
+        keys = ", ".join(
+            f"{k} = null" if v is None else f"{k} = {v!r}" if isinstance(v, str) else f"{k} = {v:g}"
+            for k, v in s.keys.items()
+        )
         lines.append(f"{s.name}: {steps}about {_fmt_time(s.seconds)} at best ({keys})")
-    msg = (f"predicted cost on {cfg.device}: about {_fmt_time(total)} at best, more than the {_fmt_time(LIMIT_S)} "
-           f"a run may take without asking: " + "; ".join(lines)
-           + f"; change {', '.join(worst[0].keys)}, or set allow_long: true (--set allow_long=true) to run it anyway")
+    msg = (
+        f"predicted cost on {cfg.device}: about {_fmt_time(total)} at best, more than the {_fmt_time(LIMIT_S)} "
+        f"a run may take without asking: "
+        + "; ".join(lines)
+        + f"; change {', '.join(worst[0].keys)}, or set allow_long: true (--set allow_long=true) to run it anyway"
+    )
     if cfg.allow_long:
         if log is not None:
             log(f"warning: {msg.split(': ', 1)[0]} (allow_long: true): " + "; ".join(lines))

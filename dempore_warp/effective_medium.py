@@ -29,6 +29,7 @@ sealed clumps: network.aggregate sealed), the ITZ (phi_i, permeability k_i) and 
    mortar-only concrete's Maxwell estimate, and k <= k_i (1 - f) / (1 + f) (the ITZ-only one,
    an HS upper bound).
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -48,8 +49,11 @@ def phase_areas(packing, cells=1000):
     nx = int(cells)
     ny = max(1, int(round(nx * p.height / p.width)))
     agg = p.phase == PHASE_AGGREGATE
-    inside = covered(p.x[agg], p.y[agg], p.r[agg], p.width, p.height, nx, ny).ravel() if agg.any() \
+    inside = (
+        covered(p.x[agg], p.y[agg], p.r[agg], p.width, p.height, nx, ny).ravel()
+        if agg.any()
         else np.zeros(nx * ny, bool)
+    )
     gx, gy = (np.arange(nx) + 0.5) * (p.width / nx), (np.arange(ny) + 0.5) * (p.height / ny)
     X, Y = np.meshgrid(gx, gy)
     q = np.column_stack([X.ravel(), Y.ravel()])[~inside]
@@ -84,8 +88,18 @@ def estimates(areas, k_mortar, k_itz):
     c_hi, c_lo = (c_i, c_m) if k_i >= k_m else (c_m, c_i)
     hs_up = hi + c_lo / (1.0 / (lo - hi) + c_hi / (2.0 * hi)) if hi > lo else hi
     hs_lo = lo + c_hi / (1.0 / (hi - lo) + c_lo / (2.0 * lo)) if hi > lo else lo
-    return {"estimate": arith * mx, "matrix_arithmetic": arith, "matrix_harmonic": harm,
-            "matrix_hs_upper": hs_up, "matrix_hs_lower": hs_lo, "maxwell_factor": mx,
-            "hs_span": hs_up / hs_lo, "estimate_hs_upper": hs_up * mx, "estimate_hs_lower": hs_lo * mx,
-            "estimate_harmonic": harm * mx,
-            "wiener_upper": (1.0 - f) * arith, "mortar_only": k_m * mx, "itz_only": k_i * mx}
+    return {
+        "estimate": arith * mx,
+        "matrix_arithmetic": arith,
+        "matrix_harmonic": harm,
+        "matrix_hs_upper": hs_up,
+        "matrix_hs_lower": hs_lo,
+        "maxwell_factor": mx,
+        "hs_span": hs_up / hs_lo,
+        "estimate_hs_upper": hs_up * mx,
+        "estimate_hs_lower": hs_lo * mx,
+        "estimate_harmonic": harm * mx,
+        "wiener_upper": (1.0 - f) * arith,
+        "mortar_only": k_m * mx,
+        "itz_only": k_i * mx,
+    }

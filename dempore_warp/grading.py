@@ -26,6 +26,7 @@
    porosity is set by the mortar disc count (a secant from the paper's 400 per 10 x 10 mm times
    the bulk packing's overlap factor), the ITZ porosity by the ITZ disc count.
 """
+
 from __future__ import annotations
 
 import math
@@ -38,23 +39,23 @@ from . import packer
 from .config import ConfigError, GradingConfig
 from .packing_core import GROWTH_RANGE, PACK_CELL, assemble, first_growth, make_aggregate
 
-TEMPLATE_MAX = 4.0e-3     # m: aggregates up to this size are the paper's 12-disc clump
+TEMPLATE_MAX = 4.0e-3  # m: aggregates up to this size are the paper's 12-disc clump
 PAPER_DENSITY = 400 / 1e-4  # mortar discs per m^2 of mortar region (the paper's 400 in 10 x 10 mm)
-OPENING = 2.0             # mortar region: swept by a disc of this radius, x the mean mortar radius
-CANDIDATES = 256          # trial positions per batch of the random sequential addition
-MAX_BATCHES = 400         # batches before an aggregate is declared not placeable
+OPENING = 2.0  # mortar region: swept by a disc of this radius, x the mean mortar radius
+CANDIDATES = 256  # trial positions per batch of the random sequential addition
+MAX_BATCHES = 400  # batches before an aggregate is declared not placeable
 
 
 def fuller_cdf(d, exponent, d_min, d_max):
     """Share of the aggregate area in sizes <= d: the Fuller curve renormalised to [d_min, d_max]."""
     d = np.clip(np.asarray(d, dtype=float), d_min, d_max)
-    return (d ** exponent - d_min ** exponent) / (d_max ** exponent - d_min ** exponent)
+    return (d**exponent - d_min**exponent) / (d_max**exponent - d_min**exponent)
 
 
 def fuller_inverse(u, exponent, d_min, d_max):
     """The size d with fuller_cdf(d) = u (0 <= u <= 1)."""
     u = np.clip(np.asarray(u, dtype=float), 0.0, 1.0)
-    return (d_min ** exponent + u * (d_max ** exponent - d_min ** exponent)) ** (1.0 / exponent)
+    return (d_min**exponent + u * (d_max**exponent - d_min**exponent)) ** (1.0 / exponent)
 
 
 def feret(c, r, directions=180):
@@ -109,12 +110,21 @@ def _fill(c, rho, a):
     lo, hi = np.min(c - rho[:, None], 0), np.max(c + rho[:, None], 0)
     hx, hy = 1.5 * a, 1.5 * a * math.sqrt(3) / 2
     gy = np.arange(lo[1], hi[1], hy)
-    lat = np.vstack([np.column_stack([np.arange(lo[0] + (k % 2) * hx / 2, hi[0], hx), np.full(
-        len(np.arange(lo[0] + (k % 2) * hx / 2, hi[0], hx)), y)]) for k, y in enumerate(gy)])
+    lat = np.vstack(
+        [
+            np.column_stack(
+                [
+                    np.arange(lo[0] + (k % 2) * hx / 2, hi[0], hx),
+                    np.full(len(np.arange(lo[0] + (k % 2) * hx / 2, hi[0], hx)), y),
+                ]
+            )
+            for k, y in enumerate(gy)
+        ]
+    )
     inside = np.any(np.hypot(lat[:, None, 0] - c[None, :, 0], lat[:, None, 1] - c[None, :, 1]) < rho[None, :], axis=1)
     lat = lat[inside]
-    depth = cKDTree(_outline(c, rho, 0.1 * a)).query(lat)[0]   # distance to the union's outline
-    lat = lat[depth >= 1.5 * a]                                  # 0.5 a inside the ring's centres
+    depth = cKDTree(_outline(c, rho, 0.1 * a)).query(lat)[0]  # distance to the union's outline
+    lat = lat[depth >= 1.5 * a]  # 0.5 a inside the ring's centres
     xy = np.vstack([ring, lat])
     return xy, np.full(len(xy), a)
 
@@ -139,7 +149,7 @@ def draw_aggregates(rng, area, g, a_cap):
     quantile at a seeded uniform point inside its own share (fixed point: the share is its area)."""
     out, done = [], 0.0
     while done < area:
-        c1, rho1 = make_aggregate(rng, 12, 1.0, 0.0, 0.0)      # unit-size template
+        c1, rho1 = make_aggregate(rng, 12, 1.0, 0.0, 0.0)  # unit-size template
         k, v = union_area(c1, rho1), rng.uniform()
         d = g.d_max
         for _ in range(30):
@@ -155,7 +165,8 @@ def _no_room(g, placed, total, d, W, H):
     return ConfigError(
         f"config key 'specimen.grading.fraction': got {g.fraction:g}, which the {W:g} x {H:g} m box cannot hold: "
         f"an aggregate of {d * 1e3:.3g} mm found no room after {placed} aggregates ({total:.3g} of the box); "
-        "lower specimen.grading.fraction or specimen.grading.d_max, or enlarge the box")
+        "lower specimen.grading.fraction or specimen.grading.d_max, or enlarge the box"
+    )
 
 
 def place(rng, clumps, W, H, gap, g):
@@ -168,7 +179,7 @@ def place(rng, clumps, W, H, gap, g):
         lo, hi = np.min(c - r[:, None], 0) - 0.5 * gap, np.max(c + r[:, None], 0) + 0.5 * gap
         span = np.array([W, H]) - (hi - lo)
         if np.any(span <= 0):
-            raise _no_room(g, len(placed), rad.size and sum(a for *_, a in clumps[:len(placed)]) / (W * H), d, W, H)
+            raise _no_room(g, len(placed), rad.size and sum(a for *_, a in clumps[: len(placed)]) / (W * H), d, W, H)
         for _ in range(MAX_BATCHES):
             shift = rng.uniform(0.0, 1.0, (CANDIDATES, 2)) * span - lo
             if tree is None:
@@ -185,7 +196,7 @@ def place(rng, clumps, W, H, gap, g):
                 s = shift[np.argmax(ok)]
                 break
         else:
-            area = sum(a for *_, a in clumps[:len(placed)]) / (W * H)
+            area = sum(a for *_, a in clumps[: len(placed)]) / (W * H)
             raise _no_room(g, len(placed), area, d, W, H)
         placed.append((c + s, r))
         pts, rad = np.vstack([pts, c + s]), np.concatenate([rad, r])
@@ -198,17 +209,21 @@ def check_grading(g, W, H, where="specimen.grading"):
     if g.curve != "fuller":
         raise ConfigError(f"config key '{where}.curve': got {g.curve!r}, allowed: 'fuller'")
     if not 0 < g.d_min < g.d_max:
-        raise ConfigError(f"config key '{where}.d_min': got {g.d_min!r}, allowed: 0 < d_min < {where}.d_max "
-                          f"= {g.d_max!r}")
+        raise ConfigError(
+            f"config key '{where}.d_min': got {g.d_min!r}, allowed: 0 < d_min < {where}.d_max = {g.d_max!r}"
+        )
     if g.d_max >= 0.8 * min(W, H):
-        raise ConfigError(f"config key '{where}.d_max': got {g.d_max:g} m, allowed: < 0.8 x the box side "
-                          f"{min(W, H):g} m (specimen.width, specimen.height)")
+        raise ConfigError(
+            f"config key '{where}.d_max': got {g.d_max:g} m, allowed: < 0.8 x the box side "
+            f"{min(W, H):g} m (specimen.width, specimen.height)"
+        )
     if not 0 < g.fraction < 0.75:
         raise ConfigError(f"config key '{where}.fraction': got {g.fraction!r}, allowed: 0 < fraction < 0.75")
 
 
-def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers, itz_d, itz_porosity,
-                      grading=None, log=None):
+def generate_concrete(
+    *, seed, width, height, d_min, d_max, porosity, itz_layers, itz_d, itz_porosity, grading=None, log=None
+):
     """The concrete specimen (module docstring) as a packing_core.Packing: mortar, ITZ, then the
     aggregates' discs (phase 1, clump id = aggregate index, largest first)."""
     g = grading if grading is not None else GradingConfig()
@@ -218,8 +233,10 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
     rng = np.random.default_rng(seed)
     w = itz_layers * itz_d
     clumps = draw_aggregates(rng, g.fraction * width * height, g, 0.5 * d_max)
-    say(f"  specimen: {len(clumps)} aggregates drawn ({sum(len(c[1]) for c in clumps)} discs), "
-        f"{time.perf_counter() - t0:.0f} s")
+    say(
+        f"  specimen: {len(clumps)} aggregates drawn ({sum(len(c[1]) for c in clumps)} discs), "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
     placed = place(rng, clumps, width, height, itz_d, g)
     say(f"  specimen: {len(placed)} aggregates placed, {time.perf_counter() - t0:.0f} s")
     L = 0.25 * (d_min + d_max)
@@ -229,18 +246,40 @@ def generate_concrete(*, seed, width, height, d_min, d_max, porosity, itz_layers
     n_m = max(1, int(round(PAPER_DENSITY * mort_frac * width * height * (0.5e-3 / (0.5 * (d_min + d_max))) ** 2)))
     r_pool = rng.uniform(d_min, d_max, 3 * n_m + 64) / (2 * L)
     phi_sum = np.pi * np.sum(r_pool[:n_m] ** 2) / (mort_frac * W * H)
-    n_first = int(round(n_m * first_growth(porosity, phi_sum) ** 2))   # the bulk's g^2 x the paper's count
-    out = packer.pack(rng, W, H, r_pool, porosity, 1.0, fixed=fixed, w=w / L,
-                      ri=0.5 * itz_d / L, itz_porosity=itz_porosity, cell=PACK_CELL,
-                      growth_range=GROWTH_RANGE, log=log, opening=OPENING, pockets=True, n_mortar=min(n_first, len(r_pool)))
+    n_first = int(round(n_m * first_growth(porosity, phi_sum) ** 2))  # the bulk's g^2 x the paper's count
+    out = packer.pack(
+        rng,
+        W,
+        H,
+        r_pool,
+        porosity,
+        1.0,
+        fixed=fixed,
+        w=w / L,
+        ri=0.5 * itz_d / L,
+        itz_porosity=itz_porosity,
+        cell=PACK_CELL,
+        growth_range=GROWTH_RANGE,
+        log=log,
+        opening=OPENING,
+        pockets=True,
+        n_mortar=min(n_first, len(r_pool)),
+    )
     sizes = np.array([c[2] for c in clumps])
     areas = np.array([c[3] for c in clumps])
-    extra = dict(clump_of=np.repeat(np.arange(len(placed), dtype=np.int32), [len(r) for _, r in placed]),
-                 itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity, itz_width=w,
-                 mortar_opening=OPENING * L,
-                 aggregates=len(placed), aggregate_sizes=sizes.tolist(), aggregate_areas=areas.tolist(),
-                 aggregate_fraction=float(areas.sum() / (width * height)),
-                 grading_ks=grading_deviation(sizes, areas, g))
+    extra = dict(
+        clump_of=np.repeat(np.arange(len(placed), dtype=np.int32), [len(r) for _, r in placed]),
+        itz_d=itz_d,
+        itz_layers=int(itz_layers),
+        itz_porosity_target=itz_porosity,
+        itz_width=w,
+        mortar_opening=OPENING * L,
+        aggregates=len(placed),
+        aggregate_sizes=sizes.tolist(),
+        aggregate_areas=areas.tolist(),
+        aggregate_fraction=float(areas.sum() / (width * height)),
+        grading_ks=grading_deviation(sizes, areas, g),
+    )
     p = assemble("concrete", seed, out, fixed, L, width, height, porosity, d_min, d_max, extra)
     say(f"  specimen: concrete done, {p.n} discs, {time.perf_counter() - t0:.0f} s")
     return p

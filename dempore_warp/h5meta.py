@@ -19,12 +19,13 @@ import re
 
 import numpy as np
 
-CONVENTIONS = ("dempore_warp results: SI units in each dataset's 'units' attribute ('1' = dimensionless, count, "
-               "index or flag), a 'description' on every dataset and group, integer codes explained by "
-               "'flag_values' and 'flag_meanings' (CF style)")
+CONVENTIONS = (
+    "dempore_warp results: SI units in each dataset's 'units' attribute ('1' = dimensionless, count, "
+    "index or flag), a 'description' on every dataset and group, integer codes explained by "
+    "'flag_values' and 'flag_meanings' (CF style)"
+)
 
-CONTACT_STATES = {"flag_values": np.array([0, 1, 2], dtype=np.int8),
-                  "flag_meanings": "frictional bonded broken"}
+CONTACT_STATES = {"flag_values": np.array([0, 1, 2], dtype=np.int8), "flag_meanings": "frictional bonded broken"}
 BOOL_FLAG = {"flag_values": np.array([0, 1], dtype=np.int8), "flag_meanings": "false true"}
 PHASES = {"flag_values": np.array([0, 1, 2], dtype=np.int32), "flag_meanings": "mortar aggregate ITZ"}
 
@@ -51,20 +52,28 @@ DATASETS = {
     "curve/step": ("1", "DEM step of the record"),
     "curve/time": ("s", "simulated time"),
     "curve/strain": ("1", "axial strain: plate approach / initial plate gap (compression positive)"),
-    "curve/stress": ("Pa", "axial stress: the mean of the two plates' forces / (width x depth t_z), compression "
-                           "positive"),
+    "curve/stress": (
+        "Pa",
+        "axial stress: the mean of the two plates' forces / (width x depth t_z), compression positive",
+    ),
     "curve/stress_top": ("Pa", "axial stress on the top plate (force / (width x t_z)), compression positive"),
     "curve/stress_bottom": ("Pa", "axial stress on the bottom plate (force / (width x t_z)), compression positive"),
     "curve/broken_bonds": ("1", "number of broken bonds so far"),
-    "curve/balanced": ("1", "1 where the two plate forces agree within uniaxial.balance_tolerance (quasi-static "
-                            "record, eligible for the peak)", BOOL_FLAG),
+    "curve/balanced": (
+        "1",
+        "1 where the two plate forces agree within uniaxial.balance_tolerance (quasi-static "
+        "record, eligible for the peak)",
+        BOOL_FLAG,
+    ),
     # flow curves (sorptivity, capillary)
     "time_s": ("s", "simulated time"),
     "absorbed_m": ("m", "absorbed depth i: absorbed liquid volume / inlet area (inlet side length x t_z)"),
     "front_m": ("m", "wetting front: distance from the inlet of the farthest VP with s >= 0.5"),
     "saturated_height_m": ("m", "saturated zone: distance from the inlet of the farthest VP with s >= s_wet"),
-    "mean_saturation": ("1", "mean liquid fraction of the VPs (volume-weighted in capillary runs, the plain mean "
-                             "in sorptivity runs)"),
+    "mean_saturation": (
+        "1",
+        "mean liquid fraction of the VPs (volume-weighted in capillary runs, the plain mean in sorptivity runs)",
+    ),
     "saturated_fraction": ("1", "fraction of the VPs that are saturated (s >= s_wet)"),
     "pc_max_active_Pa": ("Pa", "largest capillary pressure among the menisci present at that time"),
     "pressure_max_Pa": ("Pa", "largest VP pressure (absolute)"),
@@ -82,8 +91,11 @@ DATASETS = {
     "plate_y": ("m", "y of the bottom and the top plate"),
     "contact_i": ("1", "first disc of each contact (index into the specimen arrays)"),
     "contact_j": ("1", "second disc of each contact (index into the specimen arrays)"),
-    "contact_state": ("1", "contact state: 0 frictional (made after t = 0), 1 intact cohesive bond, 2 broken bond",
-                      CONTACT_STATES),
+    "contact_state": (
+        "1",
+        "contact state: 0 frictional (made after t = 0), 1 intact cohesive bond, 2 broken bond",
+        CONTACT_STATES,
+    ),
     "contact_fn": ("N", "normal contact force, compression positive"),
     "contact_fs": ("N", "shear contact force"),
     "contact_rest_overlap": ("m", "rest overlap of the bond (stress-free at t = 0); 0 for frictional contacts"),
@@ -97,8 +109,11 @@ DATASETS = {
     "throat_reynolds": ("1", "channel Reynolds number rho v 2h / mu of the steady liquid flow, from the VP pressures"),
     "saturation": ("1", "liquid fraction s of each VP"),
     "saturated": ("1", "1 where the VP is saturated (s >= flow.s_wet)", BOOL_FLAG),
-    "high_pressure": ("1", "1 where the VP is in the high hydraulic pressure zone (p >= capillary.high_pressure "
-                           "or the inlet pressure)", BOOL_FLAG),
+    "high_pressure": (
+        "1",
+        "1 where the VP is in the high hydraulic pressure zone (p >= capillary.high_pressure or the inlet pressure)",
+        BOOL_FLAG,
+    ),
     "pressure_Pa": ("Pa", "VP pressure (absolute)"),
     "capillary_pressure_Pa": ("Pa", "capillary pressure of the VP's menisci (0 where it holds none)"),
     "maps/time_s": ("s", "simulated time of the map"),
@@ -108,8 +123,15 @@ DATASETS = {
     "sweep/flow_rate_m3_per_s": ("m^3/s", "steady volumetric flow rate through the outlet"),
 }
 
-_SUFFIX_UNITS = (("_m3_per_s", "m^3/s"), ("_m2", "m^2"), ("_m3", "m^3"), ("_Pa", "Pa"), ("_kg_s", "kg/s"),
-                 ("_m", "m"), ("_s", "s"))
+_SUFFIX_UNITS = (
+    ("_m3_per_s", "m^3/s"),
+    ("_m2", "m^2"),
+    ("_m3", "m^3"),
+    ("_Pa", "Pa"),
+    ("_kg_s", "kg/s"),
+    ("_m", "m"),
+    ("_s", "s"),
+)
 
 
 def dataset_meta(path: str) -> dict:

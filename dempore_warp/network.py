@@ -49,6 +49,7 @@ Named choices (docs/model.md §5)
   aggregate: the paper's aggregate is a barrier to the flow, not a porous cluster). VPs inside
   the aggregate keep their volume and no channel.
 """
+
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass, field
@@ -60,7 +61,7 @@ BOTTOM, TOP, LEFT, RIGHT = 0, 1, 2, 3
 SIDE_NAMES = ("bottom", "top", "left", "right")
 _SIGMA_MODES = ("rest", "geometric")
 HYDRAULIC_GEOMETRIES = ("midplane", "layer")
-_ROUND_OFF = 1e-12     # x box size: gaps this small are round-off (discs pressed on a wall)
+_ROUND_OFF = 1e-12  # x box size: gaps this small are round-off (discs pressed on a wall)
 
 
 @dataclass
@@ -97,37 +98,39 @@ class NetworkParams:
         if self.h_inf > self.h0:
             raise ValueError(f"NetworkParams: h_inf ({self.h_inf}) must be <= h0 ({self.h0})")
         if self.hydraulic_geometry not in HYDRAULIC_GEOMETRIES:
-            raise ValueError(f"NetworkParams.hydraulic_geometry: got {self.hydraulic_geometry!r}, "
-                             f"allowed {HYDRAULIC_GEOMETRIES}")
+            raise ValueError(
+                f"NetworkParams.hydraulic_geometry: got {self.hydraulic_geometry!r}, allowed {HYDRAULIC_GEOMETRIES}"
+            )
         if self.hydraulic_geometry == "layer" and self.virtual_overlap > self.hydraulic_offset:
-            raise ValueError(f"NetworkParams.virtual_overlap ({self.virtual_overlap}) must be <= "
-                             f"hydraulic_offset ({self.hydraulic_offset}): a contact that is not virtual "
-                             "must have an open hydraulic gap")
+            raise ValueError(
+                f"NetworkParams.virtual_overlap ({self.virtual_overlap}) must be <= "
+                f"hydraulic_offset ({self.hydraulic_offset}): a contact that is not virtual "
+                "must have an open hydraulic gap"
+            )
         if self.sigma_mode not in _SIGMA_MODES:
-            raise ValueError(f"NetworkParams.sigma_mode: got {self.sigma_mode!r}, "
-                             f"allowed {_SIGMA_MODES}")
+            raise ValueError(f"NetworkParams.sigma_mode: got {self.sigma_mode!r}, allowed {_SIGMA_MODES}")
 
 
 @dataclass
 class PoreNetwork:
     """VPs, channels and boundary faces (m, m^2, m^3). Node ids: spheres first, then walls."""
 
-    pore_coords: np.ndarray        # (np, 2) VP centroid
-    pore_area: np.ndarray          # (np,) void area, floored (N2)
-    pore_volume: np.ndarray        # (np,) depth * pore_area
-    pore_triangle: np.ndarray      # (np, 3) node ids
-    throat_conns: np.ndarray       # (nt, 2) VP ids, i < j
-    throat_length: np.ndarray      # (nt,)
-    throat_aperture: np.ndarray    # (nt,) hydraulic aperture h
-    throat_virtual: np.ndarray     # (nt,) bool: edge nodes in contact
-    throat_spheres: np.ndarray     # (nt, 2) node ids of the edge
-    throat_gap: np.ndarray         # (nt,) N3 gap, negative = overlap
-    throat_sigma_e: np.ndarray     # (nt,) Pa, contact stress of virtual channels (0 for actual)
-    boundary_pore: np.ndarray      # (nb,) VP id of each boundary face
-    boundary_side: np.ndarray      # (nb,) 0 bottom, 1 top, 2 left, 3 right
-    boundary_length: np.ndarray    # (nb,) centroid to face midpoint
+    pore_coords: np.ndarray  # (np, 2) VP centroid
+    pore_area: np.ndarray  # (np,) void area, floored (N2)
+    pore_volume: np.ndarray  # (np,) depth * pore_area
+    pore_triangle: np.ndarray  # (np, 3) node ids
+    throat_conns: np.ndarray  # (nt, 2) VP ids, i < j
+    throat_length: np.ndarray  # (nt,)
+    throat_aperture: np.ndarray  # (nt,) hydraulic aperture h
+    throat_virtual: np.ndarray  # (nt,) bool: edge nodes in contact
+    throat_spheres: np.ndarray  # (nt, 2) node ids of the edge
+    throat_gap: np.ndarray  # (nt,) N3 gap, negative = overlap
+    throat_sigma_e: np.ndarray  # (nt,) Pa, contact stress of virtual channels (0 for actual)
+    boundary_pore: np.ndarray  # (nb,) VP id of each boundary face
+    boundary_side: np.ndarray  # (nb,) 0 bottom, 1 top, 2 left, 3 right
+    boundary_length: np.ndarray  # (nb,) centroid to face midpoint
     boundary_aperture: np.ndarray  # (nb,)
-    boundary_virtual: np.ndarray   # (nb,) bool: third node touches the wall
+    boundary_virtual: np.ndarray  # (nb,) bool: third node touches the wall
     depth: float
     width: float
     height: float
@@ -188,13 +191,16 @@ def wall_nodes(width, height, spacing):
     """Wall nodes (N1): (xy (m, 2), side membership (m, 4) bool), corners once, CCW order."""
     nx, ny = max(int(round(width / spacing)), 1), max(int(round(height / spacing)), 1)
     tx, ty = np.linspace(0.0, width, nx + 1), np.linspace(0.0, height, ny + 1)
-    xy = np.concatenate([np.stack([tx[:-1], np.zeros(nx)], 1),              # bottom, from (0, 0)
-                         np.stack([np.full(ny, width), ty[:-1]], 1),        # right, from (W, 0)
-                         np.stack([tx[::-1][:-1], np.full(nx, height)], 1),  # top, from (W, H)
-                         np.stack([np.zeros(ny), ty[::-1][:-1]], 1)])       # left, from (0, H)
+    xy = np.concatenate(
+        [
+            np.stack([tx[:-1], np.zeros(nx)], 1),  # bottom, from (0, 0)
+            np.stack([np.full(ny, width), ty[:-1]], 1),  # right, from (W, 0)
+            np.stack([tx[::-1][:-1], np.full(nx, height)], 1),  # top, from (W, H)
+            np.stack([np.zeros(ny), ty[::-1][:-1]], 1),
+        ]
+    )  # left, from (0, H)
     tol = 1e-12 * max(width, height)
-    side = np.stack([xy[:, 1] <= tol, xy[:, 1] >= height - tol,
-                     xy[:, 0] <= tol, xy[:, 0] >= width - tol], 1)
+    side = np.stack([xy[:, 1] <= tol, xy[:, 1] >= height - tol, xy[:, 0] <= tol, xy[:, 0] >= width - tol], 1)
     return xy, side
 
 
@@ -222,6 +228,7 @@ def _disc_wedge_area(a, b, r):
 
     def sector(s, t):
         return 0.5 * r * r * np.arctan2(_cross(s, t), np.einsum("ij,ij->i", s, t))
+
     return np.abs(sector(a, p) + 0.5 * _cross(p, q) + sector(q, b))
 
 
@@ -259,7 +266,7 @@ def void_area(P, R, tris, neighbors):
         inside = _disc_wedge_area(a, b, R[v])
         covered += inside
         beyond, nb = np.maximum(sector - inside, 0.0), neighbors[:, k]
-        np.add.at(covered, nb[nb >= 0], beyond[nb >= 0])             # (b)
+        np.add.at(covered, nb[nb >= 0], beyond[nb >= 0])  # (b)
         lost += float(beyond[nb < 0].sum())
         covered -= 0.5 * _lens_area(np.linalg.norm(P[j] - P[i], axis=1), R[i], R[j])  # (c)
     return np.clip(area - covered, 0.0, area), lost
@@ -283,12 +290,22 @@ def _pair_forces(contact_force, i, j):
     if callable(contact_force):
         return np.broadcast_to(np.asarray(contact_force(i, j), dtype=np.float64), i.shape).copy()
     get = contact_force.get
-    return np.array([get((p, q), get((q, p), 0.0)) for p, q in zip(i.tolist(), j.tolist())],
-                    dtype=np.float64)
+    return np.array([get((p, q), get((q, p), 0.0)) for p, q in zip(i.tolist(), j.tolist())], dtype=np.float64)
 
 
-def build_network(x, y, r, width, height, depth, params: NetworkParams,
-                  contact_force=None, triangulation=None, sealed_groups=None, itz_discs=None) -> PoreNetwork:
+def build_network(
+    x,
+    y,
+    r,
+    width,
+    height,
+    depth,
+    params: NetworkParams,
+    contact_force=None,
+    triangulation=None,
+    sealed_groups=None,
+    itz_discs=None,
+) -> PoreNetwork:
     """Pore network of discs (centres x, y, radii r: m) in the box [0, width] x [0, height].
 
     depth: t_z (m), turns VP areas into volumes. contact_force (sigma_mode "rest"): None, a dict
@@ -304,13 +321,13 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams,
     """
     p = params
     if contact_force is not None and p.sigma_mode != "rest":
-        raise ValueError(f"build_network: contact_force is used by sigma_mode 'rest' only, "
-                         f"got sigma_mode {p.sigma_mode!r}")
+        raise ValueError(
+            f"build_network: contact_force is used by sigma_mode 'rest' only, got sigma_mode {p.sigma_mode!r}"
+        )
     x, y, r = (np.asarray(v, dtype=np.float64).ravel() for v in (x, y, r))
     n = x.shape[0]
     if n == 0 or y.shape[0] != n or r.shape[0] != n:
-        raise ValueError(f"build_network: x, y, r need one equal, non-zero length ({n}, "
-                         f"{y.shape[0]}, {r.shape[0]})")
+        raise ValueError(f"build_network: x, y, r need one equal, non-zero length ({n}, {y.shape[0]}, {r.shape[0]})")
     if not (np.all(r > 0) and depth > 0):
         raise ValueError("build_network: radii and depth must be > 0")
     if np.any((x <= 0) | (x >= width) | (y <= 0) | (y >= height)):
@@ -323,8 +340,9 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams,
     if triangulation is None:
         dl = Delaunay(P)
         if dl.coplanar.size:
-            raise ValueError(f"build_network: {len(dl.coplanar)} nodes left out of the Delaunay "
-                             "triangulation (duplicate centres?)")
+            raise ValueError(
+                f"build_network: {len(dl.coplanar)} nodes left out of the Delaunay triangulation (duplicate centres?)"
+            )
         # VPs: drop degenerate triangles, remap the neighbour table
         area = triangle_area(P, dl.simplices)
         live = area > 1e-12 * area.mean()
@@ -406,44 +424,71 @@ def build_network(x, y, r, width, height, depth, params: NetworkParams,
     border = np.lexsort((bt, bside))
 
     info = {
-        "n_spheres": n, "n_wall_nodes": len(wxy), "wall_node_spacing": spacing,
+        "n_spheres": n,
+        "n_wall_nodes": len(wxy),
+        "wall_node_spacing": spacing,
         "contact_tolerance": touch,
-        "n_pores": len(tris), "n_degenerate_dropped": int((~live).sum()),
-        "n_throats": len(ti), "n_actual": int((~virtual).sum()), "n_virtual": int(virtual.sum()),
+        "n_pores": len(tris),
+        "n_degenerate_dropped": int((~live).sum()),
+        "n_throats": len(ti),
+        "n_actual": int((~virtual).sum()),
+        "n_virtual": int(virtual.sum()),
         "n_boundary_faces": int(face.sum()),
         "n_boundary_faces_by_side": {s: int((bside == i).sum()) for i, s in enumerate(SIDE_NAMES)},
-        "n_closed_edges": int(((o < 0) & ~face).sum()), "n_sealed_edges": n_sealed,
-        "n_pores_zero_void": int((void <= 0.0).sum()), "n_pores_floored": int((void < floor).sum()),
-        "pore_area_floor": floor, "void_area_total": float(void.sum()),
-        "void_fraction": float(void.sum()) / (width * height), "covered_area_lost": lost,
-        "throat_length_floor": l_floor, "n_throats_length_floored": int((length < l_floor).sum()),
+        "n_closed_edges": int(((o < 0) & ~face).sum()),
+        "n_sealed_edges": n_sealed,
+        "n_pores_zero_void": int((void <= 0.0).sum()),
+        "n_pores_floored": int((void < floor).sum()),
+        "pore_area_floor": floor,
+        "void_area_total": float(void.sum()),
+        "void_fraction": float(void.sum()) / (width * height),
+        "covered_area_lost": lost,
+        "throat_length_floor": l_floor,
+        "n_throats_length_floored": int((length < l_floor).sum()),
         "params": asdict(p),
     }
     return PoreNetwork(
-        pore_coords=centroid, pore_area=pore_area, pore_volume=depth * pore_area,
-        pore_triangle=tris, throat_conns=np.stack([ti, to], 1),
-        throat_length=np.maximum(length, l_floor), throat_aperture=h, throat_virtual=virtual,
-        throat_spheres=np.stack([ta, tb], 1), throat_gap=gap, throat_sigma_e=sigma,
-        boundary_pore=bt[border], boundary_side=bside[border].astype(np.int64),
-        boundary_length=np.maximum(blen, l_floor)[border], boundary_aperture=bh[border],
-        boundary_virtual=bvirt[border], depth=float(depth), width=float(width),
-        height=float(height), info=info, node_coords=P, pore_neighbors=nbr, throat_h0=h0,
-        boundary_node=third[border], throat_hydraulic_gap=hgap, throat_ch=ch)
+        pore_coords=centroid,
+        pore_area=pore_area,
+        pore_volume=depth * pore_area,
+        pore_triangle=tris,
+        throat_conns=np.stack([ti, to], 1),
+        throat_length=np.maximum(length, l_floor),
+        throat_aperture=h,
+        throat_virtual=virtual,
+        throat_spheres=np.stack([ta, tb], 1),
+        throat_gap=gap,
+        throat_sigma_e=sigma,
+        boundary_pore=bt[border],
+        boundary_side=bside[border].astype(np.int64),
+        boundary_length=np.maximum(blen, l_floor)[border],
+        boundary_aperture=bh[border],
+        boundary_virtual=bvirt[border],
+        depth=float(depth),
+        width=float(width),
+        height=float(height),
+        info=info,
+        node_coords=P,
+        pore_neighbors=nbr,
+        throat_h0=h0,
+        boundary_node=third[border],
+        throat_hydraulic_gap=hgap,
+        throat_ch=ch,
+    )
 
 
 def network_from_packing(packing, params: NetworkParams, depth=None, contact_force=None) -> PoreNetwork:
     """build_network for a specimen.Packing; depth defaults to the mean diameter (docs/model.md §1)."""
     depth = 2.0 * float(np.mean(packing.r)) if depth is None else depth
-    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth,
-                         params, contact_force)
+    return build_network(packing.x, packing.y, packing.r, packing.width, packing.height, depth, params, contact_force)
 
 
 # ----------------------------------------------------------------------------- flow data
 def hydraulic_conductance(net: PoreNetwork, viscosity, depth=None):
     """Parallel-plate conductances depth * h^3 / (12 mu L) in m^3/(Pa s): (throats, faces)."""
     tz = net.depth if depth is None else depth
-    g = tz * net.throat_aperture ** 3 / (12.0 * viscosity * net.throat_length)
-    gb = tz * net.boundary_aperture ** 3 / (12.0 * viscosity * net.boundary_length)
+    g = tz * net.throat_aperture**3 / (12.0 * viscosity * net.throat_length)
+    gb = tz * net.boundary_aperture**3 / (12.0 * viscosity * net.boundary_length)
     return g, gb
 
 
@@ -463,12 +508,12 @@ def to_openpnm(net: PoreNetwork, viscosity, inlet_side=BOTTOM, outlet_side=TOP) 
     throat.hydraulic_conductance m^3/(Pa s) = depth * h^3 / (12 viscosity L), viscosity Pa s.
     """
     if inlet_side == outlet_side or not {inlet_side, outlet_side} <= {0, 1, 2, 3}:
-        raise ValueError(f"to_openpnm: inlet_side {inlet_side!r} and outlet_side "
-                         f"{outlet_side!r} must be two different sides in 0..3")
+        raise ValueError(
+            f"to_openpnm: inlet_side {inlet_side!r} and outlet_side {outlet_side!r} must be two different sides in 0..3"
+        )
     npo = net.n_pores
     g, gb = hydraulic_conductance(net, viscosity)
-    conns, ap, ln, vi, gg = [net.throat_conns], [net.throat_aperture], [net.throat_length], \
-        [net.throat_virtual], [g]
+    conns, ap, ln, vi, gg = [net.throat_conns], [net.throat_aperture], [net.throat_length], [net.throat_virtual], [g]
     for res, s in ((npo, inlet_side), (npo + 1, outlet_side)):
         m = net.boundary_side == s
         conns.append(np.stack([net.boundary_pore[m], np.full(m.sum(), res)], 1))
@@ -476,17 +521,18 @@ def to_openpnm(net: PoreNetwork, viscosity, inlet_side=BOTTOM, outlet_side=TOP) 
         vi.append(net.boundary_virtual[m]), gg.append(gb[m])
     coords = np.zeros((npo + 2, 3))
     coords[:npo, :2] = net.pore_coords
-    coords[npo, :2], coords[npo + 1, :2] = _side_midpoint(net, inlet_side), \
-        _side_midpoint(net, outlet_side)
+    coords[npo, :2], coords[npo + 1, :2] = _side_midpoint(net, inlet_side), _side_midpoint(net, outlet_side)
     inlet, outlet = np.zeros(npo + 2, dtype=bool), np.zeros(npo + 2, dtype=bool)
     inlet[npo], outlet[npo + 1] = True, True
     return {
         "pore.coords": coords,
         "pore.volume": np.concatenate([net.pore_volume, [0.0, 0.0]]),
         "pore.area": np.concatenate([net.pore_area, [0.0, 0.0]]),
-        "pore.inlet": inlet, "pore.outlet": outlet,
+        "pore.inlet": inlet,
+        "pore.outlet": outlet,
         "throat.conns": np.concatenate(conns).astype(np.int64),
-        "throat.aperture": np.concatenate(ap), "throat.length": np.concatenate(ln),
+        "throat.aperture": np.concatenate(ap),
+        "throat.length": np.concatenate(ln),
         "throat.hydraulic_conductance": np.concatenate(gg),
         "throat.virtual": np.concatenate(vi),
     }

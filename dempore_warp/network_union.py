@@ -31,9 +31,9 @@ class NetworkUnion:
 
     net: PoreNetwork
     worlds: list
-    pore_world: np.ndarray    # (np,) world of each VP
+    pore_world: np.ndarray  # (np,) world of each VP
     throat_world: np.ndarray  # (nt,)
-    face_world: np.ndarray    # (nb,)
+    face_world: np.ndarray  # (nb,)
 
     @property
     def n_worlds(self):
@@ -47,8 +47,8 @@ class NetworkUnion:
         values = np.asarray(values, dtype=np.float64)
         out = np.zeros(self.n_worlds)
         for k in range(self.n_worlds):
-            v = values[ends[k]:ends[k + 1]]
-            out[k] = (v if mask is None else v[np.asarray(mask)[ends[k]:ends[k + 1]]]).sum()
+            v = values[ends[k] : ends[k + 1]]
+            out[k] = (v if mask is None else v[np.asarray(mask)[ends[k] : ends[k + 1]]]).sum()
         return out
 
 
@@ -82,15 +82,25 @@ def union_networks(nets) -> NetworkUnion:
         return np.concatenate(parts)
 
     union = PoreNetwork(
-        pore_coords=cat("pore_coords"), pore_area=cat("pore_area"), pore_volume=cat("pore_volume"),
+        pore_coords=cat("pore_coords"),
+        pore_area=cat("pore_area"),
+        pore_volume=cat("pore_volume"),
         pore_triangle=np.full((int(npo.sum()), 3), -1, dtype=np.int64),  # node ids belong to each world
-        throat_conns=cat("throat_conns", shift=off), throat_length=cat("throat_length", factor=scale),
-        throat_aperture=cat("throat_aperture"), throat_virtual=cat("throat_virtual"),
+        throat_conns=cat("throat_conns", shift=off),
+        throat_length=cat("throat_length", factor=scale),
+        throat_aperture=cat("throat_aperture"),
+        throat_virtual=cat("throat_virtual"),
         throat_spheres=np.full((int(nth.sum()), 2), -1, dtype=np.int64),
-        throat_gap=cat("throat_gap"), throat_sigma_e=cat("throat_sigma_e"),
-        boundary_pore=cat("boundary_pore", shift=off), boundary_side=cat("boundary_side"),
-        boundary_length=cat("boundary_length", factor=scale), boundary_aperture=cat("boundary_aperture"),
-        boundary_virtual=cat("boundary_virtual"), depth=t_ref,
-        width=max(float(n.width) for n in nets), height=max(float(n.height) for n in nets),
-        info={"worlds": W})
+        throat_gap=cat("throat_gap"),
+        throat_sigma_e=cat("throat_sigma_e"),
+        boundary_pore=cat("boundary_pore", shift=off),
+        boundary_side=cat("boundary_side"),
+        boundary_length=cat("boundary_length", factor=scale),
+        boundary_aperture=cat("boundary_aperture"),
+        boundary_virtual=cat("boundary_virtual"),
+        depth=t_ref,
+        width=max(float(n.width) for n in nets),
+        height=max(float(n.height) for n in nets),
+        info={"worlds": W},
+    )
     return NetworkUnion(union, nets, pore_world, throat_world, face_world)

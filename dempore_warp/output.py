@@ -174,8 +174,10 @@ class RunLock:
 
     def _busy(self, holder):
         who = f"process {holder}" if holder else "another process"
-        return RunLocked(f"output folder '{self.path.parent}': {who} is running into it now ({self.path}); "
-                         f"wait for it to end, stop it, or give another --out")
+        return RunLocked(
+            f"output folder '{self.path.parent}': {who} is running into it now ({self.path}); "
+            f"wait for it to end, stop it, or give another --out"
+        )
 
     def release(self):
         if self.fd is None:

@@ -17,6 +17,7 @@ count (1e4 discs: ~1000 L-BFGS-B iterations per trial). Here:
 
 Units are internal (the generator's length unit L, the mean mortar radius).
 """
+
 from __future__ import annotations
 
 import time
@@ -27,15 +28,15 @@ from scipy.spatial import cKDTree
 
 from .blas import single_thread
 
-TAU = 0.1            # smoothing length of the outline distance (as specimen._TAU)
-K_NEAREST = 8        # fixed discs in the soft-min of the outline distance
-SKIN = 1.0           # neighbour-list skin, x the mean radius (a rebuild after a move of half of it)
-GTOL = 1e-2          # force balance a relaxation stops at (x k R, internal units)
+TAU = 0.1  # smoothing length of the outline distance (as specimen._TAU)
+K_NEAREST = 8  # fixed discs in the soft-min of the outline distance
+SKIN = 1.0  # neighbour-list skin, x the mean radius (a rebuild after a move of half of it)
+GTOL = 1e-2  # force balance a relaxation stops at (x k R, internal units)
 MAXITER_FIRST = 150  # iteration budget of the first relaxation (from random centres)
-MAXITER_WARM = 60   # ... and of a warm-started one
+MAXITER_WARM = 60  # ... and of a warm-started one
 FIELD_STIFFNESS = 4.0  # a region wall (RegionField) is this many times a wall contact's stiffness
-MORTAR_WALL = 0.5    # pockets: a mortar centre lies this many radii inside the mortar region ...
-ITZ_WALL = 0.75      # ... an ITZ centre this many radii inside the ITZ region (the discs straddle the interface)
+MORTAR_WALL = 0.5  # pockets: a mortar centre lies this many radii inside the mortar region ...
+ITZ_WALL = 0.75  # ... an ITZ centre this many radii inside the ITZ region (the discs straddle the interface)
 
 
 def covered(x, y, r, width, height, nx, ny, chunk_cells=4_000_000):
@@ -59,7 +60,7 @@ def covered(x, y, r, width, height, nx, ny, chunk_cells=4_000_000):
     step = max(1, chunk_cells // (span * span))
     a = np.arange(span)
     for s in range(0, len(idx), step):
-        k = idx[s: s + step]
+        k = idx[s : s + step]
         ii = i0[k, None, None] + a[None, None, :]
         jj = j0[k, None, None] + a[None, :, None]
         inside = (ii < i1[k, None, None]) & (jj < j1[k, None, None])
@@ -85,8 +86,21 @@ class Raster:
         return ((np.arange(self.nx) + 0.5) * (self.W / self.nx), (np.arange(self.ny) + 0.5) * (self.H / self.ny))
 
 
-def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_FIRST, tick=None,
-          field=None, flo=None, fhi=None):
+def relax(
+    xy,
+    r,
+    W,
+    H,
+    fixed=None,
+    lo=None,
+    hi=None,
+    gtol=GTOL,
+    maxiter=MAXITER_FIRST,
+    tick=None,
+    field=None,
+    flo=None,
+    fhi=None,
+):
     """Minimise the harmonic overlap energy of specimen._relax (same pair stiffness, walls and
     soft virtual walls) with neighbour lists only; returns (centres, iterations).
 
@@ -126,9 +140,18 @@ def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_
             da0 = np.min(dk - rho[kk], axis=1)
             ib = np.flatnonzero((da0 < lo + skin + soft) | (da0 > hi - skin))
             kb = kk[ib]
-        nb.update(P0=P0.copy(), i=i, j=j, kij=2.0 * r[i] * r[j] / (r[i] + r[j]), ia=ia, ka=ka,
-                  kak=2.0 * r[ia] * rho[ka] / (r[ia] + rho[ka]), ib=ib, kb=kb,
-                  idx=np.concatenate([i, j, ia]))
+        nb.update(
+            P0=P0.copy(),
+            i=i,
+            j=j,
+            kij=2.0 * r[i] * r[j] / (r[i] + r[j]),
+            ia=ia,
+            ka=ka,
+            kak=2.0 * r[ia] * rho[ka] / (r[ia] + rho[ka]),
+            ib=ib,
+            kb=kb,
+            idx=np.concatenate([i, j, ia]),
+        )
 
     def fun(z):
         P = z.reshape(m, 2)
@@ -156,13 +179,13 @@ def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_
             u = np.sum((ex / ex.sum(axis=1)[:, None] / dist_b)[..., None] * Db, axis=1)
             under = np.maximum(lo[ib] - db, 0.0)
             over = np.maximum(db - hi[ib], 0.0)
-            e += np.sum(r[ib] * (under ** 2 + over ** 2))
+            e += np.sum(r[ib] * (under**2 + over**2))
             g[ib] += (2.0 * r[ib] * (over - under))[:, None] * u
         if field is not None:
             D, gD = field(P)
             under = np.maximum(flo - D, 0.0)
             over = np.maximum(D - fhi, 0.0)
-            e += FIELD_STIFFNESS * np.sum(r * (under ** 2 + over ** 2))
+            e += FIELD_STIFFNESS * np.sum(r * (under**2 + over**2))
             g += (2.0 * FIELD_STIFFNESS * r * (over - under))[:, None] * gD
         return e, g.ravel()
 
@@ -175,9 +198,15 @@ def relax(xy, r, W, H, fixed=None, lo=None, hi=None, gtol=GTOL, maxiter=MAXITER_
         tick(count[0])
 
     with single_thread():
-        res = minimize(fun, np.clip(xy.ravel(), lb, ub), jac=True, method="L-BFGS-B",
-                       bounds=Bounds(lb, ub), callback=callback if tick is not None else None,
-                       options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-12, "maxcor": 10})
+        res = minimize(
+            fun,
+            np.clip(xy.ravel(), lb, ub),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=Bounds(lb, ub),
+            callback=callback if tick is not None else None,
+            options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-12, "maxcor": 10},
+        )
     return res.x.reshape(m, 2), int(res.nit)
 
 
@@ -210,9 +239,28 @@ def _slope(porosity):
     return -2.0 * (1.0 - porosity) if porosity >= 0.15 else -0.7
 
 
-def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity=0.0, cell=0.25,
-         growth_range=(0.5, 2.0), tol=5e-4, maxevals=10, log=None, label="", opening=0.0, pockets=False,
-         n_mortar=None):
+def pack(
+    rng,
+    W,
+    H,
+    r0,
+    porosity,
+    g0,
+    *,
+    fixed=None,
+    w=0.0,
+    ri=0.0,
+    itz_porosity=0.0,
+    cell=0.25,
+    growth_range=(0.5, 2.0),
+    tol=5e-4,
+    maxevals=10,
+    log=None,
+    label="",
+    opening=0.0,
+    pockets=False,
+    n_mortar=None,
+):
     """Mortar discs (nominal radii r0, grown by one factor g) and, with w > 0, ITZ discs (radius
     ri) within w of the fixed discs' outline, relaxed and searched until the mortar region's
     porosity (box minus the fixed discs and the w band) is ``porosity`` within tol, and the ITZ
@@ -238,39 +286,57 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
     if w > 0 and ri > 0 and fixed is not None:
         n_i = int(round((1.0 - itz_porosity) * itz_mask.sum() * cell_area / (np.pi * ri * ri)))
         if pockets:
-            pool = sample(rng, int(1.3 * n_i) + 64, W, H,
-                          lambda c: (outline_distance(c, fixed) > 0.5 * ri) & (field(c)[0] > 0.5 * ri))
+            pool = sample(
+                rng,
+                int(1.3 * n_i) + 64,
+                W,
+                H,
+                lambda c: (outline_distance(c, fixed) > 0.5 * ri) & (field(c)[0] > 0.5 * ri),
+            )
         else:
-            pool = sample(rng, int(1.3 * n_i) + 64, W, H,
-                          lambda c: (lambda d: (d > 0.5 * ri) & (d < w - 0.5 * ri))(outline_distance(c, fixed)))
+            pool = sample(
+                rng,
+                int(1.3 * n_i) + 64,
+                W,
+                H,
+                lambda c: (lambda d: (d > 0.5 * ri) & (d < w - 0.5 * ri))(outline_distance(c, fixed)),
+            )
     if pockets:
+
         def ok(c):
             return field(c)[0] < -0.5 * r_pool.max()
     elif fixed is None:
+
         def ok(c):
             return np.ones(len(c), bool)
     else:
+
         def ok(c):
             return outline_distance(c, fixed) > w + 0.5 * r0.max()
+
     m_pool = sample(rng, len(r_pool), W, H, ok)
     xy_m = m_pool[:m_n]
-    say(f"  specimen{label}: {m_n} mortar + {n_i} ITZ discs placed, raster {R.nx} x {R.ny}, "
-        f"{time.perf_counter() - t0:.0f} s")
+    say(
+        f"  specimen{label}: {m_n} mortar + {n_i} ITZ discs placed, raster {R.nx} x {R.ny}, "
+        f"{time.perf_counter() - t0:.0f} s"
+    )
 
     def tick(it):
         now = time.perf_counter()
         if now - seen["last"] > 10.0:
-            say(f"  specimen{label}: relaxation {seen['k'] + 1}, L-BFGS-B iteration {it}, "
-                f"{m_n + n_i} free discs, {now - t0:.0f} s")
+            say(
+                f"  specimen{label}: relaxation {seen['k'] + 1}, L-BFGS-B iteration {it}, "
+                f"{m_n + n_i} free discs, {now - t0:.0f} s"
+            )
             seen["last"] = now
 
-    one_disc = np.pi * ri * ri / max(itz_mask.sum() * cell_area, 1e-300)   # ITZ porosity per disc
+    one_disc = np.pi * ri * ri / max(itz_mask.sum() * cell_area, 1e-300)  # ITZ porosity per disc
     tol_i = max(2.0 * tol, 0.6 * one_disc)
-    one_mortar = np.pi * float(np.mean(r_pool ** 2)) / max(mort_mask.sum() * cell_area, 1e-300)
+    one_mortar = np.pi * float(np.mean(r_pool**2)) / max(mort_mask.sum() * cell_area, 1e-300)
     tol_m = min(max(tol, 0.25 * one_mortar), 4 * tol) if by_count else tol
     xy, hist, iters = np.vstack([xy_m, pool[:n_i]]), [], 0
     g = 1.0 if by_count else float(np.clip(g0, *growth_range))
-    best = None                                       # by count: the best relaxation is returned
+    best = None  # by count: the best relaxation is returned
     for k in range(2 * maxevals if by_count else maxevals):
         rr = np.concatenate([g * r0, np.full(n_i, ri)])
         lo = np.concatenate([w + g * r0 if n_i or w > 0 else np.full(m_n, -np.inf), np.full(n_i, -np.inf)])
@@ -279,28 +345,35 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
         walls = {}
         if pockets:
             lo, hi = np.full(len(rr), -np.inf), np.full(len(rr), np.inf)
-            walls = dict(field=field, flo=np.concatenate([np.full(m_n, -np.inf), np.full(n_i, ITZ_WALL * ri)]),
-                         fhi=np.concatenate([-MORTAR_WALL * g * r0, np.full(n_i, np.inf)]))
-        xy, it = relax(xy, rr, W, H, fixed, lo, hi, maxiter=MAXITER_FIRST if k == 0 else MAXITER_WARM, tick=tick,
-                       **walls)
+            walls = dict(
+                field=field,
+                flo=np.concatenate([np.full(m_n, -np.inf), np.full(n_i, ITZ_WALL * ri)]),
+                fhi=np.concatenate([-MORTAR_WALL * g * r0, np.full(n_i, np.inf)]),
+            )
+        xy, it = relax(
+            xy, rr, W, H, fixed, lo, hi, maxiter=MAXITER_FIRST if k == 0 else MAXITER_WARM, tick=tick, **walls
+        )
         iters += it
         cov = R.cover(xy[:, 0], xy[:, 1], rr)
         e_m = float(1.0 - cov[mort_mask].mean()) - porosity
         e_i = float(1.0 - cov[itz_mask].mean()) - itz_porosity if n_i else 0.0
         hist.append((m_n if by_count else g, e_m))
-        say(f"  specimen{label}: relaxation {k + 1} (" + (f"{m_n} mortar discs" if by_count else f"growth {g:.4g}")
+        say(
+            f"  specimen{label}: relaxation {k + 1} ("
+            + (f"{m_n} mortar discs" if by_count else f"growth {g:.4g}")
             + f", porosity {porosity + e_m:.4g}"
             + (f", ITZ {itz_porosity + e_i:.4g} with {n_i} discs" if n_i else "")
-            + f", {it} iterations), {time.perf_counter() - t0:.0f} s")
+            + f", {it} iterations), {time.perf_counter() - t0:.0f} s"
+        )
         if by_count and (best is None or max(abs(e_m) / tol_m, abs(e_i) / tol_i) < best[0]):
             best = (max(abs(e_m) / tol_m, abs(e_i) / tol_i), xy.copy(), rr.copy(), n_i, e_m, e_i)
         if abs(e_m) <= tol_m and abs(e_i) <= tol_i:
             break
-        if n_i and abs(e_i) > tol_i:                  # ITZ count: one disc ~ pi ri^2 of the band
+        if n_i and abs(e_i) > tol_i:  # ITZ count: one disc ~ pi ri^2 of the band
             dn = int(round(e_i * itz_mask.sum() * cell_area / (np.pi * ri * ri)))
             if dn:
                 n_new = int(np.clip(n_i + dn, 1, len(pool)))
-                xy = np.vstack([xy[:m_n + min(n_i, n_new)], pool[n_i:n_new]]) if n_new > n_i else xy[:m_n + n_new]
+                xy = np.vstack([xy[: m_n + min(n_i, n_new)], pool[n_i:n_new]]) if n_new > n_i else xy[: m_n + n_new]
                 n_i = n_new
         if len(hist) >= 2 and hist[-1][1] != hist[-2][1] and hist[-1][0] != hist[-2][0]:
             (ga, ea), (gb, eb) = hist[-2], hist[-1]
@@ -310,19 +383,31 @@ def pack(rng, W, H, r0, porosity, g0, *, fixed=None, w=0.0, ri=0.0, itz_porosity
             s = _slope(porosity)
         if not by_count:
             g = float(np.clip(g * np.exp(-e_m / s), *growth_range))
-        elif abs(e_m) > tol_m:                        # mortar count: a secant on ln(count)
-            s = s if len(hist) >= 2 and hist[-1][1] != hist[-2][1] and hist[-1][0] != hist[-2][0] \
+        elif abs(e_m) > tol_m:  # mortar count: a secant on ln(count)
+            s = (
+                s
+                if len(hist) >= 2 and hist[-1][1] != hist[-2][1] and hist[-1][0] != hist[-2][0]
                 else 0.5 * _slope(porosity)
+            )
             n_new = int(np.clip(round(m_n * np.exp(-e_m / s)), 1, len(r_pool)))
             if n_new == m_n:
                 n_new = int(np.clip(m_n + (1 if e_m > 0 else -1), 1, len(r_pool)))
-            keep = xy[:min(m_n, n_new)]
+            keep = xy[: min(m_n, n_new)]
             xy = np.vstack([keep, m_pool[m_n:n_new], xy[m_n:]]) if n_new > m_n else np.vstack([keep, xy[m_n:]])
             m_n, r0 = n_new, r_pool[:n_new]
     if by_count:
         _, xy, rr, n_i, e_m, e_i = best
-    return dict(xy=xy, r=rr, g=1.0 if by_count else hist[-1][0], n_itz=n_i,
-                e_m=e_m, e_i=e_i, evals=len(hist), iters=iters, cells=(R.nx, R.ny))
+    return dict(
+        xy=xy,
+        r=rr,
+        g=1.0 if by_count else hist[-1][0],
+        n_itz=n_i,
+        e_m=e_m,
+        e_i=e_i,
+        evals=len(hist),
+        iters=iters,
+        cells=(R.nx, R.ny),
+    )
 
 
 def regions(W, H, cell, fixed, w, opening=0.0):
@@ -341,7 +426,7 @@ def regions(W, H, cell, fixed, w, opening=0.0):
         from scipy.ndimage import binary_opening
 
         k = int(round(opening / cell))
-        yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+        yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
         mortar = binary_opening(mortar, structure=xx * xx + yy * yy <= k * k, border_value=1)
     return R, mortar, band & ~inside
 
@@ -373,8 +458,7 @@ def pocket_masks(W, H, nx, ny, fixed, w, opening):
     free = ~covered(F[:, 0], F[:, 1], rho + w, W, H, nx, ny)
     h = (H / ny, W / nx)
     core = distance_transform_edt(free, sampling=h) > opening
-    mortar = ((distance_transform_edt(~core, sampling=h) <= opening) & free) if core.any() \
-        else np.zeros_like(free)
+    mortar = ((distance_transform_edt(~core, sampling=h) <= opening) & free) if core.any() else np.zeros_like(free)
     return mortar, ~inside & ~mortar
 
 

@@ -8,6 +8,7 @@ generators import this module, and it imports neither, so their imports go one w
 Units: metres, except where a docstring names the generator's internal unit L (the mean
 mortar radius).
 """
+
 from __future__ import annotations
 
 import math
@@ -20,9 +21,9 @@ from .blas import kernels
 from .config import ConfigError
 
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2
-GROWTH_RANGE = (0.5, 2.0)   # mortar radii may be scaled by this much to reach the porosity
-POROSITY_TOLERANCE = 5e-3   # a generated porosity this far from its target is an error
-PACK_CELL = 0.25            # scalable generator's raster cell, x the mean mortar radius
+GROWTH_RANGE = (0.5, 2.0)  # mortar radii may be scaled by this much to reach the porosity
+POROSITY_TOLERANCE = 5e-3  # a generated porosity this far from its target is an error
+PACK_CELL = 0.25  # scalable generator's raster cell, x the mean mortar radius
 
 
 @dataclass
@@ -52,7 +53,8 @@ def unreachable(porosity, reachable, n_spheres, d_min, d_max):
     return ConfigError(
         f"config key 'specimen.porosity': got {porosity:g}, which {n_spheres} spheres of diameters "
         f"{d_min:g}..{d_max:g} m (scaled by at most {GROWTH_RANGE[0]:g}..{GROWTH_RANGE[1]:g}) cannot reach; "
-        f"reachable: {reachable}; change specimen.porosity, specimen.n_spheres or specimen.d_min/d_max")
+        f"reachable: {reachable}; change specimen.porosity, specimen.n_spheres or specimen.d_min/d_max"
+    )
 
 
 def make_aggregate(rng, n_agg, size, W, H):
@@ -71,9 +73,9 @@ def make_aggregate(rng, n_agg, size, W, H):
     a, phi = rng.uniform(1.1, 1.25), rng.uniform(0, np.pi)
     cx, cy = c[:, 0] * a, c[:, 1] / a
     c = np.column_stack([cx * np.cos(phi) - cy * np.sin(phi), cx * np.sin(phi) + cy * np.cos(phi)])
-    c -= np.average(c, axis=0, weights=rad ** 2)
+    c -= np.average(c, axis=0, weights=rad**2)
     u = np.linspace(0, np.pi, 181)[:-1]
-    proj = c[:, :1] * np.cos(u) + c[:, 1:] * np.sin(u)   # (n_agg, 180) projections
+    proj = c[:, :1] * np.cos(u) + c[:, 1:] * np.sin(u)  # (n_agg, 180) projections
     feret = np.max(np.max(proj + rad[:, None], 0) - np.min(proj - rad[:, None], 0))
     s = size / feret
     return c * s + [0.5 * W, 0.5 * H], rad * s
@@ -88,8 +90,11 @@ def contact_stats(x, y, r, clump):
     rel = (r[i] + r[j] - np.hypot(*(P[i] - P[j]).T)) / (0.5 * (r[i] + r[j]))
     other = ~((clump[i] >= 0) & (clump[i] == clump[j]))
     s = (rel > 0) & other
-    return (2.0 * s.sum() / len(r), float(rel[s].mean()) if s.any() else 0.0,
-            2.0 * np.sum((rel > -0.01) & other) / len(r))
+    return (
+        2.0 * s.sum() / len(r),
+        float(rel[s].mean()) if s.any() else 0.0,
+        2.0 * np.sum((rel > -0.01) & other) / len(r),
+    )
 
 
 def first_growth(porosity, phi_sum):
@@ -107,9 +112,11 @@ def assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, e
     if abs(e_m) > POROSITY_TOLERANCE:
         raise unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_m, d_min, d_max)
     if n_i and abs(e_i) > POROSITY_TOLERANCE:
-        raise ValueError(f"specimen.itz_porosity = {extra['itz_porosity_target']:g} cannot be reached with "
-                         f"{n_i} discs of specimen.itz_d = {extra['itz_d']:g} m: the generator got "
-                         f"{extra['itz_porosity_target'] + e_i:.4g} at best")
+        raise ValueError(
+            f"specimen.itz_porosity = {extra['itz_porosity_target']:g} cannot be reached with "
+            f"{n_i} discs of specimen.itz_d = {extra['itz_d']:g} m: the generator got "
+            f"{extra['itz_porosity_target'] + e_i:.4g} at best"
+        )
     fc, fr = (np.zeros((0, 2)), np.zeros(0)) if fixed is None else fixed
     clump_of = np.asarray(extra.pop("clump_of", np.zeros(len(fr), np.int32)), np.int32)
     x, y = (np.concatenate([out["xy"][:, k], fc[:, k]]) * L for k in (0, 1))
@@ -118,19 +125,42 @@ def assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, e
     clump = np.concatenate([np.full(n_m + n_i, -1, np.int32), clump_of])
     z, ov, zn = contact_stats(x, y, r, clump)
     zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    info = dict(kind=kind, seed=seed, generator="scalable", generator_cells=list(out["cells"]),
-                growth_factor=float(out["g"]), growth_factor_itz=1.0, relaxations=out["evals"],
-                relax_iterations=out["iters"], n_mortar=n_m, n_itz=n_i, n_aggregate=len(fr),
-                coordination=z, coordination_near=zn, mean_overlap_over_R=ov, coordination_mortar=zm,
-                mean_overlap_over_R_mortar=ovm, d_min=d_min, d_max=d_max,
-                d_mortar_min=float(2 * r[:n_m].min()), d_mortar_max=float(2 * r[:n_m].max()),
-                porosity_target=porosity, porosity_estimate=float(porosity + e_m), blas="; ".join(kernels()))
+    info = dict(
+        kind=kind,
+        seed=seed,
+        generator="scalable",
+        generator_cells=list(out["cells"]),
+        growth_factor=float(out["g"]),
+        growth_factor_itz=1.0,
+        relaxations=out["evals"],
+        relax_iterations=out["iters"],
+        n_mortar=n_m,
+        n_itz=n_i,
+        n_aggregate=len(fr),
+        coordination=z,
+        coordination_near=zn,
+        mean_overlap_over_R=ov,
+        coordination_mortar=zm,
+        mean_overlap_over_R_mortar=ovm,
+        d_min=d_min,
+        d_max=d_max,
+        d_mortar_min=float(2 * r[:n_m].min()),
+        d_mortar_max=float(2 * r[:n_m].max()),
+        porosity_target=porosity,
+        porosity_estimate=float(porosity + e_m),
+        blas="; ".join(kernels()),
+    )
     if fixed is not None:
-        info.update(aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(),
-                    aggregate_r=(fr * L).tolist())
+        info.update(
+            aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(), aggregate_r=(fr * L).tolist()
+        )
         info.update({k: v for k, v in extra.items() if k not in ("itz_d", "itz_layers", "itz_porosity_target")})
     if n_i:
-        info.update(itz_d=extra["itz_d"], itz_layers=extra["itz_layers"],
-                    itz_porosity_target=extra["itz_porosity_target"],
-                    itz_porosity_estimate=float(extra["itz_porosity_target"] + e_i), itz_interface_shift_m=0.0)
+        info.update(
+            itz_d=extra["itz_d"],
+            itz_layers=extra["itz_layers"],
+            itz_porosity_target=extra["itz_porosity_target"],
+            itz_porosity_estimate=float(extra["itz_porosity_target"] + e_i),
+            itz_interface_shift_m=0.0,
+        )
     return Packing(x, y, r, phase, clump, float(width), float(height), info)

@@ -54,13 +54,23 @@ def _discs(ax, x, y, r, colours, alpha=1.0):
     rasterized so that a PDF or SVG stays small."""
     if len(r) <= MANY_DISCS:
         patches = [Circle((a * 1e3, b * 1e3), c * 1e3) for a, b, c in zip(x, y, r)]
-        ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="k", linewidths=0.2,
-                                          alpha=alpha))
+        ax.add_collection(PatchCollection(patches, facecolors=colours, edgecolors="k", linewidths=0.2, alpha=alpha))
         return
     d = 2e3 * np.asarray(r, float)
-    ax.add_collection(EllipseCollection(d, d, np.zeros_like(d), units="xy",
-                                        offsets=np.column_stack([x, y]) * 1e3, offset_transform=ax.transData,
-                                        facecolors=colours, edgecolors="none", alpha=alpha, rasterized=True))
+    ax.add_collection(
+        EllipseCollection(
+            d,
+            d,
+            np.zeros_like(d),
+            units="xy",
+            offsets=np.column_stack([x, y]) * 1e3,
+            offset_transform=ax.transData,
+            facecolors=colours,
+            edgecolors="none",
+            alpha=alpha,
+            rasterized=True,
+        )
+    )
 
 
 def _frame(ax, width, height, title):
@@ -75,8 +85,7 @@ def _frame(ax, width, height, title):
 
 def _legend_below(ax, handles, ncol=3):
     """A legend under the axes (outside the specimen, so it covers no disc)."""
-    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize=8,
-              frameon=False)
+    ax.legend(handles=handles, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=ncol, fontsize=8, frameon=False)
 
 
 def plot_specimen(path, packing, title="", save=None, scale_bar_mm=None, size=5.0):
@@ -86,8 +95,19 @@ def plot_specimen(path, packing, title="", save=None, scale_bar_mm=None, size=5.
     fig, ax = new_figure((size, size * 1.08))
     phase = np.asarray(packing.phase)
     _discs(ax, packing.x, packing.y, packing.r, [PHASE_COLOURS[int(p)] for p in phase])
-    handles = [Line2D([], [], ls="", marker="o", color=PHASE_COLOURS[int(ph)], mec="k", ms=7,
-                      label=f"{PHASE_NAMES[int(ph)]} ({int((phase == ph).sum())})") for ph in np.unique(phase)]
+    handles = [
+        Line2D(
+            [],
+            [],
+            ls="",
+            marker="o",
+            color=PHASE_COLOURS[int(ph)],
+            mec="k",
+            ms=7,
+            label=f"{PHASE_NAMES[int(ph)]} ({int((phase == ph).sum())})",
+        )
+        for ph in np.unique(phase)
+    ]
     _frame(ax, packing.width, packing.height, title)
     if scale_bar_mm:
         w, h = packing.width * 1e3, packing.height * 1e3
@@ -96,8 +116,7 @@ def plot_specimen(path, packing, title="", save=None, scale_bar_mm=None, size=5.
         ax.text(0.5 * scale_bar_mm, -0.045 * h, f"{scale_bar_mm:g} mm", ha="center", va="top", fontsize=9)
         ax.set_ylim(-0.03 * h - 0.3, h + 0.3)
         ax.set_xlim(-0.3, w + 0.3)
-        ax.legend(handles=handles, loc="upper right", bbox_to_anchor=(1.0, -0.01), ncol=3, fontsize=8,
-                  frameon=False)
+        ax.legend(handles=handles, loc="upper right", bbox_to_anchor=(1.0, -0.01), ncol=3, fontsize=8, frameon=False)
     else:
         _legend_below(ax, handles)
     fig.tight_layout()
@@ -111,8 +130,14 @@ def plot_stress_strain(path, curve, title="", save=None):
     ax.plot(strain * 100, stress / 1e6, "k-", lw=1.2, label="mean of the plates")
     ok = np.asarray(curve.get("balanced", np.ones(len(stress), bool)), bool)
     i = int(np.argmax(np.where(ok, stress, -np.inf)))
-    ax.plot(strain[i] * 100, stress[i] / 1e6, "o", color="C3", ms=5,
-            label=f"peak {stress[i] / 1e6:.1f} MPa at {strain[i]:.2%}")
+    ax.plot(
+        strain[i] * 100,
+        stress[i] / 1e6,
+        "o",
+        color="C3",
+        ms=5,
+        label=f"peak {stress[i] / 1e6:.1f} MPa at {strain[i]:.2%}",
+    )
     ax.set_xlabel("axial strain ε (%)")
     ax.set_ylabel("axial stress σ (MPa)")
     ax.set_xlim(left=0)
@@ -137,8 +162,10 @@ def plot_cracks(path, packing, snap, width, height, title="", save=None):
     is_open = broken & (opening > 0.02 * np.minimum(r[i], r[j]))
     handles = []
     thin = min(1.0, (0.01 / max(width, height)) ** 0.5)  # thinner lines in a box wider than 10 mm
-    for sel, colour, lw, label in ((broken & ~is_open, "orange", 0.8 * thin, "broken, closed"),
-                                   (is_open, "red", 1.8 * thin, "broken, open (crack)")):
+    for sel, colour, lw, label in (
+        (broken & ~is_open, "orange", 0.8 * thin, "broken, closed"),
+        (is_open, "red", 1.8 * thin, "broken, open (crack)"),
+    ):
         # a crack face per broken bond: a segment across the bond at its contact point, as wide as the smaller sphere
         pi, pj = np.stack([x[i[sel]], y[i[sel]]], 1), np.stack([x[j[sel]], y[j[sel]]], 1)
         ri, rj = r[i[sel]], r[j[sel]]
@@ -154,10 +181,12 @@ def plot_cracks(path, packing, snap, width, height, title="", save=None):
     return finish(fig, path, save)
 
 
-_SWEEP_METRICS = {"peak_stress_Pa": ("peak stress (MPa)", 1e-6, False),
-                  "permeability_m2": ("Darcy permeability κ (m²)", 1.0, True),
-                  "sorptivity_mm_per_sqrt_min": ("sorptivity S (mm/min^0.5)", 1.0, False),
-                  "absorbed_final_mm": ("absorbed depth i at the end (mm)", 1.0, False)}
+_SWEEP_METRICS = {
+    "peak_stress_Pa": ("peak stress (MPa)", 1e-6, False),
+    "permeability_m2": ("Darcy permeability κ (m²)", 1.0, True),
+    "sorptivity_mm_per_sqrt_min": ("sorptivity S (mm/min^0.5)", 1.0, False),
+    "absorbed_final_mm": ("absorbed depth i at the end (mm)", 1.0, False),
+}
 
 
 def plot_sweep(path, rows, key=None, title="", save=None):
@@ -165,8 +194,10 @@ def plot_sweep(path, rows, key=None, title="", save=None):
     deviation over seeds as a line and a band (one colour per value of the swept ``key``).
     ``rows``: sweep.json's ``runs`` (seed, the key's value, peak_stress_Pa, permeability_m2, or a
     flow test's sorptivity or absorbed depth)."""
-    metric = next((m for m in _SWEEP_METRICS if m in rows[0] and any(r[m] is not None for r in rows)),
-                  next(m for m in _SWEEP_METRICS if m in rows[0]))
+    metric = next(
+        (m for m in _SWEEP_METRICS if m in rows[0] and any(r[m] is not None for r in rows)),
+        next(m for m in _SWEEP_METRICS if m in rows[0]),
+    )
     label, scale, log = _SWEEP_METRICS[metric]
     groups = {}
     for r in rows:
@@ -184,8 +215,15 @@ def plot_sweep(path, rows, key=None, title="", save=None):
             sd = float(np.std(vals[ok], ddof=1)) if ok.sum() > 1 else 0.0
             lo, hi = seeds.min() - 0.5, seeds.max() + 0.5
             ax.hlines(mean, lo, hi, colors=colour, lw=1.2)
-            ax.fill_between([lo, hi], mean - sd, mean + sd, color=colour, alpha=0.15, lw=0,
-                            label=f"mean ± std {mean:.3g} ± {sd:.2g}")
+            ax.fill_between(
+                [lo, hi],
+                mean - sd,
+                mean + sd,
+                color=colour,
+                alpha=0.15,
+                lw=0,
+                label=f"mean ± std {mean:.3g} ± {sd:.2g}",
+            )
     ax.set_xlabel("specimen seed")
     ax.set_ylabel(label)
     if log:

@@ -59,8 +59,14 @@ def _hall(ax, curve, slope=None, intercept=None, label="i(t)", colour="C0"):
     ax.plot(x[sel], i[sel], "o", ms=3, color=colour, label="fitted samples")
     if np.isfinite(slope) and sel.any():
         xs = np.array([x[sel].min(), x[sel].max()])
-        ax.plot(xs, intercept + slope * xs, "-", color="C3", lw=1.4,
-                label=f"fit i = S√t + i₀: S = {slope:.3f} mm/min$^{{0.5}}$")
+        ax.plot(
+            xs,
+            intercept + slope * xs,
+            "-",
+            color="C3",
+            lw=1.4,
+            label=f"fit i = S√t + i₀: S = {slope:.3f} mm/min$^{{0.5}}$",
+        )
         ax.plot([0.0, xs[0]], intercept + slope * np.array([0.0, xs[0]]), "--", color="C3", lw=0.8)
 
 
@@ -92,8 +98,9 @@ def plot_vp_maps(path, net, panels, label, cmap="Blues", vmin=None, vmax=None, t
     axes = fig.axes
     coll = None
     for k, (ax, (sub, _), vals) in enumerate(zip(axes, panels, values)):
-        coll = PolyCollection(tri, array=vals, cmap=cmap, edgecolors="face", linewidths=0.1,
-                              rasterized=len(tri) > MANY_DISCS)  # a PDF / SVG of 1e4 VPs stays small
+        coll = PolyCollection(
+            tri, array=vals, cmap=cmap, edgecolors="face", linewidths=0.1, rasterized=len(tri) > MANY_DISCS
+        )  # a PDF / SVG of 1e4 VPs stays small
         coll.set_clim(vmin, vmax)
         ax.add_collection(coll)
         ax.set_xlim(0, net.width * 1e3)
@@ -188,9 +195,15 @@ def plot_capillary_maps(path, maps, width, height, title="", spheres=None, save=
             if spheres is not None:
                 x, y, rad, ph = (np.asarray(a) for a in spheres)
                 sel = ph > 0
-                ax.add_collection(PatchCollection(
-                    [Circle((xi * 1e3, yi * 1e3), ri * 1e3) for xi, yi, ri in zip(x[sel], y[sel], rad[sel])],
-                    facecolors="none", edgecolors="0.3", linewidths=0.3, rasterized=int(sel.sum()) > MANY_DISCS))
+                ax.add_collection(
+                    PatchCollection(
+                        [Circle((xi * 1e3, yi * 1e3), ri * 1e3) for xi, yi, ri in zip(x[sel], y[sel], rad[sel])],
+                        facecolors="none",
+                        edgecolors="0.3",
+                        linewidths=0.3,
+                        rasterized=int(sel.sum()) > MANY_DISCS,
+                    )
+                )
             ax.set_xlim(0, width * 1e3)
             ax.set_ylim(0, height * 1e3)
             ax.set_aspect("equal")
@@ -201,8 +214,15 @@ def plot_capillary_maps(path, maps, width, height, title="", spheres=None, save=
                 ax.set_xlabel("x (mm)", fontsize=8)
             if c == 0:
                 ax.set_ylabel(f"t = {float(np.asarray(e['time_s'])):.3g} s\ny (mm)", fontsize=8)
-        cb = fig.colorbar(coll, ax=[axes[r][c] for r in range(nrow)], location="bottom", shrink=0.9, aspect=25,
-                          pad=0.02, extend=extend)
+        cb = fig.colorbar(
+            coll,
+            ax=[axes[r][c] for r in range(nrow)],
+            location="bottom",
+            shrink=0.9,
+            aspect=25,
+            pad=0.02,
+            extend=extend,
+        )
         cb.ax.tick_params(labelsize=7)
         if key == "saturated":
             cb.set_ticks([0, 1], labels=["no", "yes"])
@@ -218,8 +238,9 @@ def plot_capillary_maps(path, maps, width, height, title="", spheres=None, save=
     return finish(fig, path, save)
 
 
-def plot_uptake(path, curves, title="", key="absorbed_m", ylabel="absorbed depth i (mm)", scale=1e3,
-                sorptivity=None, save=None):
+def plot_uptake(
+    path, curves, title="", key="absorbed_m", ylabel="absorbed depth i (mm)", scale=1e3, sorptivity=None, save=None
+):
     """Several runs' time series against sqrt(t): curves = [(label, curve dict)] (scene comparisons).
 
     ``sorptivity``: a sorptivity curve (time_s, absorbed_m, fitted) drawn with Hall's fitted line
@@ -227,8 +248,7 @@ def plot_uptake(path, curves, title="", key="absorbed_m", ylabel="absorbed depth
     fig, ax = new_figure((5.5, 4))
     for k, (label, c) in enumerate(curves):
         t = np.asarray(c["time_s"])
-        ax.plot(np.sqrt(t / 60.0), np.asarray(c[key]) * scale, "-", color=f"C{k + 1 if sorptivity else k}",
-                label=label)
+        ax.plot(np.sqrt(t / 60.0), np.asarray(c[key]) * scale, "-", color=f"C{k + 1 if sorptivity else k}", label=label)
     if sorptivity is not None:
         _hall(ax, sorptivity, label="sorptivity test (dry start)")
     ax.set_xlabel("√t (min$^{0.5}$)")

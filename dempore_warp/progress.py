@@ -52,8 +52,16 @@ class Progress:
     after the ETA (e.g. that the run may stop earlier).
     """
 
-    def __init__(self, total_steps: int, log=print, every_s: float = 5.0, unit: str = "step",
-                 t_end: float | None = None, note: str = "", window_s: float = 30.0):
+    def __init__(
+        self,
+        total_steps: int,
+        log=print,
+        every_s: float = 5.0,
+        unit: str = "step",
+        t_end: float | None = None,
+        note: str = "",
+        window_s: float = 30.0,
+    ):
         self.total, self.log, self.every, self.unit = total_steps, log, every_s, unit
         self.t_end, self.note, self.window = t_end, note, window_s
         self.t0 = self.last = time.perf_counter()
@@ -90,8 +98,10 @@ class Progress:
         else:
             t = ""
         note = f" ({self.note})" if self.note else ""
-        self.log(f"  {self.unit} {step}/{self.total} ({step / max(self.total, 1):.0%}){t}, {rate:.3g} {self.unit}s/s, "
-                 f"ETA ~{fmt_duration(self.eta(now, step, sim_time))}{note}  {text}")
+        self.log(
+            f"  {self.unit} {step}/{self.total} ({step / max(self.total, 1):.0%}){t}, {rate:.3g} {self.unit}s/s, "
+            f"ETA ~{fmt_duration(self.eta(now, step, sim_time))}{note}  {text}"
+        )
 
 
 class RunInterrupted(KeyboardInterrupt):

@@ -16,6 +16,7 @@ onto a triangle of less pore space is over-filled, and a stiff liquid (c_l = 1e-
 
 Units: SI (m, m^2, kg). numpy / scipy only.
 """
+
 from __future__ import annotations
 
 import numpy as np
@@ -121,8 +122,9 @@ def remap_matrix(A, pore_fraction=None) -> csr_matrix:
     s = np.asarray(A.sum(axis=1)).ravel()
     bad = np.flatnonzero(~(s > 0.0))
     if bad.size:
-        raise ValueError(f"remap_matrix: old triangle(s) {bad[:10].tolist()} overlap no new "
-                         f"triangle (row sum 0); {bad.size} in all")
+        raise ValueError(
+            f"remap_matrix: old triangle(s) {bad[:10].tolist()} overlap no new triangle (row sum 0); {bad.size} in all"
+        )
     return csr_matrix(diags(1.0 / s) @ A)
 
 
@@ -132,8 +134,7 @@ def remap_masses(W, *masses):
     for k, m in enumerate(masses):
         m = np.asarray(m, dtype=np.float64).ravel()
         if m.shape[0] != W.shape[0]:
-            raise ValueError(f"remap_masses: mass #{k} has {m.shape[0]} entries, "
-                             f"W has {W.shape[0]} rows")
+            raise ValueError(f"remap_masses: mass #{k} has {m.shape[0]} entries, W has {W.shape[0]} rows")
         out.append(np.asarray(W.T @ m, dtype=np.float64).ravel())
     return tuple(out)
 
@@ -161,15 +162,17 @@ def remap_networks(old_net, new_net, *masses):
     for name, net in (("old_net", old_net), ("new_net", new_net)):
         if net.node_coords is None:
             raise ValueError(f"remap_networks: {name}.node_coords is None")
-    A = triangle_overlaps(old_net.node_coords, old_net.pore_triangle,
-                          new_net.node_coords, new_net.pore_triangle)
+    A = triangle_overlaps(old_net.node_coords, old_net.pore_triangle, new_net.node_coords, new_net.pore_triangle)
     W = remap_matrix(A)
     ao = _tri_area(_ccw(old_net.node_coords, old_net.pore_triangle))
     an = _tri_area(_ccw(new_net.node_coords, new_net.pore_triangle))
     rs, cs = np.asarray(A.sum(1)).ravel(), np.asarray(A.sum(0)).ravel()
-    diag = {"area_old": float(ao.sum()), "area_new": float(an.sum()),
-            "overlap_total": float(rs.sum()),
-            "max_row_defect": float(np.max(np.abs(rs - ao) / ao)),
-            "max_col_defect": float(np.max(np.abs(cs - an) / an)),
-            "n_pairs": int(A.nnz)}
+    diag = {
+        "area_old": float(ao.sum()),
+        "area_new": float(an.sum()),
+        "overlap_total": float(rs.sum()),
+        "max_row_defect": float(np.max(np.abs(rs - ao) / ao)),
+        "max_col_defect": float(np.max(np.abs(cs - an) / an)),
+        "n_pairs": int(A.nnz),
+    }
     return remap_masses(W, *masses), diag

@@ -17,24 +17,24 @@ from .output import atomic_path
 # the fields in braces are filled from the run's own numbers (``why``)
 WHY = {
     "T1": "one seed's peak scatters by +-10 % between seeds and follows the CPU's OpenBLAS kernels (its packing), so "
-          "the rows are seed means where the suite's uniaxial cases have `seeds` (configs/paper.yaml); a mean outside "
-          "the band is a miss of the DEM calibration (docs/validation.md, DEM calibration).",
+    "the rows are seed means where the suite's uniaxial cases have `seeds` (configs/paper.yaml); a mean outside "
+    "the band is a miss of the DEM calibration (docs/validation.md, DEM calibration).",
     "T2": "one seed's peak is chaotic (+-10 % between seeds); the band is on the mean of >= 10 seeds, which the row "
-          "gives where the uniaxial cases have `seeds: 1-10` (configs/paper.yaml; docs/validation.md).",
+    "gives where the uniaxial cases have `seeds: 1-10` (configs/paper.yaml; docs/validation.md).",
     "T4": "the growth of kappa with ch follows from how many contacts stay closed (network.virtual_overlap) in "
-          "series with the open gaps; {t4_growth}with network.hydraulic_geometry midplane the open gaps do not "
-          "percolate and kappa hardly grows.",
+    "series with the open gaps; {t4_growth}with network.hydraulic_geometry midplane the open gaps do not "
+    "percolate and kappa hardly grows.",
     "T5": "{t5_growth}in the layer reading the loose p = 20 % packing keeps almost no closed contact, so every channel "
-          "is open and kappa grows as ch^3, where the paper's ~1000x needs closed contacts in series; at ch = 20 its "
-          "channels are far from laminar (max Reynolds number {t5_re}); permeability.laminar_cap narrows them to "
-          "the laminar limit and then kappa(20) falls below the band.",
+    "is open and kappa grows as ch^3, where the paper's ~1000x needs closed contacts in series; at ch = 20 its "
+    "channels are far from laminar (max Reynolds number {t5_re}); permeability.laminar_cap narrows them to "
+    "the laminar limit and then kappa(20) falls below the band.",
     "T6": "the calibrated ch gives the chosen kappa on the calibration seed; another packing moves kappa by "
-          "+-15 % (docs/validation.md).",
+    "+-15 % (docs/validation.md).",
     "T9": "the ITZ's channels are wider and its VPs store more water (20 % porosity), so it draws water at least as "
-          "fast as the mortar: its lower suction does not outweigh its conductance in this network.",
+    "fast as the mortar: its lower suction does not outweigh its conductance in this network.",
     "T10": "P_c,max = pc_prefactor ({pc_prefactor}) x the capillary law over the narrowest channel holding a meniscus; "
-           "with stress-free contacts the narrowest channels are open gaps of ~0.4 um (gamma ch (offset - "
-           "virtual_overlap)), where the paper's 3.6 MPa is a meniscus at ~40 nm: a contact compressed to h_inf.",
+    "with stress-free contacts the narrowest channels are open gaps of ~0.4 um (gamma ch (offset - "
+    "virtual_overlap)), where the paper's 3.6 MPa is a meniscus at ~40 nm: a contact compressed to h_inf.",
     "T12": "a vertical load closes the contacts that carry horizontal flow, so flow along the load is faster.",
     "T14": "at 4 MPa the flow is hydraulic and follows kappa and storage; see T9.",
 }
@@ -54,7 +54,8 @@ def why(target, results):
                 parts = [f"{ks[ch] / lo:.2g}x to ch = {ch:g}" for ch in (6.0, 20.0) if ks.get(ch, 0) > 0]
                 if parts:
                     facts["t5_growth" if p == 0.2 else "t4_growth"] = (
-                        "kappa grows " + " and ".join(parts) + f" from ch = 1 at p = {p:g}; ")
+                        "kappa grows " + " and ".join(parts) + f" from ch = 1 at p = {p:g}; "
+                    )
             if p == 0.2:
                 re20 = [r.get("max_reynolds") for r in s.get("runs", []) if r.get("ch") == 20.0]
                 if re20 and re20[0] is not None:
@@ -62,8 +63,14 @@ def why(target, results):
     return WHY[target].format(**facts)
 
 
-SCENE_METRICS = ("time_to_full_saturation_s", "time_to_gas_replaced_s", "absorbed_final_mm", "saturated_fraction_final",
-                 "saturated_height_final_mm", "mean_saturation_final")
+SCENE_METRICS = (
+    "time_to_full_saturation_s",
+    "time_to_gas_replaced_s",
+    "absorbed_final_mm",
+    "saturated_fraction_final",
+    "saturated_height_final_mm",
+    "mean_saturation_final",
+)
 
 
 def _fmt(v, unit=""):
@@ -109,8 +116,10 @@ def _seed_mean(s):
         mean, sd = sw["peak_stress_mean_Pa"], sw.get("peak_stress_std_Pa")
         n = sum(p is not None and math.isfinite(p) for p in sw["peak_stress_Pa"])
         one = s.get("peak_stress_Pa")
-        text = (f"{mean / 1e6:.1f} ± {(sd or 0.0) / 1e6:.1f} MPa (mean ± std of seeds {sw['seeds'][0]}–"
-                f"{sw['seeds'][-1]}; seed {s.get('seed', '?')}: {_fmt(one and one / 1e6, ' MPa')})")
+        text = (
+            f"{mean / 1e6:.1f} ± {(sd or 0.0) / 1e6:.1f} MPa (mean ± std of seeds {sw['seeds'][0]}–"
+            f"{sw['seeds'][-1]}; seed {s.get('seed', '?')}: {_fmt(one and one / 1e6, ' MPa')})"
+        )
         return mean, n, text
     p = s.get("peak_stress_Pa")
     return p, 1, _fmt(p and p / 1e6, " MPa")
@@ -128,8 +137,14 @@ def strength_rows(uni):
     if {"mortar", "aggregate", "itz"} <= set(uni):
         pk = {k: means[k][0] for k in uni}
         n = min(means[k][1] for k in ("mortar", "aggregate", "itz"))
-        what = f"strength order (mean of {n} seeds)" if n > 1 else "strength order (one seed; the band is on a seed mean)"
-        ok = None if any(pk[k] is None for k in ("mortar", "aggregate", "itz")) else pk["aggregate"] > pk["mortar"] > pk["itz"]
+        what = (
+            f"strength order (mean of {n} seeds)" if n > 1 else "strength order (one seed; the band is on a seed mean)"
+        )
+        ok = (
+            None
+            if any(pk[k] is None for k in ("mortar", "aggregate", "itz"))
+            else pk["aggregate"] > pk["mortar"] > pk["itz"]
+        )
         order = " > ".join(sorted((k for k in pk if pk[k] is not None), key=pk.get, reverse=True))
         rows.append(("T2", what, "aggregate > mortar > ITZ", "same order (seed mean)", order, _yes(ok)))
     return rows
@@ -156,15 +171,33 @@ def target_rows(results, scene_results):
                     text = _fmt(ks[ch], " m²")
                     if ch in unsteady:
                         u = unsteady[ch]
-                        text += (f" (not steady at {_fmt(u.get('simulated_time_s'))} s: inflow "
-                                 f"{_fmt(u.get('inflow_kg_per_s'))}, outflow {_fmt(u.get('outflow_kg_per_s'))} kg/s)")
-                    rows.append((ends[0], f"kappa, p = {p:g}, ch = {ch:g}", f"{ref:g} m²", "x3", text,
-                                 _yes(ref / 3 <= ks[ch] <= 3 * ref and ch not in unsteady)))
+                        text += (
+                            f" (not steady at {_fmt(u.get('simulated_time_s'))} s: inflow "
+                            f"{_fmt(u.get('inflow_kg_per_s'))}, outflow {_fmt(u.get('outflow_kg_per_s'))} kg/s)"
+                        )
+                    rows.append(
+                        (
+                            ends[0],
+                            f"kappa, p = {p:g}, ch = {ch:g}",
+                            f"{ref:g} m²",
+                            "x3",
+                            text,
+                            _yes(ref / 3 <= ks[ch] <= 3 * ref and ch not in unsteady),
+                        )
+                    )
         chosen = float(cfg.permeability.chosen_ch or 1.0)
         if chosen in ks and p in (0.05, 0.2):
             ref, what = (4e-16, "mortar") if p == 0.05 else (4e-15, "ITZ")
-            rows.append(("T6", f"kappa chosen for {what} (calibrated ch = {chosen:g})", f"{ref:g} m²", "10 %",
-                         _fmt(ks[chosen], " m²"), _yes(abs(ks[chosen] - ref) <= 0.1 * ref)))
+            rows.append(
+                (
+                    "T6",
+                    f"kappa chosen for {what} (calibrated ch = {chosen:g})",
+                    f"{ref:g} m²",
+                    "10 %",
+                    _fmt(ks[chosen], " m²"),
+                    _yes(abs(ks[chosen] - ref) <= 0.1 * ref),
+                )
+            )
     cap = {cfg.specimen.kind: s for cfg, s in results if cfg.test == "capillary"}
     # a sorptivity case on a specimen stands in for the sorptivity stage its capillary case skipped
     # (configs/paper.yaml runs them side by side): Hall's S and the stage's share of P_c,max
@@ -181,26 +214,51 @@ def target_rows(results, scene_results):
     if "aggregate" in cap:
         s = hall("aggregate")
         ok = None if s is None or s_m is None else (0.341 <= s <= 0.461 and s < s_m)
-        rows.append(("T8", "sorptivity, mortar + aggregate", "0.401, below mortar", "15 %, below mortar",
-                     f"{_fmt(s)} (mortar {_fmt(s_m)})", _yes(ok)))
+        rows.append(
+            (
+                "T8",
+                "sorptivity, mortar + aggregate",
+                "0.401, below mortar",
+                "15 %, below mortar",
+                f"{_fmt(s)} (mortar {_fmt(s_m)})",
+                _yes(ok),
+            )
+        )
     if "itz" in cap:
         s = hall("itz")
         others = [hall(k) for k in cap if k not in ("itz", "mortar")] + [s_m]
         ok = None if s is None else (0.2208 <= s <= 0.3312 and all(o is None or s < o for o in others))
-        rows.append(("T9", "sorptivity, mortar + aggregate + ITZ", "0.276, the lowest", "20 %, the lowest",
-                     _fmt(s), _yes(ok)))
+        rows.append(
+            ("T9", "sorptivity, mortar + aggregate + ITZ", "0.276, the lowest", "20 %, the lowest", _fmt(s), _yes(ok))
+        )
     for kind, s in cap.items():
         p = s.get("pc_max_Pa")
         if s.get("sorptivity_test") is None and kind in sorp and p is not None:
             p = max(p, sorp[kind].get("pc_max_Pa") or 0.0)
-        rows.append(("T10", f"maximum capillary pressure, {kind}", "3.6 MPa", "15 %", _fmt(p and p / 1e6, " MPa"),
-                     _yes(_band(p, 3.06e6, 4.14e6))))
+        rows.append(
+            (
+                "T10",
+                f"maximum capillary pressure, {kind}",
+                "3.6 MPa",
+                "15 %",
+                _fmt(p and p / 1e6, " MPa"),
+                _yes(_band(p, 3.06e6, 4.14e6)),
+            )
+        )
     for sc, runs in scene_results:
         chk = scene_check(sc, runs)
         if chk:
             metric, vals, ok = chk
-            rows.append((sc.get("target", ""), f"{sc['name']}: {metric} along " + " < ".join(sc["expect"]["increasing"]),
-                         sc.get("paper", ""), "same order", ", ".join(_fmt(v) for v in vals), _yes(ok)))
+            rows.append(
+                (
+                    sc.get("target", ""),
+                    f"{sc['name']}: {metric} along " + " < ".join(sc["expect"]["increasing"]),
+                    sc.get("paper", ""),
+                    "same order",
+                    ", ".join(_fmt(v) for v in vals),
+                    _yes(ok),
+                )
+            )
     return rows
 
 
@@ -208,19 +266,32 @@ def write_report(path, results, scene_results, wall, rows=None):
     """report.md: the table of ``target_rows`` (``rows``, if the caller has them), the cases, the
     figures and the scenes."""
     rows = target_rows(results, scene_results) if rows is None else rows
-    lines = [f"# dempore_warp report ({len(results)} cases, {len(scene_results)} scenes, {wall:.0f} s, "
-             f"version {__version__})", "",
-             "Every number next to the paper's. 'no' rows are findings: docs/validation.md explains them.", "",
-             "| target | quantity | paper | band | measured | met? |", "|---|---|---|---|---|---|"]
+    lines = [
+        f"# dempore_warp report ({len(results)} cases, {len(scene_results)} scenes, {wall:.0f} s, "
+        f"version {__version__})",
+        "",
+        "Every number next to the paper's. 'no' rows are findings: docs/validation.md explains them.",
+        "",
+        "| target | quantity | paper | band | measured | met? |",
+        "|---|---|---|---|---|---|",
+    ]
     lines += [f"| {' | '.join(r)} |" for r in rows]
     missed = sorted({r[0] for r in rows if r[5] == "no"}, key=lambda t: int(t[1:]) if t[1:].isdigit() else 99)
     if missed:
         lines += ["", "Why the 'no' rows miss their band:", ""]
         lines += [f"- **{t}**: {why(t, results)}" for t in missed if t in WHY]
-    lines += ["", "## Cases", "", "| case | test | wall time (s) | status | specimen (fingerprint, source) |",
-              "|---|---|---|---|---|"]
-    lines += [f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} | "
-              f"{s.get('specimen_fingerprint', '')}, {s.get('specimen_source', '')} |" for cfg, s in results]
+    lines += [
+        "",
+        "## Cases",
+        "",
+        "| case | test | wall time (s) | status | specimen (fingerprint, source) |",
+        "|---|---|---|---|---|",
+    ]
+    lines += [
+        f"| {cfg.name} | {cfg.test} | {_fmt(s.get('wall_time_s'))} | {s.get('status', 'completed')} | "
+        f"{s.get('specimen_fingerprint', '')}, {s.get('specimen_source', '')} |"
+        for cfg, s in results
+    ]
     blas = sorted({s.get("specimen_blas") for _, s in results if s.get("specimen_blas")})
     if blas:  # a generated packing follows these (docs/reproducibility.md)
         lines += ["", "Generated packings relaxed with: " + " / ".join(blas) + "."]
@@ -231,9 +302,18 @@ def write_report(path, results, scene_results, wall, rows=None):
         for png in sorted(folder.glob("*.png")):
             lines.append(f"![{cfg.name}: {png.stem}]({png.relative_to(base)})")
     for sc, runs in scene_results:
-        lines += ["", f"## Scene {sc['name']} ({sc.get('target', '')})", "", sc.get("description", ""), "",
-                  "| variant | " + " | ".join(SCENE_METRICS) + " |", "|---" * (len(SCENE_METRICS) + 1) + "|"]
-        lines += [f"| {r['label']} | " + " | ".join(_fmt(r[k]) for k in SCENE_METRICS) + " |" for r in scene_rows(sc, runs)]
+        lines += [
+            "",
+            f"## Scene {sc['name']} ({sc.get('target', '')})",
+            "",
+            sc.get("description", ""),
+            "",
+            "| variant | " + " | ".join(SCENE_METRICS) + " |",
+            "|---" * (len(SCENE_METRICS) + 1) + "|",
+        ]
+        lines += [
+            f"| {r['label']} | " + " | ".join(_fmt(r[k]) for k in SCENE_METRICS) + " |" for r in scene_rows(sc, runs)
+        ]
         lines += ["", f"![{sc['name']}]({sc['name']}/comparison.png)"]
     with atomic_path(path) as tmp:
         tmp.write_text("\n".join(lines) + "\n")

@@ -27,6 +27,7 @@ Method ("random placement -> overlap relaxation -> common radius growth")
    below jamming (g ~ 0.97): discs touch (gaps < 1e-3 R) but barely overlap.
 `measure_porosity` (1000 x 1000 raster of cell centres) is the independent check.
 """
+
 from __future__ import annotations
 
 import csv
@@ -61,7 +62,7 @@ from .packing_core import (
 
 KINDS = ("mortar", "aggregate", "itz", "concrete")
 _COLUMNS = ("x", "y", "r", "phase", "clump")
-_TAU = 0.1      # smoothing length of the aggregate outline distance in the relaxation (x mean R)
+_TAU = 0.1  # smoothing length of the aggregate outline distance in the relaxation (x mean R)
 
 
 # ----------------------------------------------------------------------------- raster
@@ -123,7 +124,7 @@ def _outline_distance(X, Y, ax, ay, ar, nearest=32, chunk=65536):
     tree, r_max = cKDTree(np.column_stack([ax, ay])), float(ar.max())
     d = np.empty(px.shape)
     for a in range(0, len(px), chunk):
-        qx, qy = px[a:a + chunk], py[a:a + chunk]
+        qx, qy = px[a : a + chunk], py[a : a + chunk]
         dist, idx = tree.query(np.column_stack([qx, qy]), k=nearest)
         dc = (np.hypot(qx[:, None] - ax[idx], qy[:, None] - ay[idx]) - ar[idx]).min(axis=1)
         far = np.nonzero(dist[:, -1] - r_max <= dc)[0]  # a disc beyond the nearest may still win
@@ -131,7 +132,7 @@ def _outline_distance(X, Y, ax, ay, ar, nearest=32, chunk=65536):
             for t, cand in zip(far, tree.query_ball_point(np.column_stack([qx[far], qy[far]]), dc[far] + r_max)):
                 c = np.asarray(cand, dtype=np.intp)
                 dc[t] = min(dc[t], float((np.hypot(qx[t] - ax[c], qy[t] - ay[c]) - ar[c]).min()))
-        d[a:a + chunk] = dc
+        d[a : a + chunk] = dc
     return d.reshape(shape)
 
 
@@ -139,8 +140,11 @@ def _regions(p: Packing):
     """(aggregate discs (x, y, r) or None, ITZ width) from info, else from the phases (a CSV
     specimen: aggregate = phase-1 discs, ITZ width = 3 x the mean ITZ diameter)."""
     i, m = p.info or {}, p.phase == PHASE_AGGREGATE
-    agg = (tuple(np.asarray(i[k]) for k in ("aggregate_x", "aggregate_y", "aggregate_r"))
-           if "aggregate_x" in i else ((p.x[m], p.y[m], p.r[m]) if m.any() else None))
+    agg = (
+        tuple(np.asarray(i[k]) for k in ("aggregate_x", "aggregate_y", "aggregate_r"))
+        if "aggregate_x" in i
+        else ((p.x[m], p.y[m], p.r[m]) if m.any() else None)
+    )
     mi = p.phase == PHASE_ITZ
     w = float(i["itz_width"]) if "itz_width" in i else (6.0 * p.r[mi].mean() if mi.any() else 0.0)
     return agg, w
@@ -152,8 +156,10 @@ def _pocket_mask(p: Packing, agg, w, which):
 
     def mask(X, Y):
         ny, nx = np.shape(X)
-        return packer.pocket_masks(p.width, p.height, nx, ny, (np.column_stack(agg[:2]), agg[2]), w,
-                                   float(p.info["mortar_opening"]))[which]
+        return packer.pocket_masks(
+            p.width, p.height, nx, ny, (np.column_stack(agg[:2]), agg[2]), w, float(p.info["mortar_opening"])
+        )[which]
+
     return mask
 
 
@@ -203,11 +209,19 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-5, maxiter=4000, tick=None):
         D0 = np.hypot(P0[:, None, 0] - ak[None, :, 0], P0[:, None, 1] - ak[None, :, 1])
         ia, ka = np.nonzero(D0 < r[:, None] + ar[None, :] + skin)
         da0 = (D0 - ar[None, :]).min(axis=1) if len(ar) else np.zeros(m)
-        soft = _TAU * np.log(len(ar) + 1.0)             # soft-min lies below the min by < this
+        soft = _TAU * np.log(len(ar) + 1.0)  # soft-min lies below the min by < this
         ib = np.nonzero((da0 < lo + skin + soft) | (da0 > hi - skin))[0]
-        nb.update(P0=P0.copy(), i=i, j=j, kij=2.0 * r[i] * r[j] / (r[i] + r[j]), ia=ia, ka=ka,
-                  kak=2.0 * r[ia] * ar[ka] / (r[ia] + ar[ka]), ib=ib,
-                  idx=np.concatenate([i, j, ia]))
+        nb.update(
+            P0=P0.copy(),
+            i=i,
+            j=j,
+            kij=2.0 * r[i] * r[j] / (r[i] + r[j]),
+            ia=ia,
+            ka=ka,
+            kak=2.0 * r[ia] * ar[ka] / (r[ia] + ar[ka]),
+            ib=ib,
+            idx=np.concatenate([i, j, ia]),
+        )
 
     def fun(z):
         P = z.reshape(m, 2)
@@ -226,17 +240,17 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-5, maxiter=4000, tick=None):
         fa = (nb["kak"] * dla / dista)[:, None] * da
         w = np.vstack([-f, f, -fa])
         g = np.column_stack([np.bincount(nb["idx"], w[:, c], m) for c in (0, 1)])
-        if len(ib):                                     # virtual walls around the aggregate
+        if len(ib):  # virtual walls around the aggregate
             Db = P[ib, None, :] - ak[None, :, :]
             dist_b = np.maximum(np.hypot(Db[..., 0], Db[..., 1]), 1e-12)
-            s = dist_b - ar[None, :]                    # soft-min (length TAU) of the
-            s0 = s.min(axis=1)                          # distances: smooth in the cusps
+            s = dist_b - ar[None, :]  # soft-min (length TAU) of the
+            s0 = s.min(axis=1)  # distances: smooth in the cusps
             ex = np.exp(-(s - s0[:, None]) / _TAU)
             db = s0 - _TAU * np.log(ex.sum(axis=1))
             u = np.sum((ex / ex.sum(axis=1)[:, None] / dist_b)[..., None] * Db, axis=1)
             under = np.maximum(lo[ib] - db, 0.0)
             over = np.maximum(db - hi[ib], 0.0)
-            e += np.sum(r[ib] * (under ** 2 + over ** 2))  # 1/2 k x^2 with k = 2 R
+            e += np.sum(r[ib] * (under**2 + over**2))  # 1/2 k x^2 with k = 2 R
             g[ib] += (2.0 * r[ib] * (over - under))[:, None] * u
         return e, g.ravel()
 
@@ -249,9 +263,15 @@ def _relax(xy, r, W, H, agg, lo, hi, gtol=1e-5, maxiter=4000, tick=None):
         tick(count[0])
 
     with single_thread():  # L-BFGS-B's BLAS sums follow the thread count, and the packing with them
-        res = minimize(fun, np.clip(xy.ravel(), lb, ub), jac=True, method="L-BFGS-B",
-                       bounds=Bounds(lb, ub), callback=callback if tick is not None else None,
-                       options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-15, "maxcor": 20})
+        res = minimize(
+            fun,
+            np.clip(xy.ravel(), lb, ub),
+            jac=True,
+            method="L-BFGS-B",
+            bounds=Bounds(lb, ub),
+            callback=callback if tick is not None else None,
+            options={"maxiter": maxiter, "gtol": gtol, "ftol": 1e-15, "maxcor": 20},
+        )
     return res.x.reshape(m, 2), int(res.nit)
 
 
@@ -261,7 +281,7 @@ def _secant(f, x0, x1, tol, maxit, integer=False):
     ev = lambda x: hist.setdefault(x, f(x))  # noqa: E731
     a, b = min(x0, x1), max(x0, x1)
     fa, fb = ev(a), ev(b)
-    while fa * fb > 0 and len(hist) < maxit:            # extend until the root is bracketed
+    while fa * fb > 0 and len(hist) < maxit:  # extend until the root is bracketed
         step = max(1, int(round(1.6 * (b - a)))) if integer else 1.6 * (b - a)
         if fb > 0:
             a, fa, b = b, fb, b + step
@@ -283,23 +303,24 @@ def _secant(f, x0, x1, tol, maxit, integer=False):
 
 
 # ----------------------------------------------------------------------------- generator
-JAMMING = 0.8               # below this disc-area fraction a relaxed packing has no overlap
-PROGRESS_AFTER = 5.0        # s: the generation logs each relaxation after this
+JAMMING = 0.8  # below this disc-area fraction a relaxed packing has no overlap
+PROGRESS_AFTER = 5.0  # s: the generation logs each relaxation after this
 
 
 def _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, d_needed):
     return ConfigError(
         f"config keys 'specimen.porosity' / 'specimen.n_spheres': porosity {porosity:g} with {n_spheres} spheres "
         f"of d_min..d_max = {d_min:g}..{d_max:g} m needs discs of diameter ~{d_needed:.3g} m, as wide as the "
-        f"{width:g} x {height:g} m box: raise specimen.n_spheres or specimen.porosity")
+        f"{width:g} x {height:g} m box: raise specimen.n_spheres or specimen.porosity"
+    )
 
 
-EXACT_MAX_SPHERES = 2000   # generator "auto": the exact generator up to this many spheres, else "scalable"
+EXACT_MAX_SPHERES = 2000  # generator "auto": the exact generator up to this many spheres, else "scalable"
 GENERATORS = ("auto", "exact", "scalable")
 
 
 def pick_generator(generator, n_spheres):
-    """"exact" or "scalable" for a ``specimen.generator`` value ("auto": exact up to
+    """ "exact" or "scalable" for a ``specimen.generator`` value ("auto": exact up to
     EXACT_MAX_SPHERES spheres, where it takes seconds, the scalable one above)."""
     if generator not in GENERATORS:
         raise ConfigError(f"config key 'specimen.generator': got {generator!r}, allowed: one of {GENERATORS}")
@@ -308,11 +329,25 @@ def pick_generator(generator, n_spheres):
     return generator
 
 
-def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_spheres=400,
-                      d_min=0.25e-3, d_max=0.75e-3, porosity=0.05,
-                      aggregate_spheres=12, aggregate_size=3.0e-3,
-                      itz_layers=3, itz_d=0.25e-3, itz_porosity=0.20, log=None,
-                      generator="auto", grading=None) -> Packing:
+def generate_specimen(
+    kind: str,
+    *,
+    seed: int,
+    width=0.01,
+    height=0.01,
+    n_spheres=400,
+    d_min=0.25e-3,
+    d_max=0.75e-3,
+    porosity=0.05,
+    aggregate_spheres=12,
+    aggregate_size=3.0e-3,
+    itz_layers=3,
+    itz_d=0.25e-3,
+    itz_porosity=0.20,
+    log=None,
+    generator="auto",
+    grading=None,
+) -> Packing:
     """Generate a specimen (method: module docstring). kind: "mortar", "aggregate", "itz" or
     "concrete" (graded aggregates, grading.py; ``grading``: a config.GradingConfig or None for
     its defaults; n_spheres is then set by the box: the paper's 400 discs per 10 x 10 mm);
@@ -329,21 +364,39 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     if kind not in KINDS:
         raise ValueError(f"kind must be one of {KINDS}, got {kind!r}")
     if kind == "concrete":
-        return generate_concrete(seed=seed, width=width, height=height, d_min=d_min, d_max=d_max,
-                                 porosity=porosity, itz_layers=itz_layers, itz_d=itz_d,
-                                 itz_porosity=itz_porosity, grading=grading, log=log)
-    args = dict(width=width, height=height, d_min=d_min, d_max=d_max, n_spheres=n_spheres,
-                aggregate_spheres=aggregate_spheres, aggregate_size=aggregate_size,
-                itz_layers=itz_layers, itz_d=itz_d, porosity=porosity, itz_porosity=itz_porosity)
+        return generate_concrete(
+            seed=seed,
+            width=width,
+            height=height,
+            d_min=d_min,
+            d_max=d_max,
+            porosity=porosity,
+            itz_layers=itz_layers,
+            itz_d=itz_d,
+            itz_porosity=itz_porosity,
+            grading=grading,
+            log=log,
+        )
+    args = dict(
+        width=width,
+        height=height,
+        d_min=d_min,
+        d_max=d_max,
+        n_spheres=n_spheres,
+        aggregate_spheres=aggregate_spheres,
+        aggregate_size=aggregate_size,
+        itz_layers=itz_layers,
+        itz_d=itz_d,
+        porosity=porosity,
+        itz_porosity=itz_porosity,
+    )
     for name, v in args.items():
-        if not (np.isfinite(v) and v > 0 and (v < 1 or "porosity" not in name)) or \
-                (name == "d_max" and v < d_min):
-            raise ValueError(f"{name} = {v!r} out of range (lengths and counts > 0, "
-                             "0 < porosity < 1, d_max >= d_min)")
+        if not (np.isfinite(v) and v > 0 and (v < 1 or "porosity" not in name)) or (name == "d_max" and v < d_min):
+            raise ValueError(f"{name} = {v!r} out of range (lengths and counts > 0, 0 < porosity < 1, d_max >= d_min)")
     if pick_generator(generator, n_spheres) == "scalable":
         return _generate_scalable(kind, seed, log=log, **args)
     rng = np.random.default_rng(seed)
-    L = 0.25 * (d_min + d_max)                         # internal length unit: mean radius
+    L = 0.25 * (d_min + d_max)  # internal length unit: mean radius
     W, H, cells = width / L, height / L, 800
     X, Y = np.meshgrid(*_grid(W, H, cells))
     agg, agg_c, agg_r, w = None, np.zeros((0, 2)), np.zeros(0), 0.0
@@ -354,12 +407,14 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
         dist_grid = _outline_distance(X, Y, agg_c[:, 0], agg_c[:, 1], agg_r)
         mort_mask = dist_grid > w
     n_m = int(round(n_spheres * mort_mask.mean()))
-    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)     # nominal mortar radii
+    r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)  # nominal mortar radii
     if n_m < 1:
-        raise ValueError(f"specimen.n_spheres = {n_spheres}: no mortar sphere outside the aggregate and ITZ "
-                         f"({mort_mask.mean():.3g} of the box); raise specimen.n_spheres")
-    phi_sum = np.pi * np.sum(r0 ** 2) / (mort_mask.mean() * W * H)
-    loosest = 1.0 - GROWTH_RANGE[0] ** 2 * phi_sum      # exact below jamming: the discs do not overlap
+        raise ValueError(
+            f"specimen.n_spheres = {n_spheres}: no mortar sphere outside the aggregate and ITZ "
+            f"({mort_mask.mean():.3g} of the box); raise specimen.n_spheres"
+        )
+    phi_sum = np.pi * np.sum(r0**2) / (mort_mask.mean() * W * H)
+    loosest = 1.0 - GROWTH_RANGE[0] ** 2 * phi_sum  # exact below jamming: the discs do not overlap
     if porosity > loosest and GROWTH_RANGE[0] ** 2 * phi_sum < JAMMING:
         raise unreachable(porosity, f"at most {loosest:.4g}", n_spheres, d_min, d_max)
     t_start, seen = time.perf_counter(), {"n": 0, "last": time.perf_counter()}
@@ -367,18 +422,22 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     def progress(what):
         seen["n"] += 1
         if log is not None and time.perf_counter() - t_start > PROGRESS_AFTER:
-            log(f"  specimen: relaxation {seen['n']} ({what}), {n_spheres} spheres, "
-                f"{time.perf_counter() - t_start:.0f} s")
+            log(
+                f"  specimen: relaxation {seen['n']} ({what}), {n_spheres} spheres, "
+                f"{time.perf_counter() - t_start:.0f} s"
+            )
             seen["last"] = time.perf_counter()
 
-    def tick(iteration):                               # within a long relaxation
+    def tick(iteration):  # within a long relaxation
         now = time.perf_counter()
         if log is not None and now - seen["last"] > 2 * PROGRESS_AFTER:
-            log(f"  specimen: relaxation {seen['n'] + 1}, L-BFGS-B iteration {iteration}, {n_spheres} spheres, "
-                f"{now - t_start:.0f} s")
+            log(
+                f"  specimen: relaxation {seen['n'] + 1}, L-BFGS-B iteration {iteration}, {n_spheres} spheres, "
+                f"{now - t_start:.0f} s"
+            )
             seen["last"] = now
 
-    def sample(n, ok):                                 # rejection sampling of centres
+    def sample(n, ok):  # rejection sampling of centres
         out = np.empty((0, 2))
         while len(out) < n:
             c = rng.uniform([0, 0], [W, H], (4 * n + 16, 2))
@@ -392,24 +451,26 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     ri, pool, n_i = 0.5 * itz_d / L, np.zeros((0, 2)), 0
     if kind == "itz":
         itz_mask = (dist_grid > 0) & (dist_grid <= w)
-        a_disc = np.pi * ri * ri / (itz_mask.mean() * W * H)   # one disc / annulus area
+        a_disc = np.pi * ri * ri / (itz_mask.mean() * W * H)  # one disc / annulus area
         n_est = int(round((1 - itz_porosity) / a_disc))
         if n_est < 1:
-            raise ValueError(f"config key 'specimen.itz_porosity': got {itz_porosity:g}, which leaves no ITZ disc of "
-                             f"specimen.itz_d = {itz_d:g} m in the annulus; reachable: at most "
-                             f"{1 - a_disc:.4g}")
+            raise ValueError(
+                f"config key 'specimen.itz_porosity': got {itz_porosity:g}, which leaves no ITZ disc of "
+                f"specimen.itz_d = {itz_d:g} m in the annulus; reachable: at most "
+                f"{1 - a_disc:.4g}"
+            )
         pool = sample(3 * n_est + 50, lambda c: (da_of(c) > 0.5 * ri) & (da_of(c) < w - 0.5 * ri))
 
         def itz_alone(n):
-            xy, _ = _relax(pool[:n], np.full(n, ri), W, H, agg, np.full(n, -np.inf),
-                           np.full(n, w - ri), gtol=1e-4)
+            xy, _ = _relax(pool[:n], np.full(n, ri), W, H, agg, np.full(n, -np.inf), np.full(n, w - ri), gtol=1e-4)
             cov = _covered(xy[:, 0], xy[:, 1], np.full(n, ri), W, H, cells)
             return (1.0 - cov[itz_mask].mean()) - itz_porosity
 
         n_i, _ = _secant(itz_alone, n_est, n_est + 8, 1e-3, 6, integer=True)
 
-    xy_m = sample(n_m, (lambda c: da_of(c) > w + 0.5 * r0.max()) if agg is not None
-                  else (lambda c: np.ones(len(c), bool)))
+    xy_m = sample(
+        n_m, (lambda c: da_of(c) > w + 0.5 * r0.max()) if agg is not None else (lambda c: np.ones(len(c), bool))
+    )
     state = {"xy": np.vstack([xy_m, pool[:n_i]]), "iters": 0, "evals": 0}
 
     def joint(g, n, sh):
@@ -417,13 +478,12 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
         warm start; returns the (mortar, ITZ) porosity errors on the generator's raster."""
         if (g, n, sh) not in state:
             xy = state["xy"][: n_m + n]
-            if n > len(xy) - n_m:                         # more ITZ discs: from the pool
-                xy = np.vstack([xy, pool[len(xy) - n_m: n]])
+            if n > len(xy) - n_m:  # more ITZ discs: from the pool
+                xy = np.vstack([xy, pool[len(xy) - n_m : n]])
             rr = np.concatenate([g * r0, np.full(n, ri)])
             if 2.0 * rr.max() >= min(W, H):
                 raise _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, 2.0 * rr.max() * L)
-            lo = np.concatenate([w + sh + g * r0 if kind == "itz" else np.full(n_m, -np.inf),
-                                 np.full(n, -np.inf)])
+            lo = np.concatenate([w + sh + g * r0 if kind == "itz" else np.full(n_m, -np.inf), np.full(n, -np.inf)])
             hi = np.concatenate([np.full(n_m, np.inf), np.full(n, w + sh - ri)])
             xy, it = _relax(xy, rr, W, H, agg, lo, hi, tick=tick if log is not None else None)
             cov = _covered(xy[:, 0], xy[:, 1], rr, W, H, cells)
@@ -447,17 +507,17 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
             raise unreachable(porosity, f"{densest:.4g} to {loose:.4g}", n_spheres, d_min, d_max)
         return e
 
-    g = math.sqrt((1.0 - porosity) / phi_sum)           # no-overlap estimate
+    g = math.sqrt((1.0 - porosity) / phi_sum)  # no-overlap estimate
     g1, sh = g * (1.12 if porosity < 0.15 else 1.04), 0.0
-    for _ in range(3 if kind == "itz" else 1):        # alternate: g (mortar); n, shift (ITZ)
+    for _ in range(3 if kind == "itz" else 1):  # alternate: g (mortar); n, shift (ITZ)
         g, _ = _secant(mortar_error, g, g1, 5e-4, 12)
         g = min(max(g, GROWTH_RANGE[0]), GROWTH_RANGE[1])
         e_m, e_i = joint(g, n_i, sh)
-        if abs(e_i) > 1.5e-3:                          # ITZ count: coarse, ~0.6 % per disc
+        if abs(e_i) > 1.5e-3:  # ITZ count: coarse, ~0.6 % per disc
             n1 = n_i + int(np.sign(e_i)) * max(1, int(round(abs(e_i) / (0.8 * a_disc))))
             n_i, _ = _secant(lambda k: joint(g, k, sh)[1], n_i, n1, 1.5e-3, 6, integer=True)
             e_m, e_i = joint(g, n_i, sh)
-        if abs(e_i) > 5e-4:                            # interface shift: fine, ~0.1 % per um
+        if abs(e_i) > 5e-4:  # interface shift: fine, ~0.1 % per um
             sh, _ = _secant(lambda t: -joint(g, n_i, t)[1], sh, sh - 4.0 * e_i, 5e-4, 5)
             e_m, e_i = joint(g, n_i, sh)
         if abs(e_m) <= 5e-4:
@@ -468,9 +528,11 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     if abs(e_m) > POROSITY_TOLERANCE:
         raise unreachable(porosity, f"the generator got {porosity + e_m:.4g} at best", n_spheres, d_min, d_max)
     if kind == "itz" and abs(e_i) > POROSITY_TOLERANCE:
-        raise ValueError(f"specimen.itz_porosity = {itz_porosity:g} cannot be reached with {n_i} discs of "
-                         f"specimen.itz_d = {itz_d:g} m in {itz_layers} layers: the generator got "
-                         f"{itz_porosity + e_i:.4g} at best")
+        raise ValueError(
+            f"specimen.itz_porosity = {itz_porosity:g} cannot be reached with {n_i} discs of "
+            f"specimen.itz_d = {itz_d:g} m in {itz_layers} layers: the generator got "
+            f"{itz_porosity + e_i:.4g} at best"
+        )
 
     n_a = len(agg_r)
     x, y = (np.concatenate([xy[:, k], agg_c[:, k]]) * L for k in (0, 1))
@@ -479,25 +541,66 @@ def generate_specimen(kind: str, *, seed: int, width=0.01, height=0.01, n_sphere
     clump = np.repeat(np.int32([-1, 0]), [n_m + n_i, n_a])
     z, ov, zn = contact_stats(x, y, r, clump)
     zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    info = dict(kind=kind, seed=seed, generator_cells=cells, growth_factor=float(g),
-                growth_factor_itz=1.0, relaxations=state["evals"], relax_iterations=state["iters"],
-                n_mortar=n_m, n_itz=n_i, n_aggregate=n_a, coordination=z, coordination_near=zn,
-                mean_overlap_over_R=ov, coordination_mortar=zm, mean_overlap_over_R_mortar=ovm,
-                d_min=d_min, d_max=d_max, d_mortar_min=float(2 * r[:n_m].min()),
-                d_mortar_max=float(2 * r[:n_m].max()), porosity_target=porosity,
-                porosity_estimate=float(porosity + e_m), blas="; ".join(kernels()))
+    info = dict(
+        kind=kind,
+        seed=seed,
+        generator_cells=cells,
+        growth_factor=float(g),
+        growth_factor_itz=1.0,
+        relaxations=state["evals"],
+        relax_iterations=state["iters"],
+        n_mortar=n_m,
+        n_itz=n_i,
+        n_aggregate=n_a,
+        coordination=z,
+        coordination_near=zn,
+        mean_overlap_over_R=ov,
+        coordination_mortar=zm,
+        mean_overlap_over_R_mortar=ovm,
+        d_min=d_min,
+        d_max=d_max,
+        d_mortar_min=float(2 * r[:n_m].min()),
+        d_mortar_max=float(2 * r[:n_m].max()),
+        porosity_target=porosity,
+        porosity_estimate=float(porosity + e_m),
+        blas="; ".join(kernels()),
+    )
     if agg is not None:
-        info.update(aggregate_x=(agg_c[:, 0] * L).tolist(), aggregate_y=(agg_c[:, 1] * L).tolist(),
-                    aggregate_r=(agg_r * L).tolist(), aggregate_size=aggregate_size,
-                    itz_width=w * L)
+        info.update(
+            aggregate_x=(agg_c[:, 0] * L).tolist(),
+            aggregate_y=(agg_c[:, 1] * L).tolist(),
+            aggregate_r=(agg_r * L).tolist(),
+            aggregate_size=aggregate_size,
+            itz_width=w * L,
+        )
     if kind == "itz":
-        info.update(itz_d=itz_d, itz_layers=int(itz_layers), itz_porosity_target=itz_porosity,
-                    itz_porosity_estimate=float(itz_porosity + e_i), itz_interface_shift_m=sh * L)
+        info.update(
+            itz_d=itz_d,
+            itz_layers=int(itz_layers),
+            itz_porosity_target=itz_porosity,
+            itz_porosity_estimate=float(itz_porosity + e_i),
+            itz_interface_shift_m=sh * L,
+        )
     return Packing(x, y, r, phase, clump, float(width), float(height), info)
 
 
-def _generate_scalable(kind, seed, *, width, height, n_spheres, d_min, d_max, porosity, aggregate_spheres,
-                       aggregate_size, itz_layers, itz_d, itz_porosity, log=None) -> Packing:
+def _generate_scalable(
+    kind,
+    seed,
+    *,
+    width,
+    height,
+    n_spheres,
+    d_min,
+    d_max,
+    porosity,
+    aggregate_spheres,
+    aggregate_size,
+    itz_layers,
+    itz_d,
+    itz_porosity,
+    log=None,
+) -> Packing:
     """generate_specimen with generator "scalable" (packer.py): the same steps, aggregate and
     phases as the exact generator, for any sphere count; another packing for the same seed."""
     rng = np.random.default_rng(seed)
@@ -510,18 +613,48 @@ def _generate_scalable(kind, seed, *, width, height, n_spheres, d_min, d_max, po
     mort_frac = packer.region_fractions(W, H, PACK_CELL, fixed, w)[0]
     n_m = int(round(n_spheres * mort_frac))
     if n_m < 1:
-        raise ValueError(f"specimen.n_spheres = {n_spheres}: no mortar sphere outside the aggregate and ITZ; "
-                         "raise specimen.n_spheres")
+        raise ValueError(
+            f"specimen.n_spheres = {n_spheres}: no mortar sphere outside the aggregate and ITZ; "
+            "raise specimen.n_spheres"
+        )
     r0 = rng.uniform(d_min, d_max, n_m) / (2 * L)
-    phi_sum = np.pi * np.sum(r0 ** 2) / (mort_frac * W * H)
+    phi_sum = np.pi * np.sum(r0**2) / (mort_frac * W * H)
     if 2.0 * GROWTH_RANGE[1] * r0.max() >= min(W, H):
         raise _too_few_spheres(porosity, n_spheres, d_min, d_max, width, height, 2.0 * r0.max() * L)
-    out = packer.pack(rng, W, H, r0, porosity, first_growth(porosity, phi_sum), fixed=fixed, w=w,
-                      ri=0.5 * itz_d / L if kind == "itz" else 0.0, itz_porosity=itz_porosity,
-                      cell=PACK_CELL, growth_range=GROWTH_RANGE, log=log)
-    return assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max,
-                     dict(aggregate_size=aggregate_size, itz_d=itz_d, itz_layers=int(itz_layers),
-                          itz_porosity_target=itz_porosity, itz_width=w * L))
+    out = packer.pack(
+        rng,
+        W,
+        H,
+        r0,
+        porosity,
+        first_growth(porosity, phi_sum),
+        fixed=fixed,
+        w=w,
+        ri=0.5 * itz_d / L if kind == "itz" else 0.0,
+        itz_porosity=itz_porosity,
+        cell=PACK_CELL,
+        growth_range=GROWTH_RANGE,
+        log=log,
+    )
+    return assemble(
+        kind,
+        seed,
+        out,
+        fixed,
+        L,
+        width,
+        height,
+        porosity,
+        d_min,
+        d_max,
+        dict(
+            aggregate_size=aggregate_size,
+            itz_d=itz_d,
+            itz_layers=int(itz_layers),
+            itz_porosity_target=itz_porosity,
+            itz_width=w * L,
+        ),
+    )
 
 
 def fingerprint(p: Packing) -> str:
@@ -535,8 +668,8 @@ def fingerprint(p: Packing) -> str:
 
 
 # ----------------------------------------------------------------------------- checks
-MIN_SPHERES = 4         # a Delaunay network with interior VPs, and a bonded specimen between plates
-WALL_TOLERANCE = 1e-3   # a disc may cross a box wall by this fraction of its radius (round-off)
+MIN_SPHERES = 4  # a Delaunay network with interior VPs, and a bonded specimen between plates
+WALL_TOLERANCE = 1e-3  # a disc may cross a box wall by this fraction of its radius (round-off)
 
 
 def check_geometry(p: Packing, where="specimen") -> None:
@@ -547,8 +680,9 @@ def check_geometry(p: Packing, where="specimen") -> None:
     or two spheres at the same centre."""
     box = "the box [0, %g] x [0, %g] m (specimen.width, specimen.height)" % (p.width, p.height)
     if not (math.isfinite(p.width) and math.isfinite(p.height) and p.width > 0 and p.height > 0):
-        raise ValueError(f"{where}: the box {p.width!r} x {p.height!r} m must be positive "
-                         "(specimen.width, specimen.height)")
+        raise ValueError(
+            f"{where}: the box {p.width!r} x {p.height!r} m must be positive (specimen.width, specimen.height)"
+        )
     if p.n < MIN_SPHERES:
         raise ValueError(f"{where}: {p.n} sphere(s); a test needs at least {MIN_SPHERES}")
 
@@ -566,21 +700,25 @@ def check_geometry(p: Packing, where="specimen") -> None:
         raise ValueError(f"{where}: {at(first(bad))}: the radius must be > 0")
     bad = ~((p.x > 0) & (p.x < p.width) & (p.y > 0) & (p.y < p.height))
     if bad.any():
-        raise ValueError(f"{where}: {at(first(bad))}: the centre is not strictly inside {box} "
-                         f"({int(bad.sum())} sphere(s) outside)")
+        raise ValueError(
+            f"{where}: {at(first(bad))}: the centre is not strictly inside {box} ({int(bad.sum())} sphere(s) outside)"
+        )
     tol = WALL_TOLERANCE * p.r
     out = np.maximum.reduce([p.r - p.x, p.x + p.r - p.width, p.r - p.y, p.y + p.r - p.height])
     bad = out > tol
     if bad.any():
         k = first(bad)
-        raise ValueError(f"{where}: {at(k)}: the disc crosses a wall of {box} by {out[k]:.3g} m "
-                         f"({out[k] / p.r[k]:.3g} of its radius; at most {WALL_TOLERANCE:g}); "
-                         f"{int(bad.sum())} disc(s) cross a wall")
+        raise ValueError(
+            f"{where}: {at(k)}: the disc crosses a wall of {box} by {out[k]:.3g} m "
+            f"({out[k] / p.r[k]:.3g} of its radius; at most {WALL_TOLERANCE:g}); "
+            f"{int(bad.sum())} disc(s) cross a wall"
+        )
     pairs = cKDTree(np.column_stack([p.x, p.y])).query_pairs(1e-6 * float(p.r.min()), output_type="ndarray")
     if len(pairs):
         i, j = sorted(int(v) for v in pairs[0])
-        raise ValueError(f"{where}: {at(j)}: same centre as sphere {i} (CSV line {i + 2}); "
-                         f"{len(pairs)} duplicate pair(s)")
+        raise ValueError(
+            f"{where}: {at(j)}: same centre as sphere {i} (CSV line {i + 2}); {len(pairs)} duplicate pair(s)"
+        )
 
 
 # ----------------------------------------------------------------------------- CSV IO
@@ -615,11 +753,21 @@ def load_csv(path, width=None, height=None) -> Packing:
                 v = float(t)
             except ValueError:
                 v = None
-            bad = ("missing" if not t else "not a number" if v is None
-                   else "not finite" if not math.isfinite(v)
-                   else "radius must be > 0" if c == "r" and v <= 0
-                   else "not an integer" if c in ("phase", "clump") and v != int(v)
-                   else "phase must be 0, 1 or 2" if c == "phase" and v not in (0, 1, 2) else "")
+            bad = (
+                "missing"
+                if not t
+                else "not a number"
+                if v is None
+                else "not finite"
+                if not math.isfinite(v)
+                else "radius must be > 0"
+                if c == "r" and v <= 0
+                else "not an integer"
+                if c in ("phase", "clump") and v != int(v)
+                else "phase must be 0, 1 or 2"
+                if c == "phase" and v not in (0, 1, 2)
+                else ""
+            )
             if bad:
                 raise ValueError(f"{path}: line {ln}: column {c!r}: {bad}: {t!r}")
             cols[c].append(v)
@@ -627,10 +775,16 @@ def load_csv(path, width=None, height=None) -> Packing:
         raise ValueError(f"{path}: line 2: no data rows")
     x, y, r = (np.array(cols[c], dtype=np.float64) for c in ("x", "y", "r"))
 
-    def round_out(v):                                   # up to the next 0.1 mm (1e-9 m slack)
+    def round_out(v):  # up to the next 0.1 mm (1e-9 m slack)
         return math.ceil((v - 1e-9) / 1e-4) / 1e4
 
-    return Packing(x, y, r, cols["phase"], cols["clump"],
-                   float(width) if width is not None else round_out(float(np.max(x + r))),
-                   float(height) if height is not None else round_out(float(np.max(y + r))),
-                   {"source": str(path)})
+    return Packing(
+        x,
+        y,
+        r,
+        cols["phase"],
+        cols["clump"],
+        float(width) if width is not None else round_out(float(np.max(x + r))),
+        float(height) if height is not None else round_out(float(np.max(y + r))),
+        {"source": str(path)},
+    )

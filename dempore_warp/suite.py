@@ -57,8 +57,10 @@ def is_suite(path) -> bool:
 
 
 def _overrides(mapping):
-    return [f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
-            for k, v in (mapping or {}).items()]
+    return [
+        f"{k}={yaml.safe_dump(v, default_flow_style=True).strip().removesuffix('...').strip()}"
+        for k, v in (mapping or {}).items()
+    ]
 
 
 def _load(base, entry, where, extra):
@@ -69,8 +71,10 @@ def _load(base, entry, where, extra):
         raise ConfigError(f"suite key '{where}.{sorted(unknown)[0]}': unknown, allowed: {sorted(CASE_KEYS)}")
     path = base / entry["config"]
     if not path.exists():
-        raise ConfigError(f"suite key '{where}.config': got {entry['config']!r}, allowed: a file next to the suite "
-                          f"({path} does not exist)")
+        raise ConfigError(
+            f"suite key '{where}.config': got {entry['config']!r}, allowed: a file next to the suite "
+            f"({path} does not exist)"
+        )
     return load_config(path, _overrides(entry.get("set")) + list(extra))
 
 
@@ -81,8 +85,10 @@ def _case_seeds(entry, cfg, where):
     if text is None:
         return None
     if cfg.test not in SEED_SWEEP_TESTS:
-        raise ConfigError(f"suite key '{where}.seeds': the case's test is {cfg.test!r}; seeds batch the "
-                          f"{', '.join(SEED_SWEEP_TESTS)} test only")
+        raise ConfigError(
+            f"suite key '{where}.seeds': the case's test is {cfg.test!r}; seeds batch the "
+            f"{', '.join(SEED_SWEEP_TESTS)} test only"
+        )
     if isinstance(text, list):
         text = ",".join(str(v) for v in text)
     try:
@@ -109,17 +115,23 @@ def seed_sweep(cfg, seeds, log=print):
     peaks = np.array([r["peak_stress_Pa"] if r["peak_stress_Pa"] is not None else np.nan for r in runs], float)
     ok = peaks[np.isfinite(peaks)]
     stats = seed_stats(runs)[0]
-    result = {"seeds": [int(s) for s in seeds], "peak_stress_Pa": peaks.tolist(),
-              "youngs_modulus_Pa": [r["youngs_modulus_Pa"] for r in runs],
-              "specimen_fingerprint": [r["specimen_fingerprint"] for r in runs],
-              "peak_stress_mean_Pa": stats["peak_stress_mean_Pa"],
-              "peak_stress_std_Pa": stats["peak_stress_std_Pa"],
-              "wall_time_s": time.perf_counter() - t0,
-              "status": "interrupted" if any(r.get("status") == "interrupted" for r in runs) else "completed"}
+    result = {
+        "seeds": [int(s) for s in seeds],
+        "peak_stress_Pa": peaks.tolist(),
+        "youngs_modulus_Pa": [r["youngs_modulus_Pa"] for r in runs],
+        "specimen_fingerprint": [r["specimen_fingerprint"] for r in runs],
+        "peak_stress_mean_Pa": stats["peak_stress_mean_Pa"],
+        "peak_stress_std_Pa": stats["peak_stress_std_Pa"],
+        "wall_time_s": time.perf_counter() - t0,
+        "status": "interrupted" if any(r.get("status") == "interrupted" for r in runs) else "completed",
+    }
     write_json(Path(cfg.output.dir) / "seed_sweep.json", result)
     sd = result["peak_stress_std_Pa"]
-    log(f"{cfg.name}: peak {result['peak_stress_mean_Pa'] / 1e6:.2f}" + (f" +- {sd / 1e6:.2f}" if sd else "")
-        + f" MPa over {len(ok)} seeds in {result['wall_time_s']:.0f} s")
+    log(
+        f"{cfg.name}: peak {result['peak_stress_mean_Pa'] / 1e6:.2f}"
+        + (f" +- {sd / 1e6:.2f}" if sd else "")
+        + f" MPa over {len(ok)} seeds in {result['wall_time_s']:.0f} s"
+    )
     return result
 
 
@@ -146,11 +158,18 @@ def _run_job(job, log=None):
         return run_case_seeds(cfg, seeds, log=log)
     try:
         if STOP["requested"]:  # this worker was told to stop: a case still queued to it does not start
-            return {"name": cfg.name, "test": cfg.test, "status": "interrupted",
-                    "stop_reason": "not started: the suite was interrupted"}
+            return {
+                "name": cfg.name,
+                "test": cfg.test,
+                "status": "interrupted",
+                "stop_reason": "not started: the suite was interrupted",
+            }
         print(f"{title}: started", flush=True)
-        return run_case_seeds(cfg, seeds, log=(lambda *a, **k: None) if quiet else
-                              (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)))
+        return run_case_seeds(
+            cfg,
+            seeds,
+            log=(lambda *a, **k: None) if quiet else (lambda *a, **k: print(f"[{cfg.name}]", *a, **k, flush=True)),
+        )
     finally:
         if main:
             signal.signal(signal.SIGTERM, stop_between_tasks)
@@ -165,8 +184,11 @@ def _run_all(jobs_list, jobs, log, quiet=False, scheduler=None):
         """The suite's progress line: cases done, elapsed, an ETA from the mean case so far."""
         wall = time.perf_counter() - t0
         eta = f", ETA ~{fmt_duration(wall / done * (n - done))}" if 0 < done < n else ""
-        log(f"suite: {done}/{n} cases done ({done / n:.0%}), {fmt_duration(wall)} elapsed{eta}"
-            + (f"; next {next_name}" if next_name else "") + (f"; {finished_name} done" if finished_name else ""))
+        log(
+            f"suite: {done}/{n} cases done ({done / n:.0%}), {fmt_duration(wall)} elapsed{eta}"
+            + (f"; next {next_name}" if next_name else "")
+            + (f"; {finished_name} done" if finished_name else "")
+        )
 
     if scheduler is None and (jobs <= 1 or len(jobs_list) <= 1):
         out = []
@@ -246,8 +268,9 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
         variants = []
         for j, v in enumerate(sc.get("variants") or []):
             entry = {"config": sc["config"], "set": {**(sc.get("set") or {}), **(v.get("set") or {})}}
-            variants.append((v.get("label", f"variant {j}"), _load(base, entry, f"scenes[{k}].variants[{j}]",
-                                                                     overrides)))
+            variants.append(
+                (v.get("label", f"variant {j}"), _load(base, entry, f"scenes[{k}].variants[{j}]", overrides))
+            )
         scenes.append((sc, variants))
     out = check_run_dir(out, "suite output folder (--out or the suite's 'out')")
     with RunLock(out):
@@ -263,8 +286,7 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
                 jobs_list.append((cfg, f"scene {sc['name']}: {label}", None))
         first = _first_alike(jobs_list)
         ran = _run_all([j for k, j in enumerate(jobs_list) if first[k] == k], jobs, log, quiet, scheduler)
-        summaries = _share_alike(jobs_list, first, dict(zip([k for k in range(len(first)) if first[k] == k], ran)),
-                                 log)
+        summaries = _share_alike(jobs_list, first, dict(zip([k for k in range(len(first)) if first[k] == k], ran)), log)
         results = [(cfg, summ) for (cfg, _, _), summ in zip(jobs_list[: len(cases)], summaries)]
         scene_results, k = [], len(cases)
         for sc, variants in scenes:
@@ -275,11 +297,20 @@ def run_suite(path, overrides=(), out=None, log=print, jobs=1, quiet=False, sche
         wall = time.perf_counter() - t0
         rows = target_rows(results, scene_results)
         report = write_report(out / "report.md", results, scene_results, wall, rows)
-        write_json(out / "suite_summary.json", {"suite": data["suite"], "wall_time_s": wall, "cases": [
-            {"name": c.name, "test": c.test, "dir": str(Path(c.output.dir).relative_to(out))} for c, _ in results],
-            # report.md's table, for scripts: one dict per row, met "yes" / "no" / "n/a"
-            "targets": [dict(zip(ROW_KEYS, r)) for r in rows],
-            "scenes": [{"name": sc["name"], "rows": scene_rows(sc, runs)} for sc, runs in scene_results]})
+        write_json(
+            out / "suite_summary.json",
+            {
+                "suite": data["suite"],
+                "wall_time_s": wall,
+                "cases": [
+                    {"name": c.name, "test": c.test, "dir": str(Path(c.output.dir).relative_to(out))}
+                    for c, _ in results
+                ],
+                # report.md's table, for scripts: one dict per row, met "yes" / "no" / "n/a"
+                "targets": [dict(zip(ROW_KEYS, r)) for r in rows],
+                "scenes": [{"name": sc["name"], "rows": scene_rows(sc, runs)} for sc, runs in scene_results],
+            },
+        )
         log(f"suite {data['suite']}: {len(results)} cases, {len(scene_results)} scenes in {wall:.0f} s -> {report}")
         return report
 
@@ -293,10 +324,15 @@ def _plot_scene(folder, sc, runs):
             curves.append((label, {k: f["curve"][k][()] for k in f["curve"]}))
     folder.mkdir(parents=True, exist_ok=True)
     key = sc.get("plot", "absorbed_m")
-    labels = {"absorbed_m": ("absorbed depth i (mm)", 1e3), "saturated_fraction": ("saturated VPs (fraction)", 1.0),
-              "mean_saturation": ("mean liquid fraction", 1.0), "saturated_height_m": ("saturated zone (mm)", 1e3)}
+    labels = {
+        "absorbed_m": ("absorbed depth i (mm)", 1e3),
+        "saturated_fraction": ("saturated VPs (fraction)", 1.0),
+        "mean_saturation": ("mean liquid fraction", 1.0),
+        "saturated_height_m": ("saturated zone (mm)", 1e3),
+    }
     ylabel, scale = labels.get(key, (key, 1.0))
-    plot_uptake(folder / "comparison.png", curves, f"{sc['name']} ({sc.get('target', '')})", key=key,
-                ylabel=ylabel, scale=scale)
+    plot_uptake(
+        folder / "comparison.png", curves, f"{sc['name']} ({sc.get('target', '')})", key=key, ylabel=ylabel, scale=scale
+    )
     with atomic_path(folder / "scene.yaml") as tmp:
         tmp.write_text(yaml.safe_dump({"scene": sc, "rows": scene_rows(sc, runs)}, sort_keys=False))

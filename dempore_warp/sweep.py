@@ -56,7 +56,8 @@ def batch_keys(test=None):
     """The config keys a batch may vary per specimen ('dem.tensile_strength', ...), of one test or all."""
     tests = [test] if test else list(BATCHED_TESTS)
     return [f"specimen.{k}" for k in SPECIMEN_SWEEPABLE] + [
-        f"{BATCHED_TESTS[t][0]}.{k}" for t in tests for k in BATCHED_TESTS[t][1]]
+        f"{BATCHED_TESTS[t][0]}.{k}" for t in tests for k in BATCHED_TESTS[t][1]
+    ]
 
 
 def parse_seeds(text):
@@ -80,8 +81,10 @@ def parse_param(text):
     key, sep, values = str(text).partition("=")
     key = key.strip()
     if not sep or not key or not values.strip():
-        raise ConfigError(f"--param {text!r}: expected KEY=V1,V2,... with KEY a config key, e.g. "
-                          f"dem.tensile_strength=20e6,28e6 or specimen.porosity=0.05,0.1")
+        raise ConfigError(
+            f"--param {text!r}: expected KEY=V1,V2,... with KEY a config key, e.g. "
+            f"dem.tensile_strength=20e6,28e6 or specimen.porosity=0.05,0.1"
+        )
     if key == "specimen.seed":
         raise ConfigError(f"--param {text!r}: the seeds are --seeds (e.g. --seeds 1-8)")
     try:
@@ -125,9 +128,11 @@ def sweep_configs(raw, base_dir, seeds, param=None, overrides=()):
             cfg = config_from_dict(trial, base_dir=base_dir)
         except ConfigError as exc:
             raise ConfigError(f"{exc}" + (f" (--param {key}={value!r})" if key else "")) from None
-        if (cfg.test == "permeability" and isinstance(cfg.network.ch, list) and len(cfg.network.ch) > 1):
-            raise ConfigError(f"config key 'network.ch': the sweep {cfg.network.ch} in the config; a batched sweep "
-                              f"takes one value a specimen (--param network.ch=... or --set network.ch=...)")
+        if cfg.test == "permeability" and isinstance(cfg.network.ch, list) and len(cfg.network.ch) > 1:
+            raise ConfigError(
+                f"config key 'network.ch': the sweep {cfg.network.ch} in the config; a batched sweep "
+                f"takes one value a specimen (--param network.ch=... or --set network.ch=...)"
+            )
         cfgs.append(cfg)
         labels.append({"seed": seed, **({key: value} if key else {})})
     return cfgs, labels
@@ -221,12 +226,25 @@ def run_batched(cfgs, batch=None, log=print, jobs=None):
 
 
 # the numbers of a sorptivity or capillary run whose seed mean and standard deviation a sweep gives
-STAT_FIELDS = ("sorptivity_mm_per_sqrt_min", "absorbed_final_mm", "pc_max_Pa", "saturated_height_final_mm",
-               "mean_saturation_final", "time_to_full_saturation_s")
+STAT_FIELDS = (
+    "sorptivity_mm_per_sqrt_min",
+    "absorbed_final_mm",
+    "pc_max_Pa",
+    "saturated_height_final_mm",
+    "mean_saturation_final",
+    "time_to_full_saturation_s",
+)
 BATCH_FIELDS = {
     "permeability": ("permeability_m2", "flow_rate_m3_per_s", "steady", "steady_mismatch", "max_reynolds", "steps"),
-    "uniaxial": ("peak_stress_Pa", "youngs_modulus_Pa", "strain_at_peak", "broken_bonds_at_peak", "bonds_initial",
-                 "steps")}
+    "uniaxial": (
+        "peak_stress_Pa",
+        "youngs_modulus_Pa",
+        "strain_at_peak",
+        "broken_bonds_at_peak",
+        "bonds_initial",
+        "steps",
+    ),
+}
 VOLATILE = ("wall_time_s", "specimen_blas", "dempore_warp_version")  # not a result: left out of a run's row
 
 
@@ -241,17 +259,28 @@ def seed_stats(rows, key=None):
         if "permeability_m2" in rs[0]:
             k = np.array([r["permeability_m2"] for r in rs], float)
             ok = k[np.isfinite(k) & (k > 0)]
-            stats.append({**({key: value} if key else {}), "specimens": len(rs),
-                          "steady": sum(bool(r["steady"]) for r in rs),
-                          "permeability_mean_m2": float(k.mean()),
-                          "permeability_std_m2": float(k.std(ddof=1)) if len(k) > 1 else None,
-                          "permeability_geomean_m2": float(np.exp(np.log(ok).mean())) if len(ok) else None})
+            stats.append(
+                {
+                    **({key: value} if key else {}),
+                    "specimens": len(rs),
+                    "steady": sum(bool(r["steady"]) for r in rs),
+                    "permeability_mean_m2": float(k.mean()),
+                    "permeability_std_m2": float(k.std(ddof=1)) if len(k) > 1 else None,
+                    "permeability_geomean_m2": float(np.exp(np.log(ok).mean())) if len(ok) else None,
+                }
+            )
             continue
         if "peak_stress_Pa" not in rs[0]:  # a test run one specimen a task: the mean and std of its numbers
             st = {**({key: value} if key else {}), "specimens": len(rs)}
             for name in STAT_FIELDS:
-                v = np.array([r[name] for r in rs if isinstance(r.get(name), (int, float))
-                              and not isinstance(r.get(name), bool)], float)
+                v = np.array(
+                    [
+                        r[name]
+                        for r in rs
+                        if isinstance(r.get(name), (int, float)) and not isinstance(r.get(name), bool)
+                    ],
+                    float,
+                )
                 if name in rs[0]:
                     st[f"{name}_mean"] = float(v.mean()) if len(v) else None
                     st[f"{name}_std"] = float(v.std(ddof=1)) if len(v) > 1 else None
@@ -260,11 +289,16 @@ def seed_stats(rows, key=None):
         peaks = np.array([r["peak_stress_Pa"] for r in rs if r["peak_stress_Pa"] is not None], float)
         emods = np.array([r["youngs_modulus_Pa"] for r in rs], float)
         emods = emods[np.isfinite(emods)]
-        stats.append({**({key: value} if key else {}), "specimens": len(rs),
-                      "peak_stress_mean_Pa": float(peaks.mean()) if len(peaks) else None,
-                      "peak_stress_std_Pa": float(peaks.std(ddof=1)) if len(peaks) > 1 else None,
-                      "youngs_modulus_mean_Pa": float(emods.mean()) if len(emods) else None,
-                      "youngs_modulus_std_Pa": float(emods.std(ddof=1)) if len(emods) > 1 else None})
+        stats.append(
+            {
+                **({key: value} if key else {}),
+                "specimens": len(rs),
+                "peak_stress_mean_Pa": float(peaks.mean()) if len(peaks) else None,
+                "peak_stress_std_Pa": float(peaks.std(ddof=1)) if len(peaks) > 1 else None,
+                "youngs_modulus_mean_Pa": float(emods.mean()) if len(emods) else None,
+                "youngs_modulus_std_Pa": float(emods.std(ddof=1)) if len(emods) > 1 else None,
+            }
+        )
     return stats
 
 
@@ -285,7 +319,9 @@ def _row(label, summary, test):
     if test in BATCH_FIELDS:
         fields = BATCH_FIELDS[test] + ("specimen_fingerprint",)
         return {**label, **{f: summary[f] for f in fields}}
-    scalars = {k: v for k, v in summary.items() if k not in VOLATILE and (v is None or isinstance(v, (int, float, str)))}
+    scalars = {
+        k: v for k, v in summary.items() if k not in VOLATILE and (v is None or isinstance(v, (int, float, str)))
+    }
     return {**label, **scalars}
 
 
@@ -310,15 +346,21 @@ def sweep(config_path, seeds, param=None, overrides=(), out=None, batch=None, lo
 def _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, scheduler, jobs):
     test = cfgs[0].test
     key = param[0] if param else None
-    scheduler = check_scheduler(scheduler, "--scheduler") or check_scheduler(cfgs[0].scheduler, "config key 'scheduler'")
+    scheduler = check_scheduler(scheduler, "--scheduler") or check_scheduler(
+        cfgs[0].scheduler, "config key 'scheduler'"
+    )
     with Executor(scheduler, jobs, log=log) as ex:
         if ex.client is None:  # on a cluster, each worker checks the device it has
             for c in cfgs:
                 c.device = resolve_device(c.device)
         tasks, size = plan_tasks(cfgs, key, batch, ex.workers)
-        log(f"sweep: {len(cfgs)} specimens ({len(seeds)} seed{'s' if len(seeds) > 1 else ''}" + (f" x {len(param[1])} values of {key}" if param else "")
+        log(
+            f"sweep: {len(cfgs)} specimens ({len(seeds)} seed{'s' if len(seeds) > 1 else ''}"
+            + (f" x {len(param[1])} values of {key}" if param else "")
             + f") on {cfgs[0].device}, {len(tasks)} task{'s' if len(tasks) > 1 else ''} "
-            + (f"(batches of up to {size}) " if test in BATCHED_TESTS else "") + f"in {ex.describe()} -> {out}")
+            + (f"(batches of up to {size}) " if test in BATCHED_TESTS else "")
+            + f"in {ex.describe()} -> {out}"
+        )
         t0 = time.perf_counter()
         if test in BATCHED_TESTS:
             items = [([cfgs[k] for k in task], 1 if ex.client is not None or ex.jobs > 1 else None) for task in tasks]
@@ -339,12 +381,22 @@ def _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, 
         for k, summ in zip(task, part):
             summaries[k] = summ
     rows = [_row(lab, s, test) for lab, s in zip(labels, summaries)]
-    result = {"config": str(config_path), "overrides": list(overrides), "device": cfgs[0].device,
-              "specimens": len(cfgs), "batch": size, "tasks": len(tasks), "ran_in": where, "wall_time_s": wall,
-              "specimen_steps_per_s": sum(s["steps"] for s in summaries) / wall,
-              "stats": seed_stats(rows, key), "runs": rows, "specimen_blas": "; ".join(blas.kernels()),
-              "dempore_warp_version": __version__,
-              "status": "interrupted" if any(s.get("status") == "interrupted" for s in summaries) else "completed"}
+    result = {
+        "config": str(config_path),
+        "overrides": list(overrides),
+        "device": cfgs[0].device,
+        "specimens": len(cfgs),
+        "batch": size,
+        "tasks": len(tasks),
+        "ran_in": where,
+        "wall_time_s": wall,
+        "specimen_steps_per_s": sum(s["steps"] for s in summaries) / wall,
+        "stats": seed_stats(rows, key),
+        "runs": rows,
+        "specimen_blas": "; ".join(blas.kernels()),
+        "dempore_warp_version": __version__,
+        "status": "interrupted" if any(s.get("status") == "interrupted" for s in summaries) else "completed",
+    }
     write_json(out / "sweep.json", result)
     fieldnames = list(dict.fromkeys(f for r in rows for f in r))
     buf = io.StringIO()
@@ -357,24 +409,38 @@ def _sweep(config_path, cfgs, labels, seeds, param, overrides, out, batch, log, 
         from .plots import plot_sweep, save_options  # matplotlib: only with figures
 
         what = {"uniaxial": "peak stress", "permeability": "permeability"}.get(test, "uptake")
-        plot_sweep(out / "sweep.png", rows, key, f"{cfgs[0].name}: {what} of {len(cfgs)} specimens",
-                   save=save_options(cfgs[0].output))
+        plot_sweep(
+            out / "sweep.png",
+            rows,
+            key,
+            f"{cfgs[0].name}: {what} of {len(cfgs)} specimens",
+            save=save_options(cfgs[0].output),
+        )
     for st in result["stats"]:
         what = f"{key} = {_fmt_value(st[key])}: " if key else ""
         if "permeability_mean_m2" in st:
             sd = st["permeability_std_m2"]
-            log(f"{what}kappa {st['permeability_mean_m2']:.4g}" + (f" +- {sd:.2g}" if sd else "")
+            log(
+                f"{what}kappa {st['permeability_mean_m2']:.4g}"
+                + (f" +- {sd:.2g}" if sd else "")
                 + f" m^2 (geometric mean {st['permeability_geomean_m2']:.4g}) over {st['specimens']} specimens, "
-                + f"{st['steady']} steady")
+                + f"{st['steady']} steady"
+            )
             continue
         if "peak_stress_std_Pa" not in st:
-            shown = [f"{name} {st[name + '_mean']:.4g}" + (f" +- {st[name + '_std']:.2g}" if st[name + "_std"] else "")
-                     for name in STAT_FIELDS if st.get(name + "_mean") is not None]
+            shown = [
+                f"{name} {st[name + '_mean']:.4g}" + (f" +- {st[name + '_std']:.2g}" if st[name + "_std"] else "")
+                for name in STAT_FIELDS
+                if st.get(name + "_mean") is not None
+            ]
             log(f"{what}" + ", ".join(shown) + f" over {st['specimens']} specimens")
             continue
         sd = st["peak_stress_std_Pa"]
-        log(f"{what}peak {st['peak_stress_mean_Pa'] / 1e6:.2f}" + (f" +- {sd / 1e6:.2f}" if sd else "")
-            + f" MPa over {st['specimens']} specimens")
+        log(
+            f"{what}peak {st['peak_stress_mean_Pa'] / 1e6:.2f}"
+            + (f" +- {sd / 1e6:.2f}" if sd else "")
+            + f" MPa over {st['specimens']} specimens"
+        )
     log(f"{len(cfgs)} specimens in {wall:.1f} s")
     if result["status"] == "interrupted":  # what was computed is written; the CLI exits 130
         raise KeyboardInterrupt
@@ -389,11 +455,16 @@ def _task_name(labels, key):
     """'seed 3', 'seeds 1..32' or 'dem.tensile_strength=2e+07 seeds 1..8': what a task runs."""
     values = list(dict.fromkeys(_fmt_value(lab[key]) for lab in labels)) if key else []
     seeds = [lab["seed"] for lab in labels]
-    what = f"{key}={','.join(values)} " if len(values) == 1 or 0 < len(values) <= 3 else (
-        f"{len(values)} values of {key}, " if values else "")
+    what = (
+        f"{key}={','.join(values)} "
+        if len(values) == 1 or 0 < len(values) <= 3
+        else (f"{len(values)} values of {key}, " if values else "")
+    )
     if len(seeds) == 1:
         return what + f"seed {seeds[0]}"
-    return what + f"seeds {seeds[0]}..{seeds[-1]}" if len(set(seeds)) == len(seeds) else what + f"{len(seeds)} specimens"
+    return (
+        what + f"seeds {seeds[0]}..{seeds[-1]}" if len(set(seeds)) == len(seeds) else what + f"{len(seeds)} specimens"
+    )
 
 
 def _label_dir(label, key):

@@ -160,8 +160,9 @@ def contact_mesh(x, y, i, j, state, fn, fs=None, rest_overlap=None):
     if fs is not None:
         mesh.cell_data["shear_force"] = _as_field("shear_force", np.asarray(fs, dtype=np.float64), m, "contact")
     if rest_overlap is not None:
-        mesh.cell_data["rest_overlap"] = _as_field("rest_overlap", np.asarray(rest_overlap, dtype=np.float64), m,
-                                                   "contact")
+        mesh.cell_data["rest_overlap"] = _as_field(
+            "rest_overlap", np.asarray(rest_overlap, dtype=np.float64), m, "contact"
+        )
     return mesh
 
 
@@ -174,8 +175,7 @@ def write_pvd(path, entries):
         t = float(t)
         if not np.isfinite(t):
             raise ValueError(f"write_pvd: time of {fname!r} must be finite, got {t!r}")
-        lines.append(f'    <DataSet timestep="{t!r}" part="{int(part)}" '
-                     f'file={quoteattr(str(fname))}/>')
+        lines.append(f'    <DataSet timestep="{t!r}" part="{int(part)}" file={quoteattr(str(fname))}/>')
     lines += ["  </Collection>", "</VTKFile>"]
     return _write_text_atomic(path, "\n".join(lines) + "\n")
 
@@ -196,8 +196,16 @@ def write_sphere_series(folder, packing, snapshots, prefix="spheres"):
         _save_atomic(cloud, folder / fname)
         entries.append((float(snap["time"]), PART_SPHERES, fname))
         if "contact_i" in snap:
-            mesh = contact_mesh(snap["x"], snap["y"], snap["contact_i"], snap["contact_j"], snap["contact_state"],
-                                snap["contact_fn"], snap.get("contact_fs"), snap.get("contact_rest_overlap"))
+            mesh = contact_mesh(
+                snap["x"],
+                snap["y"],
+                snap["contact_i"],
+                snap["contact_j"],
+                snap["contact_state"],
+                snap["contact_fn"],
+                snap.get("contact_fs"),
+                snap.get("contact_rest_overlap"),
+            )
             cname = f"contacts_{k:03d}.vtp"
             _save_atomic(mesh, folder / cname)
             entries.append((float(snap["time"]), PART_CONTACTS, cname))
@@ -233,8 +241,9 @@ class VtkSeries:
         if missing:
             raise ValueError(f"VtkSeries.add: spheres lacks {missing}")
         extra = {k: v for k, v in spheres.items() if k not in self._SPHERE_KEYS}
-        return sphere_cloud(spheres["x"], spheres["y"], spheres["r"], spheres["phase"],
-                            spheres.get("vx"), spheres.get("vy"), extra)
+        return sphere_cloud(
+            spheres["x"], spheres["y"], spheres["r"], spheres["phase"], spheres.get("vx"), spheres.get("vy"), extra
+        )
 
     def add(self, time, net, pore_fields=None, channel_fields=None, spheres=None):
         """Write one step at time (s); returns {part name: path} of the files written.

@@ -32,8 +32,13 @@ from dempore_warp.dem.step import DemRunner  # noqa: E402
 
 # ----------------------------------------------------------------------------- physics parameters
 # the paper's values of the keys whose schema default is the calibrated model's
-PAPER_NETWORK = {"ch": 1.0, "itz_ch": None, "hydraulic_geometry": "midplane", "hydraulic_offset": 0.0,
-                 "virtual_overlap": 0.0}
+PAPER_NETWORK = {
+    "ch": 1.0,
+    "itz_ch": None,
+    "hydraulic_geometry": "midplane",
+    "hydraulic_offset": 0.0,
+    "virtual_overlap": 0.0,
+}
 PAPER_FLOW = {"capillary_law": "tube", "pc_prefactor": 1.0}
 
 
@@ -46,9 +51,12 @@ def flow_params(boundary=None, initial_pressure=None, initial_saturation=1.0, **
     """FlowParams of the schema's defaults: ``boundary`` ({side: (Pa, s)}, default none open),
     the initial state (pressure default: the reference pressure), and ``overrides``."""
     cfg = Config()
-    p = config_scene.flow_params(cfg, {} if boundary is None else boundary,
-                                 cfg.fluid.reference_pressure if initial_pressure is None else initial_pressure,
-                                 initial_saturation)
+    p = config_scene.flow_params(
+        cfg,
+        {} if boundary is None else boundary,
+        cfg.fluid.reference_pressure if initial_pressure is None else initial_pressure,
+        initial_saturation,
+    )
     return dataclasses.replace(p, **overrides)
 
 
@@ -123,13 +131,25 @@ def dem():
     DemParams and ``params``; ``dem.set_velocity``, ``dem.first_contact``; the closed forms
     ``dem.kn_pair`` (contact stiffness), ``dem.mass`` (disc mass), ``dem.period`` (oscillation
     period of two masses on a spring)."""
-    return SimpleNamespace(params=dem_params, scene=dem_scene, set_velocity=set_velocity,
-                           first_contact=first_contact, kn_pair=kn_pair, mass=mass, period=period)
+    return SimpleNamespace(
+        params=dem_params,
+        scene=dem_scene,
+        set_velocity=set_velocity,
+        first_contact=first_contact,
+        kn_pair=kn_pair,
+        mass=mass,
+        period=period,
+    )
 
 
 # ----------------------------------------------------------------------------- the CLI
-SMALL_UNIAXIAL = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64",
-                  "uniaxial.strain_rate=2.0", "uniaxial.record_every=100"]
+SMALL_UNIAXIAL = [
+    "specimen.width=0.004",
+    "specimen.height=0.004",
+    "specimen.n_spheres=64",
+    "uniaxial.strain_rate=2.0",
+    "uniaxial.record_every=100",
+]
 
 
 def run_small_uniaxial(tmp_path, name, extra=()):

@@ -46,14 +46,17 @@ def import_edges(local_only=False):
     for mod, path in sorted(mods.items()):
         package = mod.split(".") if path.name == "__init__.py" else mod.split(".")[:-1]
         tree = ast.parse(path.read_text(), str(path))
-        roots = ([n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
-                 if local_only else [tree])
+        roots = (
+            [n for n in ast.walk(tree) if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef))]
+            if local_only
+            else [tree]
+        )
         for node in (n for root in roots for n in ast.walk(root)):
             if isinstance(node, ast.Import):
                 targets = [a.name for a in node.names]
             elif isinstance(node, ast.ImportFrom):
                 if node.level:
-                    base = ".".join(package[:len(package) - node.level + 1] + ([node.module] if node.module else []))
+                    base = ".".join(package[: len(package) - node.level + 1] + ([node.module] if node.module else []))
                 else:
                     base = node.module
                 targets = [f"{base}.{a.name}" for a in node.names]
@@ -120,8 +123,11 @@ def test_no_import_cycles():
 
 
 def test_physics_does_not_import_config():
-    bad = [f"{a} -> {b}  ({where})" for a, b, where in import_edges()
-           if b == CONFIG and any(a == p or a.startswith(p + ".") for p in PHYSICS)]
+    bad = [
+        f"{a} -> {b}  ({where})"
+        for a, b, where in import_edges()
+        if b == CONFIG and any(a == p or a.startswith(p + ".") for p in PHYSICS)
+    ]
     assert not bad, "physics modules import the config schema:\n" + "\n".join(bad)
 
 
@@ -163,13 +169,23 @@ def test_tests_do_not_import_test_modules():
     """A test module imports no other test module and no conftest: the shared helpers are
     fixtures (tests/conftest.py, tests/flow/conftest.py). The check itself sees every form of such
     an import, at the top of a module and inside a function, and none of the package's."""
-    src = ("from test_flow import P0\nimport conftest\nfrom .test_amg import csr\nfrom tests.flow import test_flow\n"
-           "def f():\n    from conftest import flow\n"
-           "from dempore_warp.flow import build_flow\nimport numpy\nfrom . import helpers\n")
+    src = (
+        "from test_flow import P0\nimport conftest\nfrom .test_amg import csr\nfrom tests.flow import test_flow\n"
+        "def f():\n    from conftest import flow\n"
+        "from dempore_warp.flow import build_flow\nimport numpy\nfrom . import helpers\n"
+    )
     assert [line.split("  ")[0] for line in imports_of_test_modules(src)] == [
-        "<source>:1", "<source>:2", "<source>:3", "<source>:4", "<source>:6"]
+        "<source>:1",
+        "<source>:2",
+        "<source>:3",
+        "<source>:4",
+        "<source>:6",
+    ]
     paths = sorted(TESTS.rglob("*.py"))
     assert len(paths) > 20
-    bad = [line for path in paths
-           for line in imports_of_test_modules(path.read_text(), str(path.relative_to(TESTS.parent)))]
+    bad = [
+        line
+        for path in paths
+        for line in imports_of_test_modules(path.read_text(), str(path.relative_to(TESTS.parent)))
+    ]
     assert not bad, "test modules import test modules (give the helpers as fixtures of a conftest):\n" + "\n".join(bad)

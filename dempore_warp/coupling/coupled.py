@@ -51,8 +51,18 @@ class CoupledFlow:
     ``sealed_groups``, ``itz_discs``: build_network's, for every network of the skeleton
     (scene.sealed_groups and scene.itz_discs of the config and packing)."""
 
-    def __init__(self, cfg, net_params, packing, depth, flow_params, make_runner, skeleton=None,
-                 sealed_groups=None, itz_discs=None):
+    def __init__(
+        self,
+        cfg,
+        net_params,
+        packing,
+        depth,
+        flow_params,
+        make_runner,
+        skeleton=None,
+        sealed_groups=None,
+        itz_discs=None,
+    ):
         self.cfg, self.mc, self.params = cfg, cfg.mechanics, flow_params
         self.net_params, self.packing, self.depth = net_params, packing, depth
         self.make_runner = make_runner
@@ -93,9 +103,19 @@ class CoupledFlow:
     def _network(self, triangulation, pressure=None, skeleton=None):
         skel = skeleton or self.skel
         x, y = skel.centres()
-        return skeleton_network(self.net_params, self.packing, self.depth, x, y, skel.contact_state(),
-                                gauge_pressure=pressure, triangulation=triangulation, memory=self.contacts,
-                                sealed_groups=self.sealed_groups, itz_discs=self.itz_discs)
+        return skeleton_network(
+            self.net_params,
+            self.packing,
+            self.depth,
+            x,
+            y,
+            skel.contact_state(),
+            gauge_pressure=pressure,
+            triangulation=triangulation,
+            memory=self.contacts,
+            sealed_groups=self.sealed_groups,
+            itz_discs=self.itz_discs,
+        )
 
     def update_geometry(self):
         x, y = self.skel.centres()
@@ -105,14 +125,17 @@ class CoupledFlow:
             failed = self.counters.get("failed_at_s")
             raise SkeletonLost(
                 f"t = {self.fd.time:.4g} s, DEM step {self.skel.d.step}: sphere {out[0]} at ({x[out[0]]:.4g}, "
-                f"{y[out[0]]:.4g}) m left the {w:g} x {h:g} m specimen" + (f" (it failed at t = {failed:.4g} s)" if failed
-                                                                             is not None else "")
-                + f"; {len(out)} sphere(s) outside: the pore network cannot follow a fragment out of the box")
+                f"{y[out[0]]:.4g}) m left the {w:g} x {h:g} m specimen"
+                + (f" (it failed at t = {failed:.4g} s)" if failed is not None else "")
+                + f"; {len(out)} sphere(s) outside: the pore network cannot follow a fragment out of the box"
+            )
         moved = float(np.max(np.hypot(x - self._mesh_x[:, 0], y - self._mesh_x[:, 1])))
         broken = self.skel.broken_bonds()
-        remesh = ((self.mc.rebuild_on_break and broken != self._broken)
-                  or moved > self.mc.rebuild_displacement * float(np.mean(self.packing.r))
-                  or not topology_valid(self.net, x, y))
+        remesh = (
+            (self.mc.rebuild_on_break and broken != self._broken)
+            or moved > self.mc.rebuild_displacement * float(np.mean(self.packing.r))
+            or not topology_valid(self.net, x, y)
+        )
         if remesh:
             self.remesh(self._network(None, None))
             self._broken = broken
@@ -135,8 +158,7 @@ class CoupledFlow:
         ml_new, mg_new, qw = remap_masses(W, ml, mg, q)
         weight = np.asarray(W.sum(axis=0)).ravel()
         guess = self.fm.p0 + qw / np.maximum(weight, 1e-300)
-        carried = (fd.boundary_mass.numpy().copy(), fd.clipped_mass.numpy().copy(), fd.initial_mass, fd.step,
-                   fd.time)
+        carried = (fd.boundary_mass.numpy().copy(), fd.clipped_mass.numpy().copy(), fd.initial_mass, fd.step, fd.time)
         steps, retries, dt = self.steps, self.retries, self.runner.dt
         self.net = new_net
         self.fm, self.fd = build_flow(new_net, self.params, device=self.cfg.device, precision=self.cfg.precision)
@@ -172,7 +194,8 @@ class CoupledFlow:
                         f"{e}. Coupled (mechanics.mode: dynamic, t = {self.fd.time:.4g} s, {self.counters['remeshes']} "
                         f"remeshes): the largest pore pressure on the spheres is {q[k]:.3g} Pa (VP {k}); liquid-filled "
                         f"pores squeezed faster than they drain (fluid.liquid_compressibility = {self.cfg.fluid.liquid_compressibility:g}) "
-                        f"push the spheres apart: lower load.flow_strain_rate or mechanics.coupling_interval") from None
+                        f"push the spheres apart: lower load.flow_strain_rate or mechanics.coupling_interval"
+                    ) from None
                 self.counters["dem_steps"] += self.skel.runner.chunk
                 if self.skel.drive_check():  # a specimen crushed during the flow: its plates stop
                     self.counters["failed_at_s"] = self.skel.d.time - self._dem_t0

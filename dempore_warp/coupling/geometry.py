@@ -81,8 +81,19 @@ class ContactMemory:
         return known, np.isin(code, known)
 
 
-def skeleton_network(net_params, packing, depth, x, y, contacts_now, gauge_pressure=None,
-                     triangulation=None, memory=None, sealed_groups=None, itz_discs=None):
+def skeleton_network(
+    net_params,
+    packing,
+    depth,
+    x,
+    y,
+    contacts_now,
+    gauge_pressure=None,
+    triangulation=None,
+    memory=None,
+    sealed_groups=None,
+    itz_discs=None,
+):
     """PoreNetwork of the discs at (x, y) with the DEM contacts (a ContactTable) and the
     effective-stress and broken-bond rules of the module doc. gauge_pressure: (np,) Pa of the
     VPs of ``triangulation`` (None: no pressure correction). ``memory`` (a ContactMemory): the
@@ -90,8 +101,19 @@ def skeleton_network(net_params, packing, depth, x, y, contacts_now, gauge_press
     stress) until their bond breaks, so a bonded contact that the pressure opens by a picometre
     does not turn into an actual channel of aperture gamma x 1e-12 m [C]; new contacts are added."""
     cf = contacts_now if net_params.sigma_mode == "rest" else None
-    net = build_network(x, y, packing.r, packing.width, packing.height, depth, net_params, contact_force=cf,
-                        triangulation=triangulation, sealed_groups=sealed_groups, itz_discs=itz_discs)
+    net = build_network(
+        x,
+        y,
+        packing.r,
+        packing.width,
+        packing.height,
+        depth,
+        net_params,
+        contact_force=cf,
+        triangulation=triangulation,
+        sealed_groups=sealed_groups,
+        itz_discs=itz_discs,
+    )
     n = len(x)
     ta, tb = net.throat_spheres[:, 0], net.throat_spheres[:, 1]
     spheres = (ta < n) & (tb < n)
@@ -102,8 +124,9 @@ def skeleton_network(net_params, packing, depth, x, y, contacts_now, gauge_press
         kept = known & ~net.throat_virtual
         net.throat_virtual = net.throat_virtual | kept
         net.throat_aperture[kept & ~spheres] = h_wall
-        memory.faces, known = memory._keep(memory.faces, 4 * net.boundary_node + net.boundary_side,
-                                           net.boundary_virtual)
+        memory.faces, known = memory._keep(
+            memory.faces, 4 * net.boundary_node + net.boundary_side, net.boundary_virtual
+        )
         fk = known & ~net.boundary_virtual
         net.boundary_virtual = net.boundary_virtual | fk
         net.boundary_aperture[fk] = h_wall
@@ -121,8 +144,10 @@ def skeleton_network(net_params, packing, depth, x, y, contacts_now, gauge_press
     hgap = net.throat_hydraulic_gap
     opened = contacts_now.broken(ta, tb) & (hgap > 0)
     if opened.any():
-        h[opened] = np.maximum(virtual_aperture(0.0, net_params, net.throat_h0[opened], net.throat_ch[opened]),
-                               actual_aperture(hgap[opened], net_params, net.throat_ch[opened]))
+        h[opened] = np.maximum(
+            virtual_aperture(0.0, net_params, net.throat_h0[opened], net.throat_ch[opened]),
+            actual_aperture(hgap[opened], net_params, net.throat_ch[opened]),
+        )
         net.throat_virtual = net.throat_virtual & ~opened
         if memory is not None:
             memory.edges = np.setdiff1d(memory.edges, (ta * len(net.node_coords) + tb)[opened])

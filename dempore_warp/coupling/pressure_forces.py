@@ -73,7 +73,7 @@ class PressureLoad:
     def set_network(self, node_coords, pore_triangle):
         m = self.m
         prec = m.precision
-        walls = np.asarray(node_coords, dtype=np.float64)[m.n:]
+        walls = np.asarray(node_coords, dtype=np.float64)[m.n :]
         self.n_pores = len(pore_triangle)
         self.nodes = wp.array(np.asarray(pore_triangle, dtype=np.int32).ravel(), dtype=wp.int32, device=m.device)
         self.wall_xy = wp.array(walls.astype(prec.np_dtype).reshape(-1, 2), dtype=prec.vec2, device=m.device)
@@ -84,6 +84,10 @@ class PressureLoad:
 
     def __call__(self, m, d):
         p = m.precision
-        wp.launch(vp_pressure_forces, self.n_pores,
-                  inputs=[self.nodes, m.n, self.wall_xy, m.radius, p.s(m.depth), d.x, self.pressure],
-                  outputs=[d.force], device=m.device)
+        wp.launch(
+            vp_pressure_forces,
+            self.n_pores,
+            inputs=[self.nodes, m.n, self.wall_xy, m.radius, p.s(m.depth), d.x, self.pressure],
+            outputs=[d.force],
+            device=m.device,
+        )

@@ -27,9 +27,18 @@ class Skeleton:
 
     def __init__(self, cfg, packing, chunk=100):
         self.packing = packing
-        self.m, self.d = build_dem(packing.x, packing.y, packing.r, packing.clump, packing.width, packing.height,
-                                   DemParams.from_config(cfg.dem), device=cfg.device, precision=cfg.precision,
-                                   phase=packing.phase)
+        self.m, self.d = build_dem(
+            packing.x,
+            packing.y,
+            packing.r,
+            packing.clump,
+            packing.width,
+            packing.height,
+            DemParams.from_config(cfg.dem),
+            device=cfg.device,
+            precision=cfg.precision,
+            phase=packing.phase,
+        )
         wp.load_module(pressure_forces, device=self.m.device)  # before any graph capture
         self._free_inv, self.n_held = None, 0
         self._hold_rattlers()
@@ -108,12 +117,17 @@ class Skeleton:
                 peak, peak_strain = now, strain
             failed = now < self.POST_PEAK * peak
             if failed or d.step - step0 > steps_max:
-                why = (f"the specimen failed: the plate stress fell to {now:.4g} Pa after its peak of {peak:.4g} Pa "
-                       f"at a strain of {peak_strain:.3g}" if failed else
-                       f"the plates reached a strain of {max_strain:g} first (stress now {now:.4g} Pa, peak "
-                       f"{peak:.4g} Pa at a strain of {peak_strain:.3g})")
-                raise RuntimeError(f"load.stress = {stress:.4g} Pa cannot be held: {why}, at DEM step {d.step}; "
-                                   f"set load.stress below the peak")
+                why = (
+                    f"the specimen failed: the plate stress fell to {now:.4g} Pa after its peak of {peak:.4g} Pa "
+                    f"at a strain of {peak_strain:.3g}"
+                    if failed
+                    else f"the plates reached a strain of {max_strain:g} first (stress now {now:.4g} Pa, peak "
+                    f"{peak:.4g} Pa at a strain of {peak_strain:.3g})"
+                )
+                raise RuntimeError(
+                    f"load.stress = {stress:.4g} Pa cannot be held: {why}, at DEM step {d.step}; "
+                    f"set load.stress below the peak"
+                )
             self.runner.advance(1)
         d.plate_v.zero_()
         self.relax(max_steps=20 * self.runner.chunk)

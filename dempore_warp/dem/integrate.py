@@ -158,17 +158,46 @@ def integrate(m, d):
     dt = p.s(m.dt)
     alpha = p.s(m.damping)
     wp.launch(
-        integrate_spheres, m.n, inputs=[m.inv_mass, m.inv_inertia, alpha, dt, m.compensated, d.force, d.torque],
-        outputs=[d.x, d.x_lo, d.v, d.theta, d.omega], device=m.device,
+        integrate_spheres,
+        m.n,
+        inputs=[m.inv_mass, m.inv_inertia, alpha, dt, m.compensated, d.force, d.torque],
+        outputs=[d.x, d.x_lo, d.v, d.theta, d.omega],
+        device=m.device,
     )
     if m.n_clumps:
         wp.launch(
-            integrate_clumps, m.n_clumps,
-            inputs=[m.clump_start, m.clump_members, m.clump_offset, m.clump_mass, m.clump_inertia,
-                    alpha, dt, m.compensated, d.force, d.torque],
-            outputs=[d.clump_x, d.clump_x_lo, d.clump_v, d.clump_theta, d.clump_omega, d.x, d.x_lo, d.v, d.theta,
-                     d.omega],
+            integrate_clumps,
+            m.n_clumps,
+            inputs=[
+                m.clump_start,
+                m.clump_members,
+                m.clump_offset,
+                m.clump_mass,
+                m.clump_inertia,
+                alpha,
+                dt,
+                m.compensated,
+                d.force,
+                d.torque,
+            ],
+            outputs=[
+                d.clump_x,
+                d.clump_x_lo,
+                d.clump_v,
+                d.clump_theta,
+                d.clump_omega,
+                d.x,
+                d.x_lo,
+                d.v,
+                d.theta,
+                d.omega,
+            ],
             device=m.device,
         )
-    wp.launch(move_plates, 2 * m.n_worlds, inputs=[dt, m.compensated], outputs=[d.plate_y, d.plate_lo, d.plate_v],
-              device=m.device)
+    wp.launch(
+        move_plates,
+        2 * m.n_worlds,
+        inputs=[dt, m.compensated],
+        outputs=[d.plate_y, d.plate_lo, d.plate_v],
+        device=m.device,
+    )

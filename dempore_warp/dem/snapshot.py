@@ -50,8 +50,13 @@ def contact_pairs(m, d):
 def world_bond_counts(m, d):
     """(n_worlds, 2) int array: intact and broken bonds of each world, counted on the device."""
     counts = wp.zeros((m.n_worlds, 2), dtype=wp.int32, device=m.device)
-    wp.launch(count_bonds_per_world, m.n * m.max_contacts, inputs=[m.world, m.max_contacts, d.contact_j,
-              d.contact_state], outputs=[counts], device=m.device)
+    wp.launch(
+        count_bonds_per_world,
+        m.n * m.max_contacts,
+        inputs=[m.world, m.max_contacts, d.contact_j, d.contact_state],
+        outputs=[counts],
+        device=m.device,
+    )
     return counts.numpy().astype(np.int64)
 
 

@@ -1,8 +1,8 @@
 """One DEM time step, in order, and a runner that replays chunks of steps as a captured graph.
 
-    forces:    zero -> bonds and contacts -> plates -> external (pore pressure, when coupled)
-    integrate: spheres (damped leap-frog) -> clumps (rigid) -> plates (prescribed velocity)
-    contacts:  rebuild the table when a sphere moved past half the skin (checked between chunks)
+forces:    zero -> bonds and contacts -> plates -> external (pore pressure, when coupled)
+integrate: spheres (damped leap-frog) -> clumps (rigid) -> plates (prescribed velocity)
+contacts:  rebuild the table when a sphere moved past half the skin (checked between chunks)
 """
 
 from __future__ import annotations

@@ -3,8 +3,12 @@
 
 from . import capillary, permeability, sorptivity, uniaxial
 
-CASES = {"uniaxial": uniaxial.CASE, "permeability": permeability.CASE, "sorptivity": sorptivity.CASE,
-         "capillary": capillary.CASE}
+CASES = {
+    "uniaxial": uniaxial.CASE,
+    "permeability": permeability.CASE,
+    "sorptivity": sorptivity.CASE,
+    "capillary": capillary.CASE,
+}
 
 
 def case_for(test):

@@ -51,8 +51,9 @@ def load_frame(packing, direction, inlet):
     turns the specimen (x <-> y, a mirror that keeps every distance) and its water face."""
     if direction == "vertical":
         return packing, inlet
-    turned = dataclasses.replace(packing, x=packing.y.copy(), y=packing.x.copy(), width=packing.height,
-                                 height=packing.width)
+    turned = dataclasses.replace(
+        packing, x=packing.y.copy(), y=packing.x.copy(), width=packing.height, height=packing.width
+    )
     return turned, TURNED_SIDE[inlet]
 
 
@@ -103,14 +104,27 @@ def sorptivity_stage_config(cfg):
     """The config the sorptivity stage of a capillary case runs (``run_sorptivity``): the
     capillary test's inlet, vented on the opposite face, flow.dt_max = capillary.sorptivity_dt_max.
     configs/sorptivity_<kind>.yaml are these for the paper's specimens (tests/workflows/test_suite_split.py)."""
-    return dataclasses.replace(cfg, network=dataclasses.replace(
-        cfg.network, inlet_side=cfg.capillary.inlet_side,
-        outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]),
-        flow=dataclasses.replace(cfg.flow, dt_max=cfg.capillary.sorptivity_dt_max))
+    return dataclasses.replace(
+        cfg,
+        network=dataclasses.replace(
+            cfg.network, inlet_side=cfg.capillary.inlet_side, outlet_side=OPPOSITE_SIDE[cfg.capillary.inlet_side]
+        ),
+        flow=dataclasses.replace(cfg.flow, dt_max=cfg.capillary.sorptivity_dt_max),
+    )
 
 
-CURVE_KEYS = ("time_s", "absorbed_m", "front_m", "saturated_height_m", "mean_saturation", "saturated_fraction",
-              "pc_max_active_Pa", "pressure_max_Pa", "steps", "wall_s")
+CURVE_KEYS = (
+    "time_s",
+    "absorbed_m",
+    "front_m",
+    "saturated_height_m",
+    "mean_saturation",
+    "saturated_fraction",
+    "pc_max_active_Pa",
+    "pressure_max_Pa",
+    "steps",
+    "wall_s",
+)
 
 
 def sorptivity_stage(cfg, packing, log):
@@ -123,8 +137,8 @@ def sorptivity_stage(cfg, packing, log):
         raise RunInterrupted(
             f"interrupted in the sorptivity stage at t = {summary['simulated_time_s']:.4g} s "
             f"of {cfg.sorptivity.duration:g} s",
-            ({"sorptivity_mm_per_sqrt_min": None, "sorptivity_test": summary},
-             {"sorptivity_curve": arrays["curve"]}))
+            ({"sorptivity_mm_per_sqrt_min": None, "sorptivity_test": summary}, {"sorptivity_curve": arrays["curve"]}),
+        )
     return summary, arrays
 
 
@@ -139,8 +153,10 @@ def make_skeleton(cfg, frame, log):
         skel.preload(load.stress, load.strain_rate, log=log)
     if load.flow_strain_rate > 0:
         if mc.mode != "dynamic":
-            raise ValueError(f"config key 'load.flow_strain_rate': {load.flow_strain_rate:g} 1/s needs "
-                             f"mechanics.mode: dynamic (the plates move in the DEM's time), got {mc.mode!r}")
+            raise ValueError(
+                f"config key 'load.flow_strain_rate': {load.flow_strain_rate:g} 1/s needs "
+                f"mechanics.mode: dynamic (the plates move in the DEM's time), got {mc.mode!r}"
+            )
         skel.drive(load.flow_strain_rate)
     return skel
 
@@ -156,8 +172,17 @@ def make_coupled_flow(cfg, frame, inlet, depth, skel):
     def make_runner(fm, fd, dt_init=None):
         return SchemeRunner(cfg, fm, fd, liquid_bound=True, dt_init=dt_init, horizon=horizon)
 
-    cf = CoupledFlow(cfg, network_params(cfg), frame, depth, params, make_runner, skeleton=skel,
-                     sealed_groups=sealed_groups(cfg, frame), itz_discs=itz_discs(frame))
+    cf = CoupledFlow(
+        cfg,
+        network_params(cfg),
+        frame,
+        depth,
+        params,
+        make_runner,
+        skeleton=skel,
+        sealed_groups=sealed_groups(cfg, frame),
+        itz_discs=itz_discs(frame),
+    )
     cf.start(net=None if skel is not None else make_network(cfg, frame))
     if not (cf.fm.face_side.numpy() == SIDE_NAMES.index(inlet)).any():
         raise ValueError(f"capillary: the network has no boundary face on the inlet side ({inlet})")
@@ -211,24 +236,40 @@ class Recorder:
         stats["re_max"] = max(stats["re_max"], re_now)
         if re_now > cfg.flow.reynolds_limit and cfg.flow.reynolds_stop:
             ch = int(np.argmax(np.abs(tl)))
-            raise RuntimeError(f"capillary flow diverged at step {cf.steps}, t = {fd.time:.4g} s: the Reynolds number "
-                               f"of channel {ch} (VPs {net.throat_conns[ch, 0]}-{net.throat_conns[ch, 1]}) is "
-                               f"{re_now:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g} (not laminar)")
+            raise RuntimeError(
+                f"capillary flow diverged at step {cf.steps}, t = {fd.time:.4g} s: the Reynolds number "
+                f"of channel {ch} (VPs {net.throat_conns[ch, 0]}-{net.throat_conns[ch, 1]}) is "
+                f"{re_now:.3g} > flow.reynolds_limit = {cfg.flow.reynolds_limit:g} (not laminar)"
+            )
         vol = fd.vp_volume.numpy().astype(np.float64)
         inlet = self.inlet
-        row = (float(fd.time), (fd.stored_mass()[0] - self.ml0) / m.rho0 / self.area, front_position(net, sat, inlet),
-               front_position(net, sat, inlet, threshold=m.s_wet), float(np.sum(sat * vol) / vol.sum()),
-               float(np.mean(sat >= m.s_wet)), pc_now, float(q.max() + m.p0), int(cf.steps), self.timer())
+        row = (
+            float(fd.time),
+            (fd.stored_mass()[0] - self.ml0) / m.rho0 / self.area,
+            front_position(net, sat, inlet),
+            front_position(net, sat, inlet, threshold=m.s_wet),
+            float(np.sum(sat * vol) / vol.sum()),
+            float(np.mean(sat >= m.s_wet)),
+            pc_now,
+            float(q.max() + m.p0),
+            int(cf.steps),
+            self.timer(),
+        )
         for key, v in zip(CURVE_KEYS, row):
             self.curve[key].append(v)
         t = self.sample_times[k - 1] if k > 0 else 0.0
         if k > 0 and any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in self.map_times):
             self.maps[f"t_{t:.6g}"] = mp = {
-                "time_s": float(fd.time), "saturation": sat, "pressure_Pa": q + m.p0,
+                "time_s": float(fd.time),
+                "saturation": sat,
+                "pressure_Pa": q + m.p0,
                 "capillary_pressure_Pa": vp_capillary_pressure(m, net, sat),
                 "saturated": (sat >= m.s_wet).astype(np.int8),
                 "high_pressure": (q + m.p0 >= self.p_high).astype(np.int8),
-                "pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords}
+                "pore_coords": net.pore_coords,
+                "pore_triangle": net.pore_triangle,
+                "node_coords": net.node_coords,
+            }
             if self.vtk is not None:
                 _vtk(self.vtk, cf, mp, tl, tg)
 
@@ -246,12 +287,17 @@ def advance_samples(cfg, rec, k0, checkpoint, log, save_first=False):
             rec.save(checkpoint, 0)
         for k in range(k0, len(sample_times)):
             t = float(sample_times[k])
-            cf.advance_to(t, callback=lambda: prog.update(
-                k, f"{cf.steps} steps, dt {cf.runner.dt:.3g} s", sim_time=cf.fd.time))
+            cf.advance_to(
+                t, callback=lambda: prog.update(k, f"{cf.steps} steps, dt {cf.runner.dt:.3g} s", sim_time=cf.fd.time)
+            )
             check_state(cf.fm, cf.fd, f"capillary, t = {cf.fd.time:.4g} s, step {cf.steps}")
             rec.record(k + 1)
-            prog.update(k + 1, f"i = {rec.curve['absorbed_m'][-1] * 1e3:.4f} mm, saturated zone "
-                               f"{rec.curve['saturated_height_m'][-1] * 1e3:.2f} mm", sim_time=cf.fd.time)
+            prog.update(
+                k + 1,
+                f"i = {rec.curve['absorbed_m'][-1] * 1e3:.4f} mm, saturated zone "
+                f"{rec.curve['saturated_height_m'][-1] * 1e3:.2f} mm",
+                sim_time=cf.fd.time,
+            )
             if checkpoint is not None and time.perf_counter() - last_ckpt >= 60.0 * cc.checkpoint_minutes:
                 rec.save(checkpoint, k + 1)
                 last_ckpt = time.perf_counter()
@@ -274,13 +320,22 @@ def capillary_summary(cfg, rec, hall, status, stop_reason, log):
     replaced = gas_replaced(curve["mean_saturation"])
     t_replaced = first_crossing(curve["time_s"], replaced, cc.gas_replaced_fraction)
     if stats["re_max"] > cfg.flow.reynolds_limit:
-        log(f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
-            f"{cfg.flow.reynolds_limit:g} (not laminar)")
+        log(
+            f"warning: channel Reynolds number {stats['re_max']:.3g} exceeds flow.reynolds_limit = "
+            f"{cfg.flow.reynolds_limit:g} (not laminar)"
+        )
     return {
-        "test": "capillary", "status": status, "stop_reason": stop_reason, "scheme": cfg.flow.scheme,
-        "mechanics": mc.mode, "load_flow_strain_rate_per_s": cfg.load.flow_strain_rate,
-        "load_stress_Pa": cfg.load.stress, "load_direction": cfg.load.direction, "inlet_side": cc.inlet_side,
-        "initial_saturation": cc.initial_saturation, "inlet_pressure_Pa": cc.inlet_pressure,
+        "test": "capillary",
+        "status": status,
+        "stop_reason": stop_reason,
+        "scheme": cfg.flow.scheme,
+        "mechanics": mc.mode,
+        "load_flow_strain_rate_per_s": cfg.load.flow_strain_rate,
+        "load_stress_Pa": cfg.load.stress,
+        "load_direction": cfg.load.direction,
+        "inlet_side": cc.inlet_side,
+        "initial_saturation": cc.initial_saturation,
+        "inlet_pressure_Pa": cc.inlet_pressure,
         "sorptivity_mm_per_sqrt_min": hall[0]["sorptivity_mm_per_sqrt_min"] if hall else None,
         "sorptivity_test": hall[0] if hall else None,
         "pc_max_Pa": max(stats["pc_max"], hall[0]["pc_max_Pa"] if hall else 0.0),
@@ -294,9 +349,15 @@ def capillary_summary(cfg, rec, hall, status, stop_reason, log):
         "mean_saturation_final": curve["mean_saturation"][-1],
         "pressure_max_final_Pa": curve["pressure_max_Pa"][-1],
         "mass_balance_rel_error": max(abs(bal["liquid"]["relative_error"]), abs(bal["gas"]["relative_error"])),
-        "mass_balance": bal, "simulated_time_s": float(cf.fd.time), "steps": int(cf.steps),
-        "retries": int(cf.retries), "max_reynolds": stats["re_max"], "depth_m": float(cf.net.depth),
-        "n_pores": cf.net.n_pores, "coupling": cf.counters, "wall_time_s": rec.timer(),
+        "mass_balance": bal,
+        "simulated_time_s": float(cf.fd.time),
+        "steps": int(cf.steps),
+        "retries": int(cf.retries),
+        "max_reynolds": stats["re_max"],
+        "depth_m": float(cf.net.depth),
+        "n_pores": cf.net.n_pores,
+        "coupling": cf.counters,
+        "wall_time_s": rec.timer(),
     }
 
 
@@ -337,10 +398,15 @@ def _vtk(vtk, cf, mp, tl, tg):
     """One saved step for ParaView: the spheres where the skeleton has them, the VPs and channels
     (tl, tg: the sample's channel rates, kg/s)."""
     x, y = cf.skel.centres() if cf.skel is not None else (cf.packing.x, cf.packing.y)
-    vtk.add(mp["time_s"], cf.net, pore_fields={k: mp[k] for k in (
-        "saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")},
+    vtk.add(
+        mp["time_s"],
+        cf.net,
+        pore_fields={
+            k: mp[k] for k in ("saturation", "pressure_Pa", "capillary_pressure_Pa", "saturated", "high_pressure")
+        },
         channel_fields={"liquid_rate_kg_s": tl, "gas_rate_kg_s": tg},
-        spheres={"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase})
+        spheres={"x": x, "y": y, "r": cf.packing.r, "phase": cf.packing.phase},
+    )
 
 
 CHECKPOINT = "checkpoint.h5"
@@ -369,8 +435,18 @@ class CapillaryResult(CaseResult):
 
     def __init__(self, summary, arrays, cf, checkpoint, keep_old):
         net = cf.net
-        super().__init__(summary, {**arrays, "network": {**network_group(net), "throat_conns": net.throat_conns,
-                                                          "throat_aperture": net.throat_aperture}}, keep_old=keep_old)
+        super().__init__(
+            summary,
+            {
+                **arrays,
+                "network": {
+                    **network_group(net),
+                    "throat_conns": net.throat_conns,
+                    "throat_aperture": net.throat_aperture,
+                },
+            },
+            keep_old=keep_old,
+        )
         self.arrays, self.cf, self.checkpoint = arrays, cf, checkpoint
 
     def figures(self, cfg, folder):
@@ -380,12 +456,23 @@ class CapillaryResult(CaseResult):
         from ..plots_flow import plot_capillary_maps, plot_uptake
 
         save, arrays, net, fr, cc = save_options(cfg.output), self.arrays, self.cf.net, self.cf.packing, cfg.capillary
-        plot_capillary_maps(folder / "capillary_maps.png", arrays["maps"], net.width, net.height,
-                            f"{cfg.name}: capillary flow ({cfg.specimen.kind}, s0 = {cc.initial_saturation:g}, "
-                            f"inlet {cc.inlet_pressure / 1e6:g} MPa, mechanics {cfg.mechanics.mode})",
-                            spheres=(fr.x, fr.y, fr.r, fr.phase), save=save)
-        plot_uptake(folder / "uptake.png", [("capillary test", arrays["curve"])], f"{cfg.name}: absorbed liquid",
-                    sorptivity=arrays.get("sorptivity_curve"), save=save)
+        plot_capillary_maps(
+            folder / "capillary_maps.png",
+            arrays["maps"],
+            net.width,
+            net.height,
+            f"{cfg.name}: capillary flow ({cfg.specimen.kind}, s0 = {cc.initial_saturation:g}, "
+            f"inlet {cc.inlet_pressure / 1e6:g} MPa, mechanics {cfg.mechanics.mode})",
+            spheres=(fr.x, fr.y, fr.r, fr.phase),
+            save=save,
+        )
+        plot_uptake(
+            folder / "uptake.png",
+            [("capillary test", arrays["curve"])],
+            f"{cfg.name}: absorbed liquid",
+            sorptivity=arrays.get("sorptivity_curve"),
+            save=save,
+        )
 
     def published(self):
         if self.summary["status"] == "completed":
@@ -393,10 +480,12 @@ class CapillaryResult(CaseResult):
 
     def result_lines(self):
         s = self.summary
-        return [f"S = {fmt_optional(s['sorptivity_mm_per_sqrt_min'])} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} "
-                f"MPa, full saturation at {fmt_optional(s['time_to_full_saturation_s'])} s, saturated zone "
-                f"{s['saturated_height_final_mm']:.2f} mm, mass balance {s['mass_balance_rel_error']:.1e}, "
-                f"{s['steps']} steps in {s['wall_time_s']:.1f} s"]
+        return [
+            f"S = {fmt_optional(s['sorptivity_mm_per_sqrt_min'])} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} "
+            f"MPa, full saturation at {fmt_optional(s['time_to_full_saturation_s'])} s, saturated zone "
+            f"{s['saturated_height_final_mm']:.2f} mm, mass balance {s['mass_balance_rel_error']:.1e}, "
+            f"{s['steps']} steps in {s['wall_time_s']:.1f} s"
+        ]
 
 
 def capillary_case(cfg, packing, ctx):
@@ -407,8 +496,9 @@ def capillary_case(cfg, packing, ctx):
     if resume and not (out / CHECKPOINT).exists() and interrupted_before_checkpoint(out):
         ctx.log(f"--resume: the run in {out} stopped before its first checkpoint; starting from the beginning")
         resume = False
-    ckpt = Checkpointer(out / CHECKPOINT, checkpoint_config_text(cfg), resume=resume, log=ctx.log,
-                        packing=ctx.specimen_fingerprint)
+    ckpt = Checkpointer(
+        out / CHECKPOINT, checkpoint_config_text(cfg), resume=resume, log=ctx.log, packing=ctx.specimen_fingerprint
+    )
     summary, arrays, cf = run_capillary(cfg, packing, log=ctx.log, checkpoint=ckpt, folder=ctx.folder)
     return CapillaryResult(summary, arrays, cf, ckpt, keep_old=resume)
 

@@ -14,8 +14,8 @@ from ..flow import explicit as _explicit
 PRESSURE_BOUND = _explicit.PRESSURE_BOUND  # Pa: beyond it the run diverged
 check_state = _explicit.check_state  # stop with a message naming the step, the VP and the quantity
 FlowDiverged = _explicit.FlowDiverged
-COLLAPSE_WINDOW = 400   # implicit: trial steps over which the step size is judged
-COLLAPSE_STEPS = 1e7    # a flow whose last window's steps would need more than this over its horizon collapsed
+COLLAPSE_WINDOW = 400  # implicit: trial steps over which the step size is judged
+COLLAPSE_STEPS = 1e7  # a flow whose last window's steps would need more than this over its horizon collapsed
 
 
 class SchemeRunner:
@@ -35,12 +35,21 @@ class SchemeRunner:
         self._window = None
         self.safety, self.liquid_bound = fl.explicit_safety, liquid_bound
         if self.scheme == "implicit":
-            self.r = ImplicitRunner(m, d, dt_max=fl.dt_max, ds_max=fl.ds_max,
-                                    dt_init=fl.dt_init if dt_init is None else dt_init, linear_solver=fl.linear_solver,
-                                    linear_tol=fl.linear_tol, linear_maxiter=fl.linear_maxiter,
-                                    preconditioner=fl.preconditioner, amg_precision=fl.amg_precision,
-                                    predictor=fl.predictor, liquid_solve=fl.liquid_solve,
-                                    **{"max_newton": fl.max_newton, **implicit_options})
+            self.r = ImplicitRunner(
+                m,
+                d,
+                dt_max=fl.dt_max,
+                ds_max=fl.ds_max,
+                dt_init=fl.dt_init if dt_init is None else dt_init,
+                linear_solver=fl.linear_solver,
+                linear_tol=fl.linear_tol,
+                linear_maxiter=fl.linear_maxiter,
+                preconditioner=fl.preconditioner,
+                amg_precision=fl.amg_precision,
+                predictor=fl.predictor,
+                liquid_solve=fl.liquid_solve,
+                **{"max_newton": fl.max_newton, **implicit_options},
+            )
         else:
             self.r = FlowRunner(m, d, dt=self._explicit_dt(), capture=True, chunk=200)
 
@@ -50,10 +59,15 @@ class SchemeRunner:
             raise ValueError("explicit flow: the network has no open channel (no stability bound)")
         if self.horizon is not None and self.horizon / dt > COLLAPSE_STEPS:
             rates = np.abs(self.r.throat_rates()[0]) if hasattr(self, "r") else None
-            raise FlowDiverged(self._collapse(
-                f"the explicit stability bound (flow.explicit_safety = {self.safety:g} x c V / sum G) is "
-                f"dt = {dt:.3g} s, so the {self.horizon:g} s of the run need {self.horizon / dt:.3g} steps",
-                None, rates, "flow.scheme: implicit"))
+            raise FlowDiverged(
+                self._collapse(
+                    f"the explicit stability bound (flow.explicit_safety = {self.safety:g} x c V / sum G) is "
+                    f"dt = {dt:.3g} s, so the {self.horizon:g} s of the run need {self.horizon / dt:.3g} steps",
+                    None,
+                    rates,
+                    "flow.scheme: implicit",
+                )
+            )
         return dt
 
     def _collapse(self, why, ds, rates, keys):
@@ -66,13 +80,17 @@ class SchemeRunner:
         parts = [f"flow step size collapsed at t = {d.time:.6g} s: {why}"]
         if ds is not None and len(ds):
             k = int(np.argmax(ds))
-            parts.append(f"VP {k} changed its saturation most ({ds[k]:.3g} over the window, volume "
-                         f"{float(d.vp_volume.numpy()[k]):.3g} m^3)")
+            parts.append(
+                f"VP {k} changed its saturation most ({ds[k]:.3g} over the window, volume "
+                f"{float(d.vp_volume.numpy()[k]):.3g} m^3)"
+            )
         if len(h):
             c = int(np.argmax(rates)) if rates is not None and len(rates) and np.max(rates) > 0 else int(np.argmax(h))
             what = "carries the largest liquid rate" if rates is not None and len(rates) else "is the widest"
-            parts.append(f"channel {c} (VPs {ti[c]}-{tj[c]}, aperture {h[c]:.3g} m, length "
-                         f"{float(m.throat_length.numpy()[c]):.3g} m) {what}")
+            parts.append(
+                f"channel {c} (VPs {ti[c]}-{tj[c]}, aperture {h[c]:.3g} m, length "
+                f"{float(m.throat_length.numpy()[c]):.3g} m) {what}"
+            )
         return "; ".join(parts) + f"; change {keys}, or set allow_long: true to run it anyway"
 
     def _watch(self):
@@ -91,13 +109,21 @@ class SchemeRunner:
             ds = np.abs(s - self._window[2]) * r.weight
             tl = np.abs(self.step_rates()[0]) if r.steps else None
             retried = r.retries - self._window[3]
-            limit = (f"the saturation change per step (flow.ds_max = {self.ds_max:g})" if not retried
-                     else f"retries ({retried} in the window), the last: {r.last_failure}")
-            raise FlowDiverged(self._collapse(
-                f"the last {n} trial steps ({retried} of them retried) advanced {advanced:.3g} s (mean dt "
-                f"{advanced / n:.3g} s), so the {self.horizon:g} s of the run would take more than "
-                f"{COLLAPSE_STEPS:.0e} steps; the steps are limited by {limit}",
-                ds, tl, "flow.ds_max, flow.max_newton or the network's apertures (network.ch, network.gamma)"))
+            limit = (
+                f"the saturation change per step (flow.ds_max = {self.ds_max:g})"
+                if not retried
+                else f"retries ({retried} in the window), the last: {r.last_failure}"
+            )
+            raise FlowDiverged(
+                self._collapse(
+                    f"the last {n} trial steps ({retried} of them retried) advanced {advanced:.3g} s (mean dt "
+                    f"{advanced / n:.3g} s), so the {self.horizon:g} s of the run would take more than "
+                    f"{COLLAPSE_STEPS:.0e} steps; the steps are limited by {limit}",
+                    ds,
+                    tl,
+                    "flow.ds_max, flow.max_newton or the network's apertures (network.ch, network.gamma)",
+                )
+            )
         self._window = (trials, d.time, d.vp_saturation.numpy().astype(np.float64), r.retries)
 
     def refresh_geometry(self):
@@ -177,4 +203,3 @@ class Timer:
 
     def __call__(self):
         return time.perf_counter() - self.t0
-

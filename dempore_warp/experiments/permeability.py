@@ -60,7 +60,7 @@ def channel_reynolds(net, m, pressure):
     c = net.throat_conns
     dp = np.abs(pressure[c[:, 0]] - pressure[c[:, 1]])
     rho = liquid_density_np(m, np.maximum(pressure[c[:, 0]], pressure[c[:, 1]]) - m.p0)
-    return rho * net.throat_aperture ** 3 * dp / (6.0 * m.mu_l ** 2 * net.throat_length)
+    return rho * net.throat_aperture**3 * dp / (6.0 * m.mu_l**2 * net.throat_length)
 
 
 CAP_MARGIN = 0.95  # laminar_cap narrows to this fraction of the Reynolds limit
@@ -80,8 +80,9 @@ def laminar_cap(net, m, faces, limit, max_iter=100):
         if not over.any():
             break
         capped |= over
-        net.throat_aperture = np.where(over, net.throat_aperture * (target / np.where(over, re, 1.0)) ** (1.0 / 3.0),
-                                       net.throat_aperture)
+        net.throat_aperture = np.where(
+            over, net.throat_aperture * (target / np.where(over, re, 1.0)) ** (1.0 / 3.0), net.throat_aperture
+        )
     return int(capped.sum())
 
 
@@ -93,8 +94,7 @@ def steady_permeability(cfg, packing, ch, log=print):
 
 # the keys whose values the worlds of one batch share (FlowModel scalars, boundary conditions,
 # solver options); only the specimen and network geometry may differ (network_union.py)
-SHARED_SECTIONS = ("device", "precision", "fluid", "flow", "permeability", "network.inlet_side",
-                   "network.outlet_side")
+SHARED_SECTIONS = ("device", "precision", "fluid", "flow", "permeability", "network.inlet_side", "network.outlet_side")
 
 
 def _check_shared(cfgs):
@@ -108,8 +108,10 @@ def _check_shared(cfgs):
         first = get(cfgs[0], key)
         for k, c in enumerate(cfgs[1:], 1):
             if get(c, key) != first:
-                raise ValueError(f"config key {key!r}: the specimens of one batched flow run share it, but "
-                                 f"specimen {k} has {get(c, key)!r} and specimen 0 {first!r}")
+                raise ValueError(
+                    f"config key {key!r}: the specimens of one batched flow run share it, but "
+                    f"specimen {k} has {get(c, key)!r} and specimen 0 {first!r}"
+                )
 
 
 def steady_permeability_batch(cfgs, packings, chs, log=print):
@@ -123,25 +125,31 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
     un = union_networks([make_network(c, pk, ch=ch) for c, pk, ch in zip(cfgs, packings, chs)])
     net, W = un.net, un.n_worlds
     bc = {inlet: (pc.inlet_pressure, 1.0), outlet: (pc.outlet_pressure, 1.0)}
-    m, d = build_flow(net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device,
-                      precision=cfg.precision)
+    m, d = build_flow(net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device, precision=cfg.precision)
     i_in, i_out = SIDE_NAMES.index(inlet), SIDE_NAMES.index(outlet)
     if pc.laminar_cap:
         n_capped = laminar_cap(net, m, {i_in: pc.inlet_pressure, i_out: pc.outlet_pressure}, cfg.flow.reynolds_limit)
         log(f"  laminar cap: {n_capped} channels narrowed to Reynolds number {cfg.flow.reynolds_limit:g}")
-        m, d = build_flow(net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device,
-                          precision=cfg.precision)
+        m, d = build_flow(
+            net, flow_params(cfg, bc, pc.outlet_pressure, 1.0), device=cfg.device, precision=cfg.precision
+        )
     side = m.face_side.numpy()
     on_in, on_out = un.per_world(side == i_in, "face"), un.per_world(side == i_out, "face")
     if not (on_in.all() and on_out.all()):
         k = int(np.flatnonzero((on_in == 0) | (on_out == 0))[0])
-        raise ValueError(f"permeability: the network{f' of specimen {k}' if W > 1 else ''} has no boundary face "
-                         f"on the {inlet} or {outlet} side")
+        raise ValueError(
+            f"permeability: the network{f' of specimen {k}' if W > 1 else ''} has no boundary face "
+            f"on the {inlet} or {outlet} side"
+        )
     initial_state(m, d, steady_guess(net, m, {i_in: pc.inlet_pressure, i_out: pc.outlet_pressure}), 1.0)
     runner = SchemeRunner(cfg, m, d, liquid_bound=True, max_newton=30)
     # time scale: the slowest pressure diffusion over a specimen ~ c_l V_total / G_eff (the quickest one's)
-    tau = min(cfg.fluid.liquid_compressibility * float(w.pore_volume.sum()) / max(
-        float(np.median(hydraulic_conductance(w, cfg.fluid.liquid_viscosity)[0])), 1e-300) for w in un.worlds)
+    tau = min(
+        cfg.fluid.liquid_compressibility
+        * float(w.pore_volume.sum())
+        / max(float(np.median(hydraulic_conductance(w, cfg.fluid.liquid_viscosity)[0])), 1e-300)
+        for w in un.worlds
+    )
     t_check = max(min(tau, pc.max_time / 100.0), 1e-12)
     timer = Timer()
     prev = None
@@ -159,9 +167,11 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
             break
         if d.time >= pc.max_time:
             for k in np.flatnonzero(~done):
-                log(f"warning: permeability ch={chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: not steady after "
+                log(
+                    f"warning: permeability ch={chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: not steady after "
                     f"{d.time:.4g} s (permeability.max_time): inflow {q_in[k]:.4g} vs outflow {q_out[k]:.4g} kg/s; "
-                    f"kappa from the outflow, flagged steady = false")
+                    f"kappa from the outflow, flagged steady = false"
+                )
             steady = done
             break
         prev = q_out
@@ -178,19 +188,31 @@ def steady_permeability_batch(cfgs, packings, chs, log=print):
         kappa = cfg.fluid.liquid_viscosity * Q * along / (across * w.depth * (pc.inlet_pressure - pc.outlet_pressure))
         mine = un.throat_world == k
         re = float(np.max(2.0 * np.abs(tl[mine]) / (m.mu_l * w.depth))) if mine.any() else 0.0
-        res = {"ch": float(chs[k]), "permeability_m2": float(kappa), "flow_rate_m3_per_s": float(Q),
-               "inflow_kg_per_s": float(q_in[k]), "outflow_kg_per_s": float(q_out[k]),
-               "steady_mismatch": float(rel[k]), "steady": bool(steady[k]),
-               "simulated_time_s": float(d.time), "steps": int(runner.steps), "retries": int(runner.retries),
-               "max_reynolds": re,
-               "mass_balance_rel_error": float(bal["liquid"]["relative_error"]), "wall_time_s": wall,
-               "n_actual_channels": int((~w.throat_virtual).sum()), "n_virtual_channels": int(w.throat_virtual.sum())}
+        res = {
+            "ch": float(chs[k]),
+            "permeability_m2": float(kappa),
+            "flow_rate_m3_per_s": float(Q),
+            "inflow_kg_per_s": float(q_in[k]),
+            "outflow_kg_per_s": float(q_out[k]),
+            "steady_mismatch": float(rel[k]),
+            "steady": bool(steady[k]),
+            "simulated_time_s": float(d.time),
+            "steps": int(runner.steps),
+            "retries": int(runner.retries),
+            "max_reynolds": re,
+            "mass_balance_rel_error": float(bal["liquid"]["relative_error"]),
+            "wall_time_s": wall,
+            "n_actual_channels": int((~w.throat_virtual).sum()),
+            "n_virtual_channels": int(w.throat_virtual.sum()),
+        }
         if W > 1:  # the mass balance and the wall time are the batch's
             res["batch_specimens"] = W
         results.append(res)
-        log(f"  ch = {chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, "
+        log(
+            f"  ch = {chs[k]:g}{f' (specimen {k})' if W > 1 else ''}: kappa = {kappa:.4g} m^2, Q = {Q:.4g} m^3/s, "
             f"{res['steps']} steps, t = {d.time:.3g} s, mass balance {res['mass_balance_rel_error']:.1e}, "
-            f"{wall:.1f} s")
+            f"{wall:.1f} s"
+        )
     return results, un, (net, m, d)
 
 
@@ -204,26 +226,38 @@ def run_permeability(cfg, packing, log=print):
         rows.append(res)
         net, m, d = last
         p = d.vp_pressure.numpy().astype(np.float64) + m.p0
-        fields[f"ch_{ch:g}"] = {"pressure_Pa": p, "pore_coords": net.pore_coords,
-                                "throat_aperture": net.throat_aperture,
-                                "throat_reynolds": channel_reynolds(net, m, p)}
+        fields[f"ch_{ch:g}"] = {
+            "pressure_Pa": p,
+            "pore_coords": net.pore_coords,
+            "throat_aperture": net.throat_aperture,
+            "throat_reynolds": channel_reynolds(net, m, p),
+        }
     limit = cfg.flow.reynolds_limit
     re_max = max(r["max_reynolds"] for r in rows)
     if re_max > limit:
         log(f"warning: channel Reynolds number {re_max:.3g} exceeds flow.reynolds_limit = {limit:g} (not laminar)")
     summary = {
-        "test": "permeability", "status": "completed", "all_steady": all(r["steady"] for r in rows),
+        "test": "permeability",
+        "status": "completed",
+        "all_steady": all(r["steady"] for r in rows),
         "permeability_m2": [{k: r[k] for k in ("ch", "permeability_m2", "flow_rate_m3_per_s")} for r in rows],
-        "runs": rows, "inlet_pressure_Pa": cfg.permeability.inlet_pressure,
-        "outlet_pressure_Pa": cfg.permeability.outlet_pressure, "depth_m": float(last[0].depth),
-        "max_reynolds": re_max, "reynolds_limit": limit,
+        "runs": rows,
+        "inlet_pressure_Pa": cfg.permeability.inlet_pressure,
+        "outlet_pressure_Pa": cfg.permeability.outlet_pressure,
+        "depth_m": float(last[0].depth),
+        "max_reynolds": re_max,
+        "reynolds_limit": limit,
         "mass_balance_rel_error": max(abs(r["mass_balance_rel_error"]) for r in rows),
         "wall_time_s": timer(),
     }
-    arrays = {"sweep": {"ch": np.array([r["ch"] for r in rows]),
-                        "permeability_m2": np.array([r["permeability_m2"] for r in rows]),
-                        "flow_rate_m3_per_s": np.array([r["flow_rate_m3_per_s"] for r in rows])},
-              "fields": fields}
+    arrays = {
+        "sweep": {
+            "ch": np.array([r["ch"] for r in rows]),
+            "permeability_m2": np.array([r["permeability_m2"] for r in rows]),
+            "flow_rate_m3_per_s": np.array([r["flow_rate_m3_per_s"] for r in rows]),
+        },
+        "fields": fields,
+    }
     return summary, arrays, last
 
 
@@ -242,10 +276,13 @@ class PermeabilityResult(CaseResult):
         from ..plots import save_options  # matplotlib: only with figures
         from ..plots_flow import plot_permeability
 
-        plot_permeability(folder / "permeability.png", self.summary["permeability_m2"],
-                          f"{cfg.name}: Darcy permeability (p = {self.ctx.porosity:.3f})",
-                          paper_range=PAPER_KAPPA_RANGE.get(round(cfg.specimen.porosity, 2)),
-                          save=save_options(cfg.output))
+        plot_permeability(
+            folder / "permeability.png",
+            self.summary["permeability_m2"],
+            f"{cfg.name}: Darcy permeability (p = {self.ctx.porosity:.3f})",
+            paper_range=PAPER_KAPPA_RANGE.get(round(cfg.specimen.porosity, 2)),
+            save=save_options(cfg.output),
+        )
 
     def result_lines(self):
         return [f"ch {r['ch']:g}: kappa {r['permeability_m2']:.4g} m^2" for r in self.summary["permeability_m2"]]

@@ -75,8 +75,12 @@ def run_sorptivity(cfg, packing, log=print):
     inlet, outlet = cfg.network.inlet_side, cfg.network.outlet_side
     net = make_network(cfg, packing)
     bc = {inlet: (sc.inlet_pressure, 1.0), outlet: (sc.outlet_pressure, 0.0)}
-    m, d = build_flow(net, flow_params(cfg, bc, sc.initial_pressure, sc.initial_saturation), device=cfg.device,
-                      precision=cfg.precision)
+    m, d = build_flow(
+        net,
+        flow_params(cfg, bc, sc.initial_pressure, sc.initial_saturation),
+        device=cfg.device,
+        precision=cfg.precision,
+    )
     side = m.face_side.numpy()
     if not (side == SIDE_NAMES.index(inlet)).any():
         raise ValueError(f"sorptivity: the network has no boundary face on the inlet side ({inlet})")
@@ -113,51 +117,77 @@ def run_sorptivity(cfg, packing, log=print):
 
     try:
         for k, t in enumerate(sample_times):
-            runner.advance_to(float(t), callback=lambda: prog.update(  # progress within long intervals
-                k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s", sim_time=d.time))
+            runner.advance_to(
+                float(t),
+                callback=lambda: prog.update(  # progress within long intervals
+                    k, f"{runner.steps} steps, {runner.retries} retries, dt {runner.dt:.3g} s", sim_time=d.time
+                ),
+            )
             check_state(m, d, f"sorptivity, t = {d.time:.4g} s, step {runner.steps}")
             sat, absorbed = sample()
             if any(abs(t - mt) <= 1e-9 * max(mt, 1.0) for mt in map_times):
-                maps[f"t_{t:.6g}"] = {"time_s": float(d.time), "saturation": sat,
-                                      "pressure_Pa": d.vp_pressure.numpy().astype(np.float64) + m.p0}
-            prog.update(k + 1, f"i = {absorbed * 1e3:.3f} mm, front {curve['front_m'][-1] * 1e3:.2f} mm, "
-                               f"dt {runner.dt:.3g} s", sim_time=d.time)
+                maps[f"t_{t:.6g}"] = {
+                    "time_s": float(d.time),
+                    "saturation": sat,
+                    "pressure_Pa": d.vp_pressure.numpy().astype(np.float64) + m.p0,
+                }
+            prog.update(
+                k + 1,
+                f"i = {absorbed * 1e3:.3f} mm, front {curve['front_m'][-1] * 1e3:.2f} mm, dt {runner.dt:.3g} s",
+                sim_time=d.time,
+            )
     except KeyboardInterrupt:
         status = "interrupted"
         log(f"interrupted at t = {d.time:.4g} s: writing what was computed")
         if d.time > curve["time_s"][-1]:  # the summary's final values are those of the state reached
             sample()
     arrays = {"curve": {k: np.asarray(v) for k, v in curve.items()}, "maps": maps}
-    S, icpt, sel = fit_sorptivity(curve["time_s"], curve["absorbed_m"], curve["front_m"], length, sc.fit_start,
-                                  sc.fit_front_fraction)
+    S, icpt, sel = fit_sorptivity(
+        curve["time_s"], curve["absorbed_m"], curve["front_m"], length, sc.fit_start, sc.fit_front_fraction
+    )
     arrays["curve"]["fitted"] = np.asarray(sel, dtype=np.int8)
     bal = runner.mass_balance()
     sides = boundary_by_side(d, SIDE_NAMES)["liquid"]
     if re_max > cfg.flow.reynolds_limit:
-        log(f"warning: channel Reynolds number {re_max:.3g} exceeds flow.reynolds_limit = "
-            f"{cfg.flow.reynolds_limit:g} (not laminar)")
+        log(
+            f"warning: channel Reynolds number {re_max:.3g} exceeds flow.reynolds_limit = "
+            f"{cfg.flow.reynolds_limit:g} (not laminar)"
+        )
     summary = {
-        "test": "sorptivity", "status": status, "scheme": cfg.flow.scheme,
-        "sorptivity_mm_per_sqrt_min": S, "fit_intercept_mm": icpt, "fit_samples": int(np.sum(sel)),
+        "test": "sorptivity",
+        "status": status,
+        "scheme": cfg.flow.scheme,
+        "sorptivity_mm_per_sqrt_min": S,
+        "fit_intercept_mm": icpt,
+        "fit_samples": int(np.sum(sel)),
         "absorbed_final_mm": float(curve["absorbed_m"][-1] * 1e3),
-        "front_final_mm": float(curve["front_m"][-1] * 1e3), "mean_saturation_final": curve["mean_saturation"][-1],
+        "front_final_mm": float(curve["front_m"][-1] * 1e3),
+        "mean_saturation_final": curve["mean_saturation"][-1],
         "pc_max_Pa": pc_max,
         "pc_max_network_Pa": float(m.pc_coef / net.throat_aperture.min()),
         "mass_balance_rel_error": max(abs(bal["liquid"]["relative_error"]), abs(bal["gas"]["relative_error"])),
         "mass_balance": bal,
         "inflow_by_side_kg": {k: v["inflow"] for k, v in sides.items()},
         "outflow_by_side_kg": {k: v["outflow"] for k, v in sides.items()},
-        "simulated_time_s": float(d.time), "steps": int(runner.steps),
-        "retries": int(runner.retries), "max_reynolds": re_max, "depth_m": float(net.depth),
-        "n_pores": net.n_pores, "wall_time_s": timer(),
+        "simulated_time_s": float(d.time),
+        "steps": int(runner.steps),
+        "retries": int(runner.retries),
+        "max_reynolds": re_max,
+        "depth_m": float(net.depth),
+        "n_pores": net.n_pores,
+        "wall_time_s": timer(),
     }
     return summary, arrays, (net, m, d)
 
 
 def network_group(net):
     """results.h5's "network" group of a flow case: the VPs' centroids, triangles and volumes."""
-    return {"pore_coords": net.pore_coords, "pore_triangle": net.pore_triangle, "node_coords": net.node_coords,
-            "pore_volume": net.pore_volume}
+    return {
+        "pore_coords": net.pore_coords,
+        "pore_triangle": net.pore_triangle,
+        "node_coords": net.node_coords,
+        "pore_volume": net.pore_volume,
+    }
 
 
 class SorptivityResult(CaseResult):
@@ -172,17 +202,33 @@ class SorptivityResult(CaseResult):
         from ..plots_flow import plot_sorptivity, plot_vp_maps
 
         save, summary, arrays = save_options(cfg.output), self.summary, self.arrays
-        plot_sorptivity(folder / "sorptivity.png", arrays["curve"], summary["sorptivity_mm_per_sqrt_min"],
-                        summary["fit_intercept_mm"], f"{cfg.name}: sorptivity ({cfg.flow.scheme})", save=save)
+        plot_sorptivity(
+            folder / "sorptivity.png",
+            arrays["curve"],
+            summary["sorptivity_mm_per_sqrt_min"],
+            summary["fit_intercept_mm"],
+            f"{cfg.name}: sorptivity ({cfg.flow.scheme})",
+            save=save,
+        )
         panels = [(f"t = {v['time_s']:.3g} s", v["saturation"]) for v in arrays["maps"].values()]
         if panels:
-            plot_vp_maps(folder / "liquid_fraction.png", self.net, panels, "liquid fraction s (–)", vmin=0.0,
-                         vmax=1.0, title=f"{cfg.name}: liquid fraction", save=save)
+            plot_vp_maps(
+                folder / "liquid_fraction.png",
+                self.net,
+                panels,
+                "liquid fraction s (–)",
+                vmin=0.0,
+                vmax=1.0,
+                title=f"{cfg.name}: liquid fraction",
+                save=save,
+            )
 
     def result_lines(self):
         s = self.summary
-        return [f"S = {s['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} MPa, "
-                f"mass balance {s['mass_balance_rel_error']:.1e}, {s['steps']} steps in {s['wall_time_s']:.1f} s"]
+        return [
+            f"S = {s['sorptivity_mm_per_sqrt_min']:.4g} mm/min^0.5, P_c,max {s['pc_max_Pa'] / 1e6:.3g} MPa, "
+            f"mass balance {s['mass_balance_rel_error']:.1e}, {s['steps']} steps in {s['wall_time_s']:.1f} s"
+        ]
 
 
 def sorptivity_case(cfg, packing, ctx):

@@ -81,20 +81,38 @@ class UniaxialResult(CaseResult):
     """The uniaxial case's outputs: the stress-strain curve and the bond snapshots."""
 
     def __init__(self, summary, curve, snapshots, packing, ctx):
-        super().__init__(summary, {"curve": curve, "snapshots": {
-            f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}})
+        super().__init__(
+            summary,
+            {"curve": curve, "snapshots": {f"{k:02d}_{name}": snap for k, (name, snap) in enumerate(snapshots)}},
+        )
         self.curve, self.snapshots, self.packing, self.ctx = curve, snapshots, packing, ctx
 
     def figures(self, cfg, folder):
-        from ..plots import plot_cracks, plot_specimen, plot_stress_strain, save_options  # matplotlib: only with figures
+        from ..plots import (
+            plot_cracks,
+            plot_specimen,
+            plot_stress_strain,
+            save_options,
+        )  # matplotlib: only with figures
 
         save, packing = save_options(cfg.output), self.packing
         pr = ", ".join(f"{k.split('_')[1]} {v:.3f}" for k, v in self.ctx.region_porosity.items())
-        plot_specimen(folder / "specimen.png", packing, f"{cfg.name}: specimen ({packing.n} spheres, p = "
-                      f"{self.ctx.porosity:.3f}{'; ' + pr if pr else ''})", save=save)
+        plot_specimen(
+            folder / "specimen.png",
+            packing,
+            f"{cfg.name}: specimen ({packing.n} spheres, p = {self.ctx.porosity:.3f}{'; ' + pr if pr else ''})",
+            save=save,
+        )
         plot_stress_strain(folder / "stress_strain.png", self.curve, f"{cfg.name}: uniaxial compression", save=save)
-        plot_cracks(folder / "cracks.png", packing, self.snapshots[-1][1], packing.width, packing.height,
-                    f"{cfg.name}: broken bonds at the end", save=save)
+        plot_cracks(
+            folder / "cracks.png",
+            packing,
+            self.snapshots[-1][1],
+            packing.width,
+            packing.height,
+            f"{cfg.name}: broken bonds at the end",
+            save=save,
+        )
 
     def write_vtk(self, folder):
         write_sphere_series(folder / "vtk", self.packing, self.snapshots)
@@ -102,10 +120,14 @@ class UniaxialResult(CaseResult):
     def result_lines(self):
         s = self.summary
         if s["peak_stress_Pa"] is None:
-            return [f"no load path: the plates met no resistance (peak stress none), {s['steps']} steps in "
-                    f"{s['wall_time_s']:.1f} s"]
-        return [f"peak {s['peak_stress_Pa'] / 1e6:.2f} MPa at strain {s['strain_at_peak']:.4%}, "
-                f"E {s['youngs_modulus_Pa'] / 1e9:.2f} GPa, {s['steps']} steps in {s['wall_time_s']:.1f} s"]
+            return [
+                f"no load path: the plates met no resistance (peak stress none), {s['steps']} steps in "
+                f"{s['wall_time_s']:.1f} s"
+            ]
+        return [
+            f"peak {s['peak_stress_Pa'] / 1e6:.2f} MPa at strain {s['strain_at_peak']:.4%}, "
+            f"E {s['youngs_modulus_Pa'] / 1e9:.2f} GPa, {s['steps']} steps in {s['wall_time_s']:.1f} s"
+        ]
 
 
 def uniaxial_case(cfg, packing, ctx):
@@ -126,14 +148,19 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     for k, c in enumerate(cfgs[1:], 1):
         for key in SHARED_UNIAXIAL:
             if getattr(c.uniaxial, key) != getattr(uc, key):
-                raise ValueError(f"config key 'uniaxial.{key}': specimen {k} has {getattr(c.uniaxial, key)!r}, "
-                                 f"specimen 0 {getattr(uc, key)!r}; a batch shares it")
+                raise ValueError(
+                    f"config key 'uniaxial.{key}': specimen {k} has {getattr(c.uniaxial, key)!r}, "
+                    f"specimen 0 {getattr(uc, key)!r}; a batch shares it"
+                )
         if c.device != cfgs[0].device or c.precision != cfgs[0].precision:
-            raise ValueError(f"config key 'device'/'precision': specimen {k} differs from specimen 0; a batch shares them")
+            raise ValueError(
+                f"config key 'device'/'precision': specimen {k} differs from specimen 0; a batch shares them"
+            )
     t_start = time.perf_counter()
     specs = [SpecimenInput(p.x, p.y, p.r, p.clump, p.width, p.height, p.phase) for p in packings]
-    m, d = build_dem_batch(specs, [DemParams.from_config(c.dem) for c in cfgs], device=cfgs[0].device,
-                           precision=cfgs[0].precision)
+    m, d = build_dem_batch(
+        specs, [DemParams.from_config(c.dem) for c in cfgs], device=cfgs[0].device, precision=cfgs[0].precision
+    )
     W = m.n_worlds
     chunk = int(uc.record_every)
     runner = DemRunner(m, d, chunk=chunk, capture=True)
@@ -142,15 +169,18 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     plates = plate_positions(d).reshape(W, 2)
     h0 = plates[:, 1] - plates[:, 0]
     speed = uc.strain_rate * h0
-    v = (np.stack([np.zeros(W), -speed], 1) if uc.moving_plate == "top"
-         else np.stack([0.5 * speed, -0.5 * speed], 1))
+    v = np.stack([np.zeros(W), -speed], 1) if uc.moving_plate == "top" else np.stack([0.5 * speed, -0.5 * speed], 1)
     resolution = float(np.spacing(m.precision.np_dtype(np.abs(plates).max())))
     if m.compensated:  # hi + lo (dem/compensated.py): the low part resolves hi's rounding
         resolution = float(np.spacing(m.precision.np_dtype(resolution)))
     if speed.min() * m.dt < 64.0 * resolution:
-        fix = ("use precision: float64" if m.precision.name != "float64" else
-               f"raise dem.dt (null: the stable step, {d.counters['dt_critical']:.3g} s limit) or uniaxial.strain_rate"
-               if cfgs[0].dem.dt is not None else "raise uniaxial.strain_rate")
+        fix = (
+            "use precision: float64"
+            if m.precision.name != "float64"
+            else f"raise dem.dt (null: the stable step, {d.counters['dt_critical']:.3g} s limit) or uniaxial.strain_rate"
+            if cfgs[0].dem.dt is not None
+            else "raise uniaxial.strain_rate"
+        )
         raise ConfigError(
             f"config key '{'precision' if m.precision.name != 'float64' else 'dem.dt'}': {m.precision.name} cannot "
             f"resolve the plate's step of {speed.min() * m.dt:.2g} m per time step (dt = {m.dt:.3g} s) at coordinates "
@@ -162,8 +192,10 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     step0 = d.step
     steps_max = step0 + int(np.ceil(uc.max_strain / (uc.strain_rate * m.dt)))
     what = f"{W} specimens, " if W > 1 else ""
-    log(f"uniaxial: {what}{m.n} spheres, {d.counters['bonds_initial']} bonds, dt={m.dt:.3g} s "
-        f"(limit {d.counters['dt_critical']:.3g}), t_z={m.depth:.3g} m, up to {steps_max} steps")
+    log(
+        f"uniaxial: {what}{m.n} spheres, {d.counters['bonds_initial']} bonds, dt={m.dt:.3g} s "
+        f"(limit {d.counters['dt_critical']:.3g}), t_z={m.depth:.3g} m, up to {steps_max} steps"
+    )
     bonds0 = world_bond_counts(m, d)[:, 0]
     worlds = [_WorldRecord(uc, m.world_width[k] * m.world_depth[k], h0[k]) for k in range(W)]
     if keep_snapshots:
@@ -182,8 +214,9 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
             for k, w in enumerate(worlds):
                 if w.done:
                     continue
-                strain, stress, new_peak = w.add(d.step, d.time, plates[k, 1] - plates[k, 0], forces[k, 0],
-                                                 forces[k, 1], int(broken[k]))
+                strain, stress, new_peak = w.add(
+                    d.step, d.time, plates[k, 1] - plates[k, 0], forces[k, 0], forces[k, 1], int(broken[k])
+                )
                 if keep_snapshots:
                     # after the peak: the state at the first record past the (last) peak
                     if new_peak:
@@ -208,9 +241,12 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
                 v[stopped] = 0.0
                 d.plate_v.assign(v.reshape(-1))
             w0 = worlds[0]
-            text = (f"strain {w0.rec['strain'][-1]:.4%} stress {w0.rec['stress'][-1] / 1e6:7.2f} MPa "
-                    f"broken {w0.rec['broken_bonds'][-1]}" if W == 1 else
-                    f"{sum(w.done for w in worlds)}/{W} specimens past their peak")
+            text = (
+                f"strain {w0.rec['strain'][-1]:.4%} stress {w0.rec['stress'][-1] / 1e6:7.2f} MPa "
+                f"broken {w0.rec['broken_bonds'][-1]}"
+                if W == 1
+                else f"{sum(w.done for w in worlds)}/{W} specimens past their peak"
+            )
             progress.update(d.step, text, d.time)
     except KeyboardInterrupt:
         status = "interrupted"
@@ -222,7 +258,9 @@ def run_uniaxial_batch(cfgs, packings, log=print, keep_snapshots=True):
     for k, (cfg, w) in enumerate(zip(cfgs, worlds)):
         snaps = []
         if keep_snapshots:
-            snaps = w.snaps + ([("after_peak", w.after_peak)] if w.after_peak is not None else []) + [("final", finals[k])]
+            snaps = (
+                w.snaps + ([("after_peak", w.after_peak)] if w.after_peak is not None else []) + [("final", finals[k])]
+            )
             snaps.sort(key=lambda item: item[1]["step"])  # stable: "after_peak" before a later strain snapshot
         curve = {key: np.asarray(val) for key, val in w.rec.items()}
         has = len(curve["stress"]) > 0

@@ -120,8 +120,7 @@ def to_f32_blocks(src: wp.array(dtype=Any), dst: wp.array(dtype=Any)):
 
 
 @wp.kernel
-def jacobi_first(inv: wp.array(dtype=Any), b: wp.array(dtype=Any), omega: wp.float64,
-                 u: wp.array(dtype=Any)):
+def jacobi_first(inv: wp.array(dtype=Any), b: wp.array(dtype=Any), omega: wp.float64, u: wp.array(dtype=Any)):
     """First sweep from u = 0: u = omega D^-1 b."""
     i = wp.tid()
     u[i] = omega * (as64(inv[i]) * b[i])
@@ -233,8 +232,7 @@ def prolong_sweep(
 
 
 @wp.kernel
-def axpby(x: wp.array(dtype=Any), y: wp.array(dtype=Any), alpha: wp.float64, beta: wp.float64,
-          z: wp.array(dtype=Any)):
+def axpby(x: wp.array(dtype=Any), y: wp.array(dtype=Any), alpha: wp.float64, beta: wp.float64, z: wp.array(dtype=Any)):
     i = wp.tid()
     z[i] = alpha * x[i] + beta * y[i]
 
@@ -261,8 +259,13 @@ def dense_fill(
 
 
 @wp.kernel
-def gj_pivot(k: int, n2: int, dense: wp.array(dtype=wp.float64), inv: wp.array(dtype=wp.float64),
-             factor: wp.array(dtype=wp.float64)):
+def gj_pivot(
+    k: int,
+    n2: int,
+    dense: wp.array(dtype=wp.float64),
+    inv: wp.array(dtype=wp.float64),
+    factor: wp.array(dtype=wp.float64),
+):
     """Gauss-Jordan column k, serial part: partial pivot, row swap, pivot row normalised, the
     column's elimination factors saved (a zero pivot is replaced by 1: that unknown is then
     left uncorrected rather than blown up)."""
@@ -293,8 +296,13 @@ def gj_pivot(k: int, n2: int, dense: wp.array(dtype=wp.float64), inv: wp.array(d
 
 
 @wp.kernel
-def gj_eliminate(k: int, n2: int, factor: wp.array(dtype=wp.float64), dense: wp.array(dtype=wp.float64),
-                 inv: wp.array(dtype=wp.float64)):
+def gj_eliminate(
+    k: int,
+    n2: int,
+    factor: wp.array(dtype=wp.float64),
+    dense: wp.array(dtype=wp.float64),
+    inv: wp.array(dtype=wp.float64),
+):
     i, j = wp.tid()
     f = factor[i]
     dense[i * n2 + j] = dense[i * n2 + j] - f * dense[k * n2 + j]
@@ -397,7 +405,7 @@ def galerkin_topology(offsets, columns, label, nc):
     into it (start, fine_of); the coarse diagonal positions."""
     n = len(offsets) - 1
     rows = np.repeat(np.arange(n), np.diff(offsets))
-    key = label[rows].astype(np.int64) * nc + label[columns[:offsets[-1]]]
+    key = label[rows].astype(np.int64) * nc + label[columns[: offsets[-1]]]
     uniq, which = np.unique(key, return_inverse=True)
     crow, ccol = uniq // nc, uniq % nc
     coff = np.concatenate([[0], np.cumsum(np.bincount(crow, minlength=nc))])
@@ -409,7 +417,7 @@ def galerkin_topology(offsets, columns, label, nc):
 def diagonal_positions(offsets, columns):
     n = len(offsets) - 1
     rows = np.repeat(np.arange(n), np.diff(offsets))
-    k = np.flatnonzero(columns[:offsets[-1]] == rows)
+    k = np.flatnonzero(columns[: offsets[-1]] == rows)
     pos = np.full(n, -1, dtype=np.int64)
     pos[rows[k]] = k
     if np.any(pos < 0):
@@ -449,8 +457,20 @@ class AMGPreconditioner:
     correction; ``labels``: the aggregates of another hierarchy on the same weights (they
     depend on the weights alone: built once for both kinds)."""
 
-    def __init__(self, A, ti, tj, weights, row_scales=None, omega=0.8, sweeps=1, coarse_scale=1.0,
-                 coarse_size=None, precision="float64", labels=None):
+    def __init__(
+        self,
+        A,
+        ti,
+        tj,
+        weights,
+        row_scales=None,
+        omega=0.8,
+        sweeps=1,
+        coarse_scale=1.0,
+        coarse_size=None,
+        precision="float64",
+        labels=None,
+    ):
         if precision not in ("float64", "float32"):
             raise ValueError(f"AMG precision must be float64 or float32, got {precision!r}")
         dev = A.device
@@ -463,14 +483,18 @@ class AMGPreconditioner:
             ti, tj = np.asarray(ti, dtype=np.int64), np.asarray(tj, dtype=np.int64)
             w = np.abs(np.asarray(weights, dtype=np.float64))
             keep = ti != tj
-            W = sp.coo_matrix((np.concatenate([w[keep], w[keep]]), (np.concatenate([ti[keep], tj[keep]]),
-                                                                  np.concatenate([tj[keep], ti[keep]]))),
-                              shape=(n, n)).tocsr()
+            W = sp.coo_matrix(
+                (
+                    np.concatenate([w[keep], w[keep]]),
+                    (np.concatenate([ti[keep], tj[keep]]), np.concatenate([tj[keep], ti[keep]])),
+                ),
+                shape=(n, n),
+            ).tocsr()
             coarse_size = DENSE_MAX if coarse_size is None else int(coarse_size)
             labels = aggregate_levels(W, coarse_size=coarse_size)
         self.labels = labels
         nnz = int(A.nnz_sync())
-        off = A.offsets.numpy()[:n + 1].astype(np.int64)
+        off = A.offsets.numpy()[: n + 1].astype(np.int64)
         col = A.columns.numpy()[:nnz].astype(np.int64)
         # the hierarchy is that of S A, S undoing J's row scales (newton_device: rows over rho V C):
         # summed over an aggregate, S A's rows are the aggregate's mass balances; J's own rows, over
@@ -479,8 +503,9 @@ class AMGPreconditioner:
         self.row_l, self.row_g = row_scales if row_scales is not None else (None, None)
         self.ones = wp.ones(n, dtype=wp.float64, device=dev)
         self.row_scale = wp.zeros(n, dtype=entry, device=dev)
-        lev = Level(n, A.offsets, A.columns, wp.zeros(nnz, dtype=entry, device=dev),
-                    diagonal_positions(off, col), dev, bs)
+        lev = Level(
+            n, A.offsets, A.columns, wp.zeros(nnz, dtype=entry, device=dev), diagonal_positions(off, col), dev, bs
+        )
         self.levels = [lev]
         self.maps = []  # per level transition: (start, fine_of) device arrays
         for lab in self.labels:
@@ -491,8 +516,15 @@ class AMGPreconditioner:
             first = np.concatenate([[0], np.cumsum(np.bincount(lab, minlength=nc))])
             lev.agg, lev.first, lev.members = i32(lab), i32(first), i32(order)
             self.maps.append((i32(start), i32(fine_of)))
-            nxt = Level(nc, i32(coff), i32(ccol), wp.zeros(len(ccol), dtype=entry, device=dev),
-                        diagonal_positions(coff, ccol), dev, bs)
+            nxt = Level(
+                nc,
+                i32(coff),
+                i32(ccol),
+                wp.zeros(len(ccol), dtype=entry, device=dev),
+                diagonal_positions(coff, ccol),
+                dev,
+                bs,
+            )
             self.levels.append(nxt)
             lev, off, col = nxt, coff, ccol
         top = self.levels[0]
@@ -544,8 +576,9 @@ class AMGPreconditioner:
             self.L.launch(to_f32_blocks, top.n, [top.inv, top.sinv])
         if self.dense:
             last, n2 = self.levels[-1], self.n2
-            self.L.launch(dense_fill, last.n, [last.offsets, last.columns, last.values, n2, self.bs, self.dmat,
-                                               self.dinv])
+            self.L.launch(
+                dense_fill, last.n, [last.offsets, last.columns, last.values, n2, self.bs, self.dmat, self.dinv]
+            )
             for k in range(n2):
                 self.L.launch(gj_pivot, 1, [k, n2, self.dmat, self.dinv, self.factor])
                 self.L.launch(gj_eliminate, (n2, n2), [k, n2, self.factor, self.dmat, self.dinv])
@@ -577,8 +610,11 @@ class AMGPreconditioner:
             self.L.launch(level_residual, lev.n, [lev.offsets, lev.columns, lev.sv, b, u, v])
         self.L.launch(restrict_sum, nxt.n, [lev.first, lev.members, v, nxt.b])
         e = self._cycle(l + 1, nxt.b)
-        self.L.launch(prolong_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e,
-                                             wp.float64(self.coarse_scale), om, v])
+        self.L.launch(
+            prolong_sweep,
+            lev.n,
+            [lev.offsets, lev.columns, lev.sv, lev.sinv, lev.agg, b, u, e, wp.float64(self.coarse_scale), om, v],
+        )
         u, v = v, u
         for _ in range(self.sweeps - 1):
             self.L.launch(jacobi_sweep, lev.n, [lev.offsets, lev.columns, lev.sv, lev.sinv, b, u, om, v])

@@ -43,9 +43,16 @@ CUDA_BLOCK = 256
 
 
 @wp.kernel
-def init_vectors(n: int, b: wp.array(dtype=Any), r: wp.array(dtype=Any), r0: wp.array(dtype=Any),
-                 p: wp.array(dtype=Any), v: wp.array(dtype=Any), x: wp.array(dtype=Any),
-                 sc: wp.array(dtype=wp.float64)):
+def init_vectors(
+    n: int,
+    b: wp.array(dtype=Any),
+    r: wp.array(dtype=Any),
+    r0: wp.array(dtype=Any),
+    p: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    sc: wp.array(dtype=wp.float64),
+):
     """x = 0, r = r0 = b, p = v = 0; sc[RR] += |b|^2 (sc zeroed before)."""
     blk, lane = wp.tid()
     i = blk * wp.block_dim() + lane
@@ -62,8 +69,14 @@ def init_vectors(n: int, b: wp.array(dtype=Any), r: wp.array(dtype=Any), r0: wp.
 
 
 @wp.kernel
-def init_scalars(tol: wp.float64, atol: wp.float64, maxiter: int, sc: wp.array(dtype=wp.float64),
-                 state: wp.array(dtype=wp.int32), rep: wp.array(dtype=wp.float64)):
+def init_scalars(
+    tol: wp.float64,
+    atol: wp.float64,
+    maxiter: int,
+    sc: wp.array(dtype=wp.float64),
+    state: wp.array(dtype=wp.int32),
+    rep: wp.array(dtype=wp.float64),
+):
     """After init_vectors: rho = r0 . r = |b|^2, the stopping threshold, the flag; rep: the
     report (|r|^2, threshold^2, iterations)."""
     bb = sc[RR]
@@ -83,8 +96,13 @@ def init_scalars(tol: wp.float64, atol: wp.float64, maxiter: int, sc: wp.array(d
 
 
 @wp.kernel
-def update_p(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=Any),
-             v: wp.array(dtype=Any), p: wp.array(dtype=Any)):
+def update_p(
+    state: wp.array(dtype=wp.int32),
+    sc: wp.array(dtype=wp.float64),
+    r: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    p: wp.array(dtype=Any),
+):
     """p = r + beta (p - omega v)."""
     i = wp.tid()
     if state[1] != 0:
@@ -132,9 +150,15 @@ def ratio(a: wp.float64, b: wp.float64):
 
 
 @wp.kernel
-def update_s(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r: wp.array(dtype=Any),
-             v: wp.array(dtype=Any), y: wp.array(dtype=Any), s: wp.array(dtype=Any),
-             x: wp.array(dtype=Any)):
+def update_s(
+    state: wp.array(dtype=wp.int32),
+    sc: wp.array(dtype=wp.float64),
+    r: wp.array(dtype=Any),
+    v: wp.array(dtype=Any),
+    y: wp.array(dtype=Any),
+    s: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+):
     """alpha = rho / (r0 . v); s = r - alpha v; x += alpha y."""
     i = wp.tid()
     if state[1] != 0:
@@ -144,9 +168,17 @@ def update_s(state: wp.array(dtype=wp.int32), sc: wp.array(dtype=wp.float64), r:
 
 
 @wp.kernel
-def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=Any), s: wp.array(dtype=Any),
-              t: wp.array(dtype=Any), z: wp.array(dtype=Any), x: wp.array(dtype=Any),
-              r: wp.array(dtype=Any), sc: wp.array(dtype=wp.float64)):
+def update_xr(
+    n: int,
+    state: wp.array(dtype=wp.int32),
+    r0: wp.array(dtype=Any),
+    s: wp.array(dtype=Any),
+    t: wp.array(dtype=Any),
+    z: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    r: wp.array(dtype=Any),
+    sc: wp.array(dtype=wp.float64),
+):
     """omega = (t . s) / (t . t); x += omega z; r = s - omega t; sc[RR] += |r|^2, sc[RHO_NEW] += r0 . r."""
     blk, lane = wp.tid()
     i = blk * wp.block_dim() + lane
@@ -164,8 +196,9 @@ def update_xr(n: int, state: wp.array(dtype=wp.int32), r0: wp.array(dtype=Any), 
 
 
 @wp.kernel
-def end_iteration(maxiter: int, sc: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32),
-                  rep: wp.array(dtype=wp.float64)):
+def end_iteration(
+    maxiter: int, sc: wp.array(dtype=wp.float64), state: wp.array(dtype=wp.int32), rep: wp.array(dtype=wp.float64)
+):
     """One thread: count the iteration, test |r|^2, prepare beta, zero the sums, set the flag."""
     if state[1] == 0:
         return
@@ -223,19 +256,22 @@ class BiCGSTAB:
     def _start(self):
         self.sc.zero_()
         self._tiled(init_vectors, [self.n, self.b, self.r, self.r0, self.p, self.v, self.x, self.sc])
-        self.L.launch(init_scalars, 1, [wp.float64(self.tol), wp.float64(self.atol), self.maxiter, self.sc, self.state,
-                                        self.rep])
+        self.L.launch(
+            init_scalars, 1, [wp.float64(self.tol), wp.float64(self.atol), self.maxiter, self.sc, self.state, self.rep]
+        )
 
     def _iteration(self):
         A, n, L = self.A, self.n, self.L
         L.launch(update_p, n, [self.state, self.sc, self.r, self.v, self.p])
         self.precondition(self.p, self.y)
-        self._tiled(spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.y, self.r0, RV, SPARE, self.v,
-                                self.sc])
+        self._tiled(
+            spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.y, self.r0, RV, SPARE, self.v, self.sc]
+        )
         L.launch(update_s, n, [self.state, self.sc, self.r, self.v, self.y, self.s, self.x])
         self.precondition(self.s, self.zz)
-        self._tiled(spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.zz, self.s, TS, TT, self.t,
-                                self.sc])
+        self._tiled(
+            spmv_dots, [n, self.state, A.offsets, A.columns, A.values, self.zz, self.s, TS, TT, self.t, self.sc]
+        )
         self._tiled(update_xr, [n, self.state, self.r0, self.s, self.t, self.zz, self.x, self.r, self.sc])
         L.launch(end_iteration, 1, [self.maxiter, self.sc, self.state, self.rep])
 
@@ -276,4 +312,3 @@ class BiCGSTAB:
         else:
             self.host_loop()
         return self.iterations, self.r2, self.tol2
-

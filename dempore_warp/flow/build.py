@@ -50,8 +50,7 @@ class FlowParams:
     vacuum_floor: float  # Pa absolute: gas density at max(p, floor) (eos.py)
 
     def __post_init__(self):
-        for k in ("rho0", "c_l", "p0", "mu_l", "mu_g", "molar_mass", "gas_constant", "temperature",
-                  "safety"):
+        for k in ("rho0", "c_l", "p0", "mu_l", "mu_g", "molar_mass", "gas_constant", "temperature", "safety"):
             if not getattr(self, k) > 0.0:
                 raise ValueError(f"FlowParams.{k} must be > 0, got {getattr(self, k)!r}")
         if self.capillary_law not in CAPILLARY_FACTOR:
@@ -103,38 +102,73 @@ def build_flow(net, params: FlowParams, device: str = "cpu", precision: str = "f
     tol = p.eos_tol if p.eos_tol is not None else (1e-13 if precision == "float64" else 1e-6)
 
     def arr(a, dtype=None):
-        return wp.array(np.ascontiguousarray(a, dtype=dtype or dt_), dtype=None if dtype else prec.scalar,
-                        device=device)
+        return wp.array(
+            np.ascontiguousarray(a, dtype=dtype or dt_), dtype=None if dtype else prec.scalar, device=device
+        )
 
     def iarr(a):
         return wp.array(np.ascontiguousarray(a, dtype=np.int32), dtype=wp.int32, device=device)
 
     m = FlowModel(
-        device=device, precision=prec, n_pores=npo, n_throats=len(conns), n_faces=nb, depth=float(net.depth),
-        throat_i=iarr(conns[:, 0]), throat_j=iarr(conns[:, 1]),
+        device=device,
+        precision=prec,
+        n_pores=npo,
+        n_throats=len(conns),
+        n_faces=nb,
+        depth=float(net.depth),
+        throat_i=iarr(conns[:, 0]),
+        throat_j=iarr(conns[:, 1]),
         throat_aperture=arr(np.asarray(net.throat_aperture).reshape(-1)),
         throat_length=arr(np.asarray(net.throat_length).reshape(-1)),
-        face_pore=iarr(bpore), face_side=iarr(bside),
+        face_pore=iarr(bpore),
+        face_side=iarr(bside),
         face_aperture=arr(np.asarray(net.boundary_aperture).reshape(-1)),
         face_length=arr(np.asarray(net.boundary_length).reshape(-1)),
-        face_open=iarr(open_), face_pressure=arr(bp), face_liquid_fraction=arr(bf),
-        rho0=p.rho0, c_l=p.c_l, p0=p.p0, mu_l=p.mu_l, mu_g=p.mu_g, molar_mass=p.molar_mass,
-        gas_constant=p.gas_constant, temperature=p.temperature, sigma=p.sigma, cos_theta=math.cos(p.theta),
-        pc_prefactor=p.pc_prefactor, capillary_factor=CAPILLARY_FACTOR[p.capillary_law], s_wet=p.s_wet, gas_entry_factor=p.gas_entry_factor, eos_tol=tol,
-        eos_max_iter=int(p.eos_max_iter), vacuum_floor=float(p.vacuum_floor), safety=p.safety, boundary=named,
+        face_open=iarr(open_),
+        face_pressure=arr(bp),
+        face_liquid_fraction=arr(bf),
+        rho0=p.rho0,
+        c_l=p.c_l,
+        p0=p.p0,
+        mu_l=p.mu_l,
+        mu_g=p.mu_g,
+        molar_mass=p.molar_mass,
+        gas_constant=p.gas_constant,
+        temperature=p.temperature,
+        sigma=p.sigma,
+        cos_theta=math.cos(p.theta),
+        pc_prefactor=p.pc_prefactor,
+        capillary_factor=CAPILLARY_FACTOR[p.capillary_law],
+        s_wet=p.s_wet,
+        gas_entry_factor=p.gas_entry_factor,
+        eos_tol=tol,
+        eos_max_iter=int(p.eos_max_iter),
+        vacuum_floor=float(p.vacuum_floor),
+        safety=p.safety,
+        boundary=named,
     )
 
     def zeros(n, dtype=None):
         return wp.zeros(n, dtype=dtype or prec.scalar, device=device)
 
     d = FlowState(
-        vp_liquid_mass=zeros(npo), vp_gas_mass=zeros(npo), vp_volume=arr(np.asarray(net.pore_volume).reshape(-1)),
-        vp_pressure=zeros(npo), vp_saturation=zeros(npo),
-        rate_liquid=zeros(npo), rate_gas=zeros(npo), out_liquid=zeros(npo), out_gas=zeros(npo),
-        alpha_liquid=zeros(npo), alpha_gas=zeros(npo),
-        throat_flux_liquid=zeros(len(conns)), throat_flux_gas=zeros(len(conns)),
-        face_flux_liquid=zeros(nb), face_flux_gas=zeros(nb),
-        boundary_mass=zeros(BOUNDARY_SLOTS, wp.float64), clipped_mass=zeros(2, wp.float64),
+        vp_liquid_mass=zeros(npo),
+        vp_gas_mass=zeros(npo),
+        vp_volume=arr(np.asarray(net.pore_volume).reshape(-1)),
+        vp_pressure=zeros(npo),
+        vp_saturation=zeros(npo),
+        rate_liquid=zeros(npo),
+        rate_gas=zeros(npo),
+        out_liquid=zeros(npo),
+        out_gas=zeros(npo),
+        alpha_liquid=zeros(npo),
+        alpha_gas=zeros(npo),
+        throat_flux_liquid=zeros(len(conns)),
+        throat_flux_gas=zeros(len(conns)),
+        face_flux_liquid=zeros(nb),
+        face_flux_gas=zeros(nb),
+        boundary_mass=zeros(BOUNDARY_SLOTS, wp.float64),
+        clipped_mass=zeros(2, wp.float64),
     )
     initial_state(m, d, p.initial_pressure, p.initial_saturation)
     return m, d

@@ -104,8 +104,17 @@ def update_pressure(m, d):
     """Pressure and saturation of every VP from its masses and volume (no host sync)."""
     p = m.precision
     wp.launch(
-        vp_pressure, m.n_pores,
-        inputs=[make_flow_laws(m), p.s(m.eos_tol), int(m.eos_max_iter), d.vp_liquid_mass, d.vp_gas_mass, d.vp_volume, d.vp_pressure],
+        vp_pressure,
+        m.n_pores,
+        inputs=[
+            make_flow_laws(m),
+            p.s(m.eos_tol),
+            int(m.eos_max_iter),
+            d.vp_liquid_mass,
+            d.vp_gas_mass,
+            d.vp_volume,
+            d.vp_pressure,
+        ],
         outputs=[d.vp_saturation],
         device=m.device,
     )

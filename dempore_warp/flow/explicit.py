@@ -89,12 +89,21 @@ def explicit_step(m, d, dt):
     """Advance the flow by one forward-Euler step of dt seconds (no host synchronisation)."""
     p = m.precision
     raw_fluxes(m, d)
-    wp.launch(outflow_limiter, m.n_pores,
-              inputs=[p.s(dt), d.vp_liquid_mass, d.vp_gas_mass, d.out_liquid, d.out_gas],
-              outputs=[d.alpha_liquid, d.alpha_gas], device=m.device)
+    wp.launch(
+        outflow_limiter,
+        m.n_pores,
+        inputs=[p.s(dt), d.vp_liquid_mass, d.vp_gas_mass, d.out_liquid, d.out_gas],
+        outputs=[d.alpha_liquid, d.alpha_gas],
+        device=m.device,
+    )
     scatter_fluxes(m, d, dt)
-    wp.launch(update_masses, m.n_pores, inputs=[p.s(dt), d.rate_liquid, d.rate_gas],
-              outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass], device=m.device)
+    wp.launch(
+        update_masses,
+        m.n_pores,
+        inputs=[p.s(dt), d.rate_liquid, d.rate_gas],
+        outputs=[d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass],
+        device=m.device,
+    )
     update_pressure(m, d)
 
 
@@ -160,8 +169,13 @@ def check_state(m, d, where, pressure_bound=PRESSURE_BOUND):
     physical: a non-finite pressure or mass, |gauge pressure| > pressure_bound, a negative mass.
     A device reduction decides (three flags come back); the arrays are copied only to name the VP."""
     flags = wp.zeros(3, dtype=wp.int32, device=m.device)
-    wp.launch(state_flags, m.n_pores, inputs=[m.precision.s(pressure_bound), d.vp_pressure, d.vp_liquid_mass,
-                                             d.vp_gas_mass], outputs=[flags], device=m.device)
+    wp.launch(
+        state_flags,
+        m.n_pores,
+        inputs=[m.precision.s(pressure_bound), d.vp_pressure, d.vp_liquid_mass, d.vp_gas_mass],
+        outputs=[flags],
+        device=m.device,
+    )
     if not flags.numpy().any():
         return
     ml, mg = d.vp_liquid_mass.numpy(), d.vp_gas_mass.numpy()
@@ -173,8 +187,9 @@ def check_state(m, d, where, pressure_bound=PRESSURE_BOUND):
             raise FlowDiverged(f"flow diverged at {where}: {name} of VP {k} is {a[k]}")
     if len(q) and np.abs(q).max() > pressure_bound:
         k = int(np.argmax(np.abs(q)))
-        raise FlowDiverged(f"flow diverged at {where}: pressure of VP {k} is {q[k] + m.p0:.4g} Pa, beyond "
-                           f"+-{pressure_bound:.3g} Pa")
+        raise FlowDiverged(
+            f"flow diverged at {where}: pressure of VP {k} is {q[k] + m.p0:.4g} Pa, beyond +-{pressure_bound:.3g} Pa"
+        )
     for name, a in (("liquid mass", ml), ("gas mass", mg)):
         if (a < 0).any():
             k = int(np.argmin(a))
@@ -192,8 +207,15 @@ def mass_balance(m, d):
         s0 = d.initial_mass[k]
         err = stored[k] - s0 + b[i_out] - b[i_in] - c[k]
         scale = max(s0 + b[i_in], 1e-300)
-        res[name] = {"stored": stored[k], "stored0": s0, "inflow": float(b[i_in]), "outflow": float(b[i_out]),
-                     "clipped": float(c[k]), "error": float(err), "relative_error": float(err / scale)}
+        res[name] = {
+            "stored": stored[k],
+            "stored0": s0,
+            "inflow": float(b[i_in]),
+            "outflow": float(b[i_out]),
+            "clipped": float(c[k]),
+            "error": float(err),
+            "relative_error": float(err / scale),
+        }
     return res
 
 
@@ -201,9 +223,13 @@ def boundary_by_side(d, side_names=("bottom", "top", "left", "right")):
     """Per phase and side: the mass (kg, float64) that entered and left through that side's
     faces since the balance was reset; the sides' sums are the totals of ``mass_balance``."""
     b = d.boundary_mass.numpy()
-    return {name: {s: {"inflow": float(b[side_slot(k, i_in)]), "outflow": float(b[side_slot(k, i_out)])}
-                   for k, s in enumerate(side_names)}
-            for name, i_in, i_out in (("liquid", IN_LIQUID, OUT_LIQUID), ("gas", IN_GAS, OUT_GAS))}
+    return {
+        name: {
+            s: {"inflow": float(b[side_slot(k, i_in)]), "outflow": float(b[side_slot(k, i_out)])}
+            for k, s in enumerate(side_names)
+        }
+        for name, i_in, i_out in (("liquid", IN_LIQUID, OUT_LIQUID), ("gas", IN_GAS, OUT_GAS))
+    }
 
 
 def reset_balance(d):
@@ -271,9 +297,11 @@ class FlowRunner:
             check_state(self.m, d, f"explicit step {d.step}")
         except FlowDiverged as exc:
             bound = stable_dt(self.m, d, safety=1.0, liquid=True)  # geometry only: the state is garbage
-            raise FlowDiverged(f"{exc} (within the last {block} steps, t = {d.time:.6g} s); dt = {self.dt:.4g} s is "
-                               f"{self.dt / bound:.3g} x the liquid stability bound c_l V / sum G = {bound:.4g} s "
-                               f"(flow.explicit_safety <= 1 keeps dt within it)") from None
+            raise FlowDiverged(
+                f"{exc} (within the last {block} steps, t = {d.time:.6g} s); dt = {self.dt:.4g} s is "
+                f"{self.dt / bound:.3g} x the liquid stability bound c_l V / sum G = {bound:.4g} s "
+                f"(flow.explicit_safety <= 1 keeps dt within it)"
+            ) from None
 
     def face_rates(self):
         """(liquid, gas) kg/s out of each VP through each face, from the current state (raw,

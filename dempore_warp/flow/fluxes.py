@@ -92,8 +92,18 @@ def throat_fluxes(
     j = int(throat_j[t])
     h = aperture[t]
     s_wet = type(h)(c.s_wet)
-    fl, fg = channel_rates(pressure[i], saturation[i], pressure[j], saturation[j], wet_flag(saturation[i], s_wet),
-                           wet_flag(saturation[j], s_wet), h, conductance(h, length[t], tz), 0, c)
+    fl, fg = channel_rates(
+        pressure[i],
+        saturation[i],
+        pressure[j],
+        saturation[j],
+        wet_flag(saturation[i], s_wet),
+        wet_flag(saturation[j], s_wet),
+        h,
+        conductance(h, length[t], tz),
+        0,
+        c,
+    )
     ml = fl[RATE]
     mg = fg[RATE]
     flux_l[t] = ml
@@ -138,9 +148,18 @@ def face_fluxes(
     if face_open[f] != 0:
         h = aperture[f]
         s_wet = type(h)(c.s_wet)
-        fl, fg = channel_rates(pressure[i], saturation[i], res_pressure[f], res_fraction[f],
-                               wet_flag(saturation[i], s_wet), wet_flag(res_fraction[f], s_wet), h,
-                               conductance(h, length[f], tz), 1, c)
+        fl, fg = channel_rates(
+            pressure[i],
+            saturation[i],
+            res_pressure[f],
+            res_fraction[f],
+            wet_flag(saturation[i], s_wet),
+            wet_flag(res_fraction[f], s_wet),
+            h,
+            conductance(h, length[f], tz),
+            1,
+            c,
+        )
         ml = fl[RATE]
         mg = fg[RATE]
     flux_l[f] = ml
@@ -236,37 +255,60 @@ def scatter_faces(
 def host_conductances(m):
     """k = h^3 t_z / (12 L) (m^3, times 1/mu a conductance; laws.conductance_np) of the throats
     and of the faces (sealed faces 0), float64 on the host."""
+
     def k(h, L):
         return conductance_np(h.numpy(), L.numpy(), m.depth)
-    return (k(m.throat_aperture, m.throat_length),
-            k(m.face_aperture, m.face_length) * (m.face_open.numpy() != 0))
+
+    return (k(m.throat_aperture, m.throat_length), k(m.face_aperture, m.face_length) * (m.face_open.numpy() != 0))
 
 
 def raw_fluxes(m, d):
     """Pass 1: zero the VP sums, unlimited channel / face fluxes and outgoing sums per VP."""
-    wp.launch(zero_rates, m.n_pores, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas],
-              device=m.device)
+    wp.launch(zero_rates, m.n_pores, outputs=[d.rate_liquid, d.rate_gas, d.out_liquid, d.out_gas], device=m.device)
     c = [m.precision.s(m.depth), make_flow_laws(m)]
     if m.n_throats:
-        wp.launch(throat_fluxes, m.n_throats,
-                  inputs=[m.throat_i, m.throat_j, m.throat_aperture, m.throat_length, *c,
-                          d.vp_pressure, d.vp_saturation],
-                  outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.out_liquid, d.out_gas], device=m.device)
+        wp.launch(
+            throat_fluxes,
+            m.n_throats,
+            inputs=[m.throat_i, m.throat_j, m.throat_aperture, m.throat_length, *c, d.vp_pressure, d.vp_saturation],
+            outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.out_liquid, d.out_gas],
+            device=m.device,
+        )
     if m.n_faces:
-        wp.launch(face_fluxes, m.n_faces,
-                  inputs=[m.face_pore, m.face_open, m.face_aperture, m.face_length, m.face_pressure,
-                          m.face_liquid_fraction, *c, d.vp_pressure, d.vp_saturation],
-                  outputs=[d.face_flux_liquid, d.face_flux_gas, d.out_liquid, d.out_gas], device=m.device)
+        wp.launch(
+            face_fluxes,
+            m.n_faces,
+            inputs=[
+                m.face_pore,
+                m.face_open,
+                m.face_aperture,
+                m.face_length,
+                m.face_pressure,
+                m.face_liquid_fraction,
+                *c,
+                d.vp_pressure,
+                d.vp_saturation,
+            ],
+            outputs=[d.face_flux_liquid, d.face_flux_gas, d.out_liquid, d.out_gas],
+            device=m.device,
+        )
 
 
 def scatter_fluxes(m, d, dt):
     """Pass 2: limit by the donor's alpha, scatter into the VP rates, count boundary masses."""
     if m.n_throats:
-        wp.launch(scatter_throats, m.n_throats,
-                  inputs=[m.throat_i, m.throat_j, d.alpha_liquid, d.alpha_gas],
-                  outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.rate_liquid, d.rate_gas], device=m.device)
+        wp.launch(
+            scatter_throats,
+            m.n_throats,
+            inputs=[m.throat_i, m.throat_j, d.alpha_liquid, d.alpha_gas],
+            outputs=[d.throat_flux_liquid, d.throat_flux_gas, d.rate_liquid, d.rate_gas],
+            device=m.device,
+        )
     if m.n_faces:
-        wp.launch(scatter_faces, m.n_faces,
-                  inputs=[m.face_pore, m.face_side, m.precision.s(dt), d.alpha_liquid, d.alpha_gas],
-                  outputs=[d.face_flux_liquid, d.face_flux_gas, d.rate_liquid, d.rate_gas, d.boundary_mass],
-                  device=m.device)
+        wp.launch(
+            scatter_faces,
+            m.n_faces,
+            inputs=[m.face_pore, m.face_side, m.precision.s(dt), d.alpha_liquid, d.alpha_gas],
+            outputs=[d.face_flux_liquid, d.face_flux_gas, d.rate_liquid, d.rate_gas, d.boundary_mass],
+            device=m.device,
+        )

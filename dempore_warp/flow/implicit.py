@@ -53,8 +53,17 @@ from .explicit import FlowDiverged, mass_balance
 from .fluxes import host_conductances, raw_fluxes
 from .launches import Launches
 from .laws import make_flow_laws
-from .newton_common import (DS_CHOP, LINE_SEARCH, MAX_NEWTON, PREDICTORS, ROUNDOFF, STALL_TOL,  # noqa: F401
-                            STALL_WINDOW, Norms, StepFailed, conservative_update, newton_done, newton_solve, stalled)
+from .newton_common import (
+    DS_CHOP,
+    MAX_NEWTON,
+    PREDICTORS,
+    ROUNDOFF,
+    STALL_TOL,  # noqa: F401
+    Norms,
+    StepFailed,
+    conservative_update,
+    newton_solve,
+)
 from .newton_device import DeviceSteps
 from .newton_kernels import VP_C, VP_DRHO_G, VP_DRHO_L, VP_LAWS, VP_RHO_G, VP_RHO_L, channel_laws, vp_laws
 
@@ -123,17 +132,42 @@ class HostLaws:
             return wp.array(np.ascontiguousarray(x), dtype=dtype, device=cpu)
 
         n, nt, nf = m.n_pores, len(ws.throat_i), len(ws.face_pore)
-        q, s, wet = wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=f64, device=cpu), wp.zeros(n, dtype=i32,
-                                                                                                      device=cpu)
+        q, s, wet = (
+            wp.zeros(n, dtype=f64, device=cpu),
+            wp.zeros(n, dtype=f64, device=cpu),
+            wp.zeros(n, dtype=i32, device=cpu),
+        )
         c = make_flow_laws(m)
-        throats = (a(ws.throat_i, i32), a(ws.throat_j, i32), a(ws.throat_aperture), a(ws.throat_conductance),
-                   a(np.zeros(nt)), a(np.zeros(nt)), a(np.zeros(nt, np.int32), i32), 0)
-        faces = (a(ws.face_pore, i32), a(ws.face_pore, i32), a(ws.face_aperture), a(ws.face_conductance),
-                 a(ws.face_pressure), a(ws.face_fraction), a(ws.face_wet.astype(np.int32), i32), 1)
-        outs = [wp.zeros((10, nt), dtype=f64, device=cpu), wp.zeros((10, nf), dtype=f64, device=cpu),
-                wp.zeros((VP_LAWS, n), dtype=f64, device=cpu)]
-        self.cmds = [wp.launch(channel_laws, len(g[0]), inputs=[*g, c, q, s, wet], outputs=[o], device=cpu,
-                               record_cmd=True) for g, o in zip((throats, faces), outs[:2]) if len(g[0])]
+        throats = (
+            a(ws.throat_i, i32),
+            a(ws.throat_j, i32),
+            a(ws.throat_aperture),
+            a(ws.throat_conductance),
+            a(np.zeros(nt)),
+            a(np.zeros(nt)),
+            a(np.zeros(nt, np.int32), i32),
+            0,
+        )
+        faces = (
+            a(ws.face_pore, i32),
+            a(ws.face_pore, i32),
+            a(ws.face_aperture),
+            a(ws.face_conductance),
+            a(ws.face_pressure),
+            a(ws.face_fraction),
+            a(ws.face_wet.astype(np.int32), i32),
+            1,
+        )
+        outs = [
+            wp.zeros((10, nt), dtype=f64, device=cpu),
+            wp.zeros((10, nf), dtype=f64, device=cpu),
+            wp.zeros((VP_LAWS, n), dtype=f64, device=cpu),
+        ]
+        self.cmds = [
+            wp.launch(channel_laws, len(g[0]), inputs=[*g, c, q, s, wet], outputs=[o], device=cpu, record_cmd=True)
+            for g, o in zip((throats, faces), outs[:2])
+            if len(g[0])
+        ]
         if n:
             self.cmds.append(wp.launch(vp_laws, n, inputs=[c, q, s], outputs=[outs[2]], device=cpu, record_cmd=True))
         self.q, self.s, self.wet = q.numpy(), s.numpy(), wet.numpy()
@@ -147,8 +181,11 @@ class HostLaws:
         for cmd in self.cmds:
             cmd.launch()
         v = self.vp_rows.copy()
-        return (ChannelRates.from_rows(self.throat_rows), ChannelRates.from_rows(self.face_rows),
-                VPLaws(v[VP_RHO_L], v[VP_DRHO_L], v[VP_RHO_G], v[VP_DRHO_G], v[VP_C]))
+        return (
+            ChannelRates.from_rows(self.throat_rows),
+            ChannelRates.from_rows(self.face_rows),
+            VPLaws(v[VP_RHO_L], v[VP_DRHO_L], v[VP_RHO_G], v[VP_DRHO_G], v[VP_C]),
+        )
 
 
 class ImplicitSystem:
@@ -203,8 +240,9 @@ class ImplicitSystem:
             indptr = np.searchsorted(keys // n2, np.arange(n2 + 1)).astype(np.int32)
             self.pattern = JacobianPattern(slot, (keys % n2).astype(np.int32), indptr, len(keys))
         pt = self.pattern
-        return sp.csc_matrix((np.bincount(pt.slot, weights=vals, minlength=pt.nnz), pt.indices, pt.indptr),
-                             shape=(n2, n2))
+        return sp.csc_matrix(
+            (np.bincount(pt.slot, weights=vals, minlength=pt.nnz), pt.indices, pt.indptr), shape=(n2, n2)
+        )
 
     def lu_solve(self, A, rhs):
         """A x = rhs by SuperLU with COLAMD's column order, computed at the first call for A's
@@ -235,15 +273,21 @@ class ImplicitSystem:
 
 def _net_out(ws, Ft, Ff, n):
     """Net mass rate out of each VP: throat fluxes Ft (i -> j), face fluxes Ff (out of the VP)."""
-    return (np.bincount(ws.throat_i, weights=Ft, minlength=n) - np.bincount(ws.throat_j, weights=Ft, minlength=n)
-            + np.bincount(ws.face_pore, weights=Ff, minlength=n))
+    return (
+        np.bincount(ws.throat_i, weights=Ft, minlength=n)
+        - np.bincount(ws.throat_j, weights=Ft, minlength=n)
+        + np.bincount(ws.face_pore, weights=Ff, minlength=n)
+    )
 
 
 def _net_abs(ws, Ft, Ff, n):
     """Sum of the magnitudes of each VP's throat and face fluxes (the scale of its round-off)."""
     a, b = np.abs(Ft), np.abs(Ff)
-    return (np.bincount(ws.throat_i, weights=a, minlength=n) + np.bincount(ws.throat_j, weights=a, minlength=n)
-            + np.bincount(ws.face_pore, weights=b, minlength=n))
+    return (
+        np.bincount(ws.throat_i, weights=a, minlength=n)
+        + np.bincount(ws.throat_j, weights=a, minlength=n)
+        + np.bincount(ws.face_pore, weights=b, minlength=n)
+    )
 
 
 @dataclass
@@ -334,8 +378,12 @@ class HostNewton:
         ws, dt, ev, s, V = self.system, self.dt, self.ev, self.s, self.V
         ti, tj, fp, scale_l, scale_g = ws.throat_i, ws.throat_j, ws.face_pore, self.scale_l, self.scale_g
         vp = ev.vp
-        vals = [vp.drho_l * s * V * scale_l, vp.rho_l * V * scale_l, vp.drho_g * (1.0 - s) * V * scale_g,
-                -vp.rho_g * V * scale_g]
+        vals = [
+            vp.drho_l * s * V * scale_l,
+            vp.rho_l * V * scale_l,
+            vp.drho_g * (1.0 - s) * V * scale_g,
+            -vp.rho_g * V * scale_g,
+        ]
         for ph, sc in ((ev.throats.liquid, scale_l), (ev.throats.gas, scale_g)):
             for a, b in ((ph.d_qa, ph.d_qb), (ph.d_sa, ph.d_sb)):
                 # row i: +dt dF; row j: -dt dF; columns i (side a), j (side b)
@@ -384,8 +432,19 @@ class HostNewton:
         d.vp_pressure.assign(self.q.astype(dtype))  # Newton guess for the EOS
 
 
-def implicit_step(m, d, dt, system=None, wet=None, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0,
-                  guess=None, predicted=None, liquid_solve=True):
+def implicit_step(
+    m,
+    d,
+    dt,
+    system=None,
+    wet=None,
+    newton_tol=1e-7,
+    max_newton=MAX_NEWTON,
+    accept_tol=0.0,
+    guess=None,
+    predicted=None,
+    liquid_solve=True,
+):
     """Advance the flow by one implicit step of dt seconds (host solve; syncs). Returns the
     Newton pressure (gauge, host float64); the state's pressure is the EOS one of the updated
     masses. Raises StepFailed (state untouched) when Newton does not converge. ``guess``: Newton's
@@ -483,8 +542,9 @@ class HostSteps:
     def system(self, old):
         """The Newton's ImplicitSystem for the model's geometry (J's pattern and the LU's column
         orders kept from ``old``: the same network)."""
-        return ImplicitSystem(self.m, pattern=old.pattern if old is not None else None,
-                              orders=old.orders if old is not None else None)
+        return ImplicitSystem(
+            self.m, pattern=old.pattern if old is not None else None, orders=old.orders if old is not None else None
+        )
 
     def save(self):
         self._start = StepStart.of(self.d)
@@ -497,8 +557,17 @@ class HostSteps:
         """implicit_step from the warm start's and the predictor's iterates (``ratio``: the
         predictor's dt / dt_last, or None)."""
         guess, predicted = self._guess(ratio, warm_start)
-        implicit_step(self.m, self.d, dt, system, wet=self._wet, guess=guess, predicted=predicted,
-                      liquid_solve=self.liquid_solve, **opts)
+        implicit_step(
+            self.m,
+            self.d,
+            dt,
+            system,
+            wet=self._wet,
+            guess=guess,
+            predicted=predicted,
+            liquid_solve=self.liquid_solve,
+            **opts,
+        )
 
     def _guess(self, ratio, warm_start):
         """Newton's first iterates: (the state with the warm start, or None: the state; the
@@ -506,8 +575,9 @@ class HostSteps:
         h = self._history
         if h is None:
             return None, None
-        back = ((h.wet_before == self._wet) & (h.wet_last != self._wet)
-                if warm_start and h.wet_before is not None else None)
+        back = (
+            (h.wet_before == self._wet) & (h.wet_last != self._wet) if warm_start and h.wet_before is not None else None
+        )
         q = self._start.copies["vp_pressure"].astype(np.float64)
         s = self._start.copies["vp_saturation"].astype(np.float64)
         guess = None
@@ -531,8 +601,12 @@ class HostSteps:
     def remember(self):
         """After an accepted step (before its flags are updated): keep its flags and start."""
         start = self._start.copies
-        self._history = WarmHistory(None if self._history is None else self._history.wet_last, self._wet.copy(),
-                                    start["vp_pressure"].astype(np.float64), start["vp_saturation"].astype(np.float64))
+        self._history = WarmHistory(
+            None if self._history is None else self._history.wet_last,
+            self._wet.copy(),
+            start["vp_pressure"].astype(np.float64),
+            start["vp_saturation"].astype(np.float64),
+        )
 
     def update_wet(self, s_dry):
         s1 = self.d.vp_saturation.numpy().astype(np.float64)
@@ -573,10 +647,28 @@ class ImplicitRunner:
     where the transient is smooth over a step (module doc).
     """
 
-    def __init__(self, m, d, dt_max, ds_max=0.05, dt_init=None, dt_min=1e-15, grow=2.0, s_dry=0.99,
-                 max_newton=MAX_NEWTON, newton_tol=1e-7, accept_tol=1e3, linear_solver="direct", linear_tol=1e-6,
-                 linear_maxiter=500, preconditioner="amg", warm_start=True, amg_precision="float32",
-                 predictor="auto", liquid_solve=True):
+    def __init__(
+        self,
+        m,
+        d,
+        dt_max,
+        ds_max=0.05,
+        dt_init=None,
+        dt_min=1e-15,
+        grow=2.0,
+        s_dry=0.99,
+        max_newton=MAX_NEWTON,
+        newton_tol=1e-7,
+        accept_tol=1e3,
+        linear_solver="direct",
+        linear_tol=1e-6,
+        linear_maxiter=500,
+        preconditioner="amg",
+        warm_start=True,
+        amg_precision="float32",
+        predictor="auto",
+        liquid_solve=True,
+    ):
         if not 0.0 < s_dry <= m.s_wet:
             raise ValueError(f"s_dry must be in (0, s_wet = {m.s_wet:g}], got {s_dry!r}")
         linear_solver = pick_linear_solver(linear_solver, m)
@@ -603,9 +695,20 @@ class ImplicitRunner:
         wet = d.vp_saturation.numpy().astype(np.float64) >= m.s_wet
         # the backend: the step, its undo, saturation change, wet flags and warm-start history
         if self.iterative:
-            self._steps = DeviceSteps(m, d, self.weight, wet, system_options=dict(
-                newton_tol=self.newton_tol, linear_tol=self.linear_tol, linear_maxiter=self.linear_maxiter,
-                preconditioner=preconditioner, amg_precision=amg_precision, liquid_solve=self.liquid_solve))
+            self._steps = DeviceSteps(
+                m,
+                d,
+                self.weight,
+                wet,
+                system_options=dict(
+                    newton_tol=self.newton_tol,
+                    linear_tol=self.linear_tol,
+                    linear_maxiter=self.linear_maxiter,
+                    preconditioner=preconditioner,
+                    amg_precision=amg_precision,
+                    liquid_solve=self.liquid_solve,
+                ),
+            )
         else:
             self._steps = HostSteps(m, d, self.weight, wet, liquid_solve=self.liquid_solve)
         self.system = None
@@ -682,8 +785,10 @@ class ImplicitRunner:
                 callback()
             if not ok:
                 if dt <= self.dt_min:
-                    raise FlowDiverged(f"implicit flow: step {d.step} at t = {d.time:.6g} s fails even at "
-                                       f"dt_min = {self.dt_min:g} s ({self.last_failure})")
+                    raise FlowDiverged(
+                        f"implicit flow: step {d.step} at t = {d.time:.6g} s fails even at "
+                        f"dt_min = {self.dt_min:g} s ({self.last_failure})"
+                    )
                 self.retries += 1
                 self.dt = max(0.5 * dt, self.dt_min)
                 self._rejected = True

@@ -24,8 +24,12 @@ class Launches:
         self._records = {}
 
     def launch(self, kernel, dim, args, block_dim=None):
-        key = (kernel, dim if isinstance(dim, int) else tuple(dim), block_dim,
-               tuple(id(a) if isinstance(a, wp.array) else None for a in args))
+        key = (
+            kernel,
+            dim if isinstance(dim, int) else tuple(dim),
+            block_dim,
+            tuple(id(a) if isinstance(a, wp.array) else None for a in args),
+        )
         rec = self._records.get(key)
         if rec is None:
             cmd = wp.launch(kernel, dim, inputs=list(args), device=self.device, record_cmd=True, block_dim=block_dim)

@@ -59,8 +59,18 @@ class FlowLaws:
 def make_flow_laws(m):
     """The FlowLaws of a FlowModel ``m`` (its constants as they are at the call; one struct per
     set of values, shared: kernels only read it)."""
-    return _flow_laws(float(m.rho0), float(m.c_l), float(m.p0), float(m.rt_over_m), float(m.mu_l), float(m.mu_g),
-                      float(m.pc_coef), float(m.gas_entry_factor), float(m.vacuum_floor - m.p0), float(m.s_wet))
+    return _flow_laws(
+        float(m.rho0),
+        float(m.c_l),
+        float(m.p0),
+        float(m.rt_over_m),
+        float(m.mu_l),
+        float(m.mu_g),
+        float(m.pc_coef),
+        float(m.gas_entry_factor),
+        float(m.vacuum_floor - m.p0),
+        float(m.s_wet),
+    )
 
 
 @functools.lru_cache(maxsize=64)
@@ -158,8 +168,7 @@ def upwind_is_a(qa: Any, qb: Any):
 
 
 @wp.func
-def channel_rates(qa: Any, sa: Any, qb: Any, sb: Any, wa: int, wb: int, h: Any, k: Any, outside: int,
-                  c: FlowLaws):
+def channel_rates(qa: Any, sa: Any, qb: Any, sb: Any, wa: int, wb: int, h: Any, k: Any, outside: int, c: FlowLaws):
     """Liquid and gas mass rates a -> b (kg/s) through a channel of aperture h and conductance k
     (``conductance``), each a 5-vector (F, dF/dqa, dF/dqb, dF/dsa, dF/dsb) (indices RATE, D_QA,
     D_QB, D_SA, D_SB); q gauge (Pa), s the liquid fractions, wa, wb the wet flags (1: wet).

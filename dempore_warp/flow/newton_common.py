@@ -90,8 +90,11 @@ def conservative_update(m, d, dt, L, backend):
     d.alpha_gas.fill_(1.0)
     backend.write_state(d)
     scatter_fluxes(m, d, dt)
-    L.launch(update_masses, n, [m.precision.s(dt), d.rate_liquid, d.rate_gas, d.vp_liquid_mass, d.vp_gas_mass,
-                                d.clipped_mass])
+    L.launch(
+        update_masses,
+        n,
+        [m.precision.s(dt), d.rate_liquid, d.rate_gas, d.vp_liquid_mass, d.vp_gas_mass, d.clipped_mass],
+    )
     update_pressure(m, d)
     d.step += 1
     d.time += dt
@@ -114,5 +117,8 @@ def newton_done(it, history, tol, max_newton, accept_tol, worst_vp):
 def stalled(history, tol):
     """Newton has stopped making progress at a small residual (round-off of the fluxes across
     wide channels at large dt): further iterations only repeat it, so the step is taken."""
-    return (len(history) > STALL_WINDOW and history[-1] <= STALL_TOL * tol
-            and history[-1] > 0.5 * history[-1 - STALL_WINDOW])
+    return (
+        len(history) > STALL_WINDOW
+        and history[-1] <= STALL_TOL * tol
+        and history[-1] > 0.5 * history[-1 - STALL_WINDOW]
+    )

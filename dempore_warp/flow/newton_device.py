@@ -43,11 +43,27 @@ from .blockops import safe_inverse
 from .bicgstab import BiCGSTAB
 from .fluxes import host_conductances
 from .launches import Launches
-from .newton_common import (DS_CHOP, MAX_NEWTON, PRECONDITIONERS, ROUNDOFF, Norms, StepFailed, conservative_update,
-                            newton_solve)
+from .newton_common import (
+    DS_CHOP,
+    MAX_NEWTON,
+    PRECONDITIONERS,
+    ROUNDOFF,
+    Norms,
+    StepFailed,
+    conservative_update,
+    newton_solve,
+)
 from .laws import make_flow_laws
-from .newton_kernels import (JACOBIAN, JACOBIAN_AND_DIAGONAL, NO_JACOBIAN, face_eval, row_scales, throat_eval,
-                             vp_residual, vp_start)
+from .newton_kernels import (
+    JACOBIAN,
+    JACOBIAN_AND_DIAGONAL,
+    NO_JACOBIAN,
+    face_eval,
+    row_scales,
+    throat_eval,
+    vp_residual,
+    vp_start,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -65,8 +81,14 @@ def invert_blocks(diag: wp.array(dtype=wp.mat22d), inv: wp.array(dtype=wp.mat22d
 
 
 @wp.kernel
-def apply_blocks(inv: wp.array(dtype=Any), x: wp.array(dtype=Any), y: wp.array(dtype=Any),
-                 z: wp.array(dtype=Any), alpha: wp.float64, beta: wp.float64):
+def apply_blocks(
+    inv: wp.array(dtype=Any),
+    x: wp.array(dtype=Any),
+    y: wp.array(dtype=Any),
+    z: wp.array(dtype=Any),
+    alpha: wp.float64,
+    beta: wp.float64,
+):
     i = wp.tid()
     z[i] = alpha * (inv[i] * x[i]) + beta * y[i]
 
@@ -120,8 +142,9 @@ def launch_rows(L, kernel, n, args):
 
 
 @wp.kernel
-def take_report(rep: wp.array(dtype=wp.float64), bad: wp.array(dtype=wp.int32), first: int,
-                out: wp.array(dtype=wp.float64)):
+def take_report(
+    rep: wp.array(dtype=wp.float64), bad: wp.array(dtype=wp.int32), first: int, out: wp.array(dtype=wp.float64)
+):
     """out[first:first + 4] = BiCGSTAB's report (|r|^2, threshold^2, iterations) and the finite flag."""
     for k in range(3):
         out[first + k] = rep[k]
@@ -155,8 +178,17 @@ class DeviceSystem:
     graph (None: where the CUDA driver supports conditional graph nodes; False: tested on the
     host every few iterations, for comparison; bicgstab.py)."""
 
-    def __init__(self, m, newton_tol=1e-7, linear_tol=1e-6, linear_maxiter=500, preconditioner="jacobi",
-                 device_loop=None, amg_precision="float32", liquid_solve=True):
+    def __init__(
+        self,
+        m,
+        newton_tol=1e-7,
+        linear_tol=1e-6,
+        linear_maxiter=500,
+        preconditioner="jacobi",
+        device_loop=None,
+        amg_precision="float32",
+        liquid_solve=True,
+    ):
         if preconditioner not in PRECONDITIONERS:
             raise ValueError(f"preconditioner must be one of {PRECONDITIONERS}, got {preconditioner!r}")
         self.m = m
@@ -195,8 +227,11 @@ class DeviceSystem:
         code = np.concatenate([np.arange(1, nt + 1), -np.arange(1, nt + 1), nt + 1 + np.arange(nf)])
         order = np.argsort(owner, kind="stable")
         self.inc = wp.array(code[order].astype(np.int32), dtype=wp.int32, device=dev)
-        self.inc_off = wp.array(np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int32),
-                                dtype=wp.int32, device=dev)
+        self.inc_off = wp.array(
+            np.concatenate([[0], np.cumsum(np.bincount(owner, minlength=n))]).astype(np.int32),
+            dtype=wp.int32,
+            device=dev,
+        )
         self.rhs, self.rhs_t, self.dx = z(n, wp.vec2d), z(n, wp.vec2d), z(n, wp.vec2d)
         self.tflux, self.tflux_t = z(nt, wp.vec2d), z(nt, wp.vec2d)
         self.fflux, self.fflux_t = z(nf, wp.vec2d), z(nf, wp.vec2d)
@@ -222,9 +257,13 @@ class DeviceSystem:
         rows = np.concatenate([idx, np.stack([ti, ti, tj, tj], 1).ravel(), fp])
         cols = np.concatenate([idx, np.stack([ti, tj, ti, tj], 1).ravel(), fp])
         self.A = wsp.bsr_zeros(n, n, wp.mat22d, device=dev)
-        self.t_rows, self.t_cols = wp.array(rows, dtype=wp.int32, device=dev), wp.array(cols, dtype=wp.int32, device=dev)
-        self.tmap = wsp.bsr_set_from_triplets(self.A, self.t_rows, self.t_cols, self.blocks,
-                                              prune_numerical_zeros=False, build_mapping=True)
+        self.t_rows, self.t_cols = (
+            wp.array(rows, dtype=wp.int32, device=dev),
+            wp.array(cols, dtype=wp.int32, device=dev),
+        )
+        self.tmap = wsp.bsr_set_from_triplets(
+            self.A, self.t_rows, self.t_cols, self.blocks, prune_numerical_zeros=False, build_mapping=True
+        )
         self._amg = None  # the 2 x 2 system's AMG: built at first use (``amg``)
         self.amg_precision = amg_precision
         # convergence test: on the device where the driver has conditional graph nodes (the whole
@@ -260,9 +299,15 @@ class DeviceSystem:
         if self._amg is None and self.preconditioner == "amg" and self.n:
             m = self.m
             other = self.liquid.amg if self.liquid is not None else None
-            self._amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), self.throat_conductance.numpy(),
-                                          row_scales=(self.jscl, self.jscg), precision=self.amg_precision,
-                                          labels=other.labels if other is not None else None)
+            self._amg = AMGPreconditioner(
+                self.A,
+                m.throat_i.numpy(),
+                m.throat_j.numpy(),
+                self.throat_conductance.numpy(),
+                row_scales=(self.jscl, self.jscg),
+                precision=self.amg_precision,
+                labels=other.labels if other is not None else None,
+            )
         return self._amg
 
     def _precondition(self, x, z):
@@ -271,8 +316,13 @@ class DeviceSystem:
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
         n = self.n
-        for src, dst in ((d.vp_liquid_mass, self.ml0), (d.vp_gas_mass, self.mg0), (d.vp_pressure, self.q),
-                         (d.vp_saturation, self.s), (d.vp_volume, self.V)):
+        for src, dst in (
+            (d.vp_liquid_mass, self.ml0),
+            (d.vp_gas_mass, self.mg0),
+            (d.vp_pressure, self.q),
+            (d.vp_saturation, self.s),
+            (d.vp_volume, self.V),
+        ):
             self.L.launch(to_f64, n, [src, dst])
         self.L.launch(row_scales, n, [self.V, self.laws, self.scl, self.scg])
         self.dt = wp.float64(dt)
@@ -282,26 +332,95 @@ class DeviceSystem:
         with ``jacobian`` also the blocks of J and their inverses. Returns the Norms
         (``read_norms``), or with ``read`` False nothing: the host does not wait for it."""
         m, n, c, dt = self.m, self.n, self.laws, self.dt
-        tflux, fflux, rhs, err, c_now = ((self.tflux, self.fflux, self.rhs, self.err, self.c_now) if into == CURRENT
-                                         else (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial))
+        tflux, fflux, rhs, err, c_now = (
+            (self.tflux, self.fflux, self.rhs, self.err, self.c_now)
+            if into == CURRENT
+            else (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial)
+        )
         # the AMG has its own diagonal blocks
         j = NO_JACOBIAN if not jacobian else JACOBIAN if self.preconditioner == "amg" else JACOBIAN_AND_DIAGONAL
         L = self.L
         L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, self.jscl, self.jscg, self.blocks, self.diag])
         if self.nt:
-            L.launch(throat_eval, self.nt, [m.throat_i, m.throat_j, self.throat_aperture, self.throat_conductance,
-                                            self.jscl, self.jscg, c, dt, n, j,
-                                            q, s, wet, tflux, self.blocks, self.diag])
+            L.launch(
+                throat_eval,
+                self.nt,
+                [
+                    m.throat_i,
+                    m.throat_j,
+                    self.throat_aperture,
+                    self.throat_conductance,
+                    self.jscl,
+                    self.jscg,
+                    c,
+                    dt,
+                    n,
+                    j,
+                    q,
+                    s,
+                    wet,
+                    tflux,
+                    self.blocks,
+                    self.diag,
+                ],
+            )
         norms = self._norms[into]
         norms.zero_()
         if self.nf:
-            L.launch(face_eval, self.nf, [m.face_pore, m.face_open, self.face_aperture, self.face_conductance,
-                                          self.face_pressure, self.face_fraction, self.jscl,
-                                          self.jscg, c, dt, n + 4 * self.nt, j, q, s, wet, fflux, self.blocks, self.diag,
-                                          norms])
-        launch_rows(L, vp_residual, n, [n, c, wp.float64(ROUNDOFF), dt, q, s, self.V, self.ml0, self.mg0, self.scl,
-                                        self.scg, self.inc_off,
-                                        self.inc, self.nt, tflux, fflux, self.c_base, wet, rhs, err, c_now, norms])
+            L.launch(
+                face_eval,
+                self.nf,
+                [
+                    m.face_pore,
+                    m.face_open,
+                    self.face_aperture,
+                    self.face_conductance,
+                    self.face_pressure,
+                    self.face_fraction,
+                    self.jscl,
+                    self.jscg,
+                    c,
+                    dt,
+                    n + 4 * self.nt,
+                    j,
+                    q,
+                    s,
+                    wet,
+                    fflux,
+                    self.blocks,
+                    self.diag,
+                    norms,
+                ],
+            )
+        launch_rows(
+            L,
+            vp_residual,
+            n,
+            [
+                n,
+                c,
+                wp.float64(ROUNDOFF),
+                dt,
+                q,
+                s,
+                self.V,
+                self.ml0,
+                self.mg0,
+                self.scl,
+                self.scg,
+                self.inc_off,
+                self.inc,
+                self.nt,
+                tflux,
+                fflux,
+                self.c_base,
+                wet,
+                rhs,
+                err,
+                c_now,
+                norms,
+            ],
+        )
         if jacobian and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
         return self.read_norms(into) if read else None
@@ -310,7 +429,7 @@ class DeviceSystem:
         """The last evaluation's norms of buffer set ``buffers`` (CURRENT or TRIAL; one
         read-back, or from ``v``, the whole norms array read once): largest residual above
         round-off, rms, rms at the base point's scaling, largest |q| (Norms); sets ``gas_free``."""
-        v = self._norms[buffers].numpy() if v is None else v[self._first[buffers]:self._first[buffers] + 5]
+        v = self._norms[buffers].numpy() if v is None else v[self._first[buffers] : self._first[buffers] + 5]
         n = max(self.n, 1)
         self.gas_free[buffers] = bool(v[4] == 0.0)
         return Norms(float(v[0]), float(np.sqrt(v[1] / n)), float(np.sqrt(v[2] / n)), float(v[3]))
@@ -369,7 +488,7 @@ class DeviceSystem:
         """The launched solve's outcome from ``v``, the norms array read back after it: where
         BiCGSTAB stalled, dx by the host LU instead (then checked again, one more read-back).
         Raises StepFailed on a non-finite dx; (iterations, residual in Pa)."""
-        r2, t2, it, bad = v[REPORT:REPORT + 4]
+        r2, t2, it, bad = v[REPORT : REPORT + 4]
         it, res, atol = int(it), float(r2) ** 0.5, float(t2) ** 0.5
         ok = res <= atol
         self.fell_back = not ok
@@ -403,16 +522,25 @@ def precondition(h, x, z):
 
 def make_solver(ws, h):
     """BiCGSTAB on ``h``'s A, b, dx and preconditioner with ``ws``'s (a DeviceSystem's) tolerances."""
-    return BiCGSTAB(h.A, h._precondition, h.b, h.dx, tol=ws.linear_tol, atol=ws.atol, maxiter=ws.linear_maxiter,
-                    device_loop=h.device_loop, check_every=ws.host_check_every)
+    return BiCGSTAB(
+        h.A,
+        h._precondition,
+        h.b,
+        h.dx,
+        tol=ws.linear_tol,
+        atol=ws.atol,
+        maxiter=ws.linear_maxiter,
+        device_loop=h.device_loop,
+        check_every=ws.host_check_every,
+    )
 
 
 def host_lu(A, rhs):
     """A x = rhs by scipy's sparse LU of a warp BSR matrix (2 x 2 blocks or scalars; rhs flat)."""
     nnz = int(A.nnz_sync())
-    parts = (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[:A.nrow + 1])
+    parts = (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[: A.nrow + 1])
     bs = 2 if A.values.dtype == wp.mat22d else 1
-    J = (sp.bsr_matrix(parts, shape=(bs * A.nrow,) * 2) if bs == 2 else sp.csr_matrix(parts, shape=(A.nrow,) * 2))
+    J = sp.bsr_matrix(parts, shape=(bs * A.nrow,) * 2) if bs == 2 else sp.csr_matrix(parts, shape=(A.nrow,) * 2)
     try:
         return splu(J.tocsc(), permc_spec="COLAMD").solve(np.asarray(rhs, dtype=np.float64))
     except RuntimeError as exc:  # singular
@@ -431,8 +559,9 @@ def checked_solve(h):
             sv.solve()  # captures the graph, replays it
             it, dx = int(sv.iterations.numpy()[0]), h.dx.numpy()
             sv.host_loop()
-            ok = int(sv.iterations.numpy()[0]) == it and np.allclose(h.dx.numpy(), dx, rtol=1e-9,
-                                                                     atol=1e-9 * float(np.abs(dx).max()))
+            ok = int(sv.iterations.numpy()[0]) == it and np.allclose(
+                h.dx.numpy(), dx, rtol=1e-9, atol=1e-9 * float(np.abs(dx).max())
+            )
         except Exception:  # a driver that cannot capture it
             ok = False
         if not ok:
@@ -482,16 +611,23 @@ class LiquidSolve:
         self.L = Launches(dev)
         self.vals = wp.zeros(ws.nblocks, dtype=wp.float64, device=dev)
         self.A = wsp.bsr_zeros(n, n, wp.float64, device=dev)
-        self.tmap = wsp.bsr_set_from_triplets(self.A, ws.t_rows, ws.t_cols, self.vals, prune_numerical_zeros=False,
-                                              build_mapping=True)
+        self.tmap = wsp.bsr_set_from_triplets(
+            self.A, ws.t_rows, ws.t_cols, self.vals, prune_numerical_zeros=False, build_mapping=True
+        )
         self.b, self.dx = wp.zeros(n, dtype=wp.float64, device=dev), wp.zeros(n, dtype=wp.float64, device=dev)
         self.inv = wp.zeros(n, dtype=wp.float64, device=dev)
         self.amg = None
         if ws.preconditioner == "amg":
             m = ws.m
-            self.amg = AMGPreconditioner(self.A, m.throat_i.numpy(), m.throat_j.numpy(), ws.throat_conductance.numpy(),
-                                         row_scales=(ws.jscl, ws.jscg), precision=ws.amg_precision,
-                                         labels=ws._amg.labels if ws._amg is not None else None)
+            self.amg = AMGPreconditioner(
+                self.A,
+                m.throat_i.numpy(),
+                m.throat_j.numpy(),
+                ws.throat_conductance.numpy(),
+                row_scales=(ws.jscl, ws.jscg),
+                precision=ws.amg_precision,
+                labels=ws._amg.labels if ws._amg is not None else None,
+            )
         self.device_loop = ws.device_loop
         self.solver = self._make_solver()
 
@@ -570,8 +706,11 @@ class DeviceNewton:
 
     def _update(self, lam):
         ws = self.system
-        ws.L.launch(newton_update, self.n, [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(self.dq_max),
-                                            wp.float64(DS_CHOP), ws.qt, ws.st])
+        ws.L.launch(
+            newton_update,
+            self.n,
+            [ws.q, ws.s, ws.dx, wp.float64(lam), wp.float64(self.dq_max), wp.float64(DS_CHOP), ws.qt, ws.st],
+        )
 
     def trial(self, lam):
         # every trial also assembles J: the last one is the next iterate, whose J is then ready
@@ -600,8 +739,9 @@ class DeviceNewton:
         L.launch(from_f64, self.n, [ws.q, d.vp_pressure])  # Newton guess for the EOS
 
 
-def device_implicit_step(m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None,
-                         predict=None):
+def device_implicit_step(
+    m, d, dt, ws, wet, newton_tol=1e-7, max_newton=MAX_NEWTON, accept_tol=0.0, warm=None, predict=None
+):
     """implicit_step (implicit.py) with the Newton on the device: ``ws`` a DeviceSystem, ``wet``
     an int32 device array of the frozen wet flags. Raises StepFailed (state untouched).
     ``warm``: (flags of step k-1, of step k, q, s at step k's start) device arrays, Newton's
@@ -654,9 +794,15 @@ def update_wet(s: wp.array(dtype=Any), s_wet: wp.float64, s_dry: wp.float64, wet
 
 
 @wp.kernel
-def warm_start(wet_before: wp.array(dtype=wp.int32), wet_last: wp.array(dtype=wp.int32),
-               q_last: wp.array(dtype=wp.float64), s_last: wp.array(dtype=wp.float64),
-               wet: wp.array(dtype=wp.int32), q: wp.array(dtype=wp.float64), s: wp.array(dtype=wp.float64)):
+def warm_start(
+    wet_before: wp.array(dtype=wp.int32),
+    wet_last: wp.array(dtype=wp.int32),
+    q_last: wp.array(dtype=wp.float64),
+    s_last: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    q: wp.array(dtype=wp.float64),
+    s: wp.array(dtype=wp.float64),
+):
     """Newton's first iterate: a VP whose flags are back to those of two steps back starts
     from its state at the start of the last step (ImplicitRunner's warm_start)."""
     i = wp.tid()
@@ -666,8 +812,13 @@ def warm_start(wet_before: wp.array(dtype=wp.int32), wet_last: wp.array(dtype=wp
 
 
 @wp.kernel
-def predict_pressure(wet_last: wp.array(dtype=wp.int32), q_last: wp.array(dtype=wp.float64),
-                     wet: wp.array(dtype=wp.int32), ratio: wp.float64, q: wp.array(dtype=wp.float64)):
+def predict_pressure(
+    wet_last: wp.array(dtype=wp.int32),
+    q_last: wp.array(dtype=wp.float64),
+    wet: wp.array(dtype=wp.int32),
+    ratio: wp.float64,
+    q: wp.array(dtype=wp.float64),
+):
     """Newton's first pressure extrapolated from the last step, where the VP's flag held."""
     i = wp.tid()
     if wet[i] == wet_last[i]:
@@ -715,9 +866,16 @@ class DeviceSteps:
     def take(self, dt, system, ratio, warm_start, **opts):
         """device_implicit_step from the warm start's and the predictor's iterates (``ratio``:
         the predictor's dt / dt_last, or None)."""
-        device_implicit_step(self.m, self.d, dt, system, self.wet,
-                             warm=self.warm_arrays() if warm_start else None,
-                             predict=self.predict_arrays(ratio), **opts)
+        device_implicit_step(
+            self.m,
+            self.d,
+            dt,
+            system,
+            self.wet,
+            warm=self.warm_arrays() if warm_start else None,
+            predict=self.predict_arrays(ratio),
+            **opts,
+        )
 
     def save(self):
         for b, a in zip(self.backup, self.arrays):
@@ -735,8 +893,12 @@ class DeviceSteps:
         if n == 0:
             return 0.0, True
         self.out.zero_()
-        launch_rows(self.L, saturation_change, n, [n, self.backup[3], self.d.vp_saturation, self.d.vp_pressure,
-                                                   self.weight, self.out])
+        launch_rows(
+            self.L,
+            saturation_change,
+            n,
+            [n, self.backup[3], self.d.vp_saturation, self.d.vp_pressure, self.weight, self.out],
+        )
         ds, bad = self.out.numpy()
         return float(ds), not bool(bad)
 
@@ -779,5 +941,6 @@ class DeviceSteps:
             self.h_count = 2
 
     def update_wet(self, s_dry):
-        self.L.launch(update_wet, self.m.n_pores, [self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry),
-                                                   self.wet])
+        self.L.launch(
+            update_wet, self.m.n_pores, [self.d.vp_saturation, wp.float64(self.m.s_wet), wp.float64(s_dry), self.wet]
+        )

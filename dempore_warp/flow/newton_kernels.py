@@ -8,8 +8,18 @@ from __future__ import annotations
 
 import warp as wp
 
-from .laws import (D_QA, D_SA, RATE, FlowLaws, channel_rates, compressibility, gas_density, gas_density_dq,
-                   liquid_density, liquid_density_dq)
+from .laws import (
+    D_QA,
+    D_SA,
+    RATE,
+    FlowLaws,
+    channel_rates,
+    compressibility,
+    gas_density,
+    gas_density_dq,
+    liquid_density,
+    liquid_density_dq,
+)
 
 wp.set_module_options({"enable_backward": False})
 
@@ -118,8 +128,12 @@ def vp_start(
         jscg[i] = sg
         rl = liquid_density(q[i], c)
         rg = gas_density(q[i], c)
-        a = wp.mat22d(liquid_density_dq(q[i], c) * s[i] * V[i] * sl, rl * V[i] * sl,
-                      gas_density_dq(q[i], c) * (wp.float64(1.0) - s[i]) * V[i] * sg, -rg * V[i] * sg)
+        a = wp.mat22d(
+            liquid_density_dq(q[i], c) * s[i] * V[i] * sl,
+            rl * V[i] * sl,
+            gas_density_dq(q[i], c) * (wp.float64(1.0) - s[i]) * V[i] * sg,
+            -rg * V[i] * sg,
+        )
         blocks[i] = a
         if jac == JACOBIAN_AND_DIAGONAL:
             diag[i] = a
@@ -275,8 +289,7 @@ def vp_residual(
         mg = rg * (one - s[i]) * V[i]
         Rl = (ml - ml0[i] + dt * o[0]) * scl[i]
         Rg = (mg - mg0[i] + dt * o[1]) * scg[i]
-        noise = wp.max(roundoff * (ml + ml0[i] + dt * o[2]) * scl[i],
-                       roundoff * (mg + mg0[i] + dt * o[3]) * scg[i])
+        noise = wp.max(roundoff * (ml + ml0[i] + dt * o[2]) * scl[i], roundoff * (mg + mg0[i] + dt * o[3]) * scg[i])
         C = compressibility(q[i], s[i], c)
         r = wp.max(wp.abs(Rl), wp.abs(Rg))
         e = r / C
@@ -303,8 +316,9 @@ def vp_residual(
 
 
 @wp.kernel
-def row_scales(V: wp.array(dtype=wp.float64), c: FlowLaws, scl: wp.array(dtype=wp.float64),
-               scg: wp.array(dtype=wp.float64)):
+def row_scales(
+    V: wp.array(dtype=wp.float64), c: FlowLaws, scl: wp.array(dtype=wp.float64), scg: wp.array(dtype=wp.float64)
+):
     """Rows of J and R scaled by 1 / (rho0 V) (liquid) and 1 / (rho_g(p0) V) (gas)."""
     i = wp.tid()
     scl[i] = wp.float64(1.0) / (c.rho0 * V[i])

@@ -111,10 +111,14 @@ class FlowState:
 
     def flux_rates(self):
         """(throat liquid, throat gas, face liquid, face gas) kg/s held in the flux arrays (host float64)."""
-        return tuple(a.numpy().astype(np.float64) for a in (self.throat_flux_liquid, self.throat_flux_gas,
-                                                             self.face_flux_liquid, self.face_flux_gas))
+        return tuple(
+            a.numpy().astype(np.float64)
+            for a in (self.throat_flux_liquid, self.throat_flux_gas, self.face_flux_liquid, self.face_flux_gas)
+        )
 
     def stored_mass(self):
         """(liquid, gas) kg stored in the VPs, summed in float64."""
-        return (float(np.sum(self.vp_liquid_mass.numpy().astype(np.float64))),
-                float(np.sum(self.vp_gas_mass.numpy().astype(np.float64))))
+        return (
+            float(np.sum(self.vp_liquid_mass.numpy().astype(np.float64))),
+            float(np.sum(self.vp_gas_mass.numpy().astype(np.float64))),
+        )

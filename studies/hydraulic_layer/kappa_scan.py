@@ -25,8 +25,15 @@ MU, RHO, DP = 1.002e-3, 998.3, 3.0e6  # the permeability test's viscosity, densi
 
 
 def network(pk, depth, ch, offset=80e-6, overlap=68e-6):
-    p = dataclasses.replace(scene.network_params(Config()), ch=ch, h0=3.25e-6, itz_ch=None, hydraulic_geometry="layer",
-                            hydraulic_offset=offset, virtual_overlap=overlap)
+    p = dataclasses.replace(
+        scene.network_params(Config()),
+        ch=ch,
+        h0=3.25e-6,
+        itz_ch=None,
+        hydraulic_geometry="layer",
+        hydraulic_offset=offset,
+        virtual_overlap=overlap,
+    )
     return build_network(pk.x, pk.y, pk.r, pk.width, pk.height, depth, p)
 
 
@@ -43,7 +50,7 @@ def darcy(net):
     p = spsolve(A, np.bincount(fp, weights=Gf * pf, minlength=n))
     top = side[op] == 1
     kappa = MU * float((Gf[top] * p[fp[top]]).sum()) * net.height / (net.width * net.depth * DP)
-    re = RHO * net.throat_aperture ** 3 * np.abs(p[c[:, 0]] - p[c[:, 1]]) / (6 * MU ** 2 * net.throat_length)
+    re = RHO * net.throat_aperture**3 * np.abs(p[c[:, 0]] - p[c[:, 1]]) / (6 * MU**2 * net.throat_length)
     return kappa, re
 
 
@@ -70,8 +77,13 @@ def main(what):
                 rows.append([darcy(network(pk, tz, ch))[0] for ch in (1.0, chosen, 20.0)])
                 print(name, seed, " ".join(f"{k:.3g}" for k in rows[-1]))
             lg = np.log10(rows)
-            print(name, "geometric mean", " ".join(f"{10 ** v:.3g}" for v in lg.mean(0)),
-                  "| log10 std", " ".join(f"{v:.2f}" for v in lg.std(0, ddof=1)))
+            print(
+                name,
+                "geometric mean",
+                " ".join(f"{10**v:.3g}" for v in lg.mean(0)),
+                "| log10 std",
+                " ".join(f"{v:.2f}" for v in lg.std(0, ddof=1)),
+            )
     elif what == "cap":
         for name in ("p05", "p20"):
             pk, tz = packing(name)
@@ -83,8 +95,9 @@ def main(what):
                     over = re > 10.0 * (1 + 1e-3)
                     if not over.any():
                         break
-                    net.throat_aperture = np.where(over, net.throat_aperture * (10.0 / np.where(over, re, 1.0)) ** (1 / 3),
-                                                   net.throat_aperture)
+                    net.throat_aperture = np.where(
+                        over, net.throat_aperture * (10.0 / np.where(over, re, 1.0)) ** (1 / 3), net.throat_aperture
+                    )
                     k, re = darcy(net)
                 k = darcy(net)[0]
                 print(f"{name} ch {ch:g}: kappa {k0:.3g} m^2, max Re {re0:.3g}; capped at Re 10: kappa {k:.3g} m^2")

@@ -27,8 +27,10 @@ from dempore_warp.flow import implicit  # noqa: E402
 
 def collect(duration, keep):
     """(J, rhs) of the first ``keep`` Newton solves of the ITZ sorptivity case over ``duration`` s."""
-    cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "sorptivity_itz.yaml",
-                      [f"sorptivity.duration={duration}", "sorptivity.samples=4", f"sorptivity.map_times=[{duration}]"])
+    cfg = load_config(
+        Path(__file__).resolve().parents[2] / "configs" / "sorptivity_itz.yaml",
+        [f"sorptivity.duration={duration}", "sorptivity.samples=4", f"sorptivity.map_times=[{duration}]"],
+    )
     saved, solve = [], implicit.ImplicitSystem.lu_solve
 
     def keep_solve(self, A, rhs):
@@ -51,8 +53,10 @@ def main():
     a = ap.parse_args()
     pairs = collect(a.duration, a.keep)
     order = np.argsort(splu(pairs[0][0], permc_spec="COLAMD").perm_c)
-    methods = (("COLAMD at every factorization", lambda J: splu(J, permc_spec="COLAMD")),
-               ("COLAMD once, then natural", lambda J: splu(J[:, order], permc_spec="NATURAL")))
+    methods = (
+        ("COLAMD at every factorization", lambda J: splu(J, permc_spec="COLAMD")),
+        ("COLAMD once, then natural", lambda J: splu(J[:, order], permc_spec="NATURAL")),
+    )
     tf, ts, fill, xs = np.zeros((2, len(pairs))), np.zeros((2, len(pairs))), np.zeros((2, len(pairs))), ([], [])
     for r in range(3):  # interleaved, the best of three per Jacobian (a shared machine's noise)
         for k, (J, b) in enumerate(pairs):
@@ -67,8 +71,10 @@ def main():
                 fill[j, k] = lu.L.nnz + lu.U.nnz
                 if r == 0:
                     xs[j].append(x)
-    rows, same = [(name, 1e3 * tf[j].mean(), 1e3 * ts[j].mean(), fill[j].mean(), xs[j])
-                  for j, (name, _) in enumerate(methods)], 0
+    rows, same = (
+        [(name, 1e3 * tf[j].mean(), 1e3 * ts[j].mean(), fill[j].mean(), xs[j]) for j, (name, _) in enumerate(methods)],
+        0,
+    )
     for x, y in zip(rows[0][4], rows[1][4]):
         z = np.empty_like(y)
         z[order] = y

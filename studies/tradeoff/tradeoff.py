@@ -72,8 +72,10 @@ import numpy as np  # noqa: E402
 ROOT = os.path.abspath(os.path.join(os.path.dirname(__file__), "..", ".."))
 sys.path.insert(0, ROOT)
 
-CONFIGS = {"sorptivity": os.path.join(ROOT, "configs", "sorptivity_mortar.yaml"),
-           "capillary": os.path.join(ROOT, "configs", "capillary_mortar.yaml")}
+CONFIGS = {
+    "sorptivity": os.path.join(ROOT, "configs", "sorptivity_mortar.yaml"),
+    "capillary": os.path.join(ROOT, "configs", "capillary_mortar.yaml"),
+}
 MIN_GAIN = 0.1  # a setting replaces the knob's default only when >= 10 % cheaper (wall-time noise)
 REF_TIMEOUT_FACTOR = 2.5  # a reference may run this many times --point-timeout
 SAT_LEVEL = 0.8  # sorptivity time: the mean liquid fraction reaches this (a continuous measure)
@@ -85,19 +87,38 @@ def scales(quick):
     """Specimen and windows (s): full = 400 discs in 10 mm, quick = 120 discs in 10 sqrt(0.3) mm."""
     if quick:
         n, side = 120, 0.01 * math.sqrt(120 / 400)
-        return dict(specimen=[f"specimen.n_spheres={n}", f"specimen.width={side:.6g}", f"specimen.height={side:.6g}"],
-                    sorp_T=20.0, sorp_samples=30, cap_T=4.0, cap_samples=20, expl_T=5e-4, mech_T=1e-3,
-                    point_timeout=120.0)
-    return dict(specimen=[], sorp_T=50.0, sorp_samples=40, cap_T=10.0, cap_samples=25, expl_T=5e-5, mech_T=6e-4,
-                point_timeout=200.0)
+        return dict(
+            specimen=[f"specimen.n_spheres={n}", f"specimen.width={side:.6g}", f"specimen.height={side:.6g}"],
+            sorp_T=20.0,
+            sorp_samples=30,
+            cap_T=4.0,
+            cap_samples=20,
+            expl_T=5e-4,
+            mech_T=1e-3,
+            point_timeout=120.0,
+        )
+    return dict(
+        specimen=[],
+        sorp_T=50.0,
+        sorp_samples=40,
+        cap_T=10.0,
+        cap_samples=25,
+        expl_T=5e-5,
+        mech_T=6e-4,
+        point_timeout=200.0,
+    )
 
 
 def window_sets(case, T, samples, fit_start=None):
     if case == "sorptivity":
         s = [f"sorptivity.duration={T:g}", f"sorptivity.samples={samples}", f"sorptivity.map_times=[{T:g}]"]
         return s + ([f"sorptivity.fit_start={fit_start:g}"] if fit_start is not None else [])
-    return [f"capillary.duration={T:g}", f"capillary.samples={samples}", f"capillary.map_times=[{T:g}]",
-            "capillary.sorptivity_test=false"]
+    return [
+        f"capillary.duration={T:g}",
+        f"capillary.samples={samples}",
+        f"capillary.map_times=[{T:g}]",
+        "capillary.sorptivity_test=false",
+    ]
 
 
 def plan(quick):
@@ -110,49 +131,106 @@ def plan(quick):
     groups = []
     T, ns = sc["sorp_T"], sc["sorp_samples"]
     ref_ds = 0.025 if quick else 0.05  # full: 0.05 is within 0.1 % of 0.025 (quick run) at half the cost
-    groups.append(dict(
-        case="sorptivity", window=f"full {T:g} s", sets=base + window_sets("sorptivity", T, ns),
-        ref=[f"flow.ds_max={ref_ds:g}", "flow.dt_max=0.25"],
-        points=[("default", "shipped", [], None)]
-        + [("flow.ds_max", f"{v:g}", [f"flow.ds_max={v:g}"], None) for v in ((0.05,) if quick else ()) + (0.1, 0.4, 0.8)]
-        + [("flow.dt_max", f"{v:g}", [f"flow.dt_max={v:g}"], None) for v in (0.25, 5.0)]
-        + [("precision", "float32", ["precision=float32"], None)]))
+    groups.append(
+        dict(
+            case="sorptivity",
+            window=f"full {T:g} s",
+            sets=base + window_sets("sorptivity", T, ns),
+            ref=[f"flow.ds_max={ref_ds:g}", "flow.dt_max=0.25"],
+            points=[("default", "shipped", [], None)]
+            + [
+                ("flow.ds_max", f"{v:g}", [f"flow.ds_max={v:g}"], None)
+                for v in ((0.05,) if quick else ()) + (0.1, 0.4, 0.8)
+            ]
+            + [("flow.dt_max", f"{v:g}", [f"flow.dt_max={v:g}"], None) for v in (0.25, 5.0)]
+            + [("precision", "float32", ["precision=float32"], None)],
+        )
+    )
     T, ns = sc["cap_T"], sc["cap_samples"]
-    groups.append(dict(
-        case="capillary", window=f"full {T:g} s", sets=base + window_sets("capillary", T, ns),
-        ref=["flow.ds_max=0.01", f"flow.dt_max={T / 200:g}"],
-        points=[("default", "shipped", [], None)]
-        + [("flow.ds_max", f"{v:g}", [f"flow.ds_max={v:g}"], None) for v in (0.01, 0.05, 0.8)]
-        + [("flow.dt_max", f"{v:g}", [f"flow.dt_max={v:g}"], None) for v in (T / 200, T / 80, T / 20, 5.0)]
-        + [("precision", "float32", ["precision=float32"], None)]))
+    groups.append(
+        dict(
+            case="capillary",
+            window=f"full {T:g} s",
+            sets=base + window_sets("capillary", T, ns),
+            ref=["flow.ds_max=0.01", f"flow.dt_max={T / 200:g}"],
+            points=[("default", "shipped", [], None)]
+            + [("flow.ds_max", f"{v:g}", [f"flow.ds_max={v:g}"], None) for v in (0.01, 0.05, 0.8)]
+            + [("flow.dt_max", f"{v:g}", [f"flow.dt_max={v:g}"], None) for v in (T / 200, T / 80, T / 20, 5.0)]
+            + [("precision", "float32", ["precision=float32"], None)],
+        )
+    )
     for case in ("sorptivity", "capillary"):
         T = sc["expl_T"]
-        groups.append(dict(
-            case=case, window=f"explicit {T:g} s", sets=base + window_sets(case, T, 6, fit_start=0.0),
-            ref=["flow.ds_max=0.025", f"flow.dt_max={T / 50:g}"],
-            points=[("default", "shipped", [], None),
+        groups.append(
+            dict(
+                case=case,
+                window=f"explicit {T:g} s",
+                sets=base + window_sets(case, T, 6, fit_start=0.0),
+                ref=["flow.ds_max=0.025", f"flow.dt_max={T / 50:g}"],
+                points=[
+                    ("default", "shipped", [], None),
                     ("flow.scheme", "explicit", ["flow.scheme=explicit"], None),
-                    ("flow.scheme", "explicit+float32", ["flow.scheme=explicit", "precision=float32"], None)]))
+                    ("flow.scheme", "explicit+float32", ["flow.scheme=explicit", "precision=float32"], None),
+                ],
+            )
+        )
     T = sc["mech_T"]
     dyn, qs = ["mechanics.mode=dynamic"], ["mechanics.mode=quasi_static"]
-    groups.append(dict(
-        case="capillary", window=f"mech {T:g} s", sets=base + window_sets("capillary", T, 6),
-        ref=dyn + ["mechanics.coupling_interval=20", "mechanics.rebuild_displacement=0.05"],
-        points=[("default", "shipped (none)", [], None),
+    groups.append(
+        dict(
+            case="capillary",
+            window=f"mech {T:g} s",
+            sets=base + window_sets("capillary", T, 6),
+            ref=dyn + ["mechanics.coupling_interval=20", "mechanics.rebuild_displacement=0.05"],
+            points=[
+                ("default", "shipped (none)", [], None),
                 # rigid, but the reference's flow step (20 x dem.dt ~ 6e-7 s): splits physics from step size
                 ("flow.dt_max", f"{T / 1000:g} (none)", [f"flow.dt_max={T / 1000:g}"], None),
                 ("mechanics.mode", "quasi_static", qs, None),
                 ("mechanics.mode", "dynamic", dyn, None),
-                ("mechanics.coupling_interval", "50 (dynamic)", dyn + ["mechanics.coupling_interval=50"], ("dynamic", "100")),
-                ("mechanics.coupling_interval", "500 (dynamic)", dyn + ["mechanics.coupling_interval=500"], ("dynamic", "100")),
-                ("mechanics.rebuild_on_break", "false (dynamic)", dyn + ["mechanics.rebuild_on_break=false"], ("dynamic", "true")),
-                ("mechanics.rebuild_displacement", "0.05 (dynamic)", dyn + ["mechanics.rebuild_displacement=0.05"], ("dynamic", "0.2")),
-                ("mechanics.rebuild_displacement", "1.0 (dynamic)", dyn + ["mechanics.rebuild_displacement=1.0"], ("dynamic", "0.2")),
+                (
+                    "mechanics.coupling_interval",
+                    "50 (dynamic)",
+                    dyn + ["mechanics.coupling_interval=50"],
+                    ("dynamic", "100"),
+                ),
+                (
+                    "mechanics.coupling_interval",
+                    "500 (dynamic)",
+                    dyn + ["mechanics.coupling_interval=500"],
+                    ("dynamic", "100"),
+                ),
+                (
+                    "mechanics.rebuild_on_break",
+                    "false (dynamic)",
+                    dyn + ["mechanics.rebuild_on_break=false"],
+                    ("dynamic", "true"),
+                ),
+                (
+                    "mechanics.rebuild_displacement",
+                    "0.05 (dynamic)",
+                    dyn + ["mechanics.rebuild_displacement=0.05"],
+                    ("dynamic", "0.2"),
+                ),
+                (
+                    "mechanics.rebuild_displacement",
+                    "1.0 (dynamic)",
+                    dyn + ["mechanics.rebuild_displacement=1.0"],
+                    ("dynamic", "0.2"),
+                ),
                 ("dem.dt", "1.5e-8 (dynamic)", dyn + ["dem.dt=1.5e-8"], ("dynamic", "null")),
                 ("dem.dt", "5e-8 (dynamic)", dyn + ["dem.dt=5e-8"], ("dynamic", "null")),
                 ("dem.dt", "5e-8 (quasi_static)", qs + ["dem.dt=5e-8"], ("quasi_static", "null")),
-                ("mechanics.rebuild_displacement", "0.05 (quasi_static)", qs + ["mechanics.rebuild_displacement=0.05"], ("quasi_static", "0.2")),
-                ("precision", "float32 (dynamic)", dyn + ["precision=float32"], ("dynamic", "float64"))]))
+                (
+                    "mechanics.rebuild_displacement",
+                    "0.05 (quasi_static)",
+                    qs + ["mechanics.rebuild_displacement=0.05"],
+                    ("quasi_static", "0.2"),
+                ),
+                ("precision", "float32 (dynamic)", dyn + ["precision=float32"], ("dynamic", "float64")),
+            ],
+        )
+    )
     return groups
 
 
@@ -193,8 +271,7 @@ def run_one(job, timeout=0.0):
     from dempore_warp.config import load_config
     from dempore_warp.driver import make_packing
 
-    row = {"gid": gid, "idx": idx, "case": case, "knob": knob, "setting": setting, "is_ref": is_ref,
-           "sets": list(sets)}
+    row = {"gid": gid, "idx": idx, "case": case, "knob": knob, "setting": setting, "is_ref": is_ref, "sets": list(sets)}
     old = signal.signal(signal.SIGALRM, _alarm) if timeout else None
     t0, c0 = time.perf_counter(), time.process_time()
     try:
@@ -223,23 +300,37 @@ def run_one(job, timeout=0.0):
                 row["t_summary"] = summary["time_to_full_saturation_s"]
                 c = arrays["curve"]
                 a = np.asarray(c["absorbed_m"], float)
-                row["t"] = (None if row["t_summary"] is None else
-                            front_time(c["time_s"], a, cfg.capillary.uptake_complete * a[-1]))
+                row["t"] = (
+                    None
+                    if row["t_summary"] is None
+                    else front_time(c["time_s"], a, cfg.capillary.uptake_complete * a[-1])
+                )
                 row["t_key"] = "time_to_full_saturation_s, interpolated between samples"
             if timeout:
                 signal.setitimer(signal.ITIMER_REAL, 0)
-        row.update(wall_s=time.perf_counter() - t0, cpu_s=time.process_time() - c0, steps=summary["steps"], status=summary["status"],
-                   S=summary["sorptivity_mm_per_sqrt_min"], i_mm=summary["absorbed_final_mm"],
-                   sim_s=summary["simulated_time_s"], mass_balance=summary["mass_balance_rel_error"],
-                   coupling=summary.get("coupling"), n_pores=summary["n_pores"],
-                   map={"sat": np.asarray(last["saturation"], float), "tri": np.asarray(tri),
-                        "nodes": np.asarray(nodes, float), "box": (float(net.width), float(net.height))})
+        row.update(
+            wall_s=time.perf_counter() - t0,
+            cpu_s=time.process_time() - c0,
+            steps=summary["steps"],
+            status=summary["status"],
+            S=summary["sorptivity_mm_per_sqrt_min"],
+            i_mm=summary["absorbed_final_mm"],
+            sim_s=summary["simulated_time_s"],
+            mass_balance=summary["mass_balance_rel_error"],
+            coupling=summary.get("coupling"),
+            n_pores=summary["n_pores"],
+            map={
+                "sat": np.asarray(last["saturation"], float),
+                "tri": np.asarray(tri),
+                "nodes": np.asarray(nodes, float),
+                "box": (float(net.width), float(net.height)),
+            },
+        )
     except Exception as exc:  # noqa: BLE001 -- a failing setting is a result
         if timeout:
             signal.setitimer(signal.ITIMER_REAL, 0)
         msg = f"{type(exc).__name__}: {exc}".replace("\n", " ")
-        row.update(wall_s=time.perf_counter() - t0, error=msg[:400],
-                   trace=traceback.format_exc()[-1500:])
+        row.update(wall_s=time.perf_counter() - t0, error=msg[:400], trace=traceback.format_exc()[-1500:])
     finally:
         if old is not None:
             signal.signal(signal.SIGALRM, old)
@@ -250,17 +341,40 @@ def warm_up(quick_sets):
     """Compile (or load) the Warp kernels of every scheme, precision and the DEM, untimed."""
     for prec in ("float64", "float32"):
         for scheme in ("implicit", "explicit"):
-            run_one((-1, 0, "sorptivity", "warmup", "", quick_sets + window_sets("sorptivity", 1e-7, 4, 0.0)
-                     + [f"precision={prec}", f"flow.scheme={scheme}"], False))
-        run_one((-1, 0, "capillary", "warmup", "", quick_sets + window_sets("capillary", 1e-6, 4)
-                 + [f"precision={prec}", "mechanics.mode=dynamic", "mechanics.coupling_interval=10"], False))
+            run_one(
+                (
+                    -1,
+                    0,
+                    "sorptivity",
+                    "warmup",
+                    "",
+                    quick_sets
+                    + window_sets("sorptivity", 1e-7, 4, 0.0)
+                    + [f"precision={prec}", f"flow.scheme={scheme}"],
+                    False,
+                )
+            )
+        run_one(
+            (
+                -1,
+                0,
+                "capillary",
+                "warmup",
+                "",
+                quick_sets
+                + window_sets("capillary", 1e-6, 4)
+                + [f"precision={prec}", "mechanics.mode=dynamic", "mechanics.coupling_interval=10"],
+                False,
+            )
+        )
 
 
 # ---------------------------------------------------------------------------------------------- errors
 def _tri_areas(nodes, tri):
     p = nodes[tri]
-    return 0.5 * np.abs((p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1])
-                        - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1]))
+    return 0.5 * np.abs(
+        (p[:, 1, 0] - p[:, 0, 0]) * (p[:, 2, 1] - p[:, 0, 1]) - (p[:, 2, 0] - p[:, 0, 0]) * (p[:, 1, 1] - p[:, 0, 1])
+    )
 
 
 def _locate(mp, px, py):
@@ -272,9 +386,12 @@ def _locate(mp, px, py):
 
 def map_l1(a, b, raster=64):
     """(mean |S_a - S_b| over the area, method): exact on a shared mesh, else on a raster."""
-    if (a["tri"].shape == b["tri"].shape and np.array_equal(a["tri"], b["tri"])
-            and a["nodes"].shape == b["nodes"].shape
-            and np.allclose(a["nodes"], b["nodes"], rtol=0, atol=1e-6 * max(b["box"]))):
+    if (
+        a["tri"].shape == b["tri"].shape
+        and np.array_equal(a["tri"], b["tri"])
+        and a["nodes"].shape == b["nodes"].shape
+        and np.allclose(a["nodes"], b["nodes"], rtol=0, atol=1e-6 * max(b["box"]))
+    ):
         w = _tri_areas(b["nodes"], b["tri"])
         return float(np.sum(w * np.abs(a["sat"] - b["sat"])) / np.sum(w)), "exact"
     W, H = b["box"]
@@ -326,31 +443,38 @@ def _pct(x):
 
 
 def table_md(groups, rows):
-    head = ("| case | window | knob | setting | wall (s) | cpu (s) | steps | S (mm/min^0.5) | S err | time (s) | t err "
-            "| i end (mm) | i err | L1 map | note |")
+    head = (
+        "| case | window | knob | setting | wall (s) | cpu (s) | steps | S (mm/min^0.5) | S err | time (s) | t err "
+        "| i end (mm) | i err | L1 map | note |"
+    )
     out = [head, "|" + "---|" * (head.count("|") - 1)]
     for r in sorted(rows, key=lambda r: (r["gid"], r["idx"])):
         g = groups[r["gid"]]
         name = "**reference**" if r["is_ref"] else r["knob"]
         setting = ", ".join(s for s in g["ref"]) if r["is_ref"] else r["setting"]
         if "error" in r:
-            out.append(f"| {r['case']} | {g['window']} | {name} | {setting} | {r['wall_s']:.1f} | | | | | | | | | | "
-                       f"failed: {r['error'][:200].replace('|', '/')} |")
+            out.append(
+                f"| {r['case']} | {g['window']} | {name} | {setting} | {r['wall_s']:.1f} | | | | | | | | | | "
+                f"failed: {r['error'][:200].replace('|', '/')} |"
+            )
             continue
         note = []
         if r.get("L1_method", "exact") != "exact" and not r["is_ref"]:
             note.append(r["L1_method"])
         if r.get("coupling") and r["coupling"].get("geometry_updates"):
             cp = r["coupling"]
-            note.append(f"{cp['remeshes']} remeshes, {cp['geometry_updates']} geometry updates, "
-                        f"{cp['dem_steps']} DEM steps")
+            note.append(
+                f"{cp['remeshes']} remeshes, {cp['geometry_updates']} geometry updates, {cp['dem_steps']} DEM steps"
+            )
         if r.get("status") != "completed":
             note.append(r.get("status", ""))
         L1 = "0 (ref)" if r["is_ref"] else _f(r.get("L1"), "{:.2e}")
-        out.append(f"| {r['case']} | {g['window']} | {name} | {setting} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['steps']} | "
-                   f"{_f(r['S'], '{:.4g}')} | {'' if r['is_ref'] else _pct(r.get('S_err'))} | {_f(r['t'], '{:.4g}')} | "
-                   f"{'' if r['is_ref'] else _pct(r.get('t_err'))} | {_f(r['i_mm'], '{:.4g}')} | "
-                   f"{'' if r['is_ref'] else _pct(r.get('i_err'))} | {L1} | {'; '.join(note)} |")
+        out.append(
+            f"| {r['case']} | {g['window']} | {name} | {setting} | {r['wall_s']:.1f} | {r['cpu_s']:.1f} | {r['steps']} | "
+            f"{_f(r['S'], '{:.4g}')} | {'' if r['is_ref'] else _pct(r.get('S_err'))} | {_f(r['t'], '{:.4g}')} | "
+            f"{'' if r['is_ref'] else _pct(r.get('t_err'))} | {_f(r['i_mm'], '{:.4g}')} | "
+            f"{'' if r['is_ref'] else _pct(r.get('i_err'))} | {L1} | {'; '.join(note)} |"
+        )
     return "\n".join(out)
 
 
@@ -359,8 +483,11 @@ def fronts(groups, rows):
     res = {}
     for g in range(len(groups)):
         for key, _ in ERRORS:
-            pts = [r for r in rows if r["gid"] == g and not r["is_ref"] and r.get(key) is not None
-                   and math.isfinite(r[key])]
+            pts = [
+                r
+                for r in rows
+                if r["gid"] == g and not r["is_ref"] and r.get(key) is not None and math.isfinite(r[key])
+            ]
             if pts:
                 idx = pareto([(r["wall_s"], r[key]) for r in pts])
                 res[(g, key)] = [pts[i] for i in idx]
@@ -411,16 +538,20 @@ def recommend(groups, rows, tol):
                 lines.append(f"- {where}, {name}: no completed setting{fail_txt}.")
             elif not ok:
                 best = min(done, key=lambda r: max((r.get(k) or 0) for k, _ in ERRORS))
-                lines.append(f"- {where}, {name}: no setting within {100 * tol:g} %; the closest is {best['setting']} "
-                             f"({_errs(best)}, {best['wall_s']:.1f} s; reference {ref['wall_s']:.1f} s){fail_txt}.")
+                lines.append(
+                    f"- {where}, {name}: no setting within {100 * tol:g} %; the closest is {best['setting']} "
+                    f"({_errs(best)}, {best['wall_s']:.1f} s; reference {ref['wall_s']:.1f} s){fail_txt}."
+                )
             else:
                 best = min(ok, key=lambda r: r["wall_s"])
                 base_row = next((r for r in ok if r.get("is_base")), None)
                 if base_row is not None and best["wall_s"] > (1.0 - MIN_GAIN) * base_row["wall_s"]:
                     best = base_row  # not cheaper beyond the timing noise: keep the default
-                lines.append(f"- {where}, {name}: **{best['setting']}**: {best['wall_s']:.1f} s against "
-                             f"{ref['wall_s']:.1f} s for the reference ({ref['wall_s'] / best['wall_s']:.2g}x), "
-                             f"{_errs(best)}{fail_txt}.")
+                lines.append(
+                    f"- {where}, {name}: **{best['setting']}**: {best['wall_s']:.1f} s against "
+                    f"{ref['wall_s']:.1f} s for the reference ({ref['wall_s'] / best['wall_s']:.2g}x), "
+                    f"{_errs(best)}{fail_txt}."
+                )
     return lines
 
 
@@ -448,16 +579,19 @@ def combined(groups, rows, tol):
             best = min(ok, key=ok.get)
             if "default" in ok and ok[best] > (1.0 - MIN_GAIN) * ok["default"]:
                 best = "default"  # not cheaper beyond the timing noise
-            lines.append(f"- {name}: **{best}** ({ok[best]:.1f} s summed over {where}; within {100 * tol:g} % "
-                         f"everywhere: {', '.join(sorted(ok, key=ok.get))})")
+            lines.append(
+                f"- {name}: **{best}** ({ok[best]:.1f} s summed over {where}; within {100 * tol:g} % "
+                f"everywhere: {', '.join(sorted(ok, key=ok.get))})"
+            )
         else:
             lines.append(f"- {name}: no setting within {100 * tol:g} % in every window ({where})")
     return lines
 
 
 def _errs(r):
-    return ", ".join(f"{lab} {_pct(r.get(k)) if k != 'L1' else _f(r.get(k), '{:.1e}')}" for k, lab in ERRORS
-                     if r.get(k) is not None)
+    return ", ".join(
+        f"{lab} {_pct(r.get(k)) if k != 'L1' else _f(r.get(k), '{:.1e}')}" for k, lab in ERRORS if r.get(k) is not None
+    )
 
 
 def plot(path, groups, rows, fr):
@@ -467,8 +601,14 @@ def plot(path, groups, rows, fr):
     import matplotlib.pyplot as plt
 
     cases = list(dict.fromkeys(g["case"] for g in groups))
-    panels = {c: [(k, lab) for k, lab in ERRORS if any(r.get(k) is not None and groups[r["gid"]]["case"] == c
-                                                       and not r["is_ref"] for r in rows)] for c in cases}
+    panels = {
+        c: [
+            (k, lab)
+            for k, lab in ERRORS
+            if any(r.get(k) is not None and groups[r["gid"]]["case"] == c and not r["is_ref"] for r in rows)
+        ]
+        for c in cases
+    }
     ncol = max(1, max(len(v) for v in panels.values()))
     fig, axes = plt.subplots(len(cases), ncol, figsize=(5.6 * ncol, 4.8 * len(cases)), squeeze=False)
     for ci, case in enumerate(cases):
@@ -487,14 +627,31 @@ def plot(path, groups, rows, fr):
                     any_pt = True
                     e = max(r[key], floor)
                     ax.loglog(r["wall_s"], e, markers[n % 7], color=colors[n % len(colors)], ms=6, alpha=0.8)
-                    ax.annotate(r["setting"] if r["knob"] == "default" else f"{r['knob'].split('.')[-1]}={r['setting']}",
-                                (r["wall_s"], e), fontsize=6.5, xytext=(3, 3), textcoords="offset points")
+                    ax.annotate(
+                        r["setting"] if r["knob"] == "default" else f"{r['knob'].split('.')[-1]}={r['setting']}",
+                        (r["wall_s"], e),
+                        fontsize=6.5,
+                        xytext=(3, 3),
+                        textcoords="offset points",
+                    )
                 front = fr.get((g, key), [])
                 if front:
-                    ax.loglog([r["wall_s"] for r in front], [max(r[key], floor) for r in front], "-",
-                              color=colors[n % len(colors)], lw=1.5, label=f"{groups[g]['window']} (Pareto)")
-                    ax.loglog([r["wall_s"] for r in front], [max(r[key], floor) for r in front], markers[n % 7],
-                              mfc="none", mec="k", ms=10)
+                    ax.loglog(
+                        [r["wall_s"] for r in front],
+                        [max(r[key], floor) for r in front],
+                        "-",
+                        color=colors[n % len(colors)],
+                        lw=1.5,
+                        label=f"{groups[g]['window']} (Pareto)",
+                    )
+                    ax.loglog(
+                        [r["wall_s"] for r in front],
+                        [max(r[key], floor) for r in front],
+                        markers[n % 7],
+                        mfc="none",
+                        mec="k",
+                        ms=10,
+                    )
                 ref = next((r for r in rows if r["gid"] == g and r["is_ref"] and "error" not in r), None)
                 if ref is not None and pts:
                     ax.axvline(ref["wall_s"], color=colors[n % len(colors)], ls=":", lw=1)
@@ -513,14 +670,23 @@ def plot(path, groups, rows, fr):
 def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--quick", action="store_true", help="small specimen, short windows (a few minutes)")
-    ap.add_argument("--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"), help="output folder")
+    ap.add_argument(
+        "--out", default=os.path.join(os.path.dirname(os.path.abspath(__file__)), "results"), help="output folder"
+    )
     ap.add_argument("--jobs", type=int, default=1, help="processes (timings are then contended; default 1)")
-    ap.add_argument("--only", default="", help="comma list of cases or window kinds to run (sorptivity, capillary, "
-                                               "full, explicit, mech)")
+    ap.add_argument(
+        "--only",
+        default="",
+        help="comma list of cases or window kinds to run (sorptivity, capillary, full, explicit, mech)",
+    )
     ap.add_argument("--tol", type=float, default=0.01, help="error tolerance of the recommendation (default 0.01)")
     ap.add_argument("--raster", type=int, default=64, help="raster of the L1 map when meshes differ")
-    ap.add_argument("--point-timeout", type=float, default=None, help="stop a point after this many s (recorded "
-                                                                       "as failed); default 120 quick, 200 full")
+    ap.add_argument(
+        "--point-timeout",
+        type=float,
+        default=None,
+        help="stop a point after this many s (recorded as failed); default 120 quick, 200 full",
+    )
     ap.add_argument("--list", action="store_true", help="print the plan and stop")
     args = ap.parse_args()
     sc = scales(args.quick)
@@ -536,8 +702,11 @@ def main():
     timeout = args.point_timeout if args.point_timeout is not None else sc["point_timeout"]
     os.makedirs(args.out, exist_ok=True)
     t_start = time.perf_counter()
-    print(f"tradeoff: {len(jobs)} runs in {len(groups)} groups ({'quick' if args.quick else 'full'}), "
-          f"jobs {args.jobs}, point timeout {timeout:g} s -> {args.out}", flush=True)
+    print(
+        f"tradeoff: {len(jobs)} runs in {len(groups)} groups ({'quick' if args.quick else 'full'}), "
+        f"jobs {args.jobs}, point timeout {timeout:g} s -> {args.out}",
+        flush=True,
+    )
     tiny = ["specimen.n_spheres=30", "specimen.width=0.003", "specimen.height=0.003"]
     warm_up(["output.figures=false", "output.vtk=false"] + tiny)
     print(f"warm-up (kernel compile/load) {time.perf_counter() - t_start:.1f} s", flush=True)
@@ -545,11 +714,16 @@ def main():
 
     def show(r):
         g = groups[r["gid"]]
-        txt = (f"failed: {r['error'][:160]}" if "error" in r else
-               f"{r['wall_s']:7.1f} s, {r['steps']:6d} steps, S {_f(r['S'], '{:.4g}')}, t {_f(r['t'], '{:.4g}')}, "
-               f"i {_f(r['i_mm'], '{:.5g}')} mm")
-        print(f"[{len(rows):2d}/{len(jobs)}] {r['case']:10} {g['window']:16} {r['knob']:30} {r['setting']:20} {txt}",
-              flush=True)
+        txt = (
+            f"failed: {r['error'][:160]}"
+            if "error" in r
+            else f"{r['wall_s']:7.1f} s, {r['steps']:6d} steps, S {_f(r['S'], '{:.4g}')}, t {_f(r['t'], '{:.4g}')}, "
+            f"i {_f(r['i_mm'], '{:.5g}')} mm"
+        )
+        print(
+            f"[{len(rows):2d}/{len(jobs)}] {r['case']:10} {g['window']:16} {r['knob']:30} {r['setting']:20} {txt}",
+            flush=True,
+        )
 
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
@@ -569,30 +743,58 @@ def main():
     front_lines = []
     for (g, key), pts in fr.items():
         lab = dict(ERRORS)[key]
-        front_lines.append(f"- {groups[g]['case']}, {groups[g]['window']}, {lab}: " + " -> ".join(
-            f"{p['knob'] if p['knob'] != 'default' else 'default'}={p['setting']} ({p['wall_s']:.1f} s, "
-            f"{_pct(p[key]) if key != 'L1' else _f(p[key], '{:.1e}')})" for p in pts))
+        front_lines.append(
+            f"- {groups[g]['case']}, {groups[g]['window']}, {lab}: "
+            + " -> ".join(
+                f"{p['knob'] if p['knob'] != 'default' else 'default'}={p['setting']} ({p['wall_s']:.1f} s, "
+                f"{_pct(p[key]) if key != 'L1' else _f(p[key], '{:.1e}')})"
+                for p in pts
+            )
+        )
     mode = "--quick" if args.quick else "full"
-    text = (f"# Speed against accuracy ({mode}, studies/tradeoff/tradeoff.py)\n\n"
-            f"{len(jobs)} runs, total wall {total:.0f} s (one process x {args.jobs}). Errors against each window's "
-            f"reference (first row of each window). Time: sorptivity = the mean liquid fraction reaches {SAT_LEVEL:g} "
-            f"(interpolated; the summary has no time key), capillary = time_to_full_saturation_s (interpolated "
-            f"between samples). Precision: the implicit Newton runs on the host in float64 whatever `precision`; "
-            f"float32 changes only the stored state, the explicit kernels and the DEM. "
-            f"Wall times are noisy (+-20 %: a shared 2-core machine); cpu = this process's CPU time. L1 = mean |S - S_ref| of the final liquid fraction over the "
-            f"area (exact on a shared mesh, raster otherwise, see note).\n\n{md}\n\n## Pareto fronts (wall time, error)\n\n"
-            + "\n".join(front_lines) + f"\n\n## Recommended defaults (cheapest within {100 * args.tol:g} %)\n\n"
-            + "\n".join(rec) + "\n\nOver every window a knob was tried in:\n\n" + "\n".join(comb) + "\n")
+    text = (
+        f"# Speed against accuracy ({mode}, studies/tradeoff/tradeoff.py)\n\n"
+        f"{len(jobs)} runs, total wall {total:.0f} s (one process x {args.jobs}). Errors against each window's "
+        f"reference (first row of each window). Time: sorptivity = the mean liquid fraction reaches {SAT_LEVEL:g} "
+        f"(interpolated; the summary has no time key), capillary = time_to_full_saturation_s (interpolated "
+        f"between samples). Precision: the implicit Newton runs on the host in float64 whatever `precision`; "
+        f"float32 changes only the stored state, the explicit kernels and the DEM. "
+        f"Wall times are noisy (+-20 %: a shared 2-core machine); cpu = this process's CPU time. L1 = mean |S - S_ref| of the final liquid fraction over the "
+        f"area (exact on a shared mesh, raster otherwise, see note).\n\n{md}\n\n## Pareto fronts (wall time, error)\n\n"
+        + "\n".join(front_lines)
+        + f"\n\n## Recommended defaults (cheapest within {100 * args.tol:g} %)\n\n"
+        + "\n".join(rec)
+        + "\n\nOver every window a knob was tried in:\n\n"
+        + "\n".join(comb)
+        + "\n"
+    )
     with open(os.path.join(args.out, "tradeoff.md"), "w") as f:
         f.write(text)
-    clean = [{k: v for k, v in r.items() if k not in ("map", "trace")} | ({"trace": r["trace"]} if "trace" in r else {})
-             for r in rows]
+    clean = [
+        {k: v for k, v in r.items() if k not in ("map", "trace")} | ({"trace": r["trace"]} if "trace" in r else {})
+        for r in rows
+    ]
     for r in clean:
         r["window"] = groups[r["gid"]]["window"]
     with open(os.path.join(args.out, "tradeoff.json"), "w") as f:
-        json.dump({"mode": mode, "total_wall_s": total, "groups": groups, "rows": clean, "tol": args.tol,
-                   "pareto": {f"{groups[g]['case']}|{groups[g]['window']}|{k}": [(p["knob"], p["setting"]) for p in v]
-                              for (g, k), v in fr.items()}, "recommended": rec, "recommended_combined": comb}, f, indent=1, default=str)
+        json.dump(
+            {
+                "mode": mode,
+                "total_wall_s": total,
+                "groups": groups,
+                "rows": clean,
+                "tol": args.tol,
+                "pareto": {
+                    f"{groups[g]['case']}|{groups[g]['window']}|{k}": [(p["knob"], p["setting"]) for p in v]
+                    for (g, k), v in fr.items()
+                },
+                "recommended": rec,
+                "recommended_combined": comb,
+            },
+            f,
+            indent=1,
+            default=str,
+        )
     plot(os.path.join(args.out, "tradeoff.png"), groups, rows, fr)
     print("\n" + md + "\n\nPareto fronts:\n" + "\n".join(front_lines))
     print(f"\nRecommended defaults (cheapest setting of each knob within {100 * args.tol:g} % of the reference):")

@@ -29,10 +29,19 @@ def one(job):
         s, *_ = run_uniaxial(cfg, make_packing(cfg.specimen), log=lambda *a: None)
     except (FloatingPointError, RuntimeError) as e:
         return {"variant": name, "kind": kind, "seed": seed, "error": str(e), "sets": sets}
-    return {"variant": name, "kind": kind, "seed": seed, "peak_MPa": s["peak_stress_Pa"] / 1e6,
-            "E_GPa": s["youngs_modulus_Pa"] / 1e9, "strain_at_peak": s["strain_at_peak"],
-            "broken_at_peak": s["broken_bonds_at_peak"], "bonds": s["bonds_initial"], "depth_m": s["depth_m"],
-            "wall_s": s["wall_time_s"], "sets": sets}
+    return {
+        "variant": name,
+        "kind": kind,
+        "seed": seed,
+        "peak_MPa": s["peak_stress_Pa"] / 1e6,
+        "E_GPa": s["youngs_modulus_Pa"] / 1e9,
+        "strain_at_peak": s["strain_at_peak"],
+        "broken_at_peak": s["broken_bonds_at_peak"],
+        "bonds": s["bonds_initial"],
+        "depth_m": s["depth_m"],
+        "wall_s": s["wall_time_s"],
+        "sets": sets,
+    }
 
 
 def main():
@@ -43,9 +52,15 @@ def main():
     ap.add_argument("--variant", action="append", default=[], help="NAME:key=val,key=val (empty: the config)")
     ap.add_argument("--jobs", type=int, default=2)
     args = ap.parse_args()
-    variants = [(v.split(":", 1)[0], [s for s in v.split(":", 1)[1].split(",") if s]) for v in args.variant or ["base:"]]
-    jobs = [(args.config, k, int(s), name, sets) for name, sets in variants
-            for k in args.kinds.split(",") for s in args.seeds.split(",")]
+    variants = [
+        (v.split(":", 1)[0], [s for s in v.split(":", 1)[1].split(",") if s]) for v in args.variant or ["base:"]
+    ]
+    jobs = [
+        (args.config, k, int(s), name, sets)
+        for name, sets in variants
+        for k in args.kinds.split(",")
+        for s in args.seeds.split(",")
+    ]
     rows = []
     with ProcessPoolExecutor(args.jobs) as ex:
         for row in ex.map(one, jobs):

@@ -64,7 +64,10 @@ def test_int_for_float_field_is_converted():
 def test_unknown_top_level_key():
     msg = error_of({"nmae": "x"})
     assert "'nmae'" in msg and "did you mean 'name'" in msg
-    assert "name, test, device, precision, specimen, dem, uniaxial, network, fluid, flow, permeability, sorptivity, capillary, mechanics, load, output, allow_long" in msg
+    assert (
+        "name, test, device, precision, specimen, dem, uniaxial, network, fluid, flow, permeability, sorptivity, capillary, mechanics, load, output, allow_long"
+        in msg
+    )
 
 
 def test_unknown_nested_key_with_suggestion():
@@ -93,14 +96,11 @@ def test_unknown_nested_key_with_suggestion():
         ({"dem": {"itz_strength_ratio": "weak"}}, "dem.itz_strength_ratio", "got 'weak'", "a number > 0"),
         ({"test": "shear"}, "test", "got 'shear'", "one of 'uniaxial'"),
         ({"precision": "float16"}, "precision", "got 'float16'", "one of 'float32', 'float64'"),
-        ({"uniaxial": {"moving_plate": "left"}}, "uniaxial.moving_plate", "got 'left'",
-         "one of 'top', 'both'"),
+        ({"uniaxial": {"moving_plate": "left"}}, "uniaxial.moving_plate", "got 'left'", "one of 'top', 'both'"),
         ({"device": "gpu"}, "device", "got 'gpu'", "'cpu', 'cuda' or 'cuda:N'"),
         ({"device": "cuda:x"}, "device", "got 'cuda:x'", "'cpu', 'cuda' or 'cuda:N'"),
-        ({"specimen": {"d_min": 1e-3}}, "specimen.d_min", "got 0.001",
-         "a number < specimen.d_max = 0.00075"),
-        ({"specimen": {"d_min": 5e-4, "d_max": 5e-4}}, "specimen.d_min", "got 0.0005",
-         "< specimen.d_max"),
+        ({"specimen": {"d_min": 1e-3}}, "specimen.d_min", "got 0.001", "a number < specimen.d_max = 0.00075"),
+        ({"specimen": {"d_min": 5e-4, "d_max": 5e-4}}, "specimen.d_min", "got 0.0005", "< specimen.d_max"),
         ({"dem": "fast"}, "dem", "got 'fast'", "a mapping with keys young_modulus"),
     ],
 )
@@ -149,8 +149,9 @@ def test_relative_file_resolved_from_yaml_dir_then_cwd(tmp_path, monkeypatch):
 
 def test_overrides_parse_types(tmp_path):
     path = write_yaml(tmp_path, "specimen:\n  seed: 2\n")
-    cfg = load_config(path, ["specimen.seed=7", "dem.dt=null", "device=cuda:0",
-                             "uniaxial.strain_rate=0.5", "output.vtk=true"])
+    cfg = load_config(
+        path, ["specimen.seed=7", "dem.dt=null", "device=cuda:0", "uniaxial.strain_rate=0.5", "output.vtk=true"]
+    )
     assert cfg.specimen.seed == 7 and isinstance(cfg.specimen.seed, int)
     assert cfg.dem.dt is None
     assert cfg.device == "cuda:0"
@@ -186,15 +187,33 @@ def test_unknown_override_path_errors():
 
 def test_round_trip_through_yaml_and_json(tmp_path):
     (tmp_path / "p.csv").write_text("x,y,r,phase,clump\n")
-    cfg = config_from_dict({"name": "rt", "specimen": {"file": str(tmp_path / "p.csv")},
-                            "dem": {"dt": None, "contact_moments": True}})
+    cfg = config_from_dict(
+        {"name": "rt", "specimen": {"file": str(tmp_path / "p.csv")}, "dem": {"dt": None, "contact_moments": True}}
+    )
     d = config_to_dict(cfg)
     assert config_from_dict(d) == cfg
     assert config_from_dict(yaml.safe_load(yaml.safe_dump(d))) == cfg
     assert config_from_dict(json.loads(json.dumps(d))) == cfg
-    assert set(d) == {"name", "test", "device", "precision", "specimen", "dem", "uniaxial",
-                      "network", "fluid", "flow", "permeability", "sorptivity", "capillary", "mechanics", "load", "output",
-                      "allow_long", "scheduler"}
+    assert set(d) == {
+        "name",
+        "test",
+        "device",
+        "precision",
+        "specimen",
+        "dem",
+        "uniaxial",
+        "network",
+        "fluid",
+        "flow",
+        "permeability",
+        "sorptivity",
+        "capillary",
+        "mechanics",
+        "load",
+        "output",
+        "allow_long",
+        "scheduler",
+    }
 
 
 def test_listable_number_or_sweep():
@@ -202,7 +221,8 @@ def test_listable_number_or_sweep():
     assert config_from_dict({"network": {"ch": 3}}).network.ch == 3.0
     assert config_from_dict({"sorptivity": {"map_times": 5}}).sorptivity.map_times == [5.0]
     assert "config key 'network.ch[1]': got -2, allowed: a number > 0, or a list of them" in error_of(
-        {"network": {"ch": [1, -2]}})
+        {"network": {"ch": [1, -2]}}
+    )
     assert "config key 'network.ch': got []" in error_of({"network": {"ch": []}})
     assert "permeability.outlet_pressure" in error_of({"permeability": {"outlet_pressure": 5e6}})
 

@@ -11,7 +11,8 @@ PAGE = Path(__file__).resolve().parents[2] / "docs" / "config.md"
 def test_config_page_matches_the_schema():
     assert PAGE.read_text(encoding="utf-8") == markdown(), (
         "docs/config.md is out of step with the config schema; regenerate it with "
-        "`python -m dempore_warp.config_doc > docs/config.md`")
+        "`python -m dempore_warp.config_doc > docs/config.md`"
+    )
 
 
 def test_config_page_lists_every_key_once():

@@ -12,9 +12,17 @@ from dempore_warp.config import load_config
 from dempore_warp.driver import run_case
 from dempore_warp.scene import make_packing, network_params, run_depth
 
-TINY = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
-        "capillary.duration=1", "capillary.samples=4", "capillary.map_times=[1]", "output.vtk=false",
-        "output.figures=false"]
+TINY = [
+    "specimen.n_spheres=80",
+    "specimen.width=4e-3",
+    "specimen.height=4e-3",
+    "capillary.sorptivity_test=false",
+    "capillary.duration=1",
+    "capillary.samples=4",
+    "capillary.map_times=[1]",
+    "output.vtk=false",
+    "output.figures=false",
+]
 
 
 def _cfg(extra=()):
@@ -88,9 +96,17 @@ def _coupled(extra=()):
     cfg = _cfg(["mechanics.mode=quasi_static"] + list(extra))
     pk = make_packing(cfg.specimen)
     params = flow_params(cfg, {"bottom": (1.4e5, 1.0)}, 1e5, 0.97)
-    cf = CoupledFlow(cfg, network_params(cfg), pk, run_depth(cfg, pk), params,
-                     lambda fm, fd, dt_init=None: SchemeRunner(cfg, fm, fd, dt_init=dt_init), skeleton=Skeleton(cfg, pk),
-                     sealed_groups=sealed_groups(cfg, pk), itz_discs=itz_discs(pk))
+    cf = CoupledFlow(
+        cfg,
+        network_params(cfg),
+        pk,
+        run_depth(cfg, pk),
+        params,
+        lambda fm, fd, dt_init=None: SchemeRunner(cfg, fm, fd, dt_init=dt_init),
+        skeleton=Skeleton(cfg, pk),
+        sealed_groups=sealed_groups(cfg, pk),
+        itz_discs=itz_discs(pk),
+    )
     cf.start()
     return cf
 
@@ -212,8 +228,15 @@ def test_divergence_names_step_vp_and_quantity():
 def test_dynamic_mode_follows_the_rigid_run_on_a_short_window(tmp_path):
     out = {}
     for mode in ("none", "dynamic"):
-        cfg = _cfg([f"mechanics.mode={mode}", f"output.dir={tmp_path / mode}", "capillary.duration=5e-4",
-                    "capillary.map_times=[5e-4]", "mechanics.coupling_interval=200"])
+        cfg = _cfg(
+            [
+                f"mechanics.mode={mode}",
+                f"output.dir={tmp_path / mode}",
+                "capillary.duration=5e-4",
+                "capillary.map_times=[5e-4]",
+                "mechanics.coupling_interval=200",
+            ]
+        )
         out[mode] = run_case(cfg, log=lambda *a, **k: None)
     a, b = out["none"]["absorbed_final_mm"], out["dynamic"]["absorbed_final_mm"]
     assert a > 0 and abs(b - a) < 0.05 * a  # the flow steps differ (dt = 200 DEM steps), not the physics
@@ -293,9 +316,15 @@ def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
 
 
 def test_resume_keeps_the_sorptivity_stage(tmp_path):
-    extra = ["capillary.sorptivity_test=true", "sorptivity.duration=0.5", "sorptivity.samples=6",
-             "sorptivity.map_times=[0.5]", "sorptivity.fit_start=0.0", f"output.dir={tmp_path}",
-             "capillary.checkpoint_minutes=1e-9"]
+    extra = [
+        "capillary.sorptivity_test=true",
+        "sorptivity.duration=0.5",
+        "sorptivity.samples=6",
+        "sorptivity.map_times=[0.5]",
+        "sorptivity.fit_start=0.0",
+        f"output.dir={tmp_path}",
+        "capillary.checkpoint_minutes=1e-9",
+    ]
 
     def stop(msg, *a, **k):
         if str(msg).startswith("checkpoint:"):

@@ -18,8 +18,14 @@ from dempore_warp.dem.snapshot import contact_pairs, snapshots
 from dempore_warp.driver import make_packing
 from dempore_warp.experiments.uniaxial import run_uniaxial, run_uniaxial_batch
 
-SMALL = ["specimen.n_spheres=60", "specimen.width=3e-3", "specimen.height=3e-3", "dem.dt=2.5e-8",
-         "uniaxial.strain_rate=5", "uniaxial.record_every=100"]
+SMALL = [
+    "specimen.n_spheres=60",
+    "specimen.width=3e-3",
+    "specimen.height=3e-3",
+    "dem.dt=2.5e-8",
+    "uniaxial.strain_rate=5",
+    "uniaxial.record_every=100",
+]
 
 
 def _cfg(seed, *extra):
@@ -50,7 +56,9 @@ def test_each_world_follows_its_single_run_until_bonds_break(batch_and_singles):
         assert len(intact) >= 5  # the elastic branch is compared, not just its first record
         k = intact[-1] + 1
         np.testing.assert_array_equal(b_curve["step"][:k], s_curve["step"][:k])
-        np.testing.assert_allclose(b_curve["stress"][:k], s_curve["stress"][:k], rtol=1e-6 if k == 0 else 1e-3, atol=1e-3)
+        np.testing.assert_allclose(
+            b_curve["stress"][:k], s_curve["stress"][:k], rtol=1e-6 if k == 0 else 1e-3, atol=1e-3
+        )
         # after breakage: the same brittle specimen, peaks within the round-off chaos of small specimens
         assert b_sum["peak_stress_Pa"] == pytest.approx(s_sum["peak_stress_Pa"], rel=0.15)
     # the weaker bonds of world 2 give a lower peak than the same packing family at 28 MPa
@@ -75,8 +83,10 @@ def test_contacts_never_join_two_worlds_and_snapshots_are_local(batch_and_single
 
 def test_a_batch_refuses_to_vary_a_shared_constant():
     c1, c2 = _cfg(1), _cfg(2, "dem.damping=0.3")
-    specs = [SpecimenInput(p.x, p.y, p.r, p.clump, p.width, p.height, p.phase)
-             for p in (make_packing(c1.specimen), make_packing(c2.specimen))]
+    specs = [
+        SpecimenInput(p.x, p.y, p.r, p.clump, p.width, p.height, p.phase)
+        for p in (make_packing(c1.specimen), make_packing(c2.specimen))
+    ]
     with pytest.raises(ValueError, match="dem.damping"):
         build_dem_batch(specs, [DemParams.from_config(c1.dem), DemParams.from_config(c2.dem)])
 
@@ -91,7 +101,7 @@ def test_sweep_cli_writes_seed_statistics(tmp_path, capsys):
     res = json.loads((tmp_path / "sweep.json").read_text())
     peaks = np.array([r["peak_stress_Pa"] for r in res["runs"]])
     assert [r["seed"] for r in res["runs"]] == [1, 2, 3]
-    assert len({r["specimen_fingerprint"] for r in res["runs"]}) == 3       # three seeds, three packings
+    assert len({r["specimen_fingerprint"] for r in res["runs"]}) == 3  # three seeds, three packings
     assert res["stats"][0]["peak_stress_mean_Pa"] == pytest.approx(peaks.mean(), rel=1e-12)
     assert res["stats"][0]["peak_stress_std_Pa"] == pytest.approx(peaks.std(ddof=1), rel=1e-12)
     assert (tmp_path / "sweep.csv").read_text().count("\n") == 4
@@ -108,9 +118,17 @@ def test_batched_calibration_hits_the_seed_mean(tmp_path):
     raw = yaml.safe_load(open("configs/uniaxial_mortar.yaml"))
     seeds = [1, 2]
     goal = 60e6
-    res = calibrate("configs/uniaxial_mortar.yaml", f"peak_stress={goal:g}", "dem.tensile_strength",
-                    bracket=(10e6, 40e6), overrides=SMALL, out=tmp_path / "cal.yaml", log=lambda *a: None,
-                    rtol=0.3, seeds=seeds)
+    res = calibrate(
+        "configs/uniaxial_mortar.yaml",
+        f"peak_stress={goal:g}",
+        "dem.tensile_strength",
+        bracket=(10e6, 40e6),
+        overrides=SMALL,
+        out=tmp_path / "cal.yaml",
+        log=lambda *a: None,
+        rtol=0.3,
+        seeds=seeds,
+    )
     assert 10e6 < res["value"] < 40e6
     # the calibrated value, run again as a batch of the same seeds: its mean is near the target
     cfgs, _ = batch_configs(raw, ".", seeds, ("dem.tensile_strength", [res["value"]]), SMALL)

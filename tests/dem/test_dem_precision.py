@@ -18,8 +18,15 @@ def test_float32_drift_far_below_the_coordinates_resolution(compensated, dem):
     5e-10 m a step, about half float32's spacing there (9.3e-10 m). With compensated positions
     they travel v t to float32's relative precision; without, every step rounds to 0 or one
     spacing and the distance is off by tens of percent."""
-    m, d, _ = dem.scene([1e-2, 1.1e-2], [1e-2, 1e-2], [1e-4, 1e-4], plates=(-1.0, 1e-2 + 0.5e-2), precision="float32",
-                        damping=0.0, dt=5e-8)
+    m, d, _ = dem.scene(
+        [1e-2, 1.1e-2],
+        [1e-2, 1e-2],
+        [1e-4, 1e-4],
+        plates=(-1.0, 1e-2 + 0.5e-2),
+        precision="float32",
+        damping=0.0,
+        dt=5e-8,
+    )
     m.compensated = compensated
     dem.set_velocity(d, [[1e-2, 0.0], [1e-2, 0.0]])
     d.plate_v.assign(np.array([0.0, -1e-2], np.float32))
@@ -41,7 +48,9 @@ def test_float32_drift_far_below_the_coordinates_resolution(compensated, dem):
 
 def _uniaxial(small_uniaxial, tmp_path, precision):
     """test_cli's small uniaxial run in ``precision``: (summary, curve)."""
-    out = small_uniaxial.run(tmp_path, precision, [f"precision={precision}", "output.vtk=false", "output.figures=false"])
+    out = small_uniaxial.run(
+        tmp_path, precision, [f"precision={precision}", "output.vtk=false", "output.figures=false"]
+    )
     with h5py.File(out / "results.h5") as f:
         curve = {k: f["curve"][k][()] for k in ("strain", "stress", "broken_bonds")}
     return json.loads((out / "summary.json").read_text()), curve
@@ -71,8 +80,17 @@ def test_float32_uniaxial_follows_float64_until_the_bonds_break(tmp_path, small_
 def test_a_loading_step_below_even_the_compensated_resolution_is_refused(tmp_path, capsys, small_uniaxial):
     """At 1e-6 /s a plate step is 1e-16 m, below what hi + lo resolves at 4 mm (~2e-17 m x 64)."""
     out = tmp_path / "slow"
-    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", "precision=float32",
-            "--set", "allow_long=true"]  # past the cost estimate, to the precision check
+    args = [
+        "run",
+        "configs/uniaxial_mortar.yaml",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        "precision=float32",
+        "--set",
+        "allow_long=true",
+    ]  # past the cost estimate, to the precision check
     assert main(args + sum((["--set", s] for s in small_uniaxial.overrides + ["uniaxial.strain_rate=1e-6"]), [])) == 2
     err = capsys.readouterr().err
     assert "config key 'precision'" in err and "use precision: float64" in err

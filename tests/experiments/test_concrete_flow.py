@@ -16,9 +16,16 @@ import dempore_warp as dw
 ROOT = Path(__file__).resolve().parents[2]
 SIDE = 0.012
 T = 0.2
-SET = {"specimen.width": SIDE, "specimen.height": SIDE, "specimen.grading.d_max": 4e-3,
-       "specimen.grading.fraction": 0.35, "sorptivity.duration": T, "sorptivity.samples": 4,
-       "sorptivity.map_times": [T], "output.figures": False}
+SET = {
+    "specimen.width": SIDE,
+    "specimen.height": SIDE,
+    "specimen.grading.d_max": 4e-3,
+    "specimen.grading.fraction": 0.35,
+    "sorptivity.duration": T,
+    "sorptivity.samples": 4,
+    "sorptivity.map_times": [T],
+    "output.figures": False,
+}
 
 
 @pytest.fixture(scope="module")
@@ -34,13 +41,13 @@ def test_concrete_sorptivity_conserves_liquid_and_takes_it_only_through_the_inle
     assert s["status"] == "completed" and s["simulated_time_s"] == pytest.approx(T)
     gained = bal["stored"] - bal["stored0"]
     assert gained > 0
-    assert bal["outflow"] <= 1e-9 * bal["inflow"]                 # no liquid leaves through any face
+    assert bal["outflow"] <= 1e-9 * bal["inflow"]  # no liquid leaves through any face
     assert abs(gained - (bal["inflow"] - bal["outflow"])) <= 1e-12 * bal["inflow"]
     assert s["mass_balance_rel_error"] < 1e-12
     # the absorbed depth of the curve is the inflow integral over the inlet's area (rho0 from the gain)
     i_end = res["curve/absorbed_m"][-1]
     assert i_end > 0 and s["absorbed_final_mm"] == pytest.approx(i_end * 1e3, rel=1e-12)
-    assert np.all(np.diff(res["curve/absorbed_m"]) >= -1e-15)     # uptake never reverses
+    assert np.all(np.diff(res["curve/absorbed_m"]) >= -1e-15)  # uptake never reverses
     # the front stays near the inlet (bottom): liquid entered there only
     assert 0 < s["front_final_mm"] < 0.5 * SIDE * 1e3
     sat = res.arrays["maps"]["t_0.2"]["saturation"]

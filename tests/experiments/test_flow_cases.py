@@ -28,10 +28,10 @@ def _laplacian_kappa(net, mu, dP=3e6):
     """Incompressible steady kappa of the same conductances (bottom at dP, top at 0), scipy."""
     n = net.n_pores
     c = net.throat_conns
-    G = net.depth * net.throat_aperture ** 3 / (12 * mu * net.throat_length)
+    G = net.depth * net.throat_aperture**3 / (12 * mu * net.throat_length)
     bs, bp = net.boundary_side, net.boundary_pore
     o = (bs == BOTTOM) | (bs == TOP)
-    Gf = (net.depth * net.boundary_aperture ** 3 / (12 * mu * net.boundary_length))[o]
+    Gf = (net.depth * net.boundary_aperture**3 / (12 * mu * net.boundary_length))[o]
     pf = np.where(bs[o] == BOTTOM, dP, 0.0)
     fp = bp[o]
     rows = np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1], fp]
@@ -85,9 +85,21 @@ def test_sorptivity_fit_recovers_slope():
 
 def test_sorptivity_short_run(tmp_path):
     out = tmp_path / "sorp"
-    args = ["run", "configs/sorptivity_mortar.yaml", "--quiet", "--out", str(out), "--set", "sorptivity.duration=0.01",
-            "--set", "sorptivity.samples=8", "--set", "sorptivity.map_times=[0.005, 0.01]", "--set",
-            "sorptivity.fit_start=0"]
+    args = [
+        "run",
+        "configs/sorptivity_mortar.yaml",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        "sorptivity.duration=0.01",
+        "--set",
+        "sorptivity.samples=8",
+        "--set",
+        "sorptivity.map_times=[0.005, 0.01]",
+        "--set",
+        "sorptivity.fit_start=0",
+    ]
     for s in TINY:
         args += ["--set", s]
     assert main(args) == 0
@@ -124,8 +136,19 @@ def test_an_interrupted_sorptivity_reports_the_state_it_reached(tmp_path, monkey
 
     monkeypatch.setattr(flowcase.SchemeRunner, "advance_to", cut)
     out = tmp_path / "sorp"
-    args = ["run", "configs/sorptivity_mortar.yaml", "--quiet", "--out", str(out), "--set", "sorptivity.duration=0.01",
-            "--set", "sorptivity.samples=8", "--set", "sorptivity.map_times=[0.01]"]
+    args = [
+        "run",
+        "configs/sorptivity_mortar.yaml",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        "sorptivity.duration=0.01",
+        "--set",
+        "sorptivity.samples=8",
+        "--set",
+        "sorptivity.map_times=[0.01]",
+    ]
     for s in TINY:
         args += ["--set", s]
     assert main(args) == 130
@@ -146,15 +169,27 @@ def test_calibrate_recovers_a_known_h0(tmp_path):
     base.write_text(yaml.safe_dump(raw))
     cfg = load_config(base, ["network.h0=2.0e-6"])
     target, _ = steady_permeability(cfg, make_packing(cfg.specimen), 1.0, log=lambda *a: None)
-    res = calibrate(base, f"permeability={target['permeability_m2']!r}", param="network.h0",
-                    bracket=(1e-6, 3.25e-6), out=tmp_path / "cal.yaml", log=lambda *a: None)
+    res = calibrate(
+        base,
+        f"permeability={target['permeability_m2']!r}",
+        param="network.h0",
+        bracket=(1e-6, 3.25e-6),
+        out=tmp_path / "cal.yaml",
+        log=lambda *a: None,
+    )
     assert res["value"] == pytest.approx(2.0e-6, rel=2e-3)
     cal = load_config(tmp_path / "cal.yaml")
     assert cal.network.h0 == pytest.approx(2.0e-6, rel=2e-3)
     # a target out of reach is refused with the metric's range
     with pytest.raises(RuntimeError, match="not reached"):
-        calibrate(base, "permeability=1e-30", param="network.h0", bracket=(1e-6, 3.25e-6), out=tmp_path / "x.yaml",
-                  log=lambda *a: None)
+        calibrate(
+            base,
+            "permeability=1e-30",
+            param="network.h0",
+            bracket=(1e-6, 3.25e-6),
+            out=tmp_path / "x.yaml",
+            log=lambda *a: None,
+        )
     assert not (tmp_path / "x.yaml").exists()
 
 
@@ -195,7 +230,10 @@ def test_batched_permeability_is_each_specimens_own_run():
 def test_batched_permeability_refuses_specimens_that_differ_in_the_fluid():
     from dempore_warp.experiments.permeability import steady_permeability_batch
 
-    cfgs = [_cfg("configs/permeability_p05.yaml"), _cfg("configs/permeability_p05.yaml", ["fluid.liquid_viscosity=2e-3"])]
+    cfgs = [
+        _cfg("configs/permeability_p05.yaml"),
+        _cfg("configs/permeability_p05.yaml", ["fluid.liquid_viscosity=2e-3"]),
+    ]
     with pytest.raises(ValueError, match="'fluid'.*specimen 1"):
         steady_permeability_batch(cfgs, [make_packing(c.specimen) for c in cfgs], [1.0, 1.0], log=lambda *a: None)
 
@@ -212,8 +250,10 @@ def test_permeability_sweep_and_seed_mean_calibration_run_batched(tmp_path, caps
     raw["network"]["ch"] = 1.0
     base.write_text(yaml.safe_dump(raw))
     out = tmp_path / "sweep"
-    assert main(["sweep", str(base), "--seeds", "1-2", "--param", "network.h0=1e-6,2e-6", "--quiet",
-                 "--out", str(out)]) == 0
+    assert (
+        main(["sweep", str(base), "--seeds", "1-2", "--param", "network.h0=1e-6,2e-6", "--quiet", "--out", str(out)])
+        == 0
+    )
     res = json.loads((out / "sweep.json").read_text())
     assert [(r["network.h0"], r["seed"]) for r in res["runs"]] == [(1e-6, 1), (1e-6, 2), (2e-6, 1), (2e-6, 2)]
     cfgs, _ = batch_configs(raw, ".", [1, 2], ("network.h0", [1e-6, 2e-6]))
@@ -227,15 +267,25 @@ def test_permeability_sweep_and_seed_mean_calibration_run_batched(tmp_path, caps
         assert st["permeability_geomean_m2"] == pytest.approx(np.sqrt(ks[0] * ks[1]), rel=1e-12)
     assert (out / "sweep.csv").read_text().count("\n") == 5
     # a key the config schema does not know
-    assert main(["sweep", str(base), "--seeds", "1-2", "--param", "network.h00=1e-6", "--quiet",
-                 "--out", str(out)]) == 2
+    assert (
+        main(["sweep", str(base), "--seeds", "1-2", "--param", "network.h00=1e-6", "--quiet", "--out", str(out)]) == 2
+    )
     assert "did you mean 'h0'" in capsys.readouterr().err
 
-    singles = [steady_permeability(c, make_packing(c.specimen), 1.0, log=lambda *a: None)[0]["permeability_m2"]
-               for c in batch_configs(raw, ".", [1, 2], ("network.h0", [1.7e-6]))[0]]
+    singles = [
+        steady_permeability(c, make_packing(c.specimen), 1.0, log=lambda *a: None)[0]["permeability_m2"]
+        for c in batch_configs(raw, ".", [1, 2], ("network.h0", [1.7e-6]))[0]
+    ]
     goal = float(np.sqrt(singles[0] * singles[1]))
-    cal = calibrate(base, f"permeability={goal!r}", param="network.h0", bracket=(1e-6, 3.25e-6),
-                    out=tmp_path / "cal.yaml", log=lambda *a: None, seeds=[1, 2])
+    cal = calibrate(
+        base,
+        f"permeability={goal!r}",
+        param="network.h0",
+        bracket=(1e-6, 3.25e-6),
+        out=tmp_path / "cal.yaml",
+        log=lambda *a: None,
+        seeds=[1, 2],
+    )
     assert cal["value"] == pytest.approx(1.7e-6, rel=3e-3)
     assert "geometric mean over seeds 1..2" in (tmp_path / "cal.yaml").read_text()
     assert len(run_batched(cfgs[:2], batch=1, log=lambda *a: None)) == 2  # --batch 1: one model each

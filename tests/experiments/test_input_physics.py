@@ -17,9 +17,17 @@ from dempore_warp.specimen import check_geometry, generate_specimen, load_csv, s
 
 QUIET = dict(log=lambda *a, **k: None)
 ROOT = Path(__file__).resolve().parents[2]
-TINY = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
-        "capillary.duration=1", "capillary.samples=4", "capillary.map_times=[1]", "output.vtk=false",
-        "output.figures=false"]
+TINY = [
+    "specimen.n_spheres=80",
+    "specimen.width=4e-3",
+    "specimen.height=4e-3",
+    "capillary.sorptivity_test=false",
+    "capillary.duration=1",
+    "capillary.samples=4",
+    "capillary.map_times=[1]",
+    "output.vtk=false",
+    "output.figures=false",
+]
 
 
 # ----------------------------------------------------------------------------- plate load
@@ -34,15 +42,29 @@ def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak():
     cfg = load_config("configs/capillary_mortar.yaml", TINY + ["mechanics.mode=quasi_static"])
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
-    assert sk.n_held > 0                                    # the tiny specimen has held spheres
-    with pytest.raises(RuntimeError, match=r"load\.stress = 1e\+09 Pa cannot be held: the specimen failed.*"
-                                           r"peak of (\S+) Pa") as exc:
+    assert sk.n_held > 0  # the tiny specimen has held spheres
+    with pytest.raises(
+        RuntimeError,
+        match=r"load\.stress = 1e\+09 Pa cannot be held: the specimen failed.*"
+        r"peak of (\S+) Pa",
+    ) as exc:
         sk.preload(1e9, rate, **QUIET)
     peak = float(re.search(r"peak of (\S+) Pa", str(exc.value)).group(1))
-    ucfg = load_config("configs/uniaxial_mortar.yaml", [
-        "specimen.file=null", "specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3",
-        "dem.depth_rule=mean_radius", f"dem.bond_range={cfg.dem.bond_range}", "dem.dt=null", f"uniaxial.strain_rate={rate}",
-        "uniaxial.moving_plate=both", "output.figures=false"])
+    ucfg = load_config(
+        "configs/uniaxial_mortar.yaml",
+        [
+            "specimen.file=null",
+            "specimen.n_spheres=80",
+            "specimen.width=4e-3",
+            "specimen.height=4e-3",
+            "dem.depth_rule=mean_radius",
+            f"dem.bond_range={cfg.dem.bond_range}",
+            "dem.dt=null",
+            f"uniaxial.strain_rate={rate}",
+            "uniaxial.moving_plate=both",
+            "output.figures=false",
+        ],
+    )
     assert make_packing(ucfg.specimen).x.tolist() == pk.x.tolist()  # the same packing
     u, _, _, _ = run_uniaxial(ucfg, pk, **QUIET)
     assert peak == pytest.approx(u["peak_stress_Pa"], rel=0.03)
@@ -75,20 +97,24 @@ def shipped():
 
 
 def _edited(p, **changes):
-    q = load_csv.__globals__["Packing"](p.x.copy(), p.y.copy(), p.r.copy(), p.phase.copy(), p.clump.copy(),
-                                        p.width, p.height)
+    q = load_csv.__globals__["Packing"](
+        p.x.copy(), p.y.copy(), p.r.copy(), p.phase.copy(), p.clump.copy(), p.width, p.height
+    )
     for name, (k, v) in changes.items():
         getattr(q, name)[k] = v
     return q
 
 
-@pytest.mark.parametrize("change,match", [
-    (dict(x=(0, 1e-4)), r"sphere 0 \(CSV line 2\).*crosses a wall .* by 0\.000181 m"),
-    (dict(x=(3, -2e-3)), r"sphere 3 \(CSV line 5\).*centre is not strictly inside the box \[0, 0\.01\]"),
-    (dict(y=(7, 0.0105)), r"sphere 7 .*not strictly inside"),
-    (dict(r=(2, 0.0)), r"sphere 2 .*radius must be > 0"),
-    (dict(x=(9, np.nan)), r"sphere 9 .*not finite"),
-])
+@pytest.mark.parametrize(
+    "change,match",
+    [
+        (dict(x=(0, 1e-4)), r"sphere 0 \(CSV line 2\).*crosses a wall .* by 0\.000181 m"),
+        (dict(x=(3, -2e-3)), r"sphere 3 \(CSV line 5\).*centre is not strictly inside the box \[0, 0\.01\]"),
+        (dict(y=(7, 0.0105)), r"sphere 7 .*not strictly inside"),
+        (dict(r=(2, 0.0)), r"sphere 2 .*radius must be > 0"),
+        (dict(x=(9, np.nan)), r"sphere 9 .*not finite"),
+    ],
+)
 def test_geometry_check_names_the_sphere_and_the_rule(shipped, change, match):
     check_geometry(shipped, "f.csv")  # the shipped packing passes
     q = _edited(shipped, **change)
@@ -100,8 +126,9 @@ def test_geometry_check_refuses_duplicates_and_too_few_spheres(shipped):
     q = _edited(shipped, x=(11, shipped.x[4]), y=(11, shipped.y[4]))
     with pytest.raises(ValueError, match=r"sphere 11 \(CSV line 13\).*same centre as sphere 4 \(CSV line 6\)"):
         check_geometry(q, "f.csv")
-    few = load_csv.__globals__["Packing"](shipped.x[:3], shipped.y[:3], shipped.r[:3], shipped.phase[:3],
-                                          shipped.clump[:3], 0.01, 0.01)
+    few = load_csv.__globals__["Packing"](
+        shipped.x[:3], shipped.y[:3], shipped.r[:3], shipped.phase[:3], shipped.clump[:3], 0.01, 0.01
+    )
     with pytest.raises(ValueError, match=r"3 sphere\(s\); a test needs at least 4"):
         check_geometry(few, "f.csv")
 
@@ -119,11 +146,28 @@ def test_every_test_gets_the_check_from_a_csv_file(tmp_path, shipped):
 
 def test_cli_stops_a_bad_csv_without_a_traceback(tmp_path, shipped):
     path = tmp_path / "one.csv"
-    save_csv(load_csv.__globals__["Packing"](shipped.x[:1], shipped.y[:1], shipped.r[:1], shipped.phase[:1],
-                                             shipped.clump[:1], 0.01, 0.01), path)
-    out = subprocess.run([sys.executable, "-m", "dempore_warp", "run", "configs/uniaxial_mortar.yaml", "--set",
-                          f"specimen.file={path}", "--out", str(tmp_path / "run")], capture_output=True, text=True,
-                         cwd=ROOT)
+    save_csv(
+        load_csv.__globals__["Packing"](
+            shipped.x[:1], shipped.y[:1], shipped.r[:1], shipped.phase[:1], shipped.clump[:1], 0.01, 0.01
+        ),
+        path,
+    )
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dempore_warp",
+            "run",
+            "configs/uniaxial_mortar.yaml",
+            "--set",
+            f"specimen.file={path}",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+    )
     assert out.returncode == 1
     assert "one.csv" in out.stderr and "a test needs at least 4" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "run" / "summary.json").exists()
@@ -136,8 +180,8 @@ def test_porosity_above_the_reach_of_the_diameters_stops_up_front():
     with pytest.raises(ValueError, match=r"specimen\.porosity': got 0\.999.*reachable: at most (\S+);") as exc:
         generate_specimen("mortar", seed=1, n_spheres=400, porosity=0.999)
     bound = float(re.search(r"at most (\S+);", str(exc.value)).group(1))
-    r0 = np.random.default_rng(1).uniform(0.25e-3, 0.75e-3, 400) / 2   # the generator's first draw
-    assert bound == pytest.approx(1 - 0.5 ** 2 * np.pi * np.sum(r0 ** 2) / 1e-4, abs=1e-4)
+    r0 = np.random.default_rng(1).uniform(0.25e-3, 0.75e-3, 400) / 2  # the generator's first draw
+    assert bound == pytest.approx(1 - 0.5**2 * np.pi * np.sum(r0**2) / 1e-4, abs=1e-4)
 
 
 def test_porosity_below_the_reach_of_the_diameters_stops_with_the_range():
@@ -165,8 +209,10 @@ def test_absurd_cost_is_refused_up_front_with_the_numbers_and_keys(tmp_path, con
     from dempore_warp.driver import run_case
 
     cfg = load_config(f"configs/{config}.yaml", overrides + [f"output.dir={tmp_path / 'run'}"])
-    with pytest.raises(ConfigError, match=r"^predicted cost on cpu: about .* at best, more than the 60 min .*"
-                                          + match + r".*set allow_long: true"):
+    with pytest.raises(
+        ConfigError,
+        match=r"^predicted cost on cpu: about .* at best, more than the 60 min .*" + match + r".*set allow_long: true",
+    ):
         run_case(cfg, **QUIET)
     assert not (tmp_path / "run").exists()  # nothing made, nothing written
 
@@ -209,8 +255,14 @@ def test_a_sweep_and_a_calibration_whose_runs_add_up_past_the_limit_are_refused(
         sweep("configs/uniaxial_mortar.yaml", seeds, out=tmp_path / "sweep", **QUIET)
     assert not (tmp_path / "sweep").exists()
     with pytest.raises(ConfigError, match=rf"calibration on cpu: .*{CALIBRATE_EVALS} runs"):
-        calibrate("configs/sorptivity_mortar.yaml", "sorptivity=0.4", param="flow.pc_prefactor",
-                  overrides=["flow.dt_max=2e-4"], out=tmp_path / "cal.yaml", **QUIET)
+        calibrate(
+            "configs/sorptivity_mortar.yaml",
+            "sorptivity=0.4",
+            param="flow.pc_prefactor",
+            overrides=["flow.dt_max=2e-4"],
+            out=tmp_path / "cal.yaml",
+            **QUIET,
+        )
     assert not (tmp_path / "cal.yaml").exists()
     # the total is the runs' floors added up and shared by the workers
     cfg = load_config("configs/uniaxial_mortar.yaml")
@@ -227,9 +279,23 @@ def test_allow_long_runs_an_absurd_config_with_a_warning():
 
 
 def test_cli_refuses_an_absurd_run_without_a_traceback(tmp_path):
-    out = subprocess.run([sys.executable, "-m", "dempore_warp", "run", "configs/sorptivity_mortar.yaml", "--set",
-                          "flow.dt_max=1e-9", "--out", str(tmp_path / "run")], capture_output=True, text=True,
-                         cwd=ROOT, timeout=120)
+    out = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dempore_warp",
+            "run",
+            "configs/sorptivity_mortar.yaml",
+            "--set",
+            "flow.dt_max=1e-9",
+            "--out",
+            str(tmp_path / "run"),
+        ],
+        capture_output=True,
+        text=True,
+        cwd=ROOT,
+        timeout=120,
+    )
     assert out.returncode in (1, 2)
     assert "flow.dt_max" in out.stderr and "allow_long" in out.stderr and "Traceback" not in out.stderr
     assert not (tmp_path / "run").exists()
@@ -247,10 +313,13 @@ def test_collapsing_implicit_step_stops_naming_the_vp_channel_and_quantity():
     from dempore_warp.flow.explicit import FlowDiverged
 
     cfg = load_config("configs/sorptivity_mortar.yaml", SORP_TINY + ["flow.ds_max=1e-7"])
-    with pytest.raises(FlowDiverged, match=r"flow step size collapsed at t = .*: the last 400 trial steps .* the "
-                                           r"90 s of the run would take more than 1e\+07 steps; the steps are limited "
-                                           r"by .*; VP \d+ changed its saturation most .*; channel \d+ \(VPs \d+-\d+, "
-                                           r"aperture .* m.*\).*flow\.ds_max"):
+    with pytest.raises(
+        FlowDiverged,
+        match=r"flow step size collapsed at t = .*: the last 400 trial steps .* the "
+        r"90 s of the run would take more than 1e\+07 steps; the steps are limited "
+        r"by .*; VP \d+ changed its saturation most .*; channel \d+ \(VPs \d+-\d+, "
+        r"aperture .* m.*\).*flow\.ds_max",
+    ):
         run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
 
 
@@ -259,12 +328,23 @@ def test_explicit_scheme_over_a_long_run_stops_before_stepping():
     from dempore_warp.flow.explicit import FlowDiverged
 
     cfg = load_config("configs/sorptivity_mortar.yaml", SORP_TINY + ["flow.scheme=explicit"])
-    with pytest.raises(FlowDiverged, match=r"explicit stability bound .* dt = .* s, so the 90 s of the run need "
-                                           r".* steps.*flow\.scheme: implicit"):
+    with pytest.raises(
+        FlowDiverged,
+        match=r"explicit stability bound .* dt = .* s, so the 90 s of the run need "
+        r".* steps.*flow\.scheme: implicit",
+    ):
         run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
     # a short window is fine, and allow_long lifts the stop
-    cfg = load_config("configs/sorptivity_mortar.yaml", SORP_TINY + ["flow.scheme=explicit", "allow_long=true",
-                                                                      "sorptivity.duration=2e-7",
-                                                                      "sorptivity.samples=4", "sorptivity.map_times=[2e-7]"])
+    cfg = load_config(
+        "configs/sorptivity_mortar.yaml",
+        SORP_TINY
+        + [
+            "flow.scheme=explicit",
+            "allow_long=true",
+            "sorptivity.duration=2e-7",
+            "sorptivity.samples=4",
+            "sorptivity.map_times=[2e-7]",
+        ],
+    )
     s, _, _ = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
     assert s["status"] == "completed"

@@ -41,8 +41,19 @@ def diamond_lattice(n_cols=5, n_rows=7):
         ys += [y] * len(cols)
     n = len(xs)
     height = 2.0 * R + (n_rows - 1) * A / math.sqrt(2.0)
-    return Packing(np.array(xs), np.array(ys), np.full(n, R), np.zeros(n, np.int32), np.full(n, -1, np.int32),
-                   n_cols * p, height), n_cols, height
+    return (
+        Packing(
+            np.array(xs),
+            np.array(ys),
+            np.full(n, R),
+            np.zeros(n, np.int32),
+            np.full(n, -1, np.int32),
+            n_cols * p,
+            height,
+        ),
+        n_cols,
+        height,
+    )
 
 
 def lattice_closed_form(n_cols, height):
@@ -61,10 +72,10 @@ def lattice_closed_form(n_cols, height):
     K = kn * ks / (kn + ks)
     width = n_cols * A * math.sqrt(2.0)
     h_lattice = height - 2.0 * R
-    per_bond = A * K                              # F_n = F_s = per_bond x e
+    per_bond = A * K  # F_n = F_s = per_bond x e
     # plate force through one top disc (two bonds): 2 F_v, F_v = vertical part of one bond force
     # = (F_n + F_s) / sqrt(2) = sqrt(2) per_bond e; stress = (n_cols - 1) 2 F_v / (width depth)
-    f_disc = 2.0 * math.sqrt(2.0) * per_bond       # x e
+    f_disc = 2.0 * math.sqrt(2.0) * per_bond  # x e
     stress_per_e = (n_cols - 1) * f_disc / (width * DEPTH)
     plate_gap_per_e = 2.0 * f_disc / (2.0 * E_C * R)  # both plates' contacts, x e
     strain_per_e = (h_lattice + plate_gap_per_e) / height
@@ -87,13 +98,24 @@ def test_uniaxial_modulus_and_peak_of_a_regular_lattice_match_closed_forms():
     from dempore_warp.experiments.uniaxial import run_uniaxial
 
     packing, n_cols, height = diamond_lattice()
-    cfg = config_from_dict({
-        "test": "uniaxial",
-        "dem": {"young_modulus": E_C, "stiffness_ratio": NU_C, "cohesion": COHESION, "tensile_strength": 1e9,
-                "friction_angle_deg": FRICTION_DEG, "damping": 0.2, "dt": 2e-8, "depth": DEPTH,
-                "bond_range": 1.01},
-        "uniaxial": {"strain_rate": 5.0, "max_strain": 0.006, "record_every": 10, "snapshots": 1},
-        "output": {"figures": False}})
+    cfg = config_from_dict(
+        {
+            "test": "uniaxial",
+            "dem": {
+                "young_modulus": E_C,
+                "stiffness_ratio": NU_C,
+                "cohesion": COHESION,
+                "tensile_strength": 1e9,
+                "friction_angle_deg": FRICTION_DEG,
+                "damping": 0.2,
+                "dt": 2e-8,
+                "depth": DEPTH,
+                "bond_range": 1.01,
+            },
+            "uniaxial": {"strain_rate": 5.0, "max_strain": 0.006, "record_every": 10, "snapshots": 1},
+            "output": {"figures": False},
+        }
+    )
     summary, curve, _, _ = run_uniaxial(cfg, packing, **QUIET)
     E_ref, peak_ref = lattice_closed_form(n_cols, height)
     assert summary["bonds_initial"] == 2 * (n_cols - 1) * (len(set(packing.y.round(12))) - 1)
@@ -118,10 +140,19 @@ def test_reported_pc_max_is_the_capillary_law_over_the_exported_apertures():
 
     duration, samples = 0.3, 5
     times = [duration * (k / samples) ** 2 for k in range(1, samples + 1)]
-    cfg = load_config("configs/sorptivity_mortar.yaml", [
-        "specimen.n_spheres=40", "specimen.width=3e-3", "specimen.height=3e-3", f"sorptivity.duration={duration}",
-        f"sorptivity.samples={samples}", f"sorptivity.map_times={times!r}", "sorptivity.fit_start=0.0",
-        "output.figures=false"])
+    cfg = load_config(
+        "configs/sorptivity_mortar.yaml",
+        [
+            "specimen.n_spheres=40",
+            "specimen.width=3e-3",
+            "specimen.height=3e-3",
+            f"sorptivity.duration={duration}",
+            f"sorptivity.samples={samples}",
+            f"sorptivity.map_times={times!r}",
+            "sorptivity.fit_start=0.0",
+            "output.figures=false",
+        ],
+    )
     summary, arrays, (net, m, d) = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
     maps = arrays["maps"]
     assert len(maps) == samples
@@ -132,7 +163,9 @@ def test_reported_pc_max_is_the_capillary_law_over_the_exported_apertures():
     for mp in maps.values():
         wet = mp["saturation"] >= cfg.flow.s_wet
         a, b = net.throat_conns[:, 0], net.throat_conns[:, 1]
-        h = np.concatenate([net.throat_aperture[wet[a] != wet[b]], net.boundary_aperture[inlet & ~wet[net.boundary_pore]]])
+        h = np.concatenate(
+            [net.throat_aperture[wet[a] != wet[b]], net.boundary_aperture[inlet & ~wet[net.boundary_pore]]]
+        )
         menisci += len(h)
         if len(h):
             ref = max(ref, float(np.max(coef / (radius * h))))
@@ -155,8 +188,18 @@ def test_pressurised_pore_pushes_three_bonded_discs_apart_by_the_closed_form(dem
     h = A * math.sqrt(3.0) / 2.0
     x = np.array([3e-3, 3e-3 + A, 3e-3 + 0.5 * A])
     y = np.array([3e-3, 3e-3, 3e-3 + h])
-    m, d, _ = dem.scene(x, y, np.full(3, R), young_modulus=E_C, depth=DEPTH, damping=0.7, dt=2e-8, bond_range=1.01,
-                        tensile_strength=1e9, cohesion=1e9)
+    m, d, _ = dem.scene(
+        x,
+        y,
+        np.full(3, R),
+        young_modulus=E_C,
+        depth=DEPTH,
+        damping=0.7,
+        dt=2e-8,
+        bond_range=1.01,
+        tensile_strength=1e9,
+        cohesion=1e9,
+    )
     p = 2.0e6
     load = PressureLoad(m, np.stack([x, y], 1), np.array([[0, 1, 2]]), np.array([p]))
     runner = DemRunner(m, d, chunk=500, capture=False, external=load)
@@ -164,9 +207,9 @@ def test_pressurised_pore_pushes_three_bonded_discs_apart_by_the_closed_form(dem
     P = positions(d)
     dist = np.hypot(*(P[[0, 1, 2]] - P[[1, 2, 0]]).T)
     expected = p * DEPTH / (math.sqrt(3.0) * E_C)
-    assert expected > 1e-4 * R                                       # well above round-off
+    assert expected > 1e-4 * R  # well above round-off
     np.testing.assert_allclose(dist - A, expected, rtol=1e-3)
-    assert np.abs(d.v.numpy()).max() < 1e-6                          # at rest
+    assert np.abs(d.v.numpy()).max() < 1e-6  # at rest
 
 
 # ----------------------------------------------------------------------------- solids -> fluid
@@ -179,8 +222,9 @@ def test_effective_stress_is_the_contact_stress_minus_the_mean_pore_pressure():
     from dempore_warp.driver import make_packing, network_params, run_depth
     from dempore_warp.network import virtual_aperture
 
-    cfg = load_config("configs/capillary_mortar.yaml", ["specimen.n_spheres=60", "specimen.width=4e-3",
-                                                        "specimen.height=4e-3"])
+    cfg = load_config(
+        "configs/capillary_mortar.yaml", ["specimen.n_spheres=60", "specimen.width=4e-3", "specimen.height=4e-3"]
+    )
     pk = make_packing(cfg.specimen)
     params, depth, n = network_params(cfg), run_depth(cfg, pk), pk.n
     empty = ContactTable(np.zeros(0, int), np.zeros(0, int), np.zeros(0), np.zeros(0, bool), n)
@@ -189,18 +233,20 @@ def test_effective_stress_is_the_contact_stress_minus_the_mean_pore_pressure():
     ta, tb = np.sort(net0.throat_spheres[sel], axis=1).T
     rng = np.random.default_rng(7)
     rmin = np.minimum(pk.r[ta], pk.r[tb])
-    force = rng.uniform(0.0, 4e6, len(ta)) * np.pi * rmin ** 2        # contact stresses 0..4 MPa
+    force = rng.uniform(0.0, 4e6, len(ta)) * np.pi * rmin**2  # contact stresses 0..4 MPa
     table = ContactTable(ta, tb, force, np.zeros(len(ta), bool), n)
     q = rng.uniform(0.0, 2e6, net0.n_pores)
-    net = skeleton_network(params, pk, depth, pk.x, pk.y, table, gauge_pressure=q,
-                           triangulation=(net0.pore_triangle, net0.pore_neighbors))
+    net = skeleton_network(
+        params, pk, depth, pk.x, pk.y, table, gauge_pressure=q, triangulation=(net0.pore_triangle, net0.pore_neighbors)
+    )
     assert np.array_equal(net.throat_spheres, net0.throat_spheres)
     a, b = net.throat_conns[sel, 0], net.throat_conns[sel, 1]
-    sigma = np.maximum(force / (np.pi * rmin ** 2) - 0.5 * (q[a] + q[b]), 0.0)
-    assert 0.2 < np.mean(sigma > 0) < 0.95                            # both sides of the floor
+    sigma = np.maximum(force / (np.pi * rmin**2) - 0.5 * (q[a] + q[b]), 0.0)
+    assert 0.2 < np.mean(sigma > 0) < 0.95  # both sides of the floor
     np.testing.assert_allclose(net.throat_sigma_e[sel], sigma, rtol=1e-12, atol=1e-6)
-    np.testing.assert_allclose(net.throat_aperture[sel], virtual_aperture(sigma, params, net.throat_h0[sel]),
-                               rtol=1e-12)
+    np.testing.assert_allclose(
+        net.throat_aperture[sel], virtual_aperture(sigma, params, net.throat_h0[sel]), rtol=1e-12
+    )
 
 
 def test_pressure_driven_filling_is_faster_through_wider_channels_and_at_higher_pressure():
@@ -211,9 +257,17 @@ def test_pressure_driven_filling_is_faster_through_wider_channels_and_at_higher_
     from dempore_warp.config import load_config
     from dempore_warp.driver import run_case
 
-    base = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
-            "capillary.duration=0.4", "capillary.samples=40", "capillary.map_times=[0.4]", "output.vtk=false",
-            "output.figures=false"]
+    base = [
+        "specimen.n_spheres=80",
+        "specimen.width=4e-3",
+        "specimen.height=4e-3",
+        "capillary.sorptivity_test=false",
+        "capillary.duration=0.4",
+        "capillary.samples=40",
+        "capillary.map_times=[0.4]",
+        "output.vtk=false",
+        "output.figures=false",
+    ]
 
     def t_full(tmp, *sets):
         cfg = load_config("configs/capillary_mortar.yaml", base + list(sets) + [f"output.dir={tmp}"])

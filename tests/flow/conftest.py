@@ -45,7 +45,7 @@ def gas_density(m, p_abs):
 
 
 def conductance(h, L, mu, depth=DEPTH):
-    return h ** 3 * depth / (12.0 * mu * L)
+    return h**3 * depth / (12.0 * mu * L)
 
 
 # ----------------------------------------------------------------------------- networks
@@ -55,16 +55,18 @@ def make_net(volumes, conns=(), apertures=(), lengths=(), faces=(), depth=DEPTH)
     return SimpleNamespace(
         pore_volume=np.asarray(volumes, float),
         throat_conns=np.asarray(conns, np.int64).reshape(-1, 2),
-        throat_aperture=np.asarray(apertures, float), throat_length=np.asarray(lengths, float),
+        throat_aperture=np.asarray(apertures, float),
+        throat_length=np.asarray(lengths, float),
         boundary_pore=np.array([f[0] for f in faces], np.int64),
         boundary_side=np.array([f[1] for f in faces], np.int64),
         boundary_aperture=np.array([f[2] for f in faces], float),
-        boundary_length=np.array([f[3] for f in faces], float), depth=depth)
+        boundary_length=np.array([f[3] for f in faces], float),
+        depth=depth,
+    )
 
 
 def chain(n, h=1e-6, L=1e-4, V=1e-13, faces=()):
-    return make_net(np.full(n, V), [(i, i + 1) for i in range(n - 1)], np.full(n - 1, h),
-                    np.full(n - 1, L), faces)
+    return make_net(np.full(n, V), [(i, i + 1) for i in range(n - 1)], np.full(n - 1, h), np.full(n - 1, L), faces)
 
 
 # ----------------------------------------------------------------------------- states and cases
@@ -97,8 +99,9 @@ def drain_case(paper_flow_params):
     enters A across the meniscus C-A and pushes A's liquid into B, faster than one step of
     1e-3 s. Returns (m, d, wet flags frozen for the step: A and B wet)."""
     V = np.array([1e-13, 1e-16, 1e-13])
-    net = make_net(V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4],
-                   faces=[(0, TOP, 1e-5, 1e-4), (2, BOTTOM, 1e-6, 1e-4)])
+    net = make_net(
+        V, [(0, 1), (1, 2)], [1e-5, 1e-6], [1e-4, 1e-4], faces=[(0, TOP, 1e-5, 1e-4), (2, BOTTOM, 1e-6, 1e-4)]
+    )
     m, d = build_flow(net, paper_flow_params(boundary={"bottom": (P0, 1.0), "top": (P0 + 2e5, 0.0)}))
     s = np.array([0.0, 1.0, 1.0])
     pa = np.array([P0 + 2e5, P0 + 1e5, P0])
@@ -122,10 +125,10 @@ def reference_steady(net, m, p_bot, p_top, mu, weighted):
     upwind liquid density (Picard), as the model's compressible liquid has."""
     n = len(net.pore_volume)
     c = np.asarray(net.throat_conns).reshape(-1, 2)
-    G = net.depth * net.throat_aperture ** 3 / (12 * mu * net.throat_length)
+    G = net.depth * net.throat_aperture**3 / (12 * mu * net.throat_length)
     bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
     open_ = (bs == BOTTOM) | (bs == TOP)
-    Gf = (net.depth * net.boundary_aperture ** 3 / (12 * mu * net.boundary_length))[open_]
+    Gf = (net.depth * net.boundary_aperture**3 / (12 * mu * net.boundary_length))[open_]
     qf = np.where(bs[open_] == BOTTOM, p_bot - P0, p_top - P0)
     fp = bp[open_]
     q = np.zeros(n)
@@ -157,9 +160,10 @@ def wet(m, d):
 def csr(level):
     """A level's matrix (or J itself, a warp BSR) as SciPy CSR of scalars (2 n x 2 n)."""
     n = level.nrow if hasattr(level, "nrow") else level.n
-    off = level.offsets.numpy()[:n + 1]
-    return sp.bsr_matrix((level.values.numpy()[:off[-1]], level.columns.numpy()[:off[-1]], off),
-                         shape=(2 * n, 2 * n)).tocsr()
+    off = level.offsets.numpy()[: n + 1]
+    return sp.bsr_matrix(
+        (level.values.numpy()[: off[-1]], level.columns.numpy()[: off[-1]], off), shape=(2 * n, 2 * n)
+    ).tocsr()
 
 
 @pytest.fixture(scope="session")
@@ -167,7 +171,25 @@ def flow():
     """The flow tests' helpers and constants (this module's docstring): ``flow.P0``,
     ``flow.make_net(...)``, ``flow.mixed_state(paper_flow_params, net)``, ..."""
     return SimpleNamespace(
-        P0=P0, RT_M=RT_M, DEPTH=DEPTH, MU_L=MU_L, BOTTOM=BOTTOM, TOP=TOP, LEFT=LEFT, RIGHT=RIGHT,
-        SATURATED=SATURATED, liquid_density=liquid_density, gas_density=gas_density, conductance=conductance,
-        make_net=make_net, chain=chain, mixed_state=mixed_state, series_case=series_case, drain_case=drain_case,
-        assert_sane=assert_sane, reference_steady=reference_steady, wet=wet, csr=csr)
+        P0=P0,
+        RT_M=RT_M,
+        DEPTH=DEPTH,
+        MU_L=MU_L,
+        BOTTOM=BOTTOM,
+        TOP=TOP,
+        LEFT=LEFT,
+        RIGHT=RIGHT,
+        SATURATED=SATURATED,
+        liquid_density=liquid_density,
+        gas_density=gas_density,
+        conductance=conductance,
+        make_net=make_net,
+        chain=chain,
+        mixed_state=mixed_state,
+        series_case=series_case,
+        drain_case=drain_case,
+        assert_sane=assert_sane,
+        reference_steady=reference_steady,
+        wet=wet,
+        csr=csr,
+    )

@@ -43,15 +43,19 @@ def _assert_between(flow, d, lo, hi):
 
 @pytest.fixture(scope="module")
 def small_net(paper_network_params):
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
+    return network_from_packing(
+        generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params()
+    )
 
 
 def _drive(flow, drive):
     """(boundary, initial saturation) of one of the two drives of cases 1 and 2: "pressure", Darcy
     through a saturated network (1.4e5 -> 1e5 Pa), or "capillary", imbibition into a dry one
     (liquid at P0 below, gas vented at P0 above: capillarity alone pulls)."""
-    return {"pressure": ({"bottom": (1.4e5, 1.0), "top": (flow.P0, 1.0)}, 1.0),
-            "capillary": ({"bottom": (flow.P0, 1.0), "top": (flow.P0, 0.0)}, 0.0)}[drive]
+    return {
+        "pressure": ({"bottom": (1.4e5, 1.0), "top": (flow.P0, 1.0)}, 1.0),
+        "capillary": ({"bottom": (flow.P0, 1.0), "top": (flow.P0, 0.0)}, 0.0),
+    }[drive]
 
 
 def _implicit_run(flow, paper_flow_params, net, drive, t_samples):
@@ -96,8 +100,9 @@ def test_apertures_from_1nm_to_1mm_in_one_network(small_net, drive, paper_flow_p
 
 
 # ----------------------------------------------------------------------------- 2. volume floor
-@pytest.mark.parametrize("v_min_fraction, drive", [(0.01, "pressure"), (1e-6, "pressure"), (0.01, "capillary"),
-                                                   (1e-12, "pressure")])
+@pytest.mark.parametrize(
+    "v_min_fraction, drive", [(0.01, "pressure"), (1e-6, "pressure"), (0.01, "capillary"), (1e-12, "pressure")]
+)
 def test_vps_at_the_volume_floor(v_min_fraction, drive, paper_network_params, paper_flow_params, flow):
     """VPs whose discs cover their triangle sit at the floor network.v_min_fraction x mean V. The
     run reaches t = 1 s with dt growing to the steady state's (no stall of Newton on the round-off
@@ -128,9 +133,18 @@ def test_fully_dry_and_fully_saturated_starts(s0, scheme, flow):
     from dempore_warp.experiments.sorptivity import run_sorptivity
 
     t_end = 1.0 if scheme == "implicit" else 2e-5
-    cfg = load_config("configs/sorptivity_mortar.yaml", TINY + [
-        f"flow.scheme={scheme}", f"sorptivity.initial_saturation={s0}", f"sorptivity.duration={t_end}",
-        "sorptivity.samples=6", f"sorptivity.map_times=[{t_end}]", "sorptivity.fit_start=0"])
+    cfg = load_config(
+        "configs/sorptivity_mortar.yaml",
+        TINY
+        + [
+            f"flow.scheme={scheme}",
+            f"sorptivity.initial_saturation={s0}",
+            f"sorptivity.duration={t_end}",
+            "sorptivity.samples=6",
+            f"sorptivity.map_times=[{t_end}]",
+            "sorptivity.fit_start=0",
+        ],
+    )
     s, arrays, (net, m, d) = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
     _assert_sane(d, s["mass_balance"])
     uptake = arrays["curve"]["absorbed_m"]
@@ -150,7 +164,9 @@ def test_fully_dry_and_fully_saturated_starts(s0, scheme, flow):
 def _chain_run(flow, paper_flow_params, safety, n=20, steps=1000):
     h, L = 1e-6, 1e-4
     net = flow.chain(n, h=h, L=L, faces=[(0, flow.BOTTOM, h, L), (n - 1, flow.TOP, h, L)])
-    m, d = build_flow(net, paper_flow_params(boundary={"bottom": (2e5, 1.0), "top": (flow.P0, 1.0)}, c_l=1e-10, safety=safety))
+    m, d = build_flow(
+        net, paper_flow_params(boundary={"bottom": (2e5, 1.0), "top": (flow.P0, 1.0)}, c_l=1e-10, safety=safety)
+    )
     r = FlowRunner(m, d, chunk=100, capture=True)
     assert r.dt == pytest.approx(safety * stable_dt(m, d, safety=1.0))
     r.advance(steps)
@@ -175,8 +191,11 @@ def test_explicit_above_the_stability_bound_stops_with_a_message(paper_flow_para
     """1.1 x the bound: the chain's highest mode grows (|1 - dt lambda_max| > 1); the runner
     stops at the first check with FlowDiverged naming the step, the VP and dt against the bound,
     and the config key, instead of running on with pressures of 1e11 Pa."""
-    with pytest.raises(FlowDiverged, match=r"explicit step \d+: pressure of VP \d+ .*beyond.* 1\.1 x the liquid "
-                                           r"stability bound.*flow\.explicit_safety"):
+    with pytest.raises(
+        FlowDiverged,
+        match=r"explicit step \d+: pressure of VP \d+ .*beyond.* 1\.1 x the liquid "
+        r"stability bound.*flow\.explicit_safety",
+    ):
         _chain_run(flow, paper_flow_params, 1.1)
 
 
@@ -188,12 +207,13 @@ def test_permeability_from_0p1_kPa_to_50_MPa(flow):
 
     kappa = []
     for p_in in (1e5 + 100.0, 1e5 + 50e6):
-        cfg = load_config("configs/permeability_p05.yaml", TINY + [
-            "network.ch=2", f"permeability.inlet_pressure={p_in}", "permeability.outlet_pressure=1e5"])
+        cfg = load_config(
+            "configs/permeability_p05.yaml",
+            TINY + ["network.ch=2", f"permeability.inlet_pressure={p_in}", "permeability.outlet_pressure=1e5"],
+        )
         res, (net, m, d) = steady_permeability(cfg, make_packing(cfg.specimen), 2.0, **QUIET)
         assert res["steady"] and abs(res["mass_balance_rel_error"]) < 1e-9
-        _assert_sane(d, {"liquid": {"relative_error": res["mass_balance_rel_error"]},
-                         "gas": {"relative_error": 0.0}})
+        _assert_sane(d, {"liquid": {"relative_error": res["mass_balance_rel_error"]}, "gas": {"relative_error": 0.0}})
         _assert_between(flow, d, 1e5 - ACCEPT_TOL, p_in + ACCEPT_TOL)
         kappa.append(res["permeability_m2"])
     assert kappa[0] > 0 and kappa[1] == pytest.approx(kappa[0], rel=1e-2)
@@ -206,9 +226,17 @@ def test_sorptivity_from_0p1_kPa_to_50_MPa(flow):
 
     finals = []
     for p_in in (1e5 + 100.0, 1e5 + 50e6):
-        cfg = load_config("configs/sorptivity_mortar.yaml", TINY + [
-            f"sorptivity.inlet_pressure={p_in}", "sorptivity.duration=1", "sorptivity.samples=6",
-            "sorptivity.map_times=[1]", "sorptivity.fit_start=0"])
+        cfg = load_config(
+            "configs/sorptivity_mortar.yaml",
+            TINY
+            + [
+                f"sorptivity.inlet_pressure={p_in}",
+                "sorptivity.duration=1",
+                "sorptivity.samples=6",
+                "sorptivity.map_times=[1]",
+                "sorptivity.fit_start=0",
+            ],
+        )
         s, arrays, (net, m, d) = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
         _assert_sane(d, s["mass_balance"])
         uptake = arrays["curve"]["absorbed_m"]
@@ -231,9 +259,17 @@ def test_contact_angle_near_90_degrees(flow):
 
     finals = {}
     for theta in (0.0, 89.9):
-        cfg = load_config("configs/sorptivity_mortar.yaml", TINY + [
-            f"fluid.contact_angle_deg={theta}", "sorptivity.duration=1", "sorptivity.samples=6",
-            "sorptivity.map_times=[1]", "sorptivity.fit_start=0"])
+        cfg = load_config(
+            "configs/sorptivity_mortar.yaml",
+            TINY
+            + [
+                f"fluid.contact_angle_deg={theta}",
+                "sorptivity.duration=1",
+                "sorptivity.samples=6",
+                "sorptivity.map_times=[1]",
+                "sorptivity.fit_start=0",
+            ],
+        )
         s, arrays, (net, m, d) = run_sorptivity(cfg, make_packing(cfg.specimen), **QUIET)
         _assert_sane(d, s["mass_balance"])
         uptake = arrays["curve"]["absorbed_m"]
@@ -252,11 +288,24 @@ def test_load_above_the_strength_stops_with_the_peak_named(tmp_path):
     message naming load.stress and the peak plate stress reached (below the load)."""
     from dempore_warp.driver import run_case
 
-    cfg = load_config("configs/capillary_mortar.yaml", [
-        "specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "capillary.sorptivity_test=false",
-        "capillary.duration=1", "capillary.samples=4", "capillary.map_times=[1]", "output.vtk=false",
-        "output.figures=false", "mechanics.mode=quasi_static", "load.stress=1e9", "load.strain_rate=20",
-        f"output.dir={tmp_path}"])
+    cfg = load_config(
+        "configs/capillary_mortar.yaml",
+        [
+            "specimen.n_spheres=80",
+            "specimen.width=4e-3",
+            "specimen.height=4e-3",
+            "capillary.sorptivity_test=false",
+            "capillary.duration=1",
+            "capillary.samples=4",
+            "capillary.map_times=[1]",
+            "output.vtk=false",
+            "output.figures=false",
+            "mechanics.mode=quasi_static",
+            "load.stress=1e9",
+            "load.strain_rate=20",
+            f"output.dir={tmp_path}",
+        ],
+    )
     with pytest.raises(RuntimeError, match=r"load\.stress = 1e\+09 Pa cannot be held: .*peak (of )?(\S+) Pa") as exc:
         run_case(cfg, **QUIET)
     peak = float(re.search(r"peak (?:of )?(\S+) Pa", str(exc.value)).group(1))
@@ -265,9 +314,17 @@ def test_load_above_the_strength_stops_with_the_peak_named(tmp_path):
     assert not (tmp_path / "summary.json").exists()
 
 
-CRUSH = ["specimen.n_spheres=60", "specimen.width=3e-3", "specimen.height=3e-3", "capillary.sorptivity_test=false",
-         "capillary.samples=8", "output.vtk=false", "output.figures=false", "mechanics.mode=dynamic",
-         "network.hydraulic_geometry=midplane"]  # a crush in the layer reading diverges (docs/robustness.md)
+CRUSH = [
+    "specimen.n_spheres=60",
+    "specimen.width=3e-3",
+    "specimen.height=3e-3",
+    "capillary.sorptivity_test=false",
+    "capillary.samples=8",
+    "output.vtk=false",
+    "output.figures=false",
+    "mechanics.mode=dynamic",
+    "network.hydraulic_geometry=midplane",
+]  # a crush in the layer reading diverges (docs/robustness.md)
 
 
 def test_specimen_crushed_during_flow_fractures_remeshes_and_ends_clearly(tmp_path):
@@ -277,9 +334,17 @@ def test_specimen_crushed_during_flow_fractures_remeshes_and_ends_clearly(tmp_pa
     skeleton_lost, naming the sphere, and writes what was computed."""
     from dempore_warp.driver import run_case
 
-    cfg = load_config("configs/capillary_mortar.yaml", CRUSH + [
-        "capillary.initial_saturation=0.0", "capillary.duration=1e-3", "capillary.map_times=[1e-3]",
-        "load.flow_strain_rate=20", f"output.dir={tmp_path}"])
+    cfg = load_config(
+        "configs/capillary_mortar.yaml",
+        CRUSH
+        + [
+            "capillary.initial_saturation=0.0",
+            "capillary.duration=1e-3",
+            "capillary.map_times=[1e-3]",
+            "load.flow_strain_rate=20",
+            f"output.dir={tmp_path}",
+        ],
+    )
     s = run_case(cfg, **QUIET)
     assert s["status"] == "skeleton_lost" and re.search(r"sphere \d+ at .* left the", s["stop_reason"])
     c = s["coupling"]
@@ -296,11 +361,22 @@ def test_liquid_filled_specimen_crushed_fast_stops_naming_the_pore_pressure(tmp_
     pore pressure and the knobs, and writes no summary."""
     from dempore_warp.driver import run_case
 
-    cfg = load_config("configs/capillary_mortar.yaml", CRUSH + [
-        "capillary.duration=1e-4", "capillary.map_times=[1e-4]", "load.flow_strain_rate=100", "dem.dt=3e-9",
-        f"output.dir={tmp_path}"])
-    with pytest.raises(FloatingPointError, match=r"DEM diverged.*largest pore pressure on the spheres is .* Pa "
-                                                 r".*load\.flow_strain_rate"):
+    cfg = load_config(
+        "configs/capillary_mortar.yaml",
+        CRUSH
+        + [
+            "capillary.duration=1e-4",
+            "capillary.map_times=[1e-4]",
+            "load.flow_strain_rate=100",
+            "dem.dt=3e-9",
+            f"output.dir={tmp_path}",
+        ],
+    )
+    with pytest.raises(
+        FloatingPointError,
+        match=r"DEM diverged.*largest pore pressure on the spheres is .* Pa "
+        r".*load\.flow_strain_rate",
+    ):
         run_case(cfg, **QUIET)
     assert not (tmp_path / "summary.json").exists()
 
@@ -308,8 +384,16 @@ def test_liquid_filled_specimen_crushed_fast_stops_naming_the_pore_pressure(tmp_
 def test_flow_strain_rate_needs_the_dynamic_mode(tmp_path):
     from dempore_warp.driver import run_case
 
-    cfg = load_config("configs/capillary_mortar.yaml", CRUSH + [
-        "mechanics.mode=quasi_static", "load.flow_strain_rate=1", "capillary.duration=1e-4",
-        "capillary.map_times=[1e-4]", f"output.dir={tmp_path}"])
+    cfg = load_config(
+        "configs/capillary_mortar.yaml",
+        CRUSH
+        + [
+            "mechanics.mode=quasi_static",
+            "load.flow_strain_rate=1",
+            "capillary.duration=1e-4",
+            "capillary.map_times=[1e-4]",
+            f"output.dir={tmp_path}",
+        ],
+    )
     with pytest.raises(ValueError, match=r"load\.flow_strain_rate.*mechanics\.mode: dynamic"):
         run_case(cfg, **QUIET)

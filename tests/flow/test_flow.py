@@ -13,11 +13,11 @@ def test_eos_limits_and_mixture(paper_flow_params, flow):
     rng = np.random.default_rng(3)
     ml = np.zeros(len(V))
     mg = np.zeros(len(V))
-    mg[0:2] = V[0:2] * flow.gas_density(m, [2.3e5, 0.7e5])            # gas only
+    mg[0:2] = V[0:2] * flow.gas_density(m, [2.3e5, 0.7e5])  # gas only
     ml[2:4] = V[2:4] * flow.liquid_density(m, [4e6, 0.6e5]) * [1.0, 1.0001]  # liquid only
     s = rng.uniform(0.01, 0.99, 4)
     pa = rng.uniform(0.5e5, 3e6, 4)
-    ml[4:] = s * V[4:] * flow.liquid_density(m, pa) * 1.00001         # mixtures (slightly compressed)
+    ml[4:] = s * V[4:] * flow.liquid_density(m, pa) * 1.00001  # mixtures (slightly compressed)
     mg[4:] = (1 - s) * V[4:] * flow.gas_density(m, pa)
     set_masses(m, d, ml, mg, guess=np.full(len(V), flow.P0))
     q = d.vp_pressure.numpy()
@@ -53,8 +53,10 @@ def test_eos_gas_floor_lets_liquid_carry_tension(paper_flow_params, flow):
     set_masses(m, d, ml, mg, guess=np.full(4, flow.P0))
     q = d.vp_pressure.numpy() + flow.P0
     for k in (0, 1, 2):
+
         def f(p):
             return ml[k] / flow.liquid_density(m, p) + mg[k] / flow.gas_density(m, max(p, floor)) - V[k]
+
         p_ref = brentq(f, -1e9, 1e8, xtol=1e-6, rtol=1e-14)
         assert abs(q[k] - p_ref) <= 1e-6 * max(abs(p_ref), flow.P0), (k, q[k], p_ref)
     assert q[1] < -5e5  # liquid in tension (absolute pressure below zero)
@@ -66,8 +68,13 @@ def test_eos_gas_floor_lets_liquid_carry_tension(paper_flow_params, flow):
 # ----------------------------------------------------------------------------- 2. Poiseuille
 def test_poiseuille_channel_rates(paper_flow_params, flow):
     h, L = 1.3e-6, 2e-4
-    net = flow.make_net([1e-12, 1e-12, 1e-12, 1e-12], [(0, 1), (2, 3)], [h, h], [L, L],
-                   faces=[(0, flow.BOTTOM, h, L), (1, flow.TOP, h, L)])
+    net = flow.make_net(
+        [1e-12, 1e-12, 1e-12, 1e-12],
+        [(0, 1), (2, 3)],
+        [h, h],
+        [L, L],
+        faces=[(0, flow.BOTTOM, h, L), (1, flow.TOP, h, L)],
+    )
     pr = paper_flow_params(boundary={"bottom": (6e5, 1.0), "top": (1e5, 1.0)})
     m, d = build_flow(net, pr)
     pa = np.array([4e5, 1e5, 1.8e5, 1.2e5])
@@ -114,8 +121,15 @@ def test_darcy_series_and_parallel(paper_flow_params, flow):
     pairs = [(1.0e-6, 1.3e-6), (0.8e-6, 1.1e-6)]
     Gp = [[flow.conductance(h, L, 10.02e-4) for h in p] for p in pairs]
     Vp = 1e-13 * np.array([sum(g) for g in Gp]) / Gp[0][0]
-    net = flow.make_net(Vp, faces=[(0, flow.BOTTOM, pairs[0][0], L), (0, flow.TOP, pairs[0][1], L),
-                              (1, flow.BOTTOM, pairs[1][0], L), (1, flow.TOP, pairs[1][1], L)])
+    net = flow.make_net(
+        Vp,
+        faces=[
+            (0, flow.BOTTOM, pairs[0][0], L),
+            (0, flow.TOP, pairs[0][1], L),
+            (1, flow.BOTTOM, pairs[1][0], L),
+            (1, flow.TOP, pairs[1][1], L),
+        ],
+    )
     m, q_in, q_out, r = _steady(flow, paper_flow_params, net, bc)
     closed = rho * dP * sum(1.0 / (1.0 / a + 1.0 / b) for a, b in Gp)
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
@@ -126,7 +140,9 @@ def test_mass_conservation_real_network(paper_network_params, paper_flow_params,
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    net = network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
+    net = network_from_packing(
+        generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params()
+    )
     m, d = flow.mixed_state(paper_flow_params, net)
     r = FlowRunner(m, d, capture=True, chunk=100)  # dt from stable_dt of the initial state
     for _ in range(4):
@@ -149,7 +165,10 @@ def test_pressure_diffusion_chain_first_order(paper_flow_params, flow):
     tau = pr.c_l * V / g
     A = np.zeros((n, n))
     for i in range(n - 1):
-        A[i, i] -= 1; A[i + 1, i + 1] -= 1; A[i, i + 1] += 1; A[i + 1, i] += 1
+        A[i, i] -= 1
+        A[i + 1, i + 1] -= 1
+        A[i, i + 1] += 1
+        A[i + 1, i] += 1
     A[0, 0] -= 1  # face to the reservoir
     lam, vec = np.linalg.eigh(A / tau)
     times = np.array([2.0, 6.0, 20.0]) * tau
@@ -178,8 +197,12 @@ def _capillary_chain(flow, paper_flow_params, pc_prefactor, n=6, steps=6000, eve
     c_l = 1e-7 1/Pa keeps the liquid time step within reach; returns fill times per VP."""
     h, L, V = 1e-6, 1e-4, 1e-13
     net = flow.chain(n, h, L, V, faces=[(0, flow.LEFT, h, L), (n - 1, flow.RIGHT, h, L)])
-    pr = paper_flow_params(boundary={"left": (flow.P0, 1.0), "right": (flow.P0, 0.0)}, c_l=1e-7,
-                    initial_saturation=0.0, pc_prefactor=pc_prefactor)
+    pr = paper_flow_params(
+        boundary={"left": (flow.P0, 1.0), "right": (flow.P0, 0.0)},
+        c_l=1e-7,
+        initial_saturation=0.0,
+        pc_prefactor=pc_prefactor,
+    )
     m, d = build_flow(net, pr)
     r = FlowRunner(m, d, dt=0.5 * stable_dt(m, d, liquid=True), capture=True, chunk=every)
     t_fill = np.full(n, np.nan)
@@ -217,8 +240,13 @@ def test_meniscus_entry_rule(paper_flow_params, flow):
     pc = 4 * 0.0728 / h
     net = flow.make_net([V], faces=[(0, flow.BOTTOM, h, L)])
     # gas above the entry pressure of the liquid reservoir's meniscus, with a pinned band
-    pr = paper_flow_params(boundary={"bottom": (flow.P0, 1.0)}, initial_pressure=flow.P0 + 1.5 * pc,
-                    initial_saturation=0.0, gas_entry_factor=2.0, c_l=1e-7)
+    pr = paper_flow_params(
+        boundary={"bottom": (flow.P0, 1.0)},
+        initial_pressure=flow.P0 + 1.5 * pc,
+        initial_saturation=0.0,
+        gas_entry_factor=2.0,
+        c_l=1e-7,
+    )
     m, d = build_flow(net, pr)
     m0, g0 = d.vp_liquid_mass.numpy().copy(), d.vp_gas_mass.numpy().copy()
     r = FlowRunner(m, d, dt=1e-6)

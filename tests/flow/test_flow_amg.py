@@ -52,7 +52,7 @@ def test_galerkin_matrices_are_pt_a_p(grid, paper_flow_params, flow):
         got = flow.csr(nxt).toarray()
         assert np.abs(got - ref).max() <= 1e-12 * np.abs(ref).max()
         # the smoother's inverses are those of the coarse diagonal blocks
-        diag = np.stack([ref[2 * i:2 * i + 2, 2 * i:2 * i + 2] for i in range(nxt.n)])
+        diag = np.stack([ref[2 * i : 2 * i + 2, 2 * i : 2 * i + 2] for i in range(nxt.n)])
         inv = nxt.inv.numpy()
         ok = np.abs(np.linalg.det(diag)) > 1e-10 * np.abs(diag).max(axis=(1, 2)) ** 2
         ref_inv = np.linalg.inv(diag[ok])
@@ -155,8 +155,9 @@ def test_amg_step_matches_jacobi_step(grid, paper_flow_params, flow):
         ws = DeviceSystem(m, preconditioner=pc)
         device_implicit_step(m, d, 1e-5, ws, flow.wet(m, d))
         assert ws.linear_solves >= 3 and ws.fallbacks == 0
-        states[pc] = [getattr(d, k).numpy().copy() for k in ("vp_liquid_mass", "vp_gas_mass", "vp_pressure",
-                                                              "vp_saturation")]
+        states[pc] = [
+            getattr(d, k).numpy().copy() for k in ("vp_liquid_mass", "vp_gas_mass", "vp_pressure", "vp_saturation")
+        ]
     for a, b in zip(states["jacobi"], states["amg"]):
         assert np.max(np.abs(a - b)) <= 1e-7 * np.max(np.abs(a))
 
@@ -185,4 +186,6 @@ def test_amg_apply_replays_from_a_captured_graph(grid, paper_flow_params, flow):
     # z = 0.5 M^-1 x + 2 y, and M^-1 is linear
     z1 = wp.zeros_like(x)
     ws.amg.matvec(x, y, z1, 1.0, 0.0)
-    np.testing.assert_allclose(z_eager.numpy(), 0.5 * z1.numpy() + 2.0 * y.numpy(), rtol=1e-12, atol=1e-12 * np.abs(z1.numpy()).max())
+    np.testing.assert_allclose(
+        z_eager.numpy(), 0.5 * z1.numpy() + 2.0 * y.numpy(), rtol=1e-12, atol=1e-12 * np.abs(z1.numpy()).max()
+    )

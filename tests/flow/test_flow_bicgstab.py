@@ -21,14 +21,16 @@ def _system(n=600, seed=0):
     rows = np.concatenate([np.repeat(np.arange(n), 4), np.arange(n)])
     cols = np.concatenate([rng.integers(0, n, 4 * n), np.arange(n)])
     vals = rng.standard_normal((5 * n, 2, 2)) * 0.4
-    vals[4 * n:] += 2.5 * np.eye(2)
+    vals[4 * n :] += 2.5 * np.eye(2)
     A = wsp.bsr_zeros(n, n, wp.mat22d)
-    wsp.bsr_set_from_triplets(A, wp.array(rows.astype(np.int32)), wp.array(cols.astype(np.int32)),
-                              wp.array(vals, dtype=wp.mat22d))
+    wsp.bsr_set_from_triplets(
+        A, wp.array(rows.astype(np.int32)), wp.array(cols.astype(np.int32)), wp.array(vals, dtype=wp.mat22d)
+    )
     nnz = int(A.nnz_sync())
-    J = sp.bsr_matrix((A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[:n + 1]),
-                      shape=(2 * n, 2 * n)).tocsr()
-    diag = np.stack([J[2 * i:2 * i + 2, 2 * i:2 * i + 2].toarray() for i in range(n)])
+    J = sp.bsr_matrix(
+        (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[: n + 1]), shape=(2 * n, 2 * n)
+    ).tocsr()
+    diag = np.stack([J[2 * i : 2 * i + 2, 2 * i : 2 * i + 2].toarray() for i in range(n)])
     inv = np.linalg.inv(diag)
     return A, J, inv, rng
 
@@ -59,12 +61,19 @@ def test_solves_like_lu_in_scipy_bicgstab_iterations():
     assert np.abs(xs - ref).max() <= 1e-8 * np.abs(ref).max()
     true_r = np.linalg.norm(b_np.reshape(-1) - J @ xs)
     assert np.sqrt(r2) <= np.sqrt(tol2) and abs(true_r - np.sqrt(r2)) <= 1e-3 * np.sqrt(tol2)
-    assert np.isclose(tol2, 1e-20 * np.sum(b_np ** 2))
+    assert np.isclose(tol2, 1e-20 * np.sum(b_np**2))
     # SciPy's BiCGSTAB with the same block-Jacobi M, the same stopping rule
     Minv = sp.block_diag(list(inv)).tocsr()
     count = []
-    _, info = bicgstab(J, b_np.reshape(-1), rtol=1e-10, atol=0.0, maxiter=300,
-                       M=LinearOperator(J.shape, matvec=lambda v: Minv @ v), callback=lambda xk: count.append(1))
+    _, info = bicgstab(
+        J,
+        b_np.reshape(-1),
+        rtol=1e-10,
+        atol=0.0,
+        maxiter=300,
+        M=LinearOperator(J.shape, matvec=lambda v: Minv @ v),
+        callback=lambda xk: count.append(1),
+    )
     assert info == 0 and 5 <= it <= 300 and abs(int(it) - len(count)) <= 1, (it, len(count))
 
 

@@ -97,8 +97,9 @@ def _rows(rates):
 
 
 def _net(paper_network_params):
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30),
-                                paper_network_params())
+    return network_from_packing(
+        generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params()
+    )
 
 
 def test_host_laws_match_numpy_on_every_branch(paper_network_params, paper_flow_params, flow):
@@ -116,14 +117,30 @@ def test_host_laws_match_numpy_on_every_branch(paper_network_params, paper_flow_
         got_t, got_f, vp = ws.laws(q, s, wet)
         ti, tj, fp = ws.throat_i, ws.throat_j, ws.face_pore
         f_wet = ws.face_fraction >= m.s_wet
-        ref_t, liq, gas, men = numpy_laws(m, q[ti], s[ti], q[tj], s[tj], wet[ti], wet[tj], ws.throat_aperture,
-                                          ws.throat_conductance, False)
-        ref_f, *_ = numpy_laws(m, q[fp], s[fp], ws.face_pressure, ws.face_fraction, wet[fp], f_wet, ws.face_aperture,
-                               ws.face_conductance, True)
+        ref_t, liq, gas, men = numpy_laws(
+            m, q[ti], s[ti], q[tj], s[tj], wet[ti], wet[tj], ws.throat_aperture, ws.throat_conductance, False
+        )
+        ref_f, *_ = numpy_laws(
+            m,
+            q[fp],
+            s[fp],
+            ws.face_pressure,
+            ws.face_fraction,
+            wet[fp],
+            f_wet,
+            ws.face_aperture,
+            ws.face_conductance,
+            True,
+        )
         sc = np.clip(s, 0.0, 1.0)
         c_ref = sc * m.c_l + (1.0 - sc) / np.maximum(m.p0 + q, m.vacuum_floor)
-        vp_ref = [rho_l_ref(m, q), m.c_l * rho_l_ref(m, q), rho_g_ref(m, q),
-                  np.where(q > m.vacuum_floor - m.p0, m.molar_mass / (m.gas_constant * m.temperature), 0.0), c_ref]
+        vp_ref = [
+            rho_l_ref(m, q),
+            m.c_l * rho_l_ref(m, q),
+            rho_g_ref(m, q),
+            np.where(q > m.vacuum_floor - m.p0, m.molar_mass / (m.gas_constant * m.temperature), 0.0),
+            c_ref,
+        ]
         vp_got = [vp.rho_l, vp.drho_l, vp.rho_g, vp.drho_g, vp.compressibility]
         for got, ref in ((_rows(got_t), ref_t), (_rows(got_f), ref_f), (vp_got, vp_ref)):
             for g, r in zip(got, ref):
@@ -148,14 +165,18 @@ def test_explicit_fluxes_match_numpy_laws(paper_network_params, paper_flow_param
     wet = s >= m.s_wet
     ti, tj = m.throat_i.numpy(), m.throat_j.numpy()
     h, L = m.throat_aperture.numpy(), m.throat_length.numpy()
-    k = h ** 3 * m.depth / (12.0 * L)
+    k = h**3 * m.depth / (12.0 * L)
     ref_t, *_ = numpy_laws(m, q[ti], s[ti], q[tj], s[tj], wet[ti], wet[tj], h, k, False)
     fo = m.face_open.numpy() != 0
     fp, hf, Lf = m.face_pore.numpy()[fo], m.face_aperture.numpy()[fo], m.face_length.numpy()[fo]
     fq, fs = m.face_pressure.numpy()[fo], m.face_liquid_fraction.numpy()[fo]
-    ref_f, *_ = numpy_laws(m, q[fp], s[fp], fq, fs, wet[fp], fs >= m.s_wet, hf, hf ** 3 * m.depth / (12.0 * Lf), True)
-    got = [(d.throat_flux_liquid.numpy(), ref_t[0]), (d.throat_flux_gas.numpy(), ref_t[5]),
-           (d.face_flux_liquid.numpy()[fo], ref_f[0]), (d.face_flux_gas.numpy()[fo], ref_f[5])]
+    ref_f, *_ = numpy_laws(m, q[fp], s[fp], fq, fs, wet[fp], fs >= m.s_wet, hf, hf**3 * m.depth / (12.0 * Lf), True)
+    got = [
+        (d.throat_flux_liquid.numpy(), ref_t[0]),
+        (d.throat_flux_gas.numpy(), ref_t[5]),
+        (d.face_flux_liquid.numpy()[fo], ref_f[0]),
+        (d.face_flux_gas.numpy()[fo], ref_f[5]),
+    ]
     for g, r in got:
         assert np.any(r != 0.0)
         assert np.allclose(g, r, rtol=1e-12, atol=1e-30 * np.max(np.abs(r)))
@@ -209,8 +230,14 @@ def test_numpy_mirrors_match_warp_laws(paper_network_params, paper_flow_params, 
     L = 10.0 ** rng.uniform(-5, -3, q.size)
 
     @wp.kernel
-    def eval_laws(c: laws.FlowLaws, q: wp.array(dtype=wp.float64), h: wp.array(dtype=wp.float64),
-                  L: wp.array(dtype=wp.float64), tz: wp.float64, out: wp.array2d(dtype=wp.float64)):
+    def eval_laws(
+        c: laws.FlowLaws,
+        q: wp.array(dtype=wp.float64),
+        h: wp.array(dtype=wp.float64),
+        L: wp.array(dtype=wp.float64),
+        tz: wp.float64,
+        out: wp.array2d(dtype=wp.float64),
+    ):
         i = wp.tid()
         out[0, i] = laws.liquid_density(q[i], c)
         out[1, i] = laws.gas_density(q[i], c)
@@ -220,8 +247,10 @@ def test_numpy_mirrors_match_warp_laws(paper_network_params, paper_flow_params, 
     arr = [wp.array(x, dtype=wp.float64, device="cpu") for x in (q, h, L)]
     wp.launch(eval_laws, q.size, inputs=[c, *arr, wp.float64(m.depth)], outputs=[out], device="cpu")
     got = out.numpy()
-    for g, mirror, ref in ((got[0], laws.liquid_density_np(m, q), rho_l_ref(m, q)),
-                           (got[1], laws.gas_density_np(m, q), rho_g_ref(m, q)),
-                           (got[2], laws.conductance_np(h, L, m.depth), h ** 3 * m.depth / (12.0 * L))):
+    for g, mirror, ref in (
+        (got[0], laws.liquid_density_np(m, q), rho_l_ref(m, q)),
+        (got[1], laws.gas_density_np(m, q), rho_g_ref(m, q)),
+        (got[2], laws.conductance_np(h, L, m.depth), h**3 * m.depth / (12.0 * L)),
+    ):
         assert np.allclose(mirror, g, rtol=4e-16 * 4, atol=0.0)
         assert np.allclose(ref, g, rtol=1e-14, atol=0.0)

@@ -13,7 +13,9 @@ def small_net(paper_network_params):
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
+    return network_from_packing(
+        generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params()
+    )
 
 
 # ----------------------------------------------------------------------------- 1. Darcy
@@ -41,8 +43,15 @@ def test_darcy_series_and_parallel(paper_flow_params, flow):
     pairs = [(1.0e-6, 1.3e-6), (0.8e-6, 1.1e-6)]
     Gp = [[flow.conductance(h, L, flow.MU_L) for h in p] for p in pairs]
     Vp = 1e-13 * np.array([sum(g) for g in Gp]) / Gp[0][0]
-    net = flow.make_net(Vp, faces=[(0, flow.BOTTOM, pairs[0][0], L), (0, flow.TOP, pairs[0][1], L),
-                              (1, flow.BOTTOM, pairs[1][0], L), (1, flow.TOP, pairs[1][1], L)])
+    net = flow.make_net(
+        Vp,
+        faces=[
+            (0, flow.BOTTOM, pairs[0][0], L),
+            (0, flow.TOP, pairs[0][1], L),
+            (1, flow.BOTTOM, pairs[1][0], L),
+            (1, flow.TOP, pairs[1][1], L),
+        ],
+    )
     m, d, q_in, q_out, r, _ = _steady_implicit(flow, paper_flow_params, net, bc)
     closed = rho * dP * sum(1.0 / (1.0 / a + 1.0 / b) for a, b in Gp)
     assert abs(q_out / closed - 1) < 1e-6 and abs(-q_in / closed - 1) < 1e-6
@@ -56,8 +65,9 @@ def test_steady_pressure_real_network(small_net, paper_flow_params, flow):
     net = small_net
     n = len(net.pore_volume)
     c = np.asarray(net.throat_conns).reshape(-1, 2)
-    ncomp, lab = connected_components(sp.coo_matrix((np.ones(len(c)), (c[:, 0], c[:, 1])), shape=(n, n)),
-                                      directed=False)
+    ncomp, lab = connected_components(
+        sp.coo_matrix((np.ones(len(c)), (c[:, 0], c[:, 1])), shape=(n, n)), directed=False
+    )
     bp, bs = np.asarray(net.boundary_pore), np.asarray(net.boundary_side)
     reached = set(lab[bp[(bs == flow.BOTTOM) | (bs == flow.TOP)]])
     assert all(k in reached for k in range(ncomp))  # every VP is tied to a reservoir
@@ -81,7 +91,10 @@ def test_pressure_diffusion_chain_stable_first_order(paper_flow_params, flow):
     tau = pr.c_l * V / flow.conductance(h, L, pr.mu_l)
     A = np.zeros((n, n))
     for i in range(n - 1):
-        A[i, i] -= 1; A[i + 1, i + 1] -= 1; A[i, i + 1] += 1; A[i + 1, i] += 1
+        A[i, i] -= 1
+        A[i + 1, i + 1] -= 1
+        A[i, i + 1] += 1
+        A[i + 1, i] += 1
     A[0, 0] -= 1
     lam, vec = np.linalg.eigh(A / tau)
 
@@ -181,8 +194,13 @@ def bubble_pair_case(flow, paper_flow_params):
 
     V = np.array([1e-12, 2e-13, 2e-13, 1e-12])
     hn, hw, L, qR = 1.4e-6, 4.6e-6, 1e-4, 4e4
-    net = flow.make_net(V, [(0, 1), (1, 2), (2, 3)], [hn, hw, hn], [L, L, L],
-                   faces=[(0, flow.BOTTOM, 1e-5, L), (3, flow.BOTTOM, 1e-5, L)])
+    net = flow.make_net(
+        V,
+        [(0, 1), (1, 2), (2, 3)],
+        [hn, hw, hn],
+        [L, L, L],
+        faces=[(0, flow.BOTTOM, 1e-5, L), (3, flow.BOTTOM, 1e-5, L)],
+    )
     m, d = build_flow(net, paper_flow_params(boundary={"bottom": (flow.P0 + qR, 1.0)}))
     s = np.array([1.0, 1.0, 0.8, 1.0])
     pa = np.full(4, flow.P0 + qR)
@@ -220,6 +238,7 @@ def test_warm_start_memory_restores(solver, paper_flow_params, flow):
     """A runner rebuilt from a checkpoint's state, flags and warm_history continues as the
     uninterrupted one (to round-off); without the history its Newton path differs (its first
     steps end elsewhere within Newton's tolerance)."""
+
     def run(m, d, r, t_end):
         states = []
         while d.time < t_end - 1e-12:
@@ -252,7 +271,9 @@ def test_warm_start_memory_restores(solver, paper_flow_params, flow):
 
 # ----------------------------------------------------------------------------- 8. the linear predictor
 @pytest.mark.parametrize("solver", ["direct", "iterative"])
-def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(solver, paper_network_params, paper_flow_params, flow):
+def test_linear_predictor_keeps_the_solution_in_fewer_newton_iterations(
+    solver, paper_network_params, paper_flow_params, flow
+):
     """Saturated pressure diffusion on a 2,000-VP grid (bench/flow.py's problem, dt = 1000 x
     the explicit bound): Newton started from the pressure extrapolated in time ends at the same
     pressures to Newton's tolerance (1e-7 x 4.1 MPa ~ 0.4 Pa), conserves mass to round-off, and

@@ -52,7 +52,10 @@ def test_liquid_rows_give_the_two_phase_update(grid, pc, paper_flow_params, flow
     m, d = build_flow(grid, paper_flow_params(boundary=flow.SATURATED))
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     tol = 1e-7 * m.p0
-    liq, two = _evaluated(flow, m, d, dt, preconditioner=pc), _evaluated(flow, m, d, dt, preconditioner=pc, liquid_solve=False)
+    liq, two = (
+        _evaluated(flow, m, d, dt, preconditioner=pc),
+        _evaluated(flow, m, d, dt, preconditioner=pc, liquid_solve=False),
+    )
     assert liq.gas_free[0] and two.gas_free[0]
     liq.solve(tol)
     two.solve(tol)
@@ -86,8 +89,8 @@ def test_scalar_hierarchy_is_pt_a_p(grid, paper_flow_params, flow):
     assert amg.bs == 1 and amg.labels is ws.amg.labels and len(amg.levels) >= 3
 
     def csr(lev):
-        off = lev.offsets.numpy()[:lev.n + 1]
-        return sp.csr_matrix((lev.values.numpy()[:off[-1]], lev.columns.numpy()[:off[-1]], off), shape=(lev.n, lev.n))
+        off = lev.offsets.numpy()[: lev.n + 1]
+        return sp.csr_matrix((lev.values.numpy()[: off[-1]], lev.columns.numpy()[: off[-1]], off), shape=(lev.n, lev.n))
 
     J = _csr2(flow, ws)[0::2, 0::2]
     S = sp.diags(1.0 / ws.jscl.numpy())
@@ -125,9 +128,11 @@ def test_liquid_runner_follows_the_host_lu(paper_network_params, paper_flow_para
     Newton tolerance, and conserves mass to round-off."""
     net = grid_network(1500, paper_network_params())
     runs = {}
-    for name, kw in (("direct", dict(linear_solver="direct")),
-                     ("two", dict(linear_solver="iterative", liquid_solve=False)),
-                     ("liquid", dict(linear_solver="iterative"))):
+    for name, kw in (
+        ("direct", dict(linear_solver="direct")),
+        ("two", dict(linear_solver="iterative", liquid_solve=False)),
+        ("liquid", dict(linear_solver="iterative")),
+    ):
         m, d = build_flow(net, paper_flow_params(boundary=flow.SATURATED))
         dt = 1000.0 * stable_dt(m, d, safety=0.5)
         r = ImplicitRunner(m, d, dt_max=dt, dt_init=dt, predictor="linear", **kw)

@@ -20,7 +20,9 @@ def small_net(paper_network_params):
     from dempore_warp.network import network_from_packing
     from dempore_warp.specimen import generate_specimen
 
-    return network_from_packing(generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params())
+    return network_from_packing(
+        generate_specimen("mortar", seed=1, width=0.003, height=0.003, n_spheres=30), paper_network_params()
+    )
 
 
 def _wet(m, d):
@@ -158,7 +160,7 @@ def test_device_jacobian_is_the_residual_derivative(small_net, all_wet, paper_fl
     J = np.zeros((2 * n, 2 * n))
     for r in range(n):
         for k in range(off[r], off[r + 1]):
-            J[2 * r:2 * r + 2, 2 * col[k]:2 * col[k] + 2] += val[k]
+            J[2 * r : 2 * r + 2, 2 * col[k] : 2 * col[k] + 2] += val[k]
     C = ws.c_now.numpy().copy()
     q0, s0 = ws.q.numpy().copy(), ws.s.numpy().copy()
 
@@ -193,7 +195,9 @@ def test_iterative_runner_darcy_series(paper_flow_params, flow):
     bl, _ = r.face_rates()
     side = m.face_side.numpy()
     closed = flow.liquid_density(m, flow.P0 + dP) * rate
-    assert abs(bl[side == flow.TOP].sum() / closed - 1) < 1e-6 and abs(-bl[side == flow.BOTTOM].sum() / closed - 1) < 1e-6
+    assert (
+        abs(bl[side == flow.TOP].sum() / closed - 1) < 1e-6 and abs(-bl[side == flow.BOTTOM].sum() / closed - 1) < 1e-6
+    )
     flow.assert_sane(d, r.mass_balance())
 
 
@@ -250,7 +254,10 @@ def test_auto_linear_solver():
 
 def test_linear_solver_key(paper_flow_params, flow):
     with pytest.raises(ConfigError, match="linear_solver"):
-        load_config(Path(__file__).resolve().parents[2] / "configs" / "sorptivity_mortar.yaml", overrides=["flow.linear_solver=lu"])
+        load_config(
+            Path(__file__).resolve().parents[2] / "configs" / "sorptivity_mortar.yaml",
+            overrides=["flow.linear_solver=lu"],
+        )
     with pytest.raises(ValueError, match="linear_solver"):
         m, d = build_flow(flow.make_net(np.full(2, 1e-13)), paper_flow_params())
         ImplicitRunner(m, d, dt_max=1.0, linear_solver="lu")

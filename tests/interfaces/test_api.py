@@ -69,9 +69,13 @@ def test_calibrated_network_defaults_agree_with_the_shipped_permeability_config(
     sorp = yaml.safe_load((ROOT / "configs/sorptivity_mortar.yaml").read_text())
     for key, value in CALIBRATED_FLOW.items():
         assert config_to_dict(Config())["flow"][key] == value == sorp["flow"][key], key
-    assert sorp["network"]["ch"] == CALIBRATED_NETWORK["ch"] and sorp["network"]["itz_ch"] == CALIBRATED_NETWORK["itz_ch"]
+    assert (
+        sorp["network"]["ch"] == CALIBRATED_NETWORK["ch"] and sorp["network"]["itz_ch"] == CALIBRATED_NETWORK["itz_ch"]
+    )
     own = config_from_dict({"test": "permeability"})
-    assert own.network.hydraulic_geometry == shipped["hydraulic_geometry"] and own.network.ch == CALIBRATED_NETWORK["ch"]
+    assert (
+        own.network.hydraulic_geometry == shipped["hydraulic_geometry"] and own.network.ch == CALIBRATED_NETWORK["ch"]
+    )
     doc = next(r["doc"] for r in dw.describe_config() if r["key"] == "network.hydraulic_geometry")
     assert "'midplane'" in doc, "the paper's reading stays documented"
 
@@ -89,8 +93,7 @@ def test_describe_config_and_the_config_command(capsys, tmp_path):
     full.write_text(capsys.readouterr().out)
     assert dw.load_config(full) == Config(), "the YAML listing is a config of every default"
     assert main(["config", "nosuchsection"]) == 2
-    proc = subprocess.run([sys.executable, "-m", "dempore_warp", "--version"], capture_output=True, text=True,
-                          cwd=ROOT)
+    proc = subprocess.run([sys.executable, "-m", "dempore_warp", "--version"], capture_output=True, text=True, cwd=ROOT)
     assert proc.returncode == 0 and proc.stdout.strip() == f"dempore_warp {dw.__version__}"
 
 
@@ -108,8 +111,10 @@ def test_permeability_result_matches_its_files_and_an_independent_darcy_solve(pe
     d = np.load(base / "net.npz")
     n = len(d["pore.volume"])
     c, g = d["throat.conns"], d["throat.hydraulic_conductance"]
-    lap = sp.coo_matrix((np.r_[g, g, -g, -g], (np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1]],
-                                                 np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0]])), (n, n)).tocsr()
+    lap = sp.coo_matrix(
+        (np.r_[g, g, -g, -g], (np.r_[c[:, 0], c[:, 1], c[:, 0], c[:, 1]], np.r_[c[:, 0], c[:, 1], c[:, 1], c[:, 0]])),
+        (n, n),
+    ).tocsr()
     fixed = d["pore.inlet"] | d["pore.outlet"]
     dp = 3e6
     p = np.where(d["pore.inlet"], dp, 0.0)
@@ -218,9 +223,14 @@ def test_sweep_and_calibration_write_their_plots(tmp_path):
     kappas = [r["permeability_m2"] for r in res["runs"]]
     assert res["stats"][0]["permeability_mean_m2"] == pytest.approx(np.mean(kappas))
     assert (tmp_path / "sw" / "sweep.png").stat().st_size > 10_000
-    cal = dw.run_calibration(config, "permeability=1e-15", "network.h0",  # h0 sets kappa in the midplane reading
-                             set={**TINY, "network.ch": 1, "network.hydraulic_geometry": "midplane"},
-                             out=tmp_path / "cal.yaml", quiet=True)
+    cal = dw.run_calibration(
+        config,
+        "permeability=1e-15",
+        "network.h0",  # h0 sets kappa in the midplane reading
+        set={**TINY, "network.ch": 1, "network.hydraulic_geometry": "midplane"},
+        out=tmp_path / "cal.yaml",
+        quiet=True,
+    )
     assert (tmp_path / "cal.png").stat().st_size > 10_000
     assert dw.load_config(tmp_path / "cal.yaml").network.h0 == pytest.approx(cal["value"], rel=1e-5)
 
@@ -229,8 +239,7 @@ def test_sweep_and_calibration_write_their_plots(tmp_path):
 def test_specimen_image_against_the_area_of_one_disc():
     from types import SimpleNamespace
 
-    one = SimpleNamespace(x=np.array([0.3e-3]), y=np.array([0.25e-3]), r=np.array([0.2e-3]), width=1e-3,
-                          height=0.8e-3)
+    one = SimpleNamespace(x=np.array([0.3e-3]), y=np.array([0.25e-3]), r=np.array([0.2e-3]), width=1e-3, height=0.8e-3)
     im = dw.specimen_image(one, pixels=800)
     assert im.shape == (640, 800) and im.dtype == bool
     assert 1.0 - im.mean() == pytest.approx(np.pi * 0.2e-3**2 / (1e-3 * 0.8e-3), rel=2e-3)
@@ -241,13 +250,41 @@ def test_specimen_command_writes_a_void_image_with_the_packing_porosity(tmp_path
     from dempore_warp.specimen import measure_porosity
 
     sets = sum((["--set", f"{k}={v}"] for k, v in TINY.items()), [])
-    assert main(["specimen", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(tmp_path / "p.csv"),
-                 "--image", str(tmp_path / "p.npy"), "--pixels", "400"] + sets) == 0
+    assert (
+        main(
+            [
+                "specimen",
+                "configs/uniaxial_mortar.yaml",
+                "--quiet",
+                "--out",
+                str(tmp_path / "p.csv"),
+                "--image",
+                str(tmp_path / "p.npy"),
+                "--pixels",
+                "400",
+            ]
+            + sets
+        )
+        == 0
+    )
     im = np.load(tmp_path / "p.npy")
     packing = dw.specimen(dw.load_config(ROOT / "configs/uniaxial_mortar.yaml", set=TINY))
     assert im.shape == (400, 400) and im.mean() == pytest.approx(measure_porosity(packing), abs=5e-3)
-    assert main(["specimen", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(tmp_path / "q.csv"),
-                 "--image", str(tmp_path / "p.jpg")] + sets) == 2
+    assert (
+        main(
+            [
+                "specimen",
+                "configs/uniaxial_mortar.yaml",
+                "--quiet",
+                "--out",
+                str(tmp_path / "q.csv"),
+                "--image",
+                str(tmp_path / "p.jpg"),
+            ]
+            + sets
+        )
+        == 2
+    )
 
 
 def test_porespy_reads_the_image():
@@ -261,14 +298,30 @@ def test_porespy_reads_the_image():
 
 def _maps():
     """Two map times of a two-triangle network, different value ranges."""
-    tri = {"node_coords": np.array([[0, 0], [1e-3, 0], [1e-3, 1e-3], [0, 1e-3]], float),
-           "pore_triangle": np.array([[0, 1, 2], [0, 2, 3]])}
-    return {"t_1": {**tri, "time_s": 1.0, "capillary_pressure_Pa": np.array([1e5, 2e5]), "saturation": [0.95, 1.0],
-                    "saturated": np.array([0, 1], np.int8), "pressure_Pa": np.array([1.4e5, 1.5e5]),
-                    "high_pressure": np.array([1, 1], np.int8)},
-            "t_2": {**tri, "time_s": 2.0, "capillary_pressure_Pa": np.array([3e5, 0.0]), "saturation": [0.99, 1.0],
-                    "saturated": np.array([1, 1], np.int8), "pressure_Pa": np.array([1.2e5, 1.6e5]),
-                    "high_pressure": np.array([0, 1], np.int8)}}
+    tri = {
+        "node_coords": np.array([[0, 0], [1e-3, 0], [1e-3, 1e-3], [0, 1e-3]], float),
+        "pore_triangle": np.array([[0, 1, 2], [0, 2, 3]]),
+    }
+    return {
+        "t_1": {
+            **tri,
+            "time_s": 1.0,
+            "capillary_pressure_Pa": np.array([1e5, 2e5]),
+            "saturation": [0.95, 1.0],
+            "saturated": np.array([0, 1], np.int8),
+            "pressure_Pa": np.array([1.4e5, 1.5e5]),
+            "high_pressure": np.array([1, 1], np.int8),
+        },
+        "t_2": {
+            **tri,
+            "time_s": 2.0,
+            "capillary_pressure_Pa": np.array([3e5, 0.0]),
+            "saturation": [0.99, 1.0],
+            "saturated": np.array([1, 1], np.int8),
+            "pressure_Pa": np.array([1.2e5, 1.6e5]),
+            "high_pressure": np.array([0, 1], np.int8),
+        },
+    }
 
 
 def test_capillary_maps_one_scale_per_quantity_discrete_saturated_bar_labels():
@@ -279,7 +332,7 @@ def test_capillary_maps_one_scale_per_quantity_discrete_saturated_bar_labels():
     fig = plot_capillary_maps(None, _maps(), 1e-3, 1e-3, "t")
     panels = fig.axes[:8]  # the panels, row by row; then the four colour bars
     assert len(fig.axes) == 12
-    grid = [panels[k * 4:(k + 1) * 4] for k in range(2)]
+    grid = [panels[k * 4 : (k + 1) * 4] for k in range(2)]
     clims = [[ax.collections[0].get_clim() for ax in row] for row in grid]
     assert clims[0] == clims[1], "one colour scale per quantity across the map times"
     assert clims[0][0] == pytest.approx((0.1, 0.3)), "P_c: the menisci of both times (MPa), log scale"

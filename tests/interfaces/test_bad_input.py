@@ -15,8 +15,14 @@ import pytest
 ROOT = Path(__file__).resolve().parents[2]
 UNIAXIAL = str(ROOT / "configs" / "uniaxial_mortar.yaml")
 CAPILLARY = str(ROOT / "configs" / "capillary_mortar.yaml")
-SMALL = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0",
-         "output.figures=false", "output.vtk=false"]
+SMALL = [
+    "specimen.width=0.004",
+    "specimen.height=0.004",
+    "specimen.n_spheres=64",
+    "uniaxial.strain_rate=2.0",
+    "output.figures=false",
+    "output.vtk=false",
+]
 
 
 def cli(*args, sets=(), cwd=None, timeout=120):
@@ -32,8 +38,11 @@ def cli(*args, sets=(), cwd=None, timeout=120):
 def snapshot(folder):
     """{relative path: sha256} of every file below ``folder``."""
     folder = Path(folder)
-    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
-            for p in sorted(folder.rglob("*")) if p.is_file()}
+    return {
+        str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file()
+    }
 
 
 @pytest.fixture()
@@ -58,32 +67,59 @@ CASES = [  # (id, arguments ({t}: the fixture's folder), --set values, exit code
     ("yaml syntax", ["run", "{t}/syntax.yaml"], [], 2, ["syntax.yaml", "invalid YAML at line 4"]),
     ("yaml syntax, suite check", ["run", "{t}/suite.yaml"], [], 2, ["suite.yaml", "invalid YAML"]),
     ("yaml syntax, sweep", ["sweep", "{t}/syntax.yaml", "--seeds", "1"], [], 2, ["syntax.yaml", "invalid YAML"]),
-    ("yaml syntax, calibrate", ["calibrate", "{t}/syntax.yaml", "--target", "permeability=1e-16"], [], 2,
-     ["syntax.yaml", "invalid YAML"]),
+    (
+        "yaml syntax, calibrate",
+        ["calibrate", "{t}/syntax.yaml", "--target", "permeability=1e-16"],
+        [],
+        2,
+        ["syntax.yaml", "invalid YAML"],
+    ),
     ("not UTF-8", ["run", "{t}/latin1.yaml"], [], 2, ["latin1.yaml", "not UTF-8", "line 2"]),
     ("a folder as config", ["run", "{t}/folder.yaml"], [], 2, ["folder.yaml", "is a folder"]),
     ("empty config", ["run", "{t}/empty.yaml", "--out", "{t}/old_run"], [], 2, ["empty.yaml", "is empty"]),
-    ("duplicate key", ["run", "{t}/dup.yaml", "--out", "{t}/old_run"], [], 2,
-     ["dup.yaml", "'test' is given twice", "lines 2 and 3"]),
+    (
+        "duplicate key",
+        ["run", "{t}/dup.yaml", "--out", "{t}/old_run"],
+        [],
+        2,
+        ["dup.yaml", "'test' is given twice", "lines 2 and 3"],
+    ),
     ("--jobs 0", ["run", UNIAXIAL, "--jobs", "0"], [], 2, ["--jobs", "0"]),
-    ("n_spheres 4", ["run", UNIAXIAL, "--out", "{t}/old_run"], SMALL + ["specimen.n_spheres=4"], 2,
-     ["specimen.n_spheres", "specimen.porosity"]),
-    ("porosity 1e-6", ["run", UNIAXIAL, "--out", "{t}/old_run"], SMALL + ["specimen.porosity=1e-6"], 2,
-     ["specimen.porosity", "1e-06"]),
-    ("dem.dt 1e-15", ["run", UNIAXIAL, "--out", "{t}/old_run"], SMALL + ["dem.dt=1e-15"], 2,
-     ["dem.dt"]),
+    (
+        "n_spheres 4",
+        ["run", UNIAXIAL, "--out", "{t}/old_run"],
+        SMALL + ["specimen.n_spheres=4"],
+        2,
+        ["specimen.n_spheres", "specimen.porosity"],
+    ),
+    (
+        "porosity 1e-6",
+        ["run", UNIAXIAL, "--out", "{t}/old_run"],
+        SMALL + ["specimen.porosity=1e-6"],
+        2,
+        ["specimen.porosity", "1e-06"],
+    ),
+    ("dem.dt 1e-15", ["run", UNIAXIAL, "--out", "{t}/old_run"], SMALL + ["dem.dt=1e-15"], 2, ["dem.dt"]),
     ("--out is a file", ["run", UNIAXIAL, "--out", "{t}/afile"], SMALL, 2, ["afile", "is a file, not a folder"]),
     ("--out below a file", ["run", UNIAXIAL, "--out", "{t}/afile/run"], SMALL, 2, ["afile", "is a file"]),
     ("specimen --out a folder", ["specimen", UNIAXIAL, "--out", "{t}/old_run"], SMALL, 2, ["old_run", "is a folder"]),
-    ("specimen --out without its folder", ["specimen", UNIAXIAL, "--out", "{t}/nowhere/p.csv"], SMALL, 2,
-     ["nowhere", "does not exist"]),
-    ("specimen --out exists", ["specimen", UNIAXIAL, "--out", "{t}/packing.csv"], SMALL, 2,
-     ["packing.csv", "--force"]),
+    (
+        "specimen --out without its folder",
+        ["specimen", UNIAXIAL, "--out", "{t}/nowhere/p.csv"],
+        SMALL,
+        2,
+        ["nowhere", "does not exist"],
+    ),
+    ("specimen --out exists", ["specimen", UNIAXIAL, "--out", "{t}/packing.csv"], SMALL, 2, ["packing.csv", "--force"]),
     ("network --out a folder", ["network", UNIAXIAL, "--out", "{t}/old_run"], SMALL, 2, ["old_run", "is a folder"]),
-    ("sweep --out a file", ["sweep", UNIAXIAL, "--seeds", "1", "--out", "{t}/afile"], SMALL, 2,
-     ["afile", "is a file"]),
-    ("calibrate --out a folder", ["calibrate", UNIAXIAL, "--target", "peak_stress=5e7", "--out", "{t}/old_run"],
-     SMALL, 2, ["old_run", "is a folder"]),
+    ("sweep --out a file", ["sweep", UNIAXIAL, "--seeds", "1", "--out", "{t}/afile"], SMALL, 2, ["afile", "is a file"]),
+    (
+        "calibrate --out a folder",
+        ["calibrate", UNIAXIAL, "--target", "peak_stress=5e7", "--out", "{t}/old_run"],
+        SMALL,
+        2,
+        ["old_run", "is a folder"],
+    ),
 ]
 
 
@@ -113,9 +149,17 @@ def test_read_only_output_folder_is_refused_before_any_work(files):
 def test_a_second_live_run_on_one_folder_is_refused(files):
     """A live holder of the folder's lock: refused with its pid (exit 1), the folder unchanged."""
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from dempore_warp.output import RunLock; "
-                               "RunLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
-         str(files / "old_run")], env={**os.environ, "PYTHONPATH": str(ROOT)}, stdout=subprocess.PIPE, text=True)
+        [
+            sys.executable,
+            "-c",
+            "import sys, time; from dempore_warp.output import RunLock; "
+            "RunLock(sys.argv[1]).acquire(); print('held', flush=True); time.sleep(60)",
+            str(files / "old_run"),
+        ],
+        env={**os.environ, "PYTHONPATH": str(ROOT)},
+        stdout=subprocess.PIPE,
+        text=True,
+    )
     try:
         assert holder.stdout.readline().strip() == "held"
         before = snapshot(files / "old_run")
@@ -162,8 +206,13 @@ def test_crafted_or_damaged_checkpoint_is_refused(files):
             return (os.system, (f"touch {marker}",))
 
     (folder / "checkpoint.h5").write_bytes(pickle.dumps(Exploit()))
-    tiny = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "output.vtk=false",
-            "output.figures=false"]
+    tiny = [
+        "specimen.n_spheres=80",
+        "specimen.width=4e-3",
+        "specimen.height=4e-3",
+        "output.vtk=false",
+        "output.figures=false",
+    ]
     rc, _, err = cli("run", CAPILLARY, "--out", folder, "--resume", "--quiet", sets=tiny)
     assert rc == 1 and "checkpoint.h5" in err and "without --resume" in err and "Traceback" not in err
     assert not marker.exists()

@@ -9,9 +9,24 @@ import pytest
 from dempore_warp.cli import main
 from dempore_warp.output import read_config_from_hdf5
 
-KEYS = ["case", "test", "device", "precision", "seed", "n_spheres", "porosity", "peak_stress_Pa", "strain_at_peak",
-        "youngs_modulus_Pa", "broken_bonds_at_peak", "broken_bonds_end", "steps", "wall_time_s",
-        "particle_steps_per_s", "dempore_warp_version"]
+KEYS = [
+    "case",
+    "test",
+    "device",
+    "precision",
+    "seed",
+    "n_spheres",
+    "porosity",
+    "peak_stress_Pa",
+    "strain_at_peak",
+    "youngs_modulus_Pa",
+    "broken_bonds_at_peak",
+    "broken_bonds_end",
+    "steps",
+    "wall_time_s",
+    "particle_steps_per_s",
+    "dempore_warp_version",
+]
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +60,7 @@ def test_run_writes_summary_hdf5_and_figures(small_run):
     import pyvista as pv
 
     first = pv.read(small_run / "vtk" / "spheres_000.vtp")
-    assert first.n_points == 64 and pvd.count("part=\"0\"") == len(snaps) == pvd.count("part=\"3\"")
+    assert first.n_points == 64 and pvd.count('part="0"') == len(snaps) == pvd.count('part="3"')
     with h5py.File(small_run / "results.h5") as f:
         np.testing.assert_array_equal(first["radius"], f["specimen/r"][()])
         np.testing.assert_allclose(first.points[:, 0], f["snapshots"][snaps[0]]["x"][()])
@@ -60,8 +75,13 @@ def test_same_seed_identical_result(small_run, tmp_path, small_uniaxial):
 
 def test_specimen_csv_round_trip_runs_the_same(small_run, tmp_path, small_uniaxial):
     csv = tmp_path / "packing.csv"
-    assert main(["specimen", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(csv)]
-                + sum((["--set", s] for s in small_uniaxial.overrides), [])) == 0
+    assert (
+        main(
+            ["specimen", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(csv)]
+            + sum((["--set", s] for s in small_uniaxial.overrides), [])
+        )
+        == 0
+    )
     assert csv.read_text().splitlines()[0] == "x,y,r,phase,clump"
     from_file = small_uniaxial.run(tmp_path, "c", [f"specimen.file={csv}"])
     a = json.loads((small_run / "summary.json").read_text())
@@ -69,13 +89,16 @@ def test_specimen_csv_round_trip_runs_the_same(small_run, tmp_path, small_uniaxi
     assert a["peak_stress_Pa"] == b["peak_stress_Pa"] and a["steps"] == b["steps"]
 
 
-@pytest.mark.parametrize("bad, words", [
-    ("dem.youngs_modulus=1e9", ["dem.youngs_modulus", "did you mean"]),
-    ("specimen.d_min=-1", ["specimen.d_min", "-1"]),
-    ("specimen.porosity=1.5", ["specimen.porosity", "1.5", "(0, 1)"]),
-    ("specimen.file=/nonexistent/packing.csv", ["specimen.file", "/nonexistent/packing.csv"]),
-    ("dem.dt=abc", ["dem.dt", "abc"]),
-])
+@pytest.mark.parametrize(
+    "bad, words",
+    [
+        ("dem.youngs_modulus=1e9", ["dem.youngs_modulus", "did you mean"]),
+        ("specimen.d_min=-1", ["specimen.d_min", "-1"]),
+        ("specimen.porosity=1.5", ["specimen.porosity", "1.5", "(0, 1)"]),
+        ("specimen.file=/nonexistent/packing.csv", ["specimen.file", "/nonexistent/packing.csv"]),
+        ("dem.dt=abc", ["dem.dt", "abc"]),
+    ],
+)
 def test_bad_config_stops_before_any_work(tmp_path, capsys, bad, words):
     out = tmp_path / "never"
     assert main(["run", "configs/uniaxial_mortar.yaml", "--out", str(out), "--set", bad]) == 2
@@ -100,7 +123,9 @@ def test_interrupted_run_leaves_valid_files(tmp_path, monkeypatch, small_uniaxia
 
     monkeypatch.setattr(step.DemRunner, "advance", advance)
     out = tmp_path / "int"
-    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out)] + sum((["--set", s] for s in small_uniaxial.overrides), [])
+    args = ["run", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out)] + sum(
+        (["--set", s] for s in small_uniaxial.overrides), []
+    )
     assert main(args) == 130
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "interrupted" and summary["steps"] == 50 * 100
@@ -111,7 +136,15 @@ def test_interrupted_run_leaves_valid_files(tmp_path, monkeypatch, small_uniaxia
 
 def test_network_export_in_openpnm_naming(tmp_path, capsys, small_uniaxial):
     out = tmp_path / "net.npz"
-    args = ["network", "configs/uniaxial_mortar.yaml", "--quiet", "--out", str(out), "--set", "fluid.liquid_viscosity=2e-3"]
+    args = [
+        "network",
+        "configs/uniaxial_mortar.yaml",
+        "--quiet",
+        "--out",
+        str(out),
+        "--set",
+        "fluid.liquid_viscosity=2e-3",
+    ]
     assert main(args + sum((["--set", s] for s in small_uniaxial.overrides), [])) == 0
     d = np.load(out)
     n = len(d["pore.volume"])

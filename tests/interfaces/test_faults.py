@@ -16,11 +16,22 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
 CAPILLARY = str(ROOT / "configs" / "capillary_mortar.yaml")
-TINY = ["specimen.n_spheres=80", "specimen.width=4e-3", "specimen.height=4e-3", "output.vtk=false",
-        "output.figures=false"]
-RUN = TINY + ["sorptivity.duration=1", "sorptivity.samples=6", "sorptivity.map_times=[1]",
-              "sorptivity.fit_start=0", "capillary.samples=12", "capillary.map_times=[90]",
-              "capillary.checkpoint_minutes=1e-9"]
+TINY = [
+    "specimen.n_spheres=80",
+    "specimen.width=4e-3",
+    "specimen.height=4e-3",
+    "output.vtk=false",
+    "output.figures=false",
+]
+RUN = TINY + [
+    "sorptivity.duration=1",
+    "sorptivity.samples=6",
+    "sorptivity.map_times=[1]",
+    "sorptivity.fit_start=0",
+    "capillary.samples=12",
+    "capillary.map_times=[90]",
+    "capillary.checkpoint_minutes=1e-9",
+]
 
 
 def start(out, sets, *extra):
@@ -30,8 +41,15 @@ def start(out, sets, *extra):
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
     # the run gets Ctrl-C's default action even where this test runs in a shell's background job,
     # which starts with SIGINT ignored (and a child that inherits that never sees KeyboardInterrupt)
-    return subprocess.Popen(cmd, cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    return subprocess.Popen(
+        cmd,
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
 
 
 def signal_when(proc, prefix, sig):
@@ -99,8 +117,12 @@ def test_resume_of_a_run_stopped_before_its_first_checkpoint_starts_over(tmp_pat
     from dempore_warp.config import load_config
     from dempore_warp.driver import run_case
 
-    sets = [s for s in RUN if not s.startswith("capillary.samples")] + ["capillary.duration=1", "capillary.samples=4",
-                                                                       "capillary.map_times=[1]", f"output.dir={tmp_path}"]
+    sets = [s for s in RUN if not s.startswith("capillary.samples")] + [
+        "capillary.duration=1",
+        "capillary.samples=4",
+        "capillary.map_times=[1]",
+        f"output.dir={tmp_path}",
+    ]
 
     def stop(msg, *a, **k):
         if str(msg).startswith("== sorptivity stage"):
@@ -125,8 +147,13 @@ def test_interrupt_while_drawing_the_figures_publishes_the_set_as_interrupted(tm
         raise KeyboardInterrupt
 
     monkeypatch.setattr(plots, "plot_stress_strain", interrupted)
-    sets = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0",
-            "output.vtk=false"]
+    sets = [
+        "specimen.width=0.004",
+        "specimen.height=0.004",
+        "specimen.n_spheres=64",
+        "uniaxial.strain_rate=2.0",
+        "output.vtk=false",
+    ]
     args = ["run", str(ROOT / "configs" / "uniaxial_mortar.yaml"), "--quiet", "--out", str(tmp_path)]
     assert main(args + sum((["--set", s] for s in sets), [])) == 130
     s = summary(tmp_path)
@@ -150,7 +177,15 @@ def test_interrupted_sweep_writes_its_files_and_exits_130(tmp_path, monkeypatch)
 
     monkeypatch.setattr(step.DemRunner, "advance", advance)
     sets = ["specimen.width=0.004", "specimen.height=0.004", "specimen.n_spheres=64", "uniaxial.strain_rate=2.0"]
-    args = ["sweep", str(ROOT / "configs" / "uniaxial_mortar.yaml"), "--seeds", "1-2", "--quiet", "--out", str(tmp_path)]
+    args = [
+        "sweep",
+        str(ROOT / "configs" / "uniaxial_mortar.yaml"),
+        "--seeds",
+        "1-2",
+        "--quiet",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(args + sum((["--set", s] for s in sets), [])) == 130
     result = json.loads((tmp_path / "sweep.json").read_text())
     assert result["status"] == "interrupted" and len(result["runs"]) == 2
@@ -165,20 +200,31 @@ def test_sigterm_to_a_suite_stops_its_workers_and_starts_no_queued_case(tmp_path
 
     cases = [("uniaxial_mortar", "a"), ("uniaxial_aggregate", "b"), ("uniaxial_itz", "c"), ("uniaxial_mortar", "d")]
     suite = tmp_path / "suite.yaml"
-    suite.write_text("suite: sig\ncases:\n" + "".join(
-        f"  - config: {ROOT / 'configs' / c}.yaml\n    set: {{name: {n}, output.figures: false}}\n" for c, n in cases))
+    suite.write_text(
+        "suite: sig\ncases:\n"
+        + "".join(
+            f"  - config: {ROOT / 'configs' / c}.yaml\n    set: {{name: {n}, output.figures: false}}\n"
+            for c, n in cases
+        )
+    )
     env = {**os.environ, "PYTHONPATH": str(ROOT), "OPENBLAS_NUM_THREADS": "1"}
-    proc = subprocess.Popen([sys.executable, "-m", "dempore_warp", "run", str(suite), "--jobs", "2", "--out",
-                             str(tmp_path / "out")], cwd=ROOT, env=env, stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "dempore_warp", "run", str(suite), "--jobs", "2", "--out", str(tmp_path / "out")],
+        cwd=ROOT,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     started = set()
     for line in proc.stdout:
         if line.rstrip().endswith(": started"):
             started.add(line.split(":")[0])
         if len(started) == 2 and " step " in line:  # both workers are stepping their first cases
             break
-    workers = [int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True,
-                                              text=True).stdout.split()]
+    workers = [
+        int(p) for p in subprocess.run(["pgrep", "-P", str(proc.pid)], capture_output=True, text=True).stdout.split()
+    ]
     assert workers, "the suite runs its cases in worker processes"
     t0 = time.perf_counter()
     proc.send_signal(signal.SIGTERM)
@@ -190,6 +236,9 @@ def test_sigterm_to_a_suite_stops_its_workers_and_starts_no_queued_case(tmp_path
     for name in ("a", "b"):
         assert json.loads((tmp_path / "out" / name / "summary.json").read_text())["status"] == "interrupted"
     time.sleep(1.0)
-    alive = [p for p in workers if Path(f"/proc/{p}").exists() and "zombie" not in
-             Path(f"/proc/{p}/status").read_text().lower()]
+    alive = [
+        p
+        for p in workers
+        if Path(f"/proc/{p}").exists() and "zombie" not in Path(f"/proc/{p}/status").read_text().lower()
+    ]
     assert not alive, f"worker processes outlived the suite: {alive}"

@@ -31,8 +31,9 @@ def executed(tmp_path_factory):
             runs = tmp_path_factory.mktemp(Path(name).stem)
             os.environ["DEMPORE_NOTEBOOK_OUT"] = str(runs)
             nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-            client = nbclient.NotebookClient(nb, timeout=240, kernel_name="python3",
-                                             resources={"metadata": {"path": str(NOTEBOOKS)}})
+            client = nbclient.NotebookClient(
+                nb, timeout=240, kernel_name="python3", resources={"metadata": {"path": str(NOTEBOOKS)}}
+            )
             client.execute()
             out[name] = (nb, runs)
     finally:

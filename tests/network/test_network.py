@@ -53,10 +53,10 @@ def test_delaunay_bookkeeping(name, request, paper_network_params):
     pk = request.getfixturevalue(name)
     net = network_from_packing(pk, paper_network_params())
     P, _, n_wall = _nodes(net, pk)
-    V, B = pk.n + n_wall, n_wall                       # all wall nodes lie on the hull
+    V, B = pk.n + n_wall, n_wall  # all wall nodes lie on the hull
     n_tri, n_thr, n_face = net.n_pores, net.n_throats, len(net.boundary_pore)
     assert net.info["n_degenerate_dropped"] == 0 and net.info["n_closed_edges"] == 0
-    assert n_tri == 2 * V - B - 2                      # Euler, triangulated convex polygon
+    assert n_tri == 2 * V - B - 2  # Euler, triangulated convex polygon
     assert n_thr == 3 * V - 2 * B - 3 and n_face == B
     assert 3 * n_tri == 2 * n_thr + n_face
     total = triangle_area(P, net.pore_triangle).sum()
@@ -79,8 +79,7 @@ def test_delaunay_bookkeeping(name, request, paper_network_params):
     assert np.bincount(net.boundary_side, minlength=4).tolist() == [nx, nx, nx, nx]
     c = net.pore_coords
     assert np.allclose(c, P[net.pore_triangle].mean(1))
-    assert np.allclose(net.throat_length, np.linalg.norm(c[net.throat_conns[:, 0]]
-                                                         - c[net.throat_conns[:, 1]], axis=1))
+    assert np.allclose(net.throat_length, np.linalg.norm(c[net.throat_conns[:, 0]] - c[net.throat_conns[:, 1]], axis=1))
 
 
 # ----------------------------------------------------------------------------- 2. VP area
@@ -88,7 +87,7 @@ def _lens(d, r):
     return 2 * r * r * math.acos(d / (2 * r)) - 0.5 * d * math.sqrt(4 * r * r - d * d)
 
 
-@pytest.mark.parametrize("r", [0.3, 0.55])          # apart / pairwise overlapping, no triple
+@pytest.mark.parametrize("r", [0.3, 0.55])  # apart / pairwise overlapping, no triple
 def test_void_area_equilateral(r):
     P = np.array([[0.0, 0.0], [1.0, 0.0], [0.5, math.sqrt(3) / 2]])
     void, lost = void_area(P, np.full(3, r), np.array([[0, 1, 2]]), np.full((1, 3), -1))
@@ -117,16 +116,14 @@ def _raster_void_per_triangle(pk, P, tris, cells=1000):
     void = np.ones(X.shape, dtype=bool)
     for x, y, r in zip(pk.x, pk.y, pk.r):
         void &= (X - x) ** 2 + (Y - y) ** 2 > r * r
-    cell, out = pk.width * pk.height / cells ** 2, np.zeros(len(tris))
+    cell, out = pk.width * pk.height / cells**2, np.zeros(len(tris))
     for t, (a, b, c) in enumerate(P[tris]):
         lo, hi = np.minimum(np.minimum(a, b), c), np.maximum(np.maximum(a, b), c)
         ix = slice(int(lo[0] / pk.width * cells), int(math.ceil(hi[0] / pk.width * cells)) + 1)
         iy = slice(int(lo[1] / pk.height * cells), int(math.ceil(hi[1] / pk.height * cells)) + 1)
         x, y, v = X[iy, ix], Y[iy, ix], void[iy, ix]
-        s = [(q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0]) for p, q in
-             ((a, b), (b, c), (c, a))]
-        inside = ((s[0] >= 0) & (s[1] >= 0) & (s[2] >= 0)) | ((s[0] <= 0) & (s[1] <= 0)
-                                                               & (s[2] <= 0))
+        s = [(q[0] - p[0]) * (y - p[1]) - (q[1] - p[1]) * (x - p[0]) for p, q in ((a, b), (b, c), (c, a))]
+        inside = ((s[0] >= 0) & (s[1] >= 0) & (s[2] >= 0)) | ((s[0] <= 0) & (s[1] <= 0) & (s[2] <= 0))
         out[t] = np.count_nonzero(inside & v) * cell
     return out
 
@@ -142,7 +139,7 @@ def test_void_area_vs_raster(name, request, paper_network_params):
     ras = _raster_void_per_triangle(pk, P, net.pore_triangle)
     assert ras.sum() == pytest.approx(raw, rel=0.02)
     tri_area = triangle_area(P, net.pore_triangle)
-    raw_each = np.minimum(net.pore_area, tri_area)          # undo the floor where it applied
+    raw_each = np.minimum(net.pore_area, tri_area)  # undo the floor where it applied
     ok = net.pore_area > net.info["pore_area_floor"]
     assert np.abs(raw_each - ras)[ok].mean() < 5e-3 * tri_area.mean()
     # floor: pore_area >= v_min_fraction * mean(raw area), counted
@@ -174,38 +171,35 @@ def test_apertures_hand_made(paper_network_params):
     g_ac = math.hypot(0.5e-3, 1.2e-3) - 0.92e-3
     assert net.throat_gap[ac] == pytest.approx(g_ac, rel=1e-12)
     assert net.throat_aperture[ac] == pytest.approx(0.012 * g_ac, rel=1e-12)
-    assert net.throat_aperture[ab] == pytest.approx(3.25e-6, rel=1e-12)      # rest: no force
+    assert net.throat_aperture[ab] == pytest.approx(3.25e-6, rel=1e-12)  # rest: no force
     # given contact force: the exp law; huge force -> h_inf
     F = 20.0
-    s = F / (math.pi * 0.52e-3 ** 2)
+    s = F / (math.pi * 0.52e-3**2)
     for cf in ({(1, 0): F}, lambda i, j: np.full(i.shape, F)):
         n2 = build_network(X4, Y4, R4, W4, W4, 1e-3, p, contact_force=cf)
         assert n2.throat_sigma_e[ab] == pytest.approx(s, rel=1e-12)
-        assert n2.throat_aperture[ab] == pytest.approx(
-            4.5e-8 + (3.25e-6 - 4.5e-8) * math.exp(-s / 1e6), rel=1e-12)
+        assert n2.throat_aperture[ab] == pytest.approx(4.5e-8 + (3.25e-6 - 4.5e-8) * math.exp(-s / 1e6), rel=1e-12)
     n3 = build_network(X4, Y4, R4, W4, W4, 1e-3, p, contact_force={(0, 1): 1e9})
     assert n3.throat_aperture[ab] == pytest.approx(4.5e-8, rel=1e-12)
     n4 = build_network(X4, Y4, R4, W4, W4, 1e-3, p, contact_force={(0, 1): -5.0})
-    assert n4.throat_aperture[ab] == pytest.approx(3.25e-6, rel=1e-12)     # tension: sigma 0
+    assert n4.throat_aperture[ab] == pytest.approx(3.25e-6, rel=1e-12)  # tension: sigma 0
     # geometric: F = K_n * overlap, K_n = 2 E Ra Rb / (Ra + Rb)
     ng = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(sigma_mode="geometric"))
     Fg = 16.8e9 * 0.52e-3 * 40e-6
-    assert ng.throat_sigma_e[ab] == pytest.approx(Fg / (math.pi * 0.52e-3 ** 2), rel=1e-9)
+    assert ng.throat_sigma_e[ab] == pytest.approx(Fg / (math.pi * 0.52e-3**2), rel=1e-9)
     assert ng.throat_aperture[ab] == pytest.approx(virtual_aperture(ng.throat_sigma_e[ab], p))
     # ch multiplies gamma and beta
     n5 = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(ch=3.0), contact_force={(0, 1): F})
     assert n5.throat_aperture[ac] == pytest.approx(3 * 0.012 * g_ac, rel=1e-12)
-    assert n5.throat_aperture[ab] == pytest.approx(
-        4.5e-8 + (3.25e-6 - 4.5e-8) * math.exp(-3 * s / 1e6), rel=1e-12)
+    assert n5.throat_aperture[ab] == pytest.approx(4.5e-8 + (3.25e-6 - 4.5e-8) * math.exp(-3 * s / 1e6), rel=1e-12)
 
 
 def test_wall_channels_and_faces(paper_network_params):
     net = build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params())
     P = np.concatenate([np.stack([X4, Y4], 1), wall_nodes(W4, W4, 2 * R4.mean())[0]])
     R = np.concatenate([R4, np.zeros(len(P) - 4)])
-    dist = lambda q, s: [q[1], W4 - q[1], q[0], W4 - q[0]][s]      # noqa: E731
-    for t, s, h, L in zip(net.boundary_pore, net.boundary_side, net.boundary_aperture,
-                          net.boundary_length):
+    dist = lambda q, s: [q[1], W4 - q[1], q[0], W4 - q[0]][s]  # noqa: E731
+    for t, s, h, L in zip(net.boundary_pore, net.boundary_side, net.boundary_aperture, net.boundary_length):
         tri = net.pore_triangle[t]
         on = [v for v in tri if v >= 4 and abs(dist(P[v], s)) < 1e-15]
         third = [v for v in tri if v not in on]
@@ -223,8 +217,9 @@ def test_wall_channels_and_faces(paper_network_params):
 
 
 def test_ch_scaling_on_packing(dense, paper_network_params):
-    base, wide = (network_from_packing(dense, params=paper_network_params(ch=c, sigma_mode="geometric"))
-                  for c in (1.0, 2.0))
+    base, wide = (
+        network_from_packing(dense, params=paper_network_params(ch=c, sigma_mode="geometric")) for c in (1.0, 2.0)
+    )
     act, vir = ~base.throat_virtual, base.throat_virtual
     assert act.any() and vir.any()
     assert np.array_equal(base.throat_virtual, wide.throat_virtual)
@@ -238,13 +233,19 @@ def test_ch_scaling_on_packing(dense, paper_network_params):
 
 
 def test_params_validated(paper_network_params):
-    for key, value in (("gamma", 0.0), ("sigma_mode", "elastic"), ("h_inf", 1e-5),
-                       ("contact_gap", -1.0), ("wall_sigma_e", -1.0)):
+    for key, value in (
+        ("gamma", 0.0),
+        ("sigma_mode", "elastic"),
+        ("h_inf", 1e-5),
+        ("contact_gap", -1.0),
+        ("wall_sigma_e", -1.0),
+    ):
         with pytest.raises(ValueError, match=key):
             paper_network_params(**{key: value})
     with pytest.raises(ValueError, match="sigma_mode 'rest' only"):
-        build_network(X4, Y4, R4, W4, W4, 1e-3, paper_network_params(sigma_mode="geometric"),
-                      contact_force={(0, 1): 1.0})
+        build_network(
+            X4, Y4, R4, W4, W4, 1e-3, paper_network_params(sigma_mode="geometric"), contact_force={(0, 1): 1.0}
+        )
     with pytest.raises(ValueError, match="inside the box"):
         build_network([0.0], [1e-3], [1e-4], 2e-3, 2e-3, 1e-3, paper_network_params())
 
@@ -253,10 +254,8 @@ def test_params_validated(paper_network_params):
 def test_conductance(small, paper_network_params):
     net = network_from_packing(small, paper_network_params())
     g, gb = hydraulic_conductance(net, MU)
-    assert np.allclose(g, net.depth * net.throat_aperture ** 3 / (12 * MU * net.throat_length),
-                       rtol=1e-14)
-    assert np.allclose(gb, net.depth * net.boundary_aperture ** 3
-                       / (12 * MU * net.boundary_length), rtol=1e-14)
+    assert np.allclose(g, net.depth * net.throat_aperture**3 / (12 * MU * net.throat_length), rtol=1e-14)
+    assert np.allclose(gb, net.depth * net.boundary_aperture**3 / (12 * MU * net.boundary_length), rtol=1e-14)
     g2, _ = hydraulic_conductance(net, MU, depth=2 * net.depth)
     assert np.allclose(g2, 2 * g, rtol=1e-14)
 
@@ -267,8 +266,7 @@ def darcy(d):
     (pressure, inflow, outflow) with flows in m^3/s per Pa of drop."""
     c, g, N = d["throat.conns"], d["throat.hydraulic_conductance"], len(d["pore.coords"])
     i, j = c[:, 0], c[:, 1]
-    A = sp.coo_matrix((np.r_[g, g, -g, -g], (np.r_[i, j, i, j], np.r_[i, j, j, i])),
-                      shape=(N, N)).tocsr()
+    A = sp.coo_matrix((np.r_[g, g, -g, -g], (np.r_[i, j, i, j], np.r_[i, j, j, i])), shape=(N, N)).tocsr()
     fixed = d["pore.inlet"] | d["pore.outlet"]
     p = d["pore.inlet"].astype(float)
     p[~fixed] = spl.spsolve(A[~fixed][:, ~fixed].tocsc(), -A[~fixed][:, fixed] @ p[fixed])
@@ -283,8 +281,7 @@ def test_openpnm_export_and_darcy(dense, tmp_path, paper_network_params):
     assert d["pore.coords"].shape == (npo + 2, 3) and np.all(d["pore.coords"][:, 2] == 0)
     for k in ("pore.volume", "pore.area", "pore.inlet", "pore.outlet"):
         assert d[k].shape == (npo + 2,)
-    for k in ("throat.aperture", "throat.length", "throat.hydraulic_conductance",
-              "throat.virtual"):
+    for k in ("throat.aperture", "throat.length", "throat.hydraulic_conductance", "throat.virtual"):
         assert d[k].shape == (nt,)
     assert d["throat.conns"].dtype.kind == "i" and d["pore.inlet"].dtype == bool
     assert np.flatnonzero(d["pore.inlet"]).tolist() == [npo]
@@ -301,9 +298,9 @@ def test_openpnm_export_and_darcy(dense, tmp_path, paper_network_params):
 
     p, qin, qout = darcy(d)
     assert qin > 0 and abs(qin - qout) <= 1e-10 * qin
-    assert p.min() >= -1e-12 and p.max() <= 1 + 1e-12                 # maximum principle
+    assert p.min() >= -1e-12 and p.max() <= 1 + 1e-12  # maximum principle
     kappa = MU * qin * dense.height / (dense.width * net.depth)
-    assert 1e-17 < kappa < 1e-13                                         # slit bundle, rest
+    assert 1e-17 < kappa < 1e-13  # slit bundle, rest
 
     path = tmp_path / "net.npz"
     save_npz(net, path, MU)
@@ -329,8 +326,7 @@ def _jittered_grid(seed):
     rng = np.random.default_rng(seed)
     g = (np.arange(6) + 0.5) * 0.5e-3
     gx, gy = np.meshgrid(g, g)
-    return (gx.ravel() + rng.uniform(-5e-5, 5e-5, 36), gy.ravel() + rng.uniform(-5e-5, 5e-5, 36),
-            np.full(36, 0.26e-3))
+    return (gx.ravel() + rng.uniform(-5e-5, 5e-5, 36), gy.ravel() + rng.uniform(-5e-5, 5e-5, 36), np.full(36, 0.26e-3))
 
 
 def test_sealed_aggregate_has_no_channel_between_its_discs(paper_network_params):

@@ -19,8 +19,9 @@ MU = 1e-3
 
 
 def layer(paper_network_params, **kw):
-    return paper_network_params(**{"hydraulic_geometry": "layer", "h0": 3.25e-6, "hydraulic_offset": 80e-6,
-                            "virtual_overlap": 60e-6, **kw})
+    return paper_network_params(
+        **{"hydraulic_geometry": "layer", "h0": 3.25e-6, "hydraulic_offset": 80e-6, "virtual_overlap": 60e-6, **kw}
+    )
 
 
 def darcy_kappa(net):
@@ -101,7 +102,7 @@ def test_triangular_lattice_permeability(geometry, paper_network_params):
     p = paper_network_params(ch=2.0, hydraulic_geometry=geometry, hydraulic_offset=offset)
     net = build_network(x, y, np.full(len(x), r), W, H, 2 * r, p)
     h = 0.012 * 2.0 * (a - 2 * r + (offset if geometry == "layer" else 0.0))
-    assert darcy_kappa(net) == pytest.approx(h ** 3 / (12 * a), rel=0.01)
+    assert darcy_kappa(net) == pytest.approx(h**3 / (12 * a), rel=0.01)
 
 
 def percolates(net):
@@ -130,7 +131,10 @@ def test_open_gaps_percolate_in_the_layer_reading(paper_network_params):
     assert percolates(lay)
     k1, k20 = darcy_kappa(lay), darcy_kappa(net(layer(paper_network_params, ch=20.0, virtual_overlap=68e-6)))
     assert 100.0 < k20 / k1 < 8000.0
-    m1, m20 = darcy_kappa(net(paper_network_params(h0=1.4256e-6))), darcy_kappa(net(paper_network_params(h0=1.4256e-6, ch=20.0)))
+    m1, m20 = (
+        darcy_kappa(net(paper_network_params(h0=1.4256e-6))),
+        darcy_kappa(net(paper_network_params(h0=1.4256e-6, ch=20.0))),
+    )
     assert m20 / m1 < 3.0
 
 

@@ -23,8 +23,10 @@ def _area(t):
 
 def _inside(t, x, y):
     """Point-in-triangle mask (either orientation) for grid points x, y."""
+
     def s(a, b):
         return (b[0] - a[0]) * (y - a[1]) - (b[1] - a[1]) * (x - a[0])
+
     d0, d1, d2 = s(t[0], t[1]), s(t[1], t[2]), s(t[2], t[0])
     return ((d0 >= 0) & (d1 >= 0) & (d2 >= 0)) | ((d0 <= 0) & (d1 <= 0) & (d2 <= 0))
 
@@ -35,15 +37,16 @@ def test_analytic_pairs():
     # point reflection through the centroid: the intersection is a hexagon of 2/3 the area
     refl = 2.0 * t.mean(0) - t
     assert _pair(t, refl) == pytest.approx(2.0 / 3.0 * a, rel=1e-13)
-    assert _pair(t, t) == pytest.approx(a, rel=1e-13)                 # itself
-    assert _pair(t, t[::-1]) == pytest.approx(a, rel=1e-13)           # clockwise input
-    assert _pair(t[::-1], t + 5.0) == 0.0                             # disjoint
+    assert _pair(t, t) == pytest.approx(a, rel=1e-13)  # itself
+    assert _pair(t, t[::-1]) == pytest.approx(a, rel=1e-13)  # clockwise input
+    assert _pair(t[::-1], t + 5.0) == 0.0  # disjoint
     # a triangle nested inside another: the small one's area
     small = t.mean(0) + 0.3 * (t - t.mean(0))
     assert _pair(t, small) == pytest.approx(0.09 * a, rel=1e-12)
     # unit square halves: lower-left / upper-right triangles meet along the diagonal only
-    assert _pair(np.array([[0, 0], [1, 0], [0, 1.0]]), np.array([[1, 0], [1, 1], [0, 1.0]])) \
-        == pytest.approx(0.0, abs=1e-15)
+    assert _pair(np.array([[0, 0], [1, 0], [0, 1.0]]), np.array([[1, 0], [1, 1], [0, 1.0]])) == pytest.approx(
+        0.0, abs=1e-15
+    )
 
 
 def test_random_pairs_vs_raster():
@@ -62,7 +65,7 @@ def test_random_pairs_vs_raster():
         gx = lo[0] + (np.arange(n) + 0.5) / n * (hi[0] - lo[0])
         gy = lo[1] + (np.arange(n) + 0.5) / n * (hi[1] - lo[1])
         x, y = np.meshgrid(gx, gy)
-        est = np.count_nonzero(_inside(p, x, y) & _inside(q, x, y)) * np.prod(hi - lo) / n ** 2
+        est = np.count_nonzero(_inside(p, x, y) & _inside(q, x, y)) * np.prod(hi - lo) / n**2
         assert est > 0.1 * _area(p)
         assert _pair(p, q) == pytest.approx(est, rel=1e-2)
 
@@ -95,8 +98,8 @@ def test_forced_rebuild_conserves(rebuild):
     rng, old, new = rebuild
     before = {tuple(sorted(t)) for t in old.pore_triangle.tolist()}
     after = {tuple(sorted(t)) for t in new.pore_triangle.tolist()}
-    assert before != after                                  # the topology did change
-    liq = rng.uniform(0.0, 1e-9, old.n_pores)               # kg per VP
+    assert before != after  # the topology did change
+    liq = rng.uniform(0.0, 1e-9, old.n_pores)  # kg per VP
     gas = rng.uniform(0.0, 1e-12, old.n_pores)
     (liq2, gas2), diag = remap_networks(old, new, liq, gas)
     assert liq2.shape == gas2.shape == (new.n_pores,) and liq2.dtype == np.float64
@@ -122,7 +125,7 @@ def test_identity(rebuild):
 
 def test_uniform_density_stays_uniform(rebuild):
     _, old, new = rebuild
-    rho = 3.7                                               # kg/m^2
+    rho = 3.7  # kg/m^2
     (m2,), _ = remap_networks(old, new, rho * _tri_areas(old))
     np.testing.assert_allclose(m2 / _tri_areas(new), rho, rtol=1e-12)
 

@@ -38,11 +38,17 @@ def series(tmp_path_factory, paper_network_params):
     folder = tmp_path_factory.mktemp("vtk")
     out = VtkSeries(folder, prefix="run")
     steps = []
-    for k, seed in enumerate((1, 2)):   # a different network per step (remeshing)
+    for k, seed in enumerate((1, 2)):  # a different network per step (remeshing)
         net, (x, y, r) = _net(paper_network_params, seed)
         pf, cf = _fields(net)
-        spheres = {"x": x, "y": y, "r": r, "phase": np.zeros(len(x), dtype=np.int32),
-                   "vx": np.full(len(x), 1e-3), "vy": np.zeros(len(x))}
+        spheres = {
+            "x": x,
+            "y": y,
+            "r": r,
+            "phase": np.zeros(len(x), dtype=np.int32),
+            "vx": np.full(len(x), 1e-3),
+            "vy": np.zeros(len(x)),
+        }
         written = out.add(0.5 * k, net, pore_fields=pf, channel_fields=cf, spheres=spheres)
         steps.append((net, pf, cf, written))
     return out, steps
@@ -53,7 +59,10 @@ def test_files_per_step_and_pvd(series):
     assert out.pvd_path == out.folder / "run.pvd"
     for k, (_, _, _, written) in enumerate(steps):
         assert {p.name for p in written.values()} == {
-            f"run_spheres_{k:03d}.vtp", f"run_pores_{k:03d}.vtp", f"run_channels_{k:03d}.vtp"}
+            f"run_spheres_{k:03d}.vtp",
+            f"run_pores_{k:03d}.vtp",
+            f"run_channels_{k:03d}.vtp",
+        }
     root = ET.parse(out.pvd_path).getroot()
     assert root.tag == "VTKFile" and root.get("type") == "Collection"
     sets = root.findall("./Collection/DataSet")
@@ -88,8 +97,7 @@ def test_channels_read_back(series):
         np.testing.assert_array_equal(mesh.cell_data["virtual"], net.throat_virtual.astype(np.int8))
         np.testing.assert_array_equal(mesh.lines.reshape(-1, 3)[:, 1:], net.throat_conns)
         ends = mesh.points[:, :2][net.throat_conns]
-        np.testing.assert_allclose(np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1),
-                                   net.throat_length, rtol=1e-12)
+        np.testing.assert_allclose(np.linalg.norm(ends[:, 0] - ends[:, 1], axis=1), net.throat_length, rtol=1e-12)
 
 
 def test_spheres_read_back(series):

@@ -40,8 +40,8 @@ from dempore_warp.scene import make_packing
 
 ROOT = Path(__file__).resolve().parents[2]
 CONFIG = ROOT / "configs/concrete_30mm_permeability.yaml"
-SIDE = 0.02          # m: the concrete's box (about 40 aggregates of 2-4 mm)
-PHASE_SIDE = 0.007   # m: the single-phase packings' box (the paper's 400 discs per 10 x 10 mm of mortar)
+SIDE = 0.02  # m: the concrete's box (about 40 aggregates of 2-4 mm)
+PHASE_SIDE = 0.007  # m: the single-phase packings' box (the paper's 400 discs per 10 x 10 mm of mortar)
 
 
 def _kappa(cfg, packing, ch):
@@ -52,8 +52,9 @@ def _kappa(cfg, packing, ch):
 
 def _phase(cfg_set, ch):
     """k of a single-phase (specimen.kind mortar) packing with the concrete's network keys."""
-    cfg = dw.load_config(CONFIG, set={"specimen.kind": "mortar", "specimen.width": PHASE_SIDE,
-                                      "specimen.height": PHASE_SIDE, **cfg_set})
+    cfg = dw.load_config(
+        CONFIG, set={"specimen.kind": "mortar", "specimen.width": PHASE_SIDE, "specimen.height": PHASE_SIDE, **cfg_set}
+    )
     return _kappa(cfg, make_packing(cfg.specimen), ch)
 
 
@@ -64,12 +65,19 @@ def measured():
     assert net.aggregate == "sealed"
     packing = make_packing(sp)
     k = _kappa(cfg, packing, net.ch)
-    n_area = 400 * (PHASE_SIDE / 0.01) ** 2   # discs of the paper's mean size in the box
+    n_area = 400 * (PHASE_SIDE / 0.01) ** 2  # discs of the paper's mean size in the box
     k_m = _phase({"specimen.porosity": sp.porosity, "specimen.n_spheres": int(round(n_area))}, net.ch)
     d_itz = sp.itz_d
-    n_itz = (1.0 - sp.itz_porosity) * PHASE_SIDE ** 2 / (np.pi * (0.5 * d_itz) ** 2)  # no overlaps
-    k_i = _phase({"specimen.porosity": sp.itz_porosity, "specimen.d_min": 0.996 * d_itz,
-                  "specimen.d_max": 1.004 * d_itz, "specimen.n_spheres": int(round(n_itz))}, net.itz_ch)
+    n_itz = (1.0 - sp.itz_porosity) * PHASE_SIDE**2 / (np.pi * (0.5 * d_itz) ** 2)  # no overlaps
+    k_i = _phase(
+        {
+            "specimen.porosity": sp.itz_porosity,
+            "specimen.d_min": 0.996 * d_itz,
+            "specimen.d_max": 1.004 * d_itz,
+            "specimen.n_spheres": int(round(n_itz)),
+        },
+        net.itz_ch,
+    )
     areas = phase_areas(packing)
     return k, k_m, k_i, areas, packing
 
@@ -80,7 +88,7 @@ def test_concrete_permeability_is_within_the_hashin_shtrikman_span_of_the_effect
     assert sum(areas.values()) == pytest.approx(1.0)
     assert areas["aggregate"] == pytest.approx(packing.info["aggregate_fraction"], abs=0.01)
     assert areas["itz"] > 0.2 and areas["mortar"] > 0.02
-    assert 5.0 < k_i / k_m < 40.0                     # the ITZ's 20 % against the mortar's 5 %
+    assert 5.0 < k_i / k_m < 40.0  # the ITZ's 20 % against the mortar's 5 %
     e = estimates(areas, k_m, k_i)
     span = e["hs_span"]
     assert 1.2 < span < 3.0

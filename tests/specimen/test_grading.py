@@ -8,14 +8,20 @@ from scipy.ndimage import binary_dilation, binary_erosion, binary_fill_holes
 from scipy.spatial import cKDTree
 
 from dempore_warp.config import ConfigError, GradingConfig
-from dempore_warp.specimen import (PHASE_AGGREGATE, PHASE_ITZ, PHASE_MORTAR, check_geometry, fingerprint,
-                                   generate_specimen)
+from dempore_warp.specimen import (
+    PHASE_AGGREGATE,
+    PHASE_ITZ,
+    PHASE_MORTAR,
+    check_geometry,
+    fingerprint,
+    generate_specimen,
+)
 
 SIDE, DMAX = 0.03, 8e-3
 GRADING = GradingConfig(d_max=DMAX)
 W_ITZ = 3 * 0.25e-3
-N = 1200                      # raster of the checks: 25 um cells
-OPEN = 0.5e-3                 # the mortar region is swept by a disc of this radius (a mean mortar diameter)
+N = 1200  # raster of the checks: 25 um cells
+OPEN = 0.5e-3  # the mortar region is swept by a disc of this radius (a mean mortar diameter)
 
 
 @pytest.fixture(scope="module")
@@ -55,7 +61,7 @@ def test_sieve_curve_follows_fuller(conc):
     o = np.argsort(sizes)
     cum = np.cumsum(areas[o]) / areas.sum()
     q, d0, d1 = 0.5, 2e-3, DMAX
-    f = (np.clip(sizes[o], d0, d1) ** q - d0 ** q) / (d1 ** q - d0 ** q)
+    f = (np.clip(sizes[o], d0, d1) ** q - d0**q) / (d1**q - d0**q)
     ks = max(np.max(np.abs(cum - f)), np.max(np.abs(np.concatenate([[0], cum[:-1]]) - f)))
     assert ks < areas.max() / areas.sum() + 0.05
 
@@ -67,7 +73,7 @@ def test_clumps_do_not_overlap_and_are_rigid_bodies(conc):
     pr = cKDTree(P).query_pairs(2 * r.max() + 0.25e-3, output_type="ndarray")
     other = cl[pr[:, 0]] != cl[pr[:, 1]]
     gap = np.hypot(*(P[pr[other, 0]] - P[pr[other, 1]]).T) - r[pr[other, 0]] - r[pr[other, 1]]
-    assert np.all(gap >= 0.25e-3 * (1 - 1e-9))          # one ITZ disc between any two clumps
+    assert np.all(gap >= 0.25e-3 * (1 - 1e-9))  # one ITZ disc between any two clumps
 
 
 def test_filled_aggregates_are_solid(conc):
@@ -76,7 +82,7 @@ def test_filled_aggregates_are_solid(conc):
     filled = 0
     for k in np.unique(conc.clump[conc.clump >= 0]):
         m = conc.clump == k
-        if m.sum() <= 12:                                    # the paper's 12-disc clump: not filled
+        if m.sum() <= 12:  # the paper's 12-disc clump: not filled
             continue
         filled += 1
         cov = raster(conc.x[m], conc.y[m], conc.r[m], SIDE, N)
@@ -93,7 +99,7 @@ def regions(conc):
     inside = raster(conc.x[a], conc.y[a], conc.r[a], SIDE, N)
     free = ~raster(conc.x[a], conc.y[a], conc.r[a] + W_ITZ, SIDE, N)
     k = int(round(OPEN / (SIDE / N)))
-    yy, xx = np.mgrid[-k:k + 1, -k:k + 1]
+    yy, xx = np.mgrid[-k : k + 1, -k : k + 1]
     disc = xx * xx + yy * yy <= k * k
     mortar = binary_dilation(binary_erosion(free, structure=disc, border_value=1), structure=disc) & free
     return inside, mortar, ~inside & ~mortar
@@ -133,7 +139,7 @@ def test_mortar_discs_lie_in_the_mortar_region_at_their_size(conc, masks):
     assert np.all(distance_to(inside | itz, c) >= 0.25 * conc.r[mo] - 0.5 * SIDE / N)
     d = 2 * conc.r[mo]
     assert d.min() >= 0.25e-3 * (1 - 1e-12) and d.max() <= 0.75e-3 * (1 + 1e-12)
-    assert d.min() < 0.27e-3 and d.max() > 0.73e-3          # the whole range is drawn
+    assert d.min() < 0.27e-3 and d.max() > 0.73e-3  # the whole range is drawn
 
 
 def test_mortar_and_itz_porosity(conc, masks):
@@ -157,9 +163,17 @@ def test_close_aggregates_reach_the_porosity():
 def test_concrete_specimen_deterministic_by_seed():
     """The whole concrete specimen (aggregates, ITZ, mortar): one seed gives the same fingerprint
     twice, another seed another one."""
+
     def make(seed):
-        return fingerprint(generate_specimen("concrete", seed=seed, width=0.016, height=0.016,
-                                             grading=GradingConfig(d_min=2e-3, d_max=5e-3, fraction=0.35)))
+        return fingerprint(
+            generate_specimen(
+                "concrete",
+                seed=seed,
+                width=0.016,
+                height=0.016,
+                grading=GradingConfig(d_min=2e-3, d_max=5e-3, fraction=0.35),
+            )
+        )
 
     a = make(3)
     assert a == make(3) and a != make(4)
@@ -167,7 +181,8 @@ def test_concrete_specimen_deterministic_by_seed():
 
 def test_a_fraction_the_box_cannot_hold_names_the_key():
     with pytest.raises(ConfigError, match="specimen.grading.fraction"):
-        generate_specimen("concrete", seed=1, width=0.012, height=0.012,
-                          grading=GradingConfig(d_min=3e-3, d_max=8e-3, fraction=0.7))
+        generate_specimen(
+            "concrete", seed=1, width=0.012, height=0.012, grading=GradingConfig(d_min=3e-3, d_max=8e-3, fraction=0.7)
+        )
     with pytest.raises(ConfigError, match="specimen.grading.d_max"):
         generate_specimen("concrete", seed=1, width=0.01, height=0.01, grading=GradingConfig(d_max=16e-3))

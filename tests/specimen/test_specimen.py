@@ -163,7 +163,7 @@ def scalable():
 def test_scalable_generator_porosity_box_and_sizes(scalable):
     p, side = scalable
     assert p.info["generator"] == "scalable" and p.n == 3000
-    assert measure_porosity(p, cells=1500) == pytest.approx(0.05, abs=0.005)   # independent raster
+    assert measure_porosity(p, cells=1500) == pytest.approx(0.05, abs=0.005)  # independent raster
     assert np.all(p.x - p.r >= -1e-12) and np.all(p.x + p.r <= side + 1e-12)
     assert np.all(p.y - p.r >= -1e-12) and np.all(p.y + p.r <= side + 1e-12)
     g = p.info["growth_factor"]
@@ -199,23 +199,27 @@ def test_csv_round_trip_exact(specs, tmp_path):
         for f in ("x", "y", "r", "phase", "clump"):
             assert np.array_equal(getattr(p, f), getattr(q, f)), f
         assert q.phase.dtype == np.int32 and q.clump.dtype == np.int32
-        assert (q.width, q.height) == (W, H)          # bounding box rounded out to 0.1 mm
+        assert (q.width, q.height) == (W, H)  # bounding box rounded out to 0.1 mm
         assert load_csv(path, width=0.02, height=0.03).width == 0.02
     # a loaded ITZ specimen (no info) rebuilds its regions from the phases
     for region in (itz_region, mortar_region):
         assert measure_porosity(q, region_mask=region(q)) == pytest.approx(
-            measure_porosity(p, region_mask=region(p)), abs=1e-4)
+            measure_porosity(p, region_mask=region(p)), abs=1e-4
+        )
 
 
-@pytest.mark.parametrize("body,match", [
-    ("x,y,phase,clump\n1e-3,1e-3,0,-1\n", r"line 1.*'r'"),
-    ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,abc,2e-4,0,-1\n", r"line 3.*'y'.*abc"),
-    ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,1e-3,0,0,-1\n", r"line 3.*'r'"),
-    ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,1e-3,-2e-4,0,-1\n", r"line 3.*'r'"),
-    ("x,y,r,phase,clump\nnan,1e-3,2e-4,0,-1\n", r"line 2.*'x'"),
-    ("x,y,r,phase,clump\n1e-3,1e-3,2e-4\n", r"line 2.*'phase'"),
-    ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,7,-1\n", r"line 2.*'phase'"),
-])
+@pytest.mark.parametrize(
+    "body,match",
+    [
+        ("x,y,phase,clump\n1e-3,1e-3,0,-1\n", r"line 1.*'r'"),
+        ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,abc,2e-4,0,-1\n", r"line 3.*'y'.*abc"),
+        ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,1e-3,0,0,-1\n", r"line 3.*'r'"),
+        ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,0,-1\n1e-3,1e-3,-2e-4,0,-1\n", r"line 3.*'r'"),
+        ("x,y,r,phase,clump\nnan,1e-3,2e-4,0,-1\n", r"line 2.*'x'"),
+        ("x,y,r,phase,clump\n1e-3,1e-3,2e-4\n", r"line 2.*'phase'"),
+        ("x,y,r,phase,clump\n1e-3,1e-3,2e-4,7,-1\n", r"line 2.*'phase'"),
+    ],
+)
 def test_load_csv_errors_name_file_line_column(tmp_path, body, match):
     path = tmp_path / "bad_specimen.csv"
     path.write_text(body)
@@ -234,7 +238,7 @@ def test_aggregate_clump(specs, name):
     cx, cy = np.average(p.x[agg], weights=w), np.average(p.y[agg], weights=w)
     assert abs(cx - W / 2) < 1e-6 and abs(cy - H / 2) < 1e-6
     ext = [np.max(c + p.r[agg]) - np.min(c - p.r[agg]) for c in (p.x[agg], p.y[agg])]
-    assert 2.0e-3 < min(ext) and max(ext) <= 3.0e-3 + 1e-12   # non-spherical, ~3 mm across
+    assert 2.0e-3 < min(ext) and max(ext) <= 3.0e-3 + 1e-12  # non-spherical, ~3 mm across
     # overlapping members: the union is one connected blob (each member touches another)
     d = np.hypot(p.x[agg][:, None] - p.x[agg], p.y[agg][:, None] - p.y[agg])
     np.fill_diagonal(d, np.inf)
@@ -256,7 +260,7 @@ def test_itz_discs(specs):
     # inside the annulus (its soft outer wall lets discs poke out a little: < 0.25 R_itz)
     assert np.all(da > 0) and np.all(da + p.r[itz] <= w + 0.25 * ri)
     mor = p.phase == PHASE_MORTAR
-    assert np.all(outline_distance(p, p.x[mor], p.y[mor]) > w)       # mortar centres outside
+    assert np.all(outline_distance(p, p.x[mor], p.y[mor]) > w)  # mortar centres outside
     assert p.info["n_mortar"] == mor.sum() and p.info["n_itz"] == itz.sum()
 
 
@@ -271,11 +275,11 @@ def test_mortar_diameters_scaled_by_growth_factor(specs, name):
     assert d.min() < lo * 1.03 and d.max() > hi * 0.97
     assert p.info["d_mortar_min"] == d.min() and p.info["d_mortar_max"] == d.max()
     assert abs(np.mean(d) - 0.5e-3 * g) < 0.03e-3
-    if name != "mortar20":      # dense: grown radii, overlaps and a well-connected network
+    if name != "mortar20":  # dense: grown radii, overlaps and a well-connected network
         assert 1.03 < g < 1.25
         assert p.info["coordination_mortar"] > 4.5
         assert 0.08 < p.info["mean_overlap_over_R_mortar"] < 0.25
-    else:                       # 20 % with 400 discs is below jamming: shrunk, near-contacts
+    else:  # 20 % with 400 discs is below jamming: shrunk, near-contacts
         assert g < 1.0 and p.info["coordination_near"] > 2.5
 
 
@@ -298,7 +302,7 @@ def test_discs_inside_box_with_flat_faces(specs, name):
 
 def test_generation_time(specs):
     for name, (_, cpu) in specs.items():
-        assert cpu < 15.0, (name, cpu)      # target < 5 s; generous against a busy machine
+        assert cpu < 15.0, (name, cpu)  # target < 5 s; generous against a busy machine
 
 
 def test_same_specimen_whatever_the_blas_threads():
@@ -312,9 +316,11 @@ def test_same_specimen_whatever_the_blas_threads():
 
     from dempore_warp import blas
 
-    code = ("import numpy as np; from dempore_warp.specimen import generate_specimen; "
-            "p = generate_specimen('mortar', seed=1); "
-            "print(repr(np.round(np.concatenate([p.x, p.y, p.r]), 15).tolist()))")
+    code = (
+        "import numpy as np; from dempore_warp.specimen import generate_specimen; "
+        "p = generate_specimen('mortar', seed=1); "
+        "print(repr(np.round(np.concatenate([p.x, p.y, p.r]), 15).tolist()))"
+    )
     env = dict(os.environ, OPENBLAS_NUM_THREADS="2")
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
     two = np.array(eval(out.stdout.strip().splitlines()[-1]))
@@ -330,23 +336,23 @@ def test_fingerprint_tells_packings_apart_and_survives_a_csv_round_trip(specs, t
     p = specs["itz"][0]
     save_csv(p, tmp_path / "itz.csv")
     assert fingerprint(load_csv(tmp_path / "itz.csv")) == fingerprint(p)
-    assert fingerprint(generate_specimen("itz", seed=1)) == fingerprint(p)       # same seed, same kernels
+    assert fingerprint(generate_specimen("itz", seed=1)) == fingerprint(p)  # same seed, same kernels
     r1 = p.r.copy()
-    r1[0] = np.nextafter(r1[0], 1.0)                                             # one ULP of one radius
+    r1[0] = np.nextafter(r1[0], 1.0)  # one ULP of one radius
     c1 = p.clump.copy()
     c1[0] += 1
-    for field, arr in (("r", r1), ("clump", c1), ("x", p.x[::-1].copy())):      # x: the same values, reordered
+    for field, arr in (("r", r1), ("clump", c1), ("x", p.x[::-1].copy())):  # x: the same values, reordered
         q = Packing(**{k: getattr(p, k) for k in ("x", "y", "r", "phase", "clump", "width", "height")})
         setattr(q, field, arr)
         assert fingerprint(q) != fingerprint(p), field
     q = Packing(p.x, p.y, p.r, p.phase, p.clump, p.width + 1e-3, p.height)
     assert fingerprint(q) != fingerprint(p)
     assert len(fingerprint(p)) == 16 and int(fingerprint(p), 16) >= 0
-    assert "OpenBLAS" in p.info["blas"] or p.info["blas"] == ""               # the kernels it was relaxed with
+    assert "OpenBLAS" in p.info["blas"] or p.info["blas"] == ""  # the kernels it was relaxed with
 
 
 SHIPPED = Path(__file__).resolve().parents[2] / "configs" / "specimens"
-SHIPPED_KERNELS = "SkylakeX"   # the OpenBLAS kernel set the shipped packings were generated with
+SHIPPED_KERNELS = "SkylakeX"  # the OpenBLAS kernel set the shipped packings were generated with
 
 
 @pytest.mark.parametrize("name,kind", [("mortar5", "mortar"), ("aggregate", "aggregate"), ("itz", "itz")])
@@ -357,7 +363,7 @@ def test_shipped_packings_are_the_generators_seed_1(specs, name, kind):
     (docs/reproducibility.md), which the file exists to avoid, and only its geometry is checked."""
     q = load_csv(SHIPPED / f"{kind}_seed1.csv")
     p = specs[name][0]
-    assert (q.width, q.height) == (W, H) and abs(q.n - p.n) <= 0.02 * p.n    # (the ITZ disc count is searched)
+    assert (q.width, q.height) == (W, H) and abs(q.n - p.n) <= 0.02 * p.n  # (the ITZ disc count is searched)
     assert sorted(set(q.phase.tolist())) == sorted(set(p.phase.tolist()))
     assert np.all(q.x - q.r >= -1e-12) and np.all(q.x + q.r <= W + 1e-12)
     assert measure_porosity(q, region_mask=mortar_region(q)) == pytest.approx(0.05, abs=0.005)

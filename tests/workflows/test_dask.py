@@ -16,17 +16,33 @@ from dempore_warp.sweep import sweep  # noqa: E402
 ROOT = Path(__file__).resolve().parents[2]
 CONFIGS = ROOT / "configs"
 QUIET = lambda *a, **k: None  # noqa: E731
-UNIAXIAL = ["specimen.n_spheres=40", "specimen.width=2.5e-3", "specimen.height=2.5e-3", "dem.dt=2.5e-8",
-            "uniaxial.strain_rate=10", "uniaxial.record_every=100", "uniaxial.max_strain=0.02"]
-CAPILLARY = ["specimen.n_spheres=60", "specimen.width=3e-3", "specimen.height=3e-3", "output.vtk=false",
-             "output.figures=false", "capillary.sorptivity_test=false", "capillary.duration=1", "capillary.samples=4",
-             "capillary.map_times=[1]"]
+UNIAXIAL = [
+    "specimen.n_spheres=40",
+    "specimen.width=2.5e-3",
+    "specimen.height=2.5e-3",
+    "dem.dt=2.5e-8",
+    "uniaxial.strain_rate=10",
+    "uniaxial.record_every=100",
+    "uniaxial.max_strain=0.02",
+]
+CAPILLARY = [
+    "specimen.n_spheres=60",
+    "specimen.width=3e-3",
+    "specimen.height=3e-3",
+    "output.vtk=false",
+    "output.figures=false",
+    "capillary.sorptivity_test=false",
+    "capillary.duration=1",
+    "capillary.samples=4",
+    "capillary.map_times=[1]",
+]
 
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1",
-                                       dashboard_address=None)
+    cluster = distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    )
     c = distributed.Client(cluster)
     yield c
     c.close()
@@ -46,8 +62,17 @@ def _results(path):
 def test_uniaxial_sweep_batches_on_the_cluster_are_the_local_ones(client, tmp_path):
     """Two batched models (one a value of specimen.porosity, a key a batch may vary: --batch 1)
     as two Dask tasks, through the CLI and the scheduler's address: the same sweep.json."""
-    args = ["sweep", str(CONFIGS / "uniaxial_mortar.yaml"), "--seeds", "1", "--param", "specimen.porosity=0.05,0.1",
-            "--batch", "1", "--quiet"] + _sets(UNIAXIAL)
+    args = [
+        "sweep",
+        str(CONFIGS / "uniaxial_mortar.yaml"),
+        "--seeds",
+        "1",
+        "--param",
+        "specimen.porosity=0.05,0.1",
+        "--batch",
+        "1",
+        "--quiet",
+    ] + _sets(UNIAXIAL)
     assert main(args + ["--out", str(tmp_path / "here")]) == 0
     assert main(args + ["--out", str(tmp_path / "dask"), "--scheduler", client.scheduler.address]) == 0
     here, there = _results(tmp_path / "here" / "sweep.json"), _results(tmp_path / "dask" / "sweep.json")
@@ -74,14 +99,26 @@ def test_capillary_sweep_runs_one_task_a_value(client, tmp_path):
     assert there["runs"] == here["runs"] and there["stats"] == here["stats"]
     for d in ("here", "dask"):
         assert sorted(p.name for p in (tmp_path / d / "runs").iterdir()) == [
-            "specimen.porosity=0.05_seed1", "specimen.porosity=0.05_seed2",
-            "specimen.porosity=0.1_seed1", "specimen.porosity=0.1_seed2"]
+            "specimen.porosity=0.05_seed1",
+            "specimen.porosity=0.05_seed2",
+            "specimen.porosity=0.1_seed1",
+            "specimen.porosity=0.1_seed2",
+        ]
     for run in here["runs"]:
-        s = json.loads((tmp_path / "dask" / "runs" / f"specimen.porosity={run['specimen.porosity']:g}_seed{run['seed']}"
-                        / "summary.json").read_text())
+        s = json.loads(
+            (
+                tmp_path
+                / "dask"
+                / "runs"
+                / f"specimen.porosity={run['specimen.porosity']:g}_seed{run['seed']}"
+                / "summary.json"
+            ).read_text()
+        )
         assert s["absorbed_final_mm"] == run["absorbed_final_mm"] and s["porosity"] == run["porosity"]
     for st in here["stats"]:
-        a = np.array([r["absorbed_final_mm"] for r in here["runs"] if r["specimen.porosity"] == st["specimen.porosity"]])
+        a = np.array(
+            [r["absorbed_final_mm"] for r in here["runs"] if r["specimen.porosity"] == st["specimen.porosity"]]
+        )
         assert st["absorbed_final_mm_mean"] == pytest.approx(a.mean(), rel=1e-12)
         assert st["absorbed_final_mm_std"] == pytest.approx(a.std(ddof=1), rel=1e-12)
     # more pore space, more liquid taken up in the same time
@@ -91,13 +128,32 @@ def test_capillary_sweep_runs_one_task_a_value(client, tmp_path):
 def test_suite_on_the_cluster_writes_the_local_summary(client, tmp_path):
     """A suite's scene's variants as Dask tasks (the scheduler given by the suite's
     ``scheduler:`` key): the same suite_summary.json tables and run summaries."""
-    tiny = {"specimen.n_spheres": 60, "specimen.width": 3e-3, "specimen.height": 3e-3,
-            "capillary.sorptivity_test": False, "capillary.duration": 1.0, "capillary.samples": 4,
-            "capillary.map_times": [1.0], "output.vtk": False, "output.figures": False}
-    suite = {"suite": "tiny",
-             "scenes": [{"name": "gas", "target": "T13", "config": str(CONFIGS / "capillary_mortar.yaml"), "set": tiny,
-                         "variants": [{"label": "3 %", "set": {"capillary.initial_saturation": 0.97}},
-                                      {"label": "30 %", "set": {"capillary.initial_saturation": 0.7}}]}]}
+    tiny = {
+        "specimen.n_spheres": 60,
+        "specimen.width": 3e-3,
+        "specimen.height": 3e-3,
+        "capillary.sorptivity_test": False,
+        "capillary.duration": 1.0,
+        "capillary.samples": 4,
+        "capillary.map_times": [1.0],
+        "output.vtk": False,
+        "output.figures": False,
+    }
+    suite = {
+        "suite": "tiny",
+        "scenes": [
+            {
+                "name": "gas",
+                "target": "T13",
+                "config": str(CONFIGS / "capillary_mortar.yaml"),
+                "set": tiny,
+                "variants": [
+                    {"label": "3 %", "set": {"capillary.initial_saturation": 0.97}},
+                    {"label": "30 %", "set": {"capillary.initial_saturation": 0.7}},
+                ],
+            }
+        ],
+    }
     here_yaml, dask_yaml = tmp_path / "here.yaml", tmp_path / "dask.yaml"
     here_yaml.write_text(yaml.safe_dump(suite))
     dask_yaml.write_text(yaml.safe_dump({**suite, "scheduler": client.scheduler.address}))

@@ -11,8 +11,9 @@ def _cfg(test, porosity=0.05, prefactor=1.0):
 
 def test_t5_reason_states_this_runs_growth_of_kappa_with_ch():
     kappa = {1.0: 2e-16, 6.0: 5e-16, 20.0: 8e-16}
-    results = [(_cfg("permeability", 0.2),
-                {"permeability_m2": [{"ch": ch, "permeability_m2": k} for ch, k in kappa.items()]})]
+    results = [
+        (_cfg("permeability", 0.2), {"permeability_m2": [{"ch": ch, "permeability_m2": k} for ch, k in kappa.items()]})
+    ]
     text = why("T5", results)
     assert "2.5x to ch = 6" in text and "4x to ch = 20" in text
 

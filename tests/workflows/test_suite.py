@@ -8,18 +8,35 @@ import yaml
 
 from dempore_warp.cli import main
 
-TINY = {"specimen.n_spheres": 80, "specimen.width": 4e-3, "specimen.height": 4e-3, "capillary.sorptivity_test": False,
-        "capillary.duration": 2.0, "capillary.samples": 6, "capillary.map_times": [2.0], "output.vtk": False}
+TINY = {
+    "specimen.n_spheres": 80,
+    "specimen.width": 4e-3,
+    "specimen.height": 4e-3,
+    "capillary.sorptivity_test": False,
+    "capillary.duration": 2.0,
+    "capillary.samples": 6,
+    "capillary.map_times": [2.0],
+    "output.vtk": False,
+}
 
 
 def test_suite_runs_cases_and_scenes_and_writes_the_report(tmp_path):
     suite = {
         "suite": "tiny",
         "cases": [{"config": "capillary_mortar.yaml", "set": TINY}],
-        "scenes": [{"name": "gas", "target": "T13", "config": "capillary_mortar.yaml", "set": TINY,
-                    "expect": {"metric": "absorbed_final_mm", "increasing": ["3 %", "30 %"]},
-                    "variants": [{"label": "3 %", "set": {"capillary.initial_saturation": 0.97}},
-                                 {"label": "30 %", "set": {"capillary.initial_saturation": 0.7}}]}],
+        "scenes": [
+            {
+                "name": "gas",
+                "target": "T13",
+                "config": "capillary_mortar.yaml",
+                "set": TINY,
+                "expect": {"metric": "absorbed_final_mm", "increasing": ["3 %", "30 %"]},
+                "variants": [
+                    {"label": "3 %", "set": {"capillary.initial_saturation": 0.97}},
+                    {"label": "30 %", "set": {"capillary.initial_saturation": 0.7}},
+                ],
+            }
+        ],
     }
     from pathlib import Path
 
@@ -43,7 +60,9 @@ def test_suite_runs_cases_and_scenes_and_writes_the_report(tmp_path):
     t13 = next(r for r in rows if r["target"] == "T13")
     assert t13["measured"] == f"{a[0]:.4g}, {a[1]:.4g}" and t13["met"] == "yes"
     t10 = next(r for r in rows if r["target"] == "T10")
-    assert t10["measured"] == f"{s['pc_max_Pa'] / 1e6:.4g} MPa" and t10["met"] == _band_met(s["pc_max_Pa"], 3.06e6, 4.14e6)
+    assert t10["measured"] == f"{s['pc_max_Pa'] / 1e6:.4g} MPa" and t10["met"] == _band_met(
+        s["pc_max_Pa"], 3.06e6, 4.14e6
+    )
     # the same suite in two worker processes: the same numbers, the same report rows
     out2 = tmp_path / "out2"
     assert main(["run", str(path), "--out", str(out2), "--quiet", "--jobs", "2"]) == 0
@@ -73,11 +92,23 @@ def test_report_flags_a_permeability_run_that_never_got_steady(tmp_path):
 
     cfg = load_config(Path(__file__).resolve().parents[2] / "configs" / "permeability_p20.yaml")
     cfg.output.dir = str(tmp_path / "permeability_p20")  # where the suite puts a case (its figures)
-    runs = [{"ch": 1.0, "permeability_m2": 1.6e-16, "steady": True},
-            {"ch": 20.0, "permeability_m2": 4e-13, "steady": False, "simulated_time_s": 10.0,
-             "inflow_kg_per_s": 5.1e-7, "outflow_kg_per_s": -3.8e-7}]
-    summary = {"test": "permeability", "status": "completed", "runs": runs,
-               "permeability_m2": [{k: r[k] for k in ("ch", "permeability_m2")} for r in runs]}
+    runs = [
+        {"ch": 1.0, "permeability_m2": 1.6e-16, "steady": True},
+        {
+            "ch": 20.0,
+            "permeability_m2": 4e-13,
+            "steady": False,
+            "simulated_time_s": 10.0,
+            "inflow_kg_per_s": 5.1e-7,
+            "outflow_kg_per_s": -3.8e-7,
+        },
+    ]
+    summary = {
+        "test": "permeability",
+        "status": "completed",
+        "runs": runs,
+        "permeability_m2": [{k: r[k] for k in ("ch", "permeability_m2")} for r in runs],
+    }
     path = tmp_path / "report.md"
     write_report(path, [(cfg, summary)], [], 1.0)
     rows = [line for line in path.read_text().splitlines() if line.startswith("| T5")]
@@ -110,8 +141,15 @@ def test_the_paper_scenes_check_orders_their_own_variants_on_a_reported_metric()
     assert targets == {"T12", "T13", "T14"}
 
 
-SMALL_UNIAXIAL = {"specimen.n_spheres": 60, "specimen.width": 3e-3, "specimen.height": 3e-3, "dem.dt": 2.5e-8,
-                  "uniaxial.strain_rate": 5.0, "uniaxial.record_every": 100, "output.figures": False}
+SMALL_UNIAXIAL = {
+    "specimen.n_spheres": 60,
+    "specimen.width": 3e-3,
+    "specimen.height": 3e-3,
+    "dem.dt": 2.5e-8,
+    "uniaxial.strain_rate": 5.0,
+    "uniaxial.record_every": 100,
+    "output.figures": False,
+}
 
 
 def test_a_uniaxial_case_with_seeds_reports_the_seed_mean(tmp_path):
@@ -121,8 +159,10 @@ def test_a_uniaxial_case_with_seeds_reports_the_seed_mean(tmp_path):
     import pytest
 
     cfg_dir = Path(__file__).resolve().parents[2] / "configs"
-    suite = {"suite": "seeds", "cases": [{"config": str(cfg_dir / "uniaxial_mortar.yaml"), "set": SMALL_UNIAXIAL,
-                                          "seeds": "1-3"}]}
+    suite = {
+        "suite": "seeds",
+        "cases": [{"config": str(cfg_dir / "uniaxial_mortar.yaml"), "set": SMALL_UNIAXIAL, "seeds": "1-3"}],
+    }
     path = tmp_path / "suite.yaml"
     path.write_text(yaml.safe_dump(suite))
     out = tmp_path / "out"
@@ -161,14 +201,24 @@ def test_t2_follows_the_seed_means_not_seed_1():
 
     def case(one, peaks):
         mean, sd = float(np.mean(peaks)), float(np.std(peaks, ddof=1))
-        return {"peak_stress_Pa": one, "seed": 1, "seed_sweep": {
-            "seeds": list(range(1, len(peaks) + 1)), "peak_stress_Pa": peaks, "peak_stress_mean_Pa": mean,
-            "peak_stress_std_Pa": sd}}
+        return {
+            "peak_stress_Pa": one,
+            "seed": 1,
+            "seed_sweep": {
+                "seeds": list(range(1, len(peaks) + 1)),
+                "peak_stress_Pa": peaks,
+                "peak_stress_mean_Pa": mean,
+                "peak_stress_std_Pa": sd,
+            },
+        }
 
     import numpy as np
 
-    uni = {"mortar": case(70e6, [70e6, 50e6, 56e6]), "aggregate": case(60e6, [60e6, 62e6, 58e6]),
-           "itz": case(50e6, [50e6, 52e6, 54e6])}
+    uni = {
+        "mortar": case(70e6, [70e6, 50e6, 56e6]),
+        "aggregate": case(60e6, [60e6, 62e6, 58e6]),
+        "itz": case(50e6, [50e6, 52e6, 54e6]),
+    }
     rows = strength_rows(uni)
     t2 = next(r for r in rows if r[0] == "T2")
     assert t2[1] == "strength order (mean of 3 seeds)"
@@ -185,8 +235,10 @@ def test_a_repeated_run_is_computed_once_and_its_folder_shared(tmp_path):
     from dempore_warp.suite import _first_alike, _share_alike
 
     cfg_dir = Path(__file__).resolve().parents[2] / "configs"
-    cfgs = [load_config(cfg_dir / "capillary_mortar.yaml", overrides=[f"capillary.initial_saturation={s}"])
-            for s in (0.97, 0.90, 0.97)]
+    cfgs = [
+        load_config(cfg_dir / "capillary_mortar.yaml", overrides=[f"capillary.initial_saturation={s}"])
+        for s in (0.97, 0.90, 0.97)
+    ]
     for k, c in enumerate(cfgs):
         c.output.dir = str(tmp_path / f"run{k}")
     jobs = [(c, f"job {k}", None) for k, c in enumerate(cfgs)] + [(cfgs[0], "job 0 seeds", [1, 2])]
