@@ -18,7 +18,7 @@ from scipy.sparse.linalg import spsolve
 
 from dempore_warp import scene
 from dempore_warp.config import Config, load_config
-from dempore_warp.driver import make_packing, run_depth
+from dempore_warp.scene import make_packing, run_depth
 from dempore_warp.network import build_network, hydraulic_conductance
 
 MU, RHO, DP = 1.002e-3, 998.3, 3.0e6  # the permeability test's viscosity, density and pressure drop

@@ -219,7 +219,7 @@ def test_effective_stress_is_the_contact_stress_minus_the_mean_pore_pressure():
     the aperture law's h at it (network.virtual_aperture, the law's public form)."""
     from dempore_warp.config import load_config
     from dempore_warp.coupling.geometry import ContactTable, skeleton_network
-    from dempore_warp.driver import make_packing, network_params, run_depth
+    from dempore_warp.scene import make_packing, network_params, run_depth
     from dempore_warp.network import virtual_aperture
 
     cfg = load_config(
