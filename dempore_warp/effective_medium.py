@@ -33,9 +33,8 @@ sealed clumps: network.aggregate sealed), the ITZ (phi_i, permeability k_i) and 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial import cKDTree
 
-from .packer import covered
+from .packer import covered, nearest_surface
 
 PHASE_MORTAR, PHASE_AGGREGATE, PHASE_ITZ = 0, 1, 2  # specimen.py's phase codes
 
@@ -58,11 +57,8 @@ def phase_areas(packing, cells=1000):
     X, Y = np.meshgrid(gx, gy)
     q = np.column_stack([X.ravel(), Y.ravel()])[~inside]
     mat = ~agg
-    xy, r, ph = np.column_stack([p.x[mat], p.y[mat]]), p.r[mat], p.phase[mat]
-    k = min(12, len(r))
-    dist, idx = cKDTree(xy).query(q, k=k)
-    dist, idx = dist.reshape(len(q), k), idx.reshape(len(q), k)
-    near = idx[np.arange(len(q)), np.argmin(dist - r[idx], axis=1)]
+    _, near = nearest_surface(q[:, 0], q[:, 1], p.x[mat], p.y[mat], p.r[mat])
+    ph = p.phase[mat]
     n = nx * ny
     n_itz = int(np.sum(ph[near] == PHASE_ITZ))
     f = float(inside.mean())

@@ -42,8 +42,8 @@ ITZ_WALL = 0.75  # ... an ITZ centre this many radii inside the ITZ region (the 
 def covered(x, y, r, width, height, nx, ny, chunk_cells=4_000_000):
     """Boolean (ny, nx) raster [iy, ix]: cell centre inside the union of the discs.
 
-    The same test as specimen._covered, cell by cell ((gy - y)^2 + (gx - x)^2 <= r^2 on the
-    same cell centres and index ranges), stamped for many discs at once."""
+    The test of one disc at a time, (gy - y)^2 + (gx - x)^2 <= r^2 on the cell centres of its
+    index ranges, stamped for many discs at once."""
     x, y, r = (np.asarray(v, dtype=np.float64) for v in (x, y, r))
     dx, dy = width / nx, height / ny
     gx, gy = (np.arange(nx) + 0.5) * dx, (np.arange(ny) + 0.5) * dy
@@ -70,6 +70,38 @@ def covered(x, y, r, width, height, nx, ny, chunk_cells=4_000_000):
         hit = inside & (ddy + ddx <= (r[k] * r[k])[:, None, None])
         cov[(jj * nx + ii)[hit]] = True
     return cov.reshape(ny, nx)
+
+
+def nearest_surface(px, py, ax, ay, ar, nearest=32, chunk=65536):
+    """(distance, index): for each point (px, py) min_k(|p - c_k| - r_k) over the discs (ax, ay,
+    ar), negative inside one, and the disc k that gives it.
+
+    Each point's minimum runs over its ``nearest`` closest centres (a k-d tree): a disc farther
+    than the last of them, at distance >= D, can only win where D - max r < the minimum found, and
+    only such points scan every centre within (minimum + max r). The terms are those of the
+    direct loop over all discs, so the distance is the same bit for bit, in O(points log discs)."""
+    ax, ay, ar = (np.asarray(v, dtype=np.float64) for v in (ax, ay, ar))
+    px, py = np.asarray(px, dtype=np.float64).ravel(), np.asarray(py, dtype=np.float64).ravel()
+    k = min(int(nearest), len(ax))
+    tree, r_max = cKDTree(np.column_stack([ax, ay])), float(ar.max())
+    d, which = np.empty(px.shape), np.empty(px.shape, dtype=np.intp)
+    for a in range(0, len(px), chunk):
+        qx, qy = px[a : a + chunk], py[a : a + chunk]
+        dist, idx = tree.query(np.column_stack([qx, qy]), k=k)
+        dist, idx = dist.reshape(len(qx), k), idx.reshape(len(qx), k)
+        terms = np.hypot(qx[:, None] - ax[idx], qy[:, None] - ay[idx]) - ar[idx]
+        best = np.argmin(terms, axis=1)
+        dc, wc = terms[np.arange(len(qx)), best], idx[np.arange(len(qx)), best]
+        far = np.nonzero(dist[:, -1] - r_max <= dc)[0] if k < len(ax) else []  # a disc beyond may win
+        if len(far):
+            for t, cand in zip(far, tree.query_ball_point(np.column_stack([qx[far], qy[far]]), dc[far] + r_max)):
+                c = np.asarray(cand, dtype=np.intp)
+                v = np.hypot(qx[t] - ax[c], qy[t] - ay[c]) - ar[c]
+                j = int(np.argmin(v))
+                if v[j] < dc[t]:
+                    dc[t], wc[t] = v[j], c[j]
+        d[a : a + chunk], which[a : a + chunk] = dc, wc
+    return d, which
 
 
 class Raster:

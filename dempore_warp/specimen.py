@@ -71,29 +71,13 @@ def _grid(width, height, cells):
     return ((np.arange(cells) + 0.5) * (width / cells), (np.arange(cells) + 0.5) * (height / cells))
 
 
-def _covered(x, y, r, width, height, cells):
-    """Boolean (cells, cells) raster [iy, ix]: cell centre inside the union of the discs."""
-    gx, gy = _grid(width, height, cells)
-    dx, dy = width / cells, height / cells
-    cov = np.zeros((cells, cells), dtype=bool)
-    for xi, yi, ri in zip(x, y, r):
-        i0, i1 = max(int((xi - ri) / dx - 0.5), 0), min(int((xi + ri) / dx + 0.5) + 1, cells)
-        j0, j1 = max(int((yi - ri) / dy - 0.5), 0), min(int((yi + ri) / dy + 0.5) + 1, cells)
-        if i0 >= i1 or j0 >= j1:
-            continue
-        ddx = (gx[i0:i1] - xi) ** 2
-        ddy = (gy[j0:j1] - yi) ** 2
-        cov[j0:j1, i0:i1] |= ddy[:, None] + ddx[None, :] <= ri * ri
-    return cov
-
-
 def measure_porosity(p: Packing, cells: int = 1000, region_mask=None) -> float:
     """2D void fraction on a cells x cells raster of cell centres (independent of the generator).
 
     region_mask: optional callable (X, Y) -> bool array (X, Y in metres, shape (cells, cells));
     the porosity is then the void fraction of the cells inside that region.
     """
-    cov = _covered(p.x, p.y, p.r, p.width, p.height, cells)
+    cov = packer.covered(p.x, p.y, p.r, p.width, p.height, cells, cells)
     if region_mask is None:
         return float(1.0 - cov.mean())
     gx, gy = _grid(p.width, p.height, cells)
@@ -104,36 +88,10 @@ def measure_porosity(p: Packing, cells: int = 1000, region_mask=None) -> float:
     return float(1.0 - cov[m].mean())
 
 
-def _outline_distance(X, Y, ax, ay, ar, nearest=32, chunk=65536):
+def _outline_distance(X, Y, ax, ay, ar):
     """min_k(|p - c_k| - r_k): distance from points to the union of discs (exact outside it,
-    negative inside). Same unit as the inputs.
-
-    Each point's minimum runs over its ``nearest`` closest centres (a k-d tree): a disc farther
-    than the last of them, at distance >= D, can only win where D - max r < the minimum found, and
-    only such points scan every centre within (minimum + max r). The terms are those of the
-    direct loop over all discs, so the result is the same bit for bit, in O(points log discs)
-    instead of O(points x discs) (a CSV concrete specimen has ~2e4 aggregate discs)."""
-    ax, ay, ar = (np.asarray(v, dtype=np.float64) for v in (ax, ay, ar))
-    shape = np.shape(X)
-    px, py = np.ravel(X).astype(np.float64), np.ravel(Y).astype(np.float64)
-    if len(ax) <= nearest:
-        d = np.full(px.shape, np.inf)
-        for cx, cy, cr in zip(ax, ay, ar):
-            d = np.minimum(d, np.hypot(px - cx, py - cy) - cr)
-        return d.reshape(shape)
-    tree, r_max = cKDTree(np.column_stack([ax, ay])), float(ar.max())
-    d = np.empty(px.shape)
-    for a in range(0, len(px), chunk):
-        qx, qy = px[a : a + chunk], py[a : a + chunk]
-        dist, idx = tree.query(np.column_stack([qx, qy]), k=nearest)
-        dc = (np.hypot(qx[:, None] - ax[idx], qy[:, None] - ay[idx]) - ar[idx]).min(axis=1)
-        far = np.nonzero(dist[:, -1] - r_max <= dc)[0]  # a disc beyond the nearest may still win
-        if len(far):
-            for t, cand in zip(far, tree.query_ball_point(np.column_stack([qx[far], qy[far]]), dc[far] + r_max)):
-                c = np.asarray(cand, dtype=np.intp)
-                dc[t] = min(dc[t], float((np.hypot(qx[t] - ax[c], qy[t] - ay[c]) - ar[c]).min()))
-        d[a : a + chunk] = dc
-    return d.reshape(shape)
+    negative inside), shaped as X. Same unit as the inputs (packer.nearest_surface)."""
+    return packer.nearest_surface(X, Y, ax, ay, ar)[0].reshape(np.shape(X))
 
 
 def _regions(p: Packing):
@@ -463,7 +421,7 @@ def generate_specimen(
 
         def itz_alone(n):
             xy, _ = _relax(pool[:n], np.full(n, ri), W, H, agg, np.full(n, -np.inf), np.full(n, w - ri), gtol=1e-4)
-            cov = _covered(xy[:, 0], xy[:, 1], np.full(n, ri), W, H, cells)
+            cov = packer.covered(xy[:, 0], xy[:, 1], np.full(n, ri), W, H, cells, cells)
             return (1.0 - cov[itz_mask].mean()) - itz_porosity
 
         n_i, _ = _secant(itz_alone, n_est, n_est + 8, 1e-3, 6, integer=True)
@@ -486,7 +444,7 @@ def generate_specimen(
             lo = np.concatenate([w + sh + g * r0 if kind == "itz" else np.full(n_m, -np.inf), np.full(n, -np.inf)])
             hi = np.concatenate([np.full(n_m, np.inf), np.full(n, w + sh - ri)])
             xy, it = _relax(xy, rr, W, H, agg, lo, hi, tick=tick if log is not None else None)
-            cov = _covered(xy[:, 0], xy[:, 1], rr, W, H, cells)
+            cov = packer.covered(xy[:, 0], xy[:, 1], rr, W, H, cells, cells)
             e_i = (1.0 - cov[itz_mask].mean()) - itz_porosity if kind == "itz" else 0.0
             state[(g, n, sh)] = (xy, (1.0 - cov[mort_mask].mean()) - porosity, e_i)
             progress(f"growth {g:.4g}, porosity {porosity + state[(g, n, sh)][1]:.4g}, {it} iterations")

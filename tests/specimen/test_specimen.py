@@ -179,9 +179,19 @@ def test_scalable_generator_is_deterministic(scalable):
 
 
 def test_packer_raster_matches_the_per_disc_raster():
-    """packer.covered (vectorised) against specimen._covered (one disc at a time): the same cells."""
+    """packer.covered (vectorised) against the raster stamped one disc at a time: the same cells."""
     from dempore_warp.packer import covered
-    from dempore_warp.specimen import _covered
+
+    def _covered(x, y, r, width, height, cells):
+        gx = gy = (np.arange(cells) + 0.5) * (width / cells)
+        dx = dy = width / cells
+        cov = np.zeros((cells, cells), dtype=bool)
+        for xi, yi, ri in zip(x, y, r):
+            i0, i1 = max(int((xi - ri) / dx - 0.5), 0), min(int((xi + ri) / dx + 0.5) + 1, cells)
+            j0, j1 = max(int((yi - ri) / dy - 0.5), 0), min(int((yi + ri) / dy + 0.5) + 1, cells)
+            if i0 < i1 and j0 < j1:
+                cov[j0:j1, i0:i1] |= (gy[j0:j1, None] - yi) ** 2 + (gx[None, i0:i1] - xi) ** 2 <= ri * ri
+        return cov
 
     rng = np.random.default_rng(3)
     x, y, r = rng.uniform(0, 10, 300), rng.uniform(0, 10, 300), rng.uniform(0.1, 1.2, 300)
