@@ -1,7 +1,9 @@
 """Where a graded concrete's implicit sorptivity step spends its time: for every trial step its dt,
 whether it was accepted, its Newton iterations, BiCGSTAB iterations, host-LU fallbacks and wall time,
-then the totals and the time in the device Newton's evaluations, linear solves and host-LU
-fallbacks (perf_counter around those methods; each reads back, so the device work is inside).
+then the totals, the BiCGSTAB iterations per Newton iteration before and after ``--split`` (simulated
+time, s: the wetting front forms in between), the time in the device Newton's evaluations, linear
+solves and host-LU fallbacks (perf_counter around those methods; each reads back, so the device work
+is inside), and the run's result (absorbed depth, mean saturation: to compare preconditioners).
 
     python bench/concrete_flow_steps.py --device cuda:0 --width 0.1 --duration 0.2
     python bench/concrete_flow_steps.py --device cpu --width 0.05 --duration 0.05
@@ -23,6 +25,7 @@ def main():
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--width", type=float, default=0.05, help="box side (m)")
     ap.add_argument("--duration", type=float, default=0.05, help="simulated time (s)")
+    ap.add_argument("--split", type=float, default=None, help="simulated time (s) of the before / after split")
     ap.add_argument("--set", action="append", default=[], help="config override KEY=VALUE")
     a = ap.parse_args()
     sets = {
@@ -65,6 +68,7 @@ def main():
             timers["host LU fallback"][0],
             time.perf_counter(),
         )
+        t_start = self.d.time
         ok = step(self, dt)
         rows.append(
             (
@@ -74,6 +78,7 @@ def main():
                 self.linear_iterations - l0,
                 timers["host LU fallback"][0] - f0,
                 time.perf_counter() - t0,
+                t_start,
             )
         )
         print(
@@ -95,8 +100,19 @@ def main():
         f"{steps:.1f} s ({len(rows)} trials, {sum(r[1] for r in rows)} accepted, t = {summary['simulated_time_s']:.4g} s)"
     )
     print(f"Newton {sum(r[2] for r in rows)}, BiCGSTAB {sum(r[3] for r in rows)}, host LU {sum(r[4] for r in rows)}")
+    split = a.duration / 10 if a.split is None else a.split
+    for name, part in (("before", [r for r in rows if r[6] < split]), ("after", [r for r in rows if r[6] >= split])):
+        nn, nl = sum(r[2] for r in part), sum(r[3] for r in part)
+        print(
+            f"{name} t = {split:.3g} s: {len(part)} trials, Newton {nn}, BiCGSTAB {nl} "
+            f"({nl / max(nn, 1):.1f} a Newton iteration), host LU {sum(r[4] for r in part)}, {sum(r[5] for r in part):.1f} s"
+        )
     for k, (n, t) in timers.items():
         print(f"  {k:32s} {n:6d} calls {t:8.2f} s")
+    print(
+        f"absorbed {summary['absorbed_final_mm']!r} mm, front {summary['front_final_mm']!r} mm, "
+        f"mean saturation {summary['mean_saturation_final']!r}"
+    )
 
 
 if __name__ == "__main__":

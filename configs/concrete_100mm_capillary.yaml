@@ -4,7 +4,7 @@
 # The calibration (ch from T6, the layer geometry from T4) is that of capillary_itz.yaml, left
 # unchanged: the aggregates are sealed barriers, the ITZ channels take network.itz_ch. Hall's
 # sorptivity S comes from the sorptivity stage on the same specimen (capillary.sorptivity_test).
-# About 1e5 VPs: the implicit flow's Newton runs on the device (AMG + BiCGSTAB). Every value is SI.
+# About 1e5 VPs: the implicit flow's Newton runs on the device (CPR + BiCGSTAB). Every value is SI.
 name: concrete_100mm_capillary
 test: capillary
 device: cuda:0
@@ -47,7 +47,8 @@ flow:
   dt_max: 0.1                 # studies/tradeoff: dt_max 1 s puts the time to full saturation 27 % late
   pc_prefactor: 0.50          # calibrated: S(mortar) = 0.405 mm/min^0.5 (T7)
   capillary_law: slit         # P_c = 2 sigma cos(theta) / h, the meniscus between the channel's plates
-  linear_solver: auto         # iterative (device Newton, AMG + BiCGSTAB) from 20000 VPs, else direct
+  linear_solver: auto         # iterative (device Newton, BiCGSTAB) from 20000 VPs, else direct
+  preconditioner: cpr         # pressure AMG + block Gauss-Seidel: half amg's BiCGSTAB iterations at the front (docs/numerics.md §4)
 sorptivity:                   # Hall's sorptivity stage: dry start, gas vented at the top
   initial_saturation: 0.0
   inlet_pressure: 1.4e5

@@ -2,7 +2,7 @@
 # concrete_100mm_uniaxial.yaml): dry specimen (gas at 0.1 MPa), liquid at 0.14 MPa along the bottom,
 # gas at 0.10 MPa on the top (gas escapes), sides sealed. The network, fluid and flow constants are
 # the calibrated ones of sorptivity_itz.yaml; the aggregates are sealed barriers, the ITZ channels
-# take network.itz_ch. About 1e5 VPs: the implicit flow's Newton runs on the device (AMG + BiCGSTAB).
+# take network.itz_ch. About 1e5 VPs: the implicit flow's Newton runs on the device (CPR + BiCGSTAB).
 # Duration: the absorbed depth i = front depth x porosity grows as S sqrt(t); with the mortar's
 # S = 0.405 mm/min^0.5 and the specimen's void fraction (about 0.10 of the box: ITZ 20 % of ~45 %,
 # mortar 5 % of ~10 %) the front needs t = (100 mm x 0.10 / 0.405)^2 = 610 min to reach the top
@@ -52,7 +52,8 @@ flow:
                               # with the front's depth (dx/dt = x / 2t), and the front is ~10 x deeper here
   pc_prefactor: 0.50          # calibrated: S(mortar) = 0.405 mm/min^0.5 (T7)
   capillary_law: slit         # P_c = 2 sigma cos(theta) / h, the meniscus between the channel's plates
-  linear_solver: auto         # iterative (device Newton, AMG + BiCGSTAB) from 20000 VPs, else direct
+  linear_solver: auto         # iterative (device Newton, BiCGSTAB) from 20000 VPs, else direct
+  preconditioner: cpr         # pressure AMG + block Gauss-Seidel: half amg's BiCGSTAB iterations at the front (docs/numerics.md §4)
 sorptivity:
   initial_saturation: 0.0
   inlet_pressure: 1.4e5

@@ -49,7 +49,8 @@ flow:
   dt_max: 1.0                 # as sorptivity_itz.yaml (the capillary stage's capillary.sorptivity_dt_max)
   pc_prefactor: 0.50          # calibrated: S(mortar) = 0.405 mm/min^0.5 (T7)
   capillary_law: slit         # P_c = 2 sigma cos(theta) / h, the meniscus between the channel's plates
-  linear_solver: auto         # iterative (device Newton, AMG + BiCGSTAB) from 20000 VPs, else direct
+  linear_solver: auto         # iterative (device Newton, BiCGSTAB) from 20000 VPs, else direct
+  preconditioner: cpr         # pressure AMG + block Gauss-Seidel: half amg's BiCGSTAB iterations at the front (docs/numerics.md §4)
 sorptivity:
   initial_saturation: 0.0
   inlet_pressure: 1.4e5

@@ -349,7 +349,9 @@ class FlowConfig:
     preconditioner: str = opt(
         "amg",
         "implicit, iterative: BiCGSTAB's preconditioner: amg (aggregation multigrid "
-        "V-cycle, ~5 iterations a Newton iteration) or jacobi (2 x 2 block Jacobi, ~70)",
+        "V-cycle, ~5 iterations a Newton iteration), cpr (AMG V-cycle on the decoupled pressure "
+        "equations, then block Gauss-Seidel: fewer iterations than amg at a wetting front) or "
+        "jacobi (2 x 2 block Jacobi, ~70)",
         choices=PRECONDITIONERS,
     )
     amg_precision: str = opt(

@@ -628,7 +628,7 @@ class ImplicitRunner:
     accepted / rejected steps so far; ``dt`` is the next trial step. Wet flags with hysteresis
     (module doc): a VP becomes wet at s >= s_wet and stays wet until s < s_dry.
     ``linear_solver``: "direct" (Newton on the host, sparse LU, this module), "iterative"
-    (Newton on the flow's device, BiCGSTAB with ``preconditioner`` amg or jacobi:
+    (Newton on the flow's device, BiCGSTAB with ``preconditioner`` amg, cpr or jacobi:
     newton_device.py; the step's
     undo, saturation check and wet flags then stay on the device too) or "auto"
     (``pick_linear_solver``).

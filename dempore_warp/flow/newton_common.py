@@ -36,7 +36,7 @@ ROUNDOFF = 64.0 * np.finfo(np.float64).eps  # relative round-off of a residual's
 STALL_WINDOW, STALL_TOL = 3, 100.0  # accept a residual <= 100 x tol that has not halved in 3 iterations
 MAX_NEWTON = 25  # Newton iterations of a step (implicit.py's doc; config flow.max_newton has the same default)
 PREDICTORS = ("auto", "none", "linear")  # Newton's first pressure (implicit.pick_predictor)
-PRECONDITIONERS = ("amg", "jacobi")  # BiCGSTAB's preconditioner (newton_device.py)
+PRECONDITIONERS = ("amg", "jacobi", "cpr")  # BiCGSTAB's preconditioner (newton_device.py)
 
 
 class StepFailed(Exception):

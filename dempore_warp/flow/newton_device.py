@@ -12,10 +12,11 @@ run and how J dx = -R is solved:
   built once per network (warp.sparse triplet map) and its values refilled in place;
 - BiCGSTAB (bicgstab.py, our own), right-preconditioned by the inverse of each VP's diagonal
   block (block Jacobi, zero-safe; or, with ``preconditioner="amg"``, by an aggregation AMG
-  V-cycle, amg.py), stops at a relative residual ``linear_tol`` or after
-  ``linear_maxiter`` iterations (inexact Newton: the line search and the outer residual test
-  are unchanged, and the mass update is conservative whatever the linear accuracy); where it
-  stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
+  V-cycle, amg.py; or, with ``"cpr"``, by a two-stage CPR: an AMG V-cycle on the decoupled
+  pressure equations, then block Gauss-Seidel on J, cpr.py), stops at a relative residual
+  ``linear_tol`` or after ``linear_maxiter`` iterations (inexact Newton: the line search and
+  the outer residual test are unchanged, and the mass update is conservative whatever the
+  linear accuracy); where it stalls, that iteration is solved by a sparse LU of J on the host (``fallbacks``);
 - where the iterate holds no gas (``liquid_solve``; vp_residual's gas flag), the same solve on
   the liquid rows' q block alone (LiquidSolve: scalars, a quarter of the matrix), ds = 0;
 - the norms of the residual (largest above its round-off floor, rms, rms at the base point's
@@ -39,6 +40,7 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 
 from .amg import AMGPreconditioner
+from .cpr import CPRPreconditioner
 from .blockops import safe_inverse
 from .bicgstab import BiCGSTAB
 from .fluxes import host_conductances
@@ -265,13 +267,14 @@ class DeviceSystem:
             self.A, self.t_rows, self.t_cols, self.blocks, prune_numerical_zeros=False, build_mapping=True
         )
         self._amg = None  # the 2 x 2 system's AMG: built at first use (``amg``)
+        self._cpr = None  # the CPR: built at first use (``cpr``)
         self.amg_precision = amg_precision
         # convergence test: on the device where the driver has conditional graph nodes (the whole
         # solve is then one graph, captured once, replayed per Newton iteration: checked_solve),
         # else on the host every few iterations (AMG converges in a few: test more often)
         supported = bool(wp.get_device(dev).is_cuda and wp.is_conditional_graph_supported())
         self.device_loop = supported if device_loop is None else bool(device_loop) and supported
-        self.host_check_every = 10 if preconditioner != "amg" else 2
+        self.host_check_every = 10 if preconditioner == "jacobi" else 2
         # J dx = -R in pascals: stop at linear_tol x |R| or at a tenth of Newton's tolerance (solve())
         self.b = z(n, wp.vec2d)  # the solver's own right-hand side (its CUDA graph keeps the arrays it was built on)
         self.atol = 0.1 * newton_tol * m.p0
@@ -310,8 +313,20 @@ class DeviceSystem:
             )
         return self._amg
 
+    @property
+    def cpr(self):
+        """The CPR preconditioner (None unless ``cpr``), built at first use; its pressure AMG
+        shares the aggregates of the liquid rows' AMG."""
+        if self._cpr is None and self.preconditioner == "cpr" and self.n:
+            other = self.liquid.amg if self.liquid is not None else None
+            self._cpr = CPRPreconditioner(self, labels=other.labels if other is not None else None)
+        return self._cpr
+
     def _precondition(self, x, z):
-        precondition(self, x, z)
+        if self.cpr is not None:
+            self.cpr.apply(x, z)
+        else:
+            precondition(self, x, z)
 
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
@@ -337,7 +352,7 @@ class DeviceSystem:
             if into == CURRENT
             else (self.tflux_t, self.fflux_t, self.rhs_t, self.err_t, self.c_trial)
         )
-        # the AMG has its own diagonal blocks
+        # the AMG has its own diagonal blocks (CPR's stage 2 reads diag and inv, as block Jacobi)
         j = NO_JACOBIAN if not jacobian else JACOBIAN if self.preconditioner == "amg" else JACOBIAN_AND_DIAGONAL
         L = self.L
         L.launch(vp_start, n, [q, s, self.V, self.scl, self.scg, c, j, self.jscl, self.jscg, self.blocks, self.diag])
@@ -421,7 +436,7 @@ class DeviceSystem:
                 norms,
             ],
         )
-        if jacobian and self.preconditioner != "amg":  # the block-Jacobi preconditioner (the AMG has its own inverses)
+        if jacobian and self.preconditioner != "amg":  # block Jacobi and CPR's stage 2 (the AMG has its own inverses)
             L.launch(invert_blocks, n, [self.diag, self.inv])
         return self.read_norms(into) if read else None
 
@@ -472,6 +487,8 @@ class DeviceSystem:
             wsp.bsr_set_from_mapped_values(self.A, self.tmap, self.blocks)
             if self.amg is not None:
                 self.amg.update()
+            if self.cpr is not None:
+                self.cpr.update()
             self.L.launch(scale_vec, self.n, [self.rhs, wp.float64(sigma), self.b])
             checked_solve(self)
             self.L.launch(scale_vec, self.n, [self.dx, wp.float64(1.0 / sigma), self.dx])
@@ -617,8 +634,9 @@ class LiquidSolve:
         self.b, self.dx = wp.zeros(n, dtype=wp.float64, device=dev), wp.zeros(n, dtype=wp.float64, device=dev)
         self.inv = wp.zeros(n, dtype=wp.float64, device=dev)
         self.amg = None
-        if ws.preconditioner == "amg":
+        if ws.preconditioner in ("amg", "cpr"):  # (gas-free, the q rows are what CPR's first stage solves)
             m = ws.m
+            other = ws._amg or ws._cpr
             self.amg = AMGPreconditioner(
                 self.A,
                 m.throat_i.numpy(),
@@ -626,7 +644,7 @@ class LiquidSolve:
                 ws.throat_conductance.numpy(),
                 row_scales=(ws.jscl, ws.jscg),
                 precision=ws.amg_precision,
-                labels=ws._amg.labels if ws._amg is not None else None,
+                labels=other.labels if other is not None else None,
             )
         self.device_loop = ws.device_loop
         self.solver = self._make_solver()
