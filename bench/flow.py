@@ -10,7 +10,7 @@ pressure diffusion (liquid at 4 MPa on the bottom, 1 MPa on top), the stiffest s
 case. Explicit: captured graphs of 200 steps at 0.5 x the stability bound; one channel update =
 one throat evaluated in one step. Implicit: steps of fixed dt = 1000 x the explicit bound,
 Newton with sparse LU on the host (direct) or on the device with BiCGSTAB (iterative, with
---preconditioner amg (default) or jacobi: Newton and BiCGSTAB iterations per step are reported,
+--preconditioner amg (default), cpr or jacobi: Newton and BiCGSTAB iterations per step are reported,
 and the AMG levels with the runner's setup and warm-up time; the saturated problem holds no gas,
 so Newton (either solver) solves the liquid rows alone unless --liquid-solve off, "2x2" in the
 table). Sorptivity: the whole case for the implicit scheme, and a

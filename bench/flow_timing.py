@@ -105,7 +105,7 @@ def main():
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--vps", type=int, action="append", default=None)
-    ap.add_argument("--preconditioner", action="append", default=None, choices=("amg", "jacobi"))
+    ap.add_argument("--preconditioner", action="append", default=None, choices=("amg", "cpr", "jacobi"))
     ap.add_argument("--steps", type=int, default=5)
     ap.add_argument("--kernels", action="store_true", help="also a run with no CUDA graphs: GPU time per kernel")
     ap.add_argument("--device-loop-only", action="store_true", help="only the device loop (float64, float32)")
