@@ -99,6 +99,6 @@ def resolve_device(name: str) -> str:
         name = "cuda:0"
     if name not in names:
         raise RuntimeError(
-            f"config key 'device': {name!r} is not available on this machine (Warp sees {names}); use --set device=cpu"
+            f"config key 'device': {name!r} is not available on this machine (Warp sees {names}); use --set device={names[0] if names else 'cpu'}"
         )
     return name

@@ -470,10 +470,18 @@ def pick_linear_solver(choice, m):
     """``auto``: the device Newton (BiCGSTAB + the flow's preconditioner) for networks of
     AUTO_ITERATIVE_MIN_VPS VPs or more, on cuda and on the CPU, else the host LU (below that
     size the LU is a few ms, and BiCGSTAB with block Jacobi can stall on the contrast of a
-    steady saturated network, costing a host fallback anyway; docs/numerics.md §4)."""
+    steady saturated network, costing a host fallback anyway; docs/numerics.md §4). The host
+    Newton evaluates its laws with Warp's CPU kernels: where this Warp build has no CPU device
+    (no LLVM JIT), ``auto`` takes the device Newton and ``direct`` is refused."""
+    host = wp.is_cpu_available()
+    if choice == "direct" and not host:
+        raise RuntimeError(
+            "config key 'flow.linear_solver': direct needs Warp's CPU device for the host Newton's laws, "
+            "which this Warp build lacks; use --set flow.linear_solver=iterative (or auto)"
+        )
     if choice != "auto":
         return choice
-    return "iterative" if m.n_pores >= AUTO_ITERATIVE_MIN_VPS else "direct"
+    return "iterative" if m.n_pores >= AUTO_ITERATIVE_MIN_VPS or not host else "direct"
 
 
 def pick_predictor(choice, linear_solver):

@@ -252,6 +252,21 @@ def test_auto_linear_solver():
     assert pick_linear_solver("iterative", SimpleNamespace(device="cpu", n_pores=2)) == "iterative"
 
 
+def test_linear_solver_without_warps_cpu_device(monkeypatch):
+    """A Warp build without its CPU device (no LLVM JIT) cannot run the host Newton's law kernels:
+    auto takes the device Newton on a small network too, and direct is refused naming its key."""
+    from types import SimpleNamespace
+
+    from dempore_warp.flow import implicit
+
+    monkeypatch.setattr(implicit.wp, "is_cpu_available", lambda: False)
+    small = SimpleNamespace(device="cuda:0", n_pores=870)
+    assert implicit.pick_linear_solver("auto", small) == "iterative"
+    assert implicit.pick_linear_solver("iterative", small) == "iterative"
+    with pytest.raises(RuntimeError, match="flow.linear_solver"):
+        implicit.pick_linear_solver("direct", small)
+
+
 def test_linear_solver_key(paper_flow_params, flow):
     with pytest.raises(ConfigError, match="linear_solver"):
         load_config(
