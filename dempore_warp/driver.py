@@ -13,7 +13,7 @@ import numpy as np
 import yaml
 
 from . import __version__
-from .config import config_to_dict
+from .config import ConfigError, config_to_dict
 from .cost import check_cost
 from .experiments import case_for
 from .experiments.case import CaseContext
@@ -23,6 +23,7 @@ from .progress import stage as stage_line
 from .scene import make_network, make_packing
 from .scene import single_ch  # noqa: F401 (sweep.py takes it from here with make_packing)
 from .specimen import fingerprint, itz_region, measure_porosity, mortar_region
+from .vtk_out import pyvista_available
 from .wp_runtime import resolve_device
 
 
@@ -103,6 +104,11 @@ def run_case(cfg, log=print, resume=False) -> dict:
             f"its runs take seconds to a minute)"
         )
 
+    if cfg.output.vtk and not pyvista_available():
+        raise ConfigError(
+            "config key 'output.vtk': the VTK files need pyvista, which is not importable here "
+            "(pip install pyvista), or run with --set output.vtk=false"
+        )
     packing = make_packing(cfg.specimen, log=log) if cfg.specimen.file else None  # a file: its own radii
     check_cost(cfg, packing, log=log)
     created = not Path(cfg.run_dir()).exists()

@@ -20,6 +20,7 @@ never leaves a half-written file, and ``VtkSeries`` rewrites the ``.pvd`` after 
 
 from __future__ import annotations
 
+import importlib.util
 import os
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
@@ -51,6 +52,11 @@ def _add_fields(data, fields, n, what):
     checked = {str(k): _as_field(k, v, n, what) for k, v in (fields or {}).items()}
     for k, v in checked.items():
         data[k] = v
+
+
+def pyvista_available():
+    """Whether pyvista (the meshes' writer) can be imported, checked before a run that writes VTK."""
+    return importlib.util.find_spec("pyvista") is not None
 
 
 def _save_atomic(mesh, path):

@@ -1,6 +1,7 @@
 """VTK output of pore networks and spheres: files read back with pyvista, .pvd parsed as XML."""
 
 import xml.etree.ElementTree as ET
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -134,3 +135,19 @@ def test_write_pvd_and_sphere_series(tmp_path):
     cloud = pv.read(tmp_path / "s" / "spheres_002.vtp")
     np.testing.assert_array_equal(cloud["phase"], np.arange(5))
     np.testing.assert_array_equal(cloud["velocity"][:, 1], y)
+
+
+def test_a_run_with_vtk_but_without_pyvista_stops_before_any_work_naming_the_key(tmp_path, monkeypatch):
+    """output.vtk with pyvista missing: a ConfigError naming the key before the specimen is made,
+    and no output folder left behind (not a traceback after the run)."""
+    import dempore_warp as dw
+    from dempore_warp import driver
+    from dempore_warp.config import ConfigError
+
+    monkeypatch.setattr(driver, "pyvista_available", lambda: False)
+    root = Path(__file__).resolve().parents[2]
+    cfg = dw.load_config(root / "configs/permeability_p05.yaml", set={"output.vtk": True, "output.figures": False})
+    out = tmp_path / "run"
+    with pytest.raises(ConfigError, match="output.vtk"):
+        dw.run(cfg, out=out, quiet=True)
+    assert not out.exists()
