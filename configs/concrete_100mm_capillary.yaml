@@ -48,7 +48,7 @@ flow:
   pc_prefactor: 0.50          # calibrated: S(mortar) = 0.405 mm/min^0.5 (T7)
   capillary_law: slit         # P_c = 2 sigma cos(theta) / h, the meniscus between the channel's plates
   linear_solver: auto         # iterative (device Newton, BiCGSTAB) from 20000 VPs, else direct
-  preconditioner: cpr         # pressure AMG + block Gauss-Seidel: half amg's BiCGSTAB iterations at the front (docs/numerics.md §4)
+  preconditioner: cpr         # pressure AMG + block Gauss-Seidel: a quarter of amg's BiCGSTAB iterations at the 100 mm front (docs/performance.md)
 sorptivity:                   # Hall's sorptivity stage: dry start, gas vented at the top
   initial_saturation: 0.0
   inlet_pressure: 1.4e5
