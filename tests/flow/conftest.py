@@ -19,10 +19,12 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import warp as wp
+import warp.sparse as wsp
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import build_flow
 from dempore_warp.flow.build import set_masses
+from dempore_warp.flow.newton_device import CURRENT, DeviceSystem
 
 P0 = 1e5
 RT_M = 8.314462618 * 293.16 / 0.02897
@@ -166,6 +168,18 @@ def csr(level):
     ).tocsr()
 
 
+def assembled(m, d, dt, preconditioner="amg", amg_precision="float64", linear_tol=1e-6):
+    """A DeviceSystem with J assembled at the state d and its preconditioner (AMG or CPR) updated."""
+    ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision=amg_precision, linear_tol=linear_tol)
+    ws.load(d, dt)
+    ws.evaluate(ws.q, ws.s, wet(m, d), jacobian=True, into=CURRENT)
+    wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
+    for pc in (ws.amg, ws.cpr):
+        if pc is not None:
+            pc.update()
+    return ws
+
+
 @pytest.fixture(scope="session")
 def flow():
     """The flow tests' helpers and constants (this module's docstring): ``flow.P0``,
@@ -192,4 +206,5 @@ def flow():
         reference_steady=reference_steady,
         wet=wet,
         csr=csr,
+        assembled=assembled,
     )

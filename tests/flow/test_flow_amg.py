@@ -7,29 +7,17 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import warp as wp
-import warp.sparse as wsp
 from scipy.sparse.csgraph import connected_components
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import build_flow, stable_dt
-from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
+from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
 from dempore_warp.network import grid_network
 
 
 @pytest.fixture(scope="module")
 def grid(paper_network_params):
     return grid_network(3000, paper_network_params())
-
-
-def _assembled(flow, m, d, dt, preconditioner="amg", amg_precision="float64"):
-    """DeviceSystem with J assembled at the state d (and the AMG updated)."""
-    ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision=amg_precision)
-    ws.load(d, dt)
-    ws.evaluate(ws.q, ws.s, flow.wet(m, d), jacobian=True, into=CURRENT)
-    wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
-    if ws.amg is not None:
-        ws.amg.update()
-    return ws
 
 
 def _prolongation(label):
@@ -39,7 +27,7 @@ def _prolongation(label):
 
 def test_galerkin_matrices_are_pt_a_p(grid, paper_flow_params, flow):
     m, d = flow.mixed_state(paper_flow_params, grid)  # two-phase: J non-symmetric, every block populated somewhere
-    ws = _assembled(flow, m, d, 1e-8)
+    ws = flow.assembled(m, d, 1e-8)
     amg = ws.amg
     assert len(amg.levels) >= 3
     # the finest level is J with its row scales undone (mass balances in kg/s)
@@ -86,7 +74,7 @@ def test_aggregates_partition_into_connected_sets(grid, paper_flow_params, flow)
 
 def test_amg_bicgstab_matches_sparse_lu(grid, paper_flow_params, flow):
     m, d = flow.mixed_state(paper_flow_params, grid)
-    ws = _assembled(flow, m, d, 1e-8)
+    ws = flow.assembled(m, d, 1e-8)
     n = ws.n
     J = flow.csr(ws.A)
     assert abs(J - J.T).max() > 1e-6 * abs(J).max()  # upwinded mobilities: non-symmetric
@@ -108,7 +96,7 @@ def test_float32_fine_level_is_the_rounded_float64_one(grid, paper_flow_params, 
     are those of the float64 hierarchy, the V-cycle moves by about float32's precision (so the copy
     is what it reads), and the preconditioned solve matches SciPy's LU as the float64 one does."""
     m, d = flow.mixed_state(paper_flow_params, grid)
-    ws = {p: _assembled(flow, m, d, 1e-8, amg_precision=p) for p in ("float64", "float32")}
+    ws = {p: flow.assembled(m, d, 1e-8, amg_precision=p) for p in ("float64", "float32")}
     top64, top32 = ws["float64"].amg.levels[0], ws["float32"].amg.levels[0]
     assert top32.sv.dtype == wp.mat22f and top64.sv is top64.values
     nnz = top64.values.shape[0]
@@ -142,7 +130,7 @@ def test_amg_cuts_bicgstab_iterations(paper_network_params, paper_flow_params, f
     dt = 1000.0 * stable_dt(m, d, safety=0.5)
     its = {}
     for pc in ("jacobi", "amg"):
-        ws = _assembled(flow, m, d, dt, pc)
+        ws = flow.assembled(m, d, dt, pc)
         its[pc], _ = ws.solve(1e-7 * m.p0)
         assert ws.fallbacks == 0
     assert its["amg"] * 5 <= its["jacobi"], its  # measured: 6 against 70
@@ -171,7 +159,7 @@ def test_unknown_preconditioner(paper_network_params, paper_flow_params, flow):
 def test_amg_apply_replays_from_a_captured_graph(grid, paper_flow_params, flow):
     """The apply allocates nothing and never syncs: a graph captured once replays it exactly."""
     m, d = flow.mixed_state(paper_flow_params, grid)
-    ws = _assembled(flow, m, d, 1e-8)
+    ws = flow.assembled(m, d, 1e-8)
     n, dev = ws.n, m.device
     rng = np.random.default_rng(1)
     x = wp.array(rng.standard_normal((n, 2)), dtype=wp.vec2d, device=dev)

@@ -7,12 +7,11 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 import warp as wp
-import warp.sparse as wsp
 from scipy.sparse.linalg import spsolve
 
 from dempore_warp.flow import build_flow
 from dempore_warp.flow.build import set_masses
-from dempore_warp.flow.newton_device import CURRENT, DeviceSystem, device_implicit_step
+from dempore_warp.flow.newton_device import DeviceSystem, device_implicit_step
 from dempore_warp.network import grid_network
 
 
@@ -39,16 +38,6 @@ def front(net, paper_flow_params, flow):
     return front_state(net, paper_flow_params, flow)
 
 
-def _assembled(flow, m, d, dt, preconditioner, linear_tol=1e-6):
-    ws = DeviceSystem(m, preconditioner=preconditioner, amg_precision="float64", linear_tol=linear_tol)
-    ws.load(d, dt)
-    ws.evaluate(ws.q, ws.s, flow.wet(m, d), jacobian=True, into=CURRENT)
-    wsp.bsr_set_from_mapped_values(ws.A, ws.tmap, ws.blocks)
-    if ws.cpr is not None:
-        ws.cpr.update()
-    return ws
-
-
 def _weights(D):
     """Quasi-IMPES weights (-D_gs, D_ls) scaled to sum 2, zero where not both positive."""
     a, b = -D[:, 1, 1], D[:, 0, 1]
@@ -60,7 +49,7 @@ def _weights(D):
 
 def test_pressure_matrix_is_the_weighted_q_columns(front, flow):
     m, d = front
-    ws = _assembled(flow, m, d, 1e-5, "cpr")
+    ws = flow.assembled(m, d, 1e-5, "cpr")
     n = ws.n
     J = flow.csr(ws.A)
     # independent construction: each VP's diagonal block from J, w from it (else from the
@@ -87,7 +76,7 @@ def test_pressure_matrix_is_the_weighted_q_columns(front, flow):
 
 def test_cpr_bicgstab_matches_sparse_lu(front, flow):
     m, d = front
-    ws = _assembled(flow, m, d, 1e-5, "cpr", linear_tol=1e-10)  # tight: dx to compare with the LU's
+    ws = flow.assembled(m, d, 1e-5, "cpr", linear_tol=1e-10)  # tight: dx to compare with the LU's
     n = ws.n
     J = flow.csr(ws.A)
     tol = 1e-9 * m.p0
@@ -103,7 +92,7 @@ def test_cpr_bicgstab_matches_sparse_lu(front, flow):
     # and in fewer iterations than block Jacobi on the same system
     its = {"cpr": it}
     for pc in ("jacobi", "amg"):
-        other = _assembled(flow, m, d, 1e-5, pc, linear_tol=1e-10)
+        other = flow.assembled(m, d, 1e-5, pc, linear_tol=1e-10)
         its[pc], _ = other.solve(tol)
     print(its)
     assert its["cpr"] < its["jacobi"], its
@@ -112,7 +101,7 @@ def test_cpr_bicgstab_matches_sparse_lu(front, flow):
 def test_cpr_apply_replays_from_a_captured_graph(front, flow):
     """The apply allocates nothing and never syncs: a graph captured once replays it exactly."""
     m, d = front
-    ws = _assembled(flow, m, d, 1e-5, "cpr")
+    ws = flow.assembled(m, d, 1e-5, "cpr")
     rng = np.random.default_rng(2)
     x = wp.array(rng.standard_normal((ws.n, 2)), dtype=wp.vec2d, device=m.device)
     z_eager, z_graph = wp.zeros_like(x), wp.zeros_like(x)
