@@ -110,6 +110,34 @@ class VPLaws:
 
 
 @dataclass
+class ColumnOrder:
+    """lu_solve's column order for one matrix size, with the gather that applies it to that
+    structure: ``A[:, order]`` of a matrix of structure (``indptr``, ``indices``) has the data
+    ``A.data[gather]`` in the structure of ``permuted`` (A[:, order] keeps each column's rows in
+    order, so the two are the same matrix to the bit)."""
+
+    order: np.ndarray
+    indptr: np.ndarray | None = None
+    indices: np.ndarray | None = None
+    gather: np.ndarray | None = None
+    permuted: sp.csc_matrix | None = None
+
+    def apply(self, A):
+        """A[:, order], from the gather where A has the structure it was built for."""
+        if self.indptr is None or not (
+            np.array_equal(A.indptr, self.indptr) and np.array_equal(A.indices, self.indices)
+        ):
+            lengths = np.diff(A.indptr)[self.order]
+            indptr = np.concatenate([[0], np.cumsum(lengths)]).astype(A.indptr.dtype)
+            self.gather = np.arange(indptr[-1]) + np.repeat(A.indptr[self.order] - indptr[:-1], lengths)
+            self.indptr, self.indices = A.indptr.copy(), A.indices.copy()
+            self.permuted = sp.csc_matrix((A.data[self.gather], A.indices[self.gather], indptr), shape=A.shape)
+        else:
+            self.permuted.data = A.data[self.gather]
+        return self.permuted
+
+
+@dataclass
 class JacobianPattern:
     """J's CSC structure (ImplicitSystem.jacobian): ``slot`` maps each entry of
     jacobian_pattern into ``indices`` (row of each stored value; ``indptr`` the column starts)."""
@@ -207,7 +235,7 @@ class ImplicitSystem:
         self.face_fraction = m.face_liquid_fraction.numpy().astype(np.float64)[is_open]  # reservoir's liquid
         self.face_wet = self.face_fraction >= m.s_wet
         self.pattern = pattern  # JacobianPattern (jacobian): the topology's, kept across geometry changes
-        self.orders = {} if orders is None else orders  # lu_solve's column orders, by matrix size (the same)
+        self.orders = {} if orders is None else orders  # lu_solve's ColumnOrder, by matrix size (the same network)
         self._laws = None  # HostLaws, built at the first evaluation
         self.launches = Launches(m.device)  # the mass update's launches on the state's device
         self.linear_iterations = 0  # (no iterative linear solver)
@@ -249,16 +277,16 @@ class ImplicitSystem:
         size and kept: A's structure is the network's (jacobian keeps explicit zeros) and COLAMD
         reads the structure alone, so A[:, order] in its natural order is factorized as
         ``splu(A, permc_spec="COLAMD")`` would (the same fill to a few entries; x the same or at
-        round-off) without ordering it again (studies/lu_order). RuntimeError where A is
-        singular."""
-        order = self.orders.get(A.shape[0])
-        if order is None:
+        round-off) without ordering it again (studies/lu_order); the permuted structure is built
+        once too (ColumnOrder). RuntimeError where A is singular."""
+        co = self.orders.get(A.shape[0])
+        if co is None:
             lu = splu(A, permc_spec="COLAMD")
-            self.orders[A.shape[0]] = np.argsort(lu.perm_c)
+            self.orders[A.shape[0]] = ColumnOrder(np.argsort(lu.perm_c))
             return lu.solve(rhs)
-        y = splu(A[:, order], permc_spec="NATURAL").solve(rhs)
+        y = splu(co.apply(A), permc_spec="NATURAL").solve(rhs)
         x = np.empty_like(y)
-        x[order] = y
+        x[co.order] = y
         return x
 
     def laws(self, q, s, wet):
