@@ -1,10 +1,12 @@
 """Overloaded Warp functions on the entries of the device Newton's linear systems, so that one
 generic kernel (``dtype=Any``) serves both: 2 x 2 blocks over (q, s) per VP (``wp.mat22d``,
 vectors ``wp.vec2d``), or one float64 per VP where the network holds no gas (the liquid rows
-alone: newton_device.LiquidSolve). Used by amg.py and bicgstab.py."""
+alone: newton_device.LiquidSolve). Used by amg.py and bicgstab.py; ``to_scipy`` copies such a
+matrix to the host."""
 
 from __future__ import annotations
 
+import scipy.sparse as sp
 import warp as wp
 
 wp.set_module_options({"enable_backward": False})
@@ -125,3 +127,12 @@ def dense_row(inv: wp.array(dtype=wp.float64), n2: int, i: int, b: wp.array(dtyp
     for j in range(n2):
         u += inv[i * n2 + j] * b[j]
     return u
+
+
+def to_scipy(A):
+    """A Warp BSR matrix of 2 x 2 blocks (as SciPy BSR of scalars) or of scalars (SciPy CSR): a host copy."""
+    nnz = int(A.nnz_sync())
+    parts = (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[: A.nrow + 1])
+    if A.values.dtype == wp.mat22d:
+        return sp.bsr_matrix(parts, shape=(2 * A.nrow, 2 * A.ncol))
+    return sp.csr_matrix(parts, shape=(A.nrow, A.ncol))

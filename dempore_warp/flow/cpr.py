@@ -27,11 +27,11 @@ z = M^-1 x, allocating nothing and never reading back to the host (graph-captura
 from __future__ import annotations
 
 import numpy as np
-import scipy.sparse as sp
 import warp as wp
 import warp.sparse as wsp
 
 from .amg import AMGPreconditioner
+from .blockops import to_scipy
 from .launches import Launches
 
 wp.set_module_options({"enable_backward": False})
@@ -192,12 +192,4 @@ class CPRPreconditioner:
 
     def pressure_matrix(self):
         """A_p as SciPy CSR (host copy; tests)."""
-        nnz = int(self.Ap.nnz_sync())
-        return sp.csr_matrix(
-            (
-                self.Ap.values.numpy()[:nnz],
-                self.Ap.columns.numpy()[:nnz],
-                self.Ap.offsets.numpy()[: self.n + 1],
-            ),
-            shape=(self.n, self.n),
-        )
+        return to_scipy(self.Ap)

@@ -34,14 +34,13 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-import scipy.sparse as sp
 import warp as wp
 import warp.sparse as wsp
 from scipy.sparse.linalg import splu
 
 from .amg import AMGPreconditioner
 from .cpr import CPRPreconditioner
-from .blockops import safe_inverse
+from .blockops import safe_inverse, to_scipy
 from .bicgstab import BiCGSTAB
 from .fluxes import host_conductances
 from .launches import Launches
@@ -323,10 +322,7 @@ class DeviceSystem:
         return self._cpr
 
     def _precondition(self, x, z):
-        if self.cpr is not None:
-            self.cpr.apply(x, z)
-        else:
-            precondition(self, x, z)
+        precondition(self, x, z)
 
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
@@ -529,9 +525,11 @@ class DeviceSystem:
 
 
 def precondition(h, x, z):
-    """z = M^-1 x for the system ``h`` (DeviceSystem or LiquidSolve): one V-cycle of its AMG, or
-    its block (or scalar) Jacobi inverses ``h.inv``."""
-    if h.amg is not None:
+    """z = M^-1 x for the system ``h`` (DeviceSystem or LiquidSolve): its CPR (cpr.py), one
+    V-cycle of its AMG, or its block (or scalar) Jacobi inverses ``h.inv``."""
+    if h.cpr is not None:
+        h.cpr.apply(x, z)
+    elif h.amg is not None:
         h.amg.matvec(x, z, z, 1.0, 0.0)
     else:
         h.L.launch(apply_blocks, h.A.nrow, [h.inv, x, z, z, wp.float64(1.0), wp.float64(0.0)])
@@ -554,12 +552,8 @@ def make_solver(ws, h):
 
 def host_lu(A, rhs):
     """A x = rhs by scipy's sparse LU of a warp BSR matrix (2 x 2 blocks or scalars; rhs flat)."""
-    nnz = int(A.nnz_sync())
-    parts = (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[: A.nrow + 1])
-    bs = 2 if A.values.dtype == wp.mat22d else 1
-    J = sp.bsr_matrix(parts, shape=(bs * A.nrow,) * 2) if bs == 2 else sp.csr_matrix(parts, shape=(A.nrow,) * 2)
     try:
-        return splu(J.tocsc(), permc_spec="COLAMD").solve(np.asarray(rhs, dtype=np.float64))
+        return splu(to_scipy(A).tocsc(), permc_spec="COLAMD").solve(np.asarray(rhs, dtype=np.float64))
     except RuntimeError as exc:  # singular
         raise StepFailed(f"Newton: singular Jacobian ({exc})") from None
 
@@ -633,6 +627,7 @@ class LiquidSolve:
         )
         self.b, self.dx = wp.zeros(n, dtype=wp.float64, device=dev), wp.zeros(n, dtype=wp.float64, device=dev)
         self.inv = wp.zeros(n, dtype=wp.float64, device=dev)
+        self.cpr = None  # the scalar liquid rows take the AMG where the 2 x 2 system takes CPR
         self.amg = None
         if ws.preconditioner in ("amg", "cpr"):  # (gas-free, the q rows are what CPR's first stage solves)
             m = ws.m

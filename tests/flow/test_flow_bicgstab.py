@@ -12,6 +12,7 @@ import warp.sparse as wsp
 from scipy.sparse.linalg import LinearOperator, bicgstab, spsolve
 
 from dempore_warp.flow.bicgstab import BiCGSTAB
+from dempore_warp.flow.blockops import to_scipy
 
 
 def _system(n=600, seed=0):
@@ -26,10 +27,7 @@ def _system(n=600, seed=0):
     wsp.bsr_set_from_triplets(
         A, wp.array(rows.astype(np.int32)), wp.array(cols.astype(np.int32)), wp.array(vals, dtype=wp.mat22d)
     )
-    nnz = int(A.nnz_sync())
-    J = sp.bsr_matrix(
-        (A.values.numpy()[:nnz], A.columns.numpy()[:nnz], A.offsets.numpy()[: n + 1]), shape=(2 * n, 2 * n)
-    ).tocsr()
+    J = to_scipy(A).tocsr()
     diag = np.stack([J[2 * i : 2 * i + 2, 2 * i : 2 * i + 2].toarray() for i in range(n)])
     inv = np.linalg.inv(diag)
     return A, J, inv, rng
