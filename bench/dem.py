@@ -3,15 +3,16 @@
     python bench/dem.py                      # 400, 10k, 100k spheres on cpu (and cuda:0 if present)
     python bench/dem.py --device cuda:0 --n 1000000 --precision float32 --json
     python bench/dem.py --device cuda:0 --bandwidth   # also the force kernel's memory bandwidth
+    python bench/dem.py --device cuda:0 --kernels     # also the GPU time of each kernel per step
 
 Bandwidth (--bandwidth, CUDA): the contact-force kernel alone, timed with CUDA events over
 repeated launches, against the least memory traffic it must move: every per-sphere array it
 reads once (radius, E, T_c, C_c, x, v, omega, and in float32 the position's low part x_lo),
-force and torque read and written, and per table slot the partner and state (int32) plus rest
-overlap, shear force and moment read and shear, normal force and moment written. Achieved =
-that traffic / kernel time (a lower bound of the real traffic, which re-reads partners' data),
-next to a device-to-device copy of 1 GiB (the bandwidth the card reaches in practice) and the
-card's datasheet peak.
+force and torque read and written, per occupied table slot the partner and state (int32) plus
+rest overlap, shear force and moment read and shear, normal force and moment written, and per
+row not full the partner -1 that ends it. Achieved = that traffic / kernel time (a lower bound
+of the real traffic, which re-reads partners' data), next to a device-to-device copy of 1 GiB
+(the bandwidth the card reaches in practice) and the card's datasheet peak.
 
 The packing is a bonded hexagonal lattice with radii uniform in +-20 % (coordination ~6,
 like the dense paper specimens), squeezed between the plates at 1/s. Timed: whole chunks of
@@ -76,8 +77,9 @@ def force_kernel_bandwidth(m, d, reps=50):
     import warp as wp
 
     S = m.precision.np_dtype().itemsize
-    slots = m.n * m.max_contacts
-    traffic = m.n * (9 + 2 * m.compensated + 2 * 3) * S + slots * (2 * 4 + 6 * S)
+    partners = d.contact_j.numpy().reshape(m.n, m.max_contacts) >= 0
+    occupied, ended = int(partners.sum()), int((~partners.all(axis=1)).sum())
+    traffic = m.n * (9 + 2 * m.compensated + 2 * 3) * S + occupied * (2 * 4 + 6 * S) + ended * 4
     saved = [a.numpy() for a in (d.contact_fs, d.contact_moment, d.contact_state, d.force, d.torque)]
     launch_contact_forces(m, d)
     e0, e1 = wp.Event(m.device, enable_timing=True), wp.Event(m.device, enable_timing=True)
@@ -105,7 +107,26 @@ def hex_packing(n, r_mean=2.5e-4, seed=0):
     return x, y, r, float(x.max() + r_mean), float(y.max() + r_mean)
 
 
-def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
+def kernel_times(m, d, steps=50):
+    """GPU ms per step of each kernel over ``steps`` uncaptured steps (Warp's activity timing),
+    largest first: where a step's time goes."""
+    import collections
+
+    import warp as wp
+
+    run = DemRunner(m, d, chunk=steps, capture=False)
+    run.advance(1)
+    wp.synchronize_device(m.device)
+    wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+    run.advance(1)
+    results = wp.timing_end()
+    by = collections.defaultdict(float)
+    for x in results:
+        by[x.name.split("_cuda_kernel")[0]] += x.elapsed / steps
+    return sorted(by.items(), key=lambda kv: -kv[1])
+
+
+def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False, kernels=False):
     wp = wp_runtime.init_warp()
     x, y, r, w, h = hex_packing(n)
     t0 = time.perf_counter()
@@ -145,6 +166,8 @@ def bench(device, n, precision, steps_target=None, chunk=50, bandwidth=False):
             "copy_GB_s": round(copy_bandwidth(device), 1),
             "datasheet_peak_GB_s": datasheet_peak(name),
         }
+    if kernels and str(device).startswith("cuda"):
+        extra["kernel_ms_per_step"] = {k: round(v, 5) for k, v in kernel_times(m, d)}
     return {
         **extra,
         "device": str(device),
@@ -167,6 +190,7 @@ def main():
     ap.add_argument("--precision", action="append", choices=["float32", "float64"], help="default float64")
     ap.add_argument("--steps", type=int, default=None, help="timed steps (default: scaled to n)")
     ap.add_argument("--bandwidth", action="store_true", help="CUDA: also the force kernel's memory bandwidth")
+    ap.add_argument("--kernels", action="store_true", help="CUDA: also the GPU time of each kernel per step")
     ap.add_argument("--json", action="store_true", help="one JSON object a line")
     args = ap.parse_args()
     wp = wp_runtime.init_warp()
@@ -180,7 +204,7 @@ def main():
     for dev in devices:
         for prec in precs:
             for n in sizes:
-                res = bench(dev, n, prec, args.steps, bandwidth=args.bandwidth)
+                res = bench(dev, n, prec, args.steps, bandwidth=args.bandwidth, kernels=args.kernels)
                 if args.json:
                     print(json.dumps(res), flush=True)
                 else:
@@ -195,6 +219,8 @@ def main():
                         ),
                         flush=True,
                     )
+                    for name, ms in res.get("kernel_ms_per_step", {}).items():
+                        print(f"    {ms:9.4f} ms/step  {name}")
 
 
 if __name__ == "__main__":

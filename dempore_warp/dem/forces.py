@@ -35,6 +35,81 @@ def zero_forces(
         plate_force[i] = type(torque[i])(0.0)
 
 
+@wp.func
+def contact_law(
+    s: int,
+    ri: Any,
+    rj: Any,
+    ei: Any,
+    ej: Any,
+    tensile_i: Any,
+    tensile_j: Any,
+    cohesion_i: Any,
+    cohesion_j: Any,
+    dx: Any,
+    dv: Any,
+    omega_i: Any,
+    omega_j: Any,
+    stiffness_ratio: Any,
+    tan_friction: Any,
+    rest_overlap_memory: int,
+    rolling_stiffness: Any,
+    rolling_strength: Any,
+    dt: Any,
+    contact_state: wp.array(dtype=wp.int32),
+    contact_rest: wp.array(dtype=Any),
+    contact_fs: wp.array(dtype=Any),
+    contact_moment: wp.array(dtype=Any),
+    contact_fn: wp.array(dtype=Any),
+):
+    """The bond / frictional law of table slot ``s`` between sphere i and its partner j
+    (``dx = x_j - x_i``, ``dv = v_j - v_i``): updates the slot's state, shear force, normal force
+    and moment, and returns (force on j, torque on i, torque on j); the force on i is its
+    negative."""
+    zero = type(ri)(0.0)
+    dist = wp.length(dx)
+    n = dx / dist
+    t = type(dx)(-n[1], n[0])
+    un = ri + rj - dist  # geometric overlap, > 0 in compression
+    li = ri - type(ri)(0.5) * un  # lever arms to the contact point
+    lj = rj - type(ri)(0.5) * un
+    kn = type(ri)(2.0) * ei * ri * ej * rj / (ei * ri + ej * rj)
+    ks = stiffness_ratio * kn
+    state = contact_state[s]
+    u_rest = contact_rest[s]
+    vt = wp.dot(dv, t) - omega_i * li - omega_j * lj
+    fn = kn * (un - u_rest)
+    fs = contact_fs[s] - ks * vt * dt
+    r_min = wp.min(ri, rj)
+    moment = zero
+    if state == CONTACT_BONDED and rolling_stiffness > zero:
+        moment = contact_moment[s] - rolling_stiffness * ks * r_min * r_min * (omega_j - omega_i) * dt
+    if state == CONTACT_BONDED:
+        t_lim = wp.min(tensile_i, tensile_j) * r_min * r_min
+        c_lim = wp.min(cohesion_i, cohesion_j) * r_min * r_min
+        bent = rolling_strength > zero and wp.abs(moment) > rolling_strength * r_min * t_lim
+        if -fn > t_lim or wp.abs(fs) > c_lim + fn * tan_friction or bent:
+            state = CONTACT_BROKEN
+            contact_state[s] = CONTACT_BROKEN
+            if rest_overlap_memory == 0:
+                u_rest = zero
+                contact_rest[s] = zero
+                fn = kn * un
+    if state != CONTACT_BONDED:
+        moment = zero  # YADE's default: no moment once the cohesion is gone
+        if fn <= zero:
+            fn = zero
+            fs = zero
+        else:
+            f_max = fn * tan_friction
+            if wp.abs(fs) > f_max:
+                fs = wp.sign(fs) * f_max
+    contact_fs[s] = fs
+    contact_fn[s] = fn
+    contact_moment[s] = moment
+    return n * fn + t * fs, -li * fs - moment, -lj * fs + moment
+
+
 @wp.kernel
 def contact_forces(
     # Model:
@@ -66,62 +141,65 @@ def contact_forces(
     force: wp.array(dtype=Any),
     torque: wp.array(dtype=Any),
 ):
-    s = wp.tid()
-    j = contact_j[s]
-    if j < 0:
-        return
-    i = s / max_contacts
+    """One thread per sphere i over its row of the table (partners j > i, packed from the row's
+    start, -1 after the last: contacts.py): sphere i's data is read once, its force and torque
+    are summed in registers and added once, each partner's with atomics. A thread per slot would
+    leave most lanes idle (a row holds ~3 partners of max_contacts slots) and add twice as many
+    atomics."""
+    i = wp.tid()
+    row = i * max_contacts
     ri = radius[i]
-    rj = radius[j]
-    zero = type(ri)(0.0)
-    dx = x[j] - x[i]
-    if compensated == 1:
-        dx = dx + (x_lo[j] - x_lo[i])
-    dist = wp.length(dx)
-    n = dx / dist
-    t = type(dx)(-n[1], n[0])
-    un = ri + rj - dist  # geometric overlap, > 0 in compression
-    li = ri - type(ri)(0.5) * un  # lever arms to the contact point
-    lj = rj - type(ri)(0.5) * un
-    kn = type(ri)(2.0) * young[i] * ri * young[j] * rj / (young[i] * ri + young[j] * rj)
-    ks = stiffness_ratio * kn
-    state = contact_state[s]
-    u_rest = contact_rest[s]
-    vt = wp.dot(v[j] - v[i], t) - omega[i] * li - omega[j] * lj
-    fn = kn * (un - u_rest)
-    fs = contact_fs[s] - ks * vt * dt
-    r_min = wp.min(ri, rj)
-    moment = zero
-    if state == CONTACT_BONDED and rolling_stiffness > zero:
-        moment = contact_moment[s] - rolling_stiffness * ks * r_min * r_min * (omega[j] - omega[i]) * dt
-    if state == CONTACT_BONDED:
-        t_lim = wp.min(tensile[i], tensile[j]) * r_min * r_min
-        c_lim = wp.min(cohesion[i], cohesion[j]) * r_min * r_min
-        bent = rolling_strength > zero and wp.abs(moment) > rolling_strength * r_min * t_lim
-        if -fn > t_lim or wp.abs(fs) > c_lim + fn * tan_friction or bent:
-            state = CONTACT_BROKEN
-            contact_state[s] = CONTACT_BROKEN
-            if rest_overlap_memory == 0:
-                u_rest = zero
-                contact_rest[s] = zero
-                fn = kn * un
-    if state != CONTACT_BONDED:
-        moment = zero  # YADE's default: no moment once the cohesion is gone
-        if fn <= zero:
-            fn = zero
-            fs = zero
-        else:
-            f_max = fn * tan_friction
-            if wp.abs(fs) > f_max:
-                fs = wp.sign(fs) * f_max
-    contact_fs[s] = fs
-    contact_fn[s] = fn
-    contact_moment[s] = moment
-    f = n * fn + t * fs  # on j
-    wp.atomic_add(force, j, f)
-    wp.atomic_sub(force, i, f)
-    wp.atomic_add(torque, i, -li * fs - moment)
-    wp.atomic_add(torque, j, -lj * fs + moment)
+    ei = young[i]
+    tensile_i = tensile[i]
+    cohesion_i = cohesion[i]
+    xi = x[i]
+    vi = v[i]
+    omega_i = omega[i]
+    f_i = vi * type(ri)(0.0)
+    torque_i = type(ri)(0.0)
+    touched = int(0)
+    for k in range(max_contacts):
+        s = row + k
+        j = contact_j[s]
+        if j < 0:
+            break
+        dx = x[j] - xi
+        if compensated == 1:
+            dx = dx + (x_lo[j] - x_lo[i])
+        f, tq_i, tq_j = contact_law(
+            s,
+            ri,
+            radius[j],
+            ei,
+            young[j],
+            tensile_i,
+            tensile[j],
+            cohesion_i,
+            cohesion[j],
+            dx,
+            v[j] - vi,
+            omega_i,
+            omega[j],
+            stiffness_ratio,
+            tan_friction,
+            rest_overlap_memory,
+            rolling_stiffness,
+            rolling_strength,
+            dt,
+            contact_state,
+            contact_rest,
+            contact_fs,
+            contact_moment,
+            contact_fn,
+        )
+        wp.atomic_add(force, j, f)
+        wp.atomic_add(torque, j, tq_j)
+        f_i = f_i - f
+        torque_i = torque_i + tq_i
+        touched = 1
+    if touched == 1:
+        wp.atomic_add(force, i, f_i)
+        wp.atomic_add(torque, i, torque_i)
 
 
 @wp.kernel
@@ -180,11 +258,11 @@ def compute_forces(m, d):
 
 
 def launch_contact_forces(m, d):
-    """The bond and contact law over every slot of the contact table (the DEM's heaviest kernel)."""
+    """The bond and contact law over every row of the contact table (the DEM's heaviest kernel)."""
     p = m.precision
     wp.launch(
         contact_forces,
-        m.n * m.max_contacts,
+        m.n,
         inputs=[
             m.radius,
             m.young,
