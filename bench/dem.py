@@ -77,8 +77,8 @@ def force_kernel_bandwidth(m, d, reps=50):
     import warp as wp
 
     S = m.precision.np_dtype().itemsize
-    partners = d.contact_j.numpy().reshape(m.n, m.max_contacts) >= 0
-    occupied, ended = int(partners.sum()), int((~partners.all(axis=1)).sum())
+    partners = d.contact_j.numpy().reshape(m.max_contacts, m.n) >= 0  # slot k * n + i
+    occupied, ended = int(partners.sum()), int((~partners.all(axis=0)).sum())
     traffic = m.n * (9 + 2 * m.compensated + 2 * 3) * S + occupied * (2 * 4 + 6 * S) + ended * 4
     saved = [a.numpy() for a in (d.contact_fs, d.contact_moment, d.contact_state, d.force, d.torque)]
     launch_contact_forces(m, d)

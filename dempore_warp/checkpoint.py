@@ -30,7 +30,7 @@ from .network import PoreNetwork
 from .output import atomic_path
 
 FORMAT = "dempore_warp checkpoint"
-VERSION = 1
+VERSION = 2  # 2: the DEM contact table slot-major (dem/types.py)
 
 _FLOW_STATE = (
     "vp_liquid_mass",

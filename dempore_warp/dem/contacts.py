@@ -63,7 +63,7 @@ def rebuild_contact_table(
     errors: wp.array(dtype=wp.int32),
 ):
     i = wp.tid()
-    row = i * max_contacts
+    n = radius.shape[0]  # slot of partner k: k * n + i (types.py)
     ri = radius[i]
     zero = ri * type(ri)(0.0)
     count = int(0)
@@ -79,15 +79,15 @@ def rebuild_contact_table(
             old_slot = int(-1)
             if initial == 0:
                 for k in range(max_contacts):
-                    if old_j[row + k] == j:
-                        old_slot = row + k
+                    if old_j[k * n + i] == j:
+                        old_slot = k * n + i
             bonded_before = False
             if old_slot >= 0:
                 bonded_before = old_state[old_slot] == CONTACT_BONDED
             make_bond = initial == 1 and d < bond_range * reach
             if d < reach + skin or bonded_before or make_bond:
                 if count < max_contacts:
-                    s = row + count
+                    s = count * n + i
                     new_j[s] = j
                     if make_bond:
                         new_state[s] = CONTACT_BONDED
@@ -110,15 +110,16 @@ def rebuild_contact_table(
                     wp.atomic_max(errors, ERR_TABLE_OVERFLOW, 1)
                 count += 1
     for k in range(count, max_contacts):
-        new_j[row + k] = -1
-        new_state[row + k] = CONTACT_FRICTIONAL
-        new_rest[row + k] = zero
-        new_fs[row + k] = zero
-        new_moment[row + k] = zero
+        e = k * n + i
+        new_j[e] = -1
+        new_state[e] = CONTACT_FRICTIONAL
+        new_rest[e] = zero
+        new_fs[e] = zero
+        new_moment[e] = zero
     if initial == 0:
         had_bonds = int(0)
         for k in range(max_contacts):
-            if old_j[row + k] >= 0 and old_state[row + k] == CONTACT_BONDED:
+            if old_j[k * n + i] >= 0 and old_state[k * n + i] == CONTACT_BONDED:
                 had_bonds += 1
         if had_bonds > kept_bonds:
             wp.atomic_max(errors, ERR_LOST_BOND, 1)

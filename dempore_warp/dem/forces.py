@@ -141,13 +141,13 @@ def contact_forces(
     force: wp.array(dtype=Any),
     torque: wp.array(dtype=Any),
 ):
-    """One thread per sphere i over its row of the table (partners j > i, packed from the row's
-    start, -1 after the last: contacts.py): sphere i's data is read once, its force and torque
-    are summed in registers and added once, each partner's with atomics. A thread per slot would
-    leave most lanes idle (a row holds ~3 partners of max_contacts slots) and add twice as many
-    atomics."""
+    """One thread per sphere i over its partners (j > i, packed from k = 0, -1 after the last:
+    contacts.py), partner k in slot k * n + i, so a warp's threads read consecutive slots:
+    sphere i's data is read once, its force and torque are summed in registers and added once,
+    each partner's with atomics. A thread per slot would leave most lanes idle (a sphere has ~3
+    partners of max_contacts slots) and add twice as many atomics."""
     i = wp.tid()
-    row = i * max_contacts
+    n = radius.shape[0]
     ri = radius[i]
     ei = young[i]
     tensile_i = tensile[i]
@@ -159,7 +159,7 @@ def contact_forces(
     torque_i = type(ri)(0.0)
     touched = int(0)
     for k in range(max_contacts):
-        s = row + k
+        s = k * n + i
         j = contact_j[s]
         if j < 0:
             break
@@ -258,7 +258,7 @@ def compute_forces(m, d):
 
 
 def launch_contact_forces(m, d):
-    """The bond and contact law over every row of the contact table (the DEM's heaviest kernel)."""
+    """The bond and contact law over every sphere's contacts (the DEM's heaviest kernel)."""
     p = m.precision
     wp.launch(
         contact_forces,

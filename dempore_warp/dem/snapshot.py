@@ -15,7 +15,6 @@ wp.set_module_options({"enable_backward": False})
 def count_bonds_per_world(
     # Model:
     world: wp.array(dtype=wp.int32),
-    max_contacts: int,
     # Data in:
     contact_j: wp.array(dtype=wp.int32),
     contact_state: wp.array(dtype=wp.int32),
@@ -25,7 +24,7 @@ def count_bonds_per_world(
     s = wp.tid()
     if contact_j[s] < 0:
         return
-    w = world[s / max_contacts]
+    w = world[s % world.shape[0]]  # slot k * n + i (types.py)
     state = contact_state[s]
     if state == CONTACT_BONDED:
         wp.atomic_add(counts, w, 0, 1)
@@ -34,11 +33,13 @@ def count_bonds_per_world(
 
 
 def contact_pairs(m, d):
-    """Occupied contact slots as arrays: i, j, state, rest overlap, fn, fs."""
+    """Occupied contact slots as arrays: i, j, state, rest overlap, fn, fs; sphere by sphere,
+    each sphere's partners in slot order."""
     j = d.contact_j.numpy()
-    s = np.flatnonzero(j >= 0)
+    i, k = np.nonzero(j.reshape(m.max_contacts, m.n).T >= 0)  # slot k * n + i (types.py)
+    s = k * m.n + i
     return {
-        "i": (s // m.max_contacts).astype(np.int32),
+        "i": i.astype(np.int32),
         "j": j[s].astype(np.int32),
         "state": d.contact_state.numpy()[s].astype(np.int8),
         "rest_overlap": d.contact_rest.numpy()[s].astype(np.float64),
@@ -53,7 +54,7 @@ def world_bond_counts(m, d):
     wp.launch(
         count_bonds_per_world,
         m.n * m.max_contacts,
-        inputs=[m.world, m.max_contacts, d.contact_j, d.contact_state],
+        inputs=[m.world, d.contact_j, d.contact_state],
         outputs=[counts],
         device=m.device,
     )

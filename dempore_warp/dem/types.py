@@ -2,8 +2,10 @@
 
 ``DemModel`` holds what does not change during a run (per-sphere properties, constants, clump
 layout, sizes); ``DemState`` holds what evolves (kinematics, forces, the contact table with its
-history, plates). Arrays are 1D; the contact table has ``n * max_contacts`` slots, row ``i`` lists
-the partners ``j > i`` of sphere ``i``.
+history, plates). Arrays are 1D; the contact table has ``n * max_contacts`` slots and lists the
+partners ``j > i`` of sphere ``i``, packed from ``k = 0``, partner ``k`` in slot ``k * n + i``
+(slot-major: the threads of consecutive spheres read consecutive slots, which made the force
+kernel 1.6x faster on a GPU than rows of ``max_contacts`` slots; docs/performance.md).
 
 Contact slot states (``contact_state``):
   CONTACT_FRICTIONAL  a frictional contact made after t = 0 (rest overlap 0), or an empty slot
@@ -98,7 +100,8 @@ class DemState:
     torque: object  # (n,) N m
     x_at_build: object  # (n,) vec2 positions when the neighbour table was built
     grid_points: object  # (n,) vec3, HashGrid input
-    # contact table (n * max_contacts slots) and its double buffer for rebuilds
+    # contact table (n * max_contacts slots, partner k of sphere i in slot k * n + i) and its
+    # double buffer for rebuilds
     contact_j: object
     contact_state: object
     contact_rest: object  # rest overlap u_rest, m
