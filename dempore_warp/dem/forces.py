@@ -142,10 +142,12 @@ def contact_forces(
     torque: wp.array(dtype=Any),
 ):
     """One thread per sphere i over its partners (j > i, packed from k = 0, -1 after the last:
-    contacts.py), partner k in slot k * n + i, so a warp's threads read consecutive slots:
-    sphere i's data is read once, its force and torque are summed in registers and added once,
-    each partner's with atomics. A thread per slot would leave most lanes idle (a sphere has ~3
-    partners of max_contacts slots) and add twice as many atomics."""
+    contacts.py), partner k in slot k * n + i, so a warp's threads read consecutive slots, and
+    sphere i's data is read once (a thread per slot would leave most lanes idle: a sphere has ~3
+    partners of max_contacts slots). Each contact adds its force and torques to both spheres with
+    atomics, in the order of the contacts: on the CPU, which runs the threads one after the other,
+    every sum is taken in the same order whatever the layout (sums in another order move a peak
+    stress by several %: docs/reproducibility.md)."""
     i = wp.tid()
     n = radius.shape[0]
     ri = radius[i]
@@ -155,9 +157,6 @@ def contact_forces(
     xi = x[i]
     vi = v[i]
     omega_i = omega[i]
-    f_i = vi * type(ri)(0.0)
-    torque_i = type(ri)(0.0)
-    touched = int(0)
     for k in range(max_contacts):
         s = k * n + i
         j = contact_j[s]
@@ -193,13 +192,9 @@ def contact_forces(
             contact_fn,
         )
         wp.atomic_add(force, j, f)
+        wp.atomic_sub(force, i, f)
+        wp.atomic_add(torque, i, tq_i)
         wp.atomic_add(torque, j, tq_j)
-        f_i = f_i - f
-        torque_i = torque_i + tq_i
-        touched = 1
-    if touched == 1:
-        wp.atomic_add(force, i, f_i)
-        wp.atomic_add(torque, i, torque_i)
 
 
 @wp.kernel
