@@ -103,6 +103,33 @@ def first_growth(porosity, phi_sum):
     return math.sqrt((1.0 - porosity) / phi_sum) * (1.085 if porosity < 0.15 else 1.0)
 
 
+def packing_info(kind, seed, cells, growth, relaxations, iterations, x, y, r, clump, n_m, n_i):
+    """What both generators record of a packing (Packing.info): its origin, the relaxation's
+    counts, the phases' sizes and the contact statistics of the whole packing and of its mortar
+    (the first n_m discs), with the CPU's BLAS kernels, which the relaxation follows (blas.py)."""
+    z, ov, zn = contact_stats(x, y, r, clump)
+    zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
+    return dict(
+        kind=kind,
+        seed=seed,
+        generator_cells=cells,
+        growth_factor=float(growth),
+        growth_factor_itz=1.0,
+        relaxations=relaxations,
+        relax_iterations=iterations,
+        n_mortar=n_m,
+        n_itz=n_i,
+        coordination=z,
+        coordination_near=zn,
+        mean_overlap_over_R=ov,
+        coordination_mortar=zm,
+        mean_overlap_over_R_mortar=ovm,
+        d_mortar_min=float(2 * r[:n_m].min()),
+        d_mortar_max=float(2 * r[:n_m].max()),
+        blas="; ".join(kernels()),
+    )
+
+
 def assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, extra) -> Packing:
     """The Packing (metres) of a packer.pack result: mortar, then ITZ, then the fixed discs (one
     clump id per aggregate: ``extra["clump_of"]``, else all clump 0); errors for a porosity out
@@ -123,33 +150,9 @@ def assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, e
     r = np.concatenate([out["r"], fr]) * L
     phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, len(fr)])
     clump = np.concatenate([np.full(n_m + n_i, -1, np.int32), clump_of])
-    z, ov, zn = contact_stats(x, y, r, clump)
-    zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    info = dict(
-        kind=kind,
-        seed=seed,
-        generator="scalable",
-        generator_cells=list(out["cells"]),
-        growth_factor=float(out["g"]),
-        growth_factor_itz=1.0,
-        relaxations=out["evals"],
-        relax_iterations=out["iters"],
-        n_mortar=n_m,
-        n_itz=n_i,
-        n_aggregate=len(fr),
-        coordination=z,
-        coordination_near=zn,
-        mean_overlap_over_R=ov,
-        coordination_mortar=zm,
-        mean_overlap_over_R_mortar=ovm,
-        d_min=d_min,
-        d_max=d_max,
-        d_mortar_min=float(2 * r[:n_m].min()),
-        d_mortar_max=float(2 * r[:n_m].max()),
-        porosity_target=porosity,
-        porosity_estimate=float(porosity + e_m),
-        blas="; ".join(kernels()),
-    )
+    info = packing_info(kind, seed, list(out["cells"]), out["g"], out["evals"], out["iters"], x, y, r, clump, n_m, n_i)
+    info.update(generator="scalable", n_aggregate=len(fr), d_min=d_min, d_max=d_max)
+    info.update(porosity_target=porosity, porosity_estimate=float(porosity + e_m))
     if fixed is not None:
         info.update(
             aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(), aggregate_r=(fr * L).tolist()

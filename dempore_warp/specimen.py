@@ -41,7 +41,7 @@ from scipy.optimize import Bounds, minimize
 from scipy.spatial import cKDTree
 
 from . import packer
-from .blas import kernels, single_thread
+from .blas import single_thread
 from .config import ConfigError
 from .grading import generate_concrete
 from .output import atomic_path
@@ -54,9 +54,9 @@ from .packing_core import (
     POROSITY_TOLERANCE,
     Packing,
     assemble,
-    contact_stats,
     first_growth,
     make_aggregate,
+    packing_info,
     unreachable,
 )
 
@@ -497,32 +497,9 @@ def generate_specimen(
     r = np.concatenate([g * r0, np.full(n_i, ri), agg_r]) * L
     phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, n_a])
     clump = np.repeat(np.int32([-1, 0]), [n_m + n_i, n_a])
-    z, ov, zn = contact_stats(x, y, r, clump)
-    zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
-    info = dict(
-        kind=kind,
-        seed=seed,
-        generator_cells=cells,
-        growth_factor=float(g),
-        growth_factor_itz=1.0,
-        relaxations=state["evals"],
-        relax_iterations=state["iters"],
-        n_mortar=n_m,
-        n_itz=n_i,
-        n_aggregate=n_a,
-        coordination=z,
-        coordination_near=zn,
-        mean_overlap_over_R=ov,
-        coordination_mortar=zm,
-        mean_overlap_over_R_mortar=ovm,
-        d_min=d_min,
-        d_max=d_max,
-        d_mortar_min=float(2 * r[:n_m].min()),
-        d_mortar_max=float(2 * r[:n_m].max()),
-        porosity_target=porosity,
-        porosity_estimate=float(porosity + e_m),
-        blas="; ".join(kernels()),
-    )
+    info = packing_info(kind, seed, cells, g, state["evals"], state["iters"], x, y, r, clump, n_m, n_i)
+    info.update(n_aggregate=n_a, d_min=d_min, d_max=d_max)
+    info.update(porosity_target=porosity, porosity_estimate=float(porosity + e_m))
     if agg is not None:
         info.update(
             aggregate_x=(agg_c[:, 0] * L).tolist(),

@@ -9,6 +9,8 @@ no state).
 - ``dem``: small DEM scenes for the oracle tests: build, step one at a time, read back.
 - ``small_uniaxial``: the CLI's uniaxial run on a small specimen (its ``--set`` overrides and a
   runner).
+- ``tiny_capillary``: the capillary case on a tiny specimen (its ``--set`` overrides and its
+  config).
 """
 
 import dataclasses
@@ -24,7 +26,7 @@ import pytest  # noqa: E402
 
 from dempore_warp import scene as config_scene  # noqa: E402
 from dempore_warp.cli import main  # noqa: E402
-from dempore_warp.config import Config, DemConfig  # noqa: E402
+from dempore_warp.config import Config, DemConfig, load_config  # noqa: E402
 from dempore_warp.dem.build import DemParams, build_dem, sphere_mass  # noqa: E402
 from dempore_warp.dem.compensated import set_plates  # noqa: E402
 from dempore_warp.dem.snapshot import contact_pairs  # noqa: E402
@@ -168,3 +170,28 @@ def small_uniaxial():
     """The small uniaxial run of the CLI: ``small_uniaxial.overrides`` (its ``--set`` values) and
     ``small_uniaxial.run(tmp_path, name, extra=())`` (the run folder)."""
     return SimpleNamespace(overrides=SMALL_UNIAXIAL, run=run_small_uniaxial)
+
+
+# ----------------------------------------------------------------------------- tiny capillary case
+TINY_CAPILLARY = [
+    "specimen.n_spheres=80",
+    "specimen.width=4e-3",
+    "specimen.height=4e-3",
+    "capillary.sorptivity_test=false",
+    "capillary.duration=1",
+    "capillary.samples=4",
+    "capillary.map_times=[1]",
+    "output.vtk=false",
+    "output.figures=false",
+]
+
+
+@pytest.fixture(scope="session")
+def tiny_capillary():
+    """configs/capillary_mortar.yaml on 80 discs in a 4 mm box for 1 s, without its sorptivity
+    stage, VTK or figures: ``tiny_capillary.overrides`` (the ``--set`` values) and
+    ``tiny_capillary.config(extra=())`` (the config with them and ``extra``)."""
+    return SimpleNamespace(
+        overrides=TINY_CAPILLARY,
+        config=lambda extra=(): load_config("configs/capillary_mortar.yaml", TINY_CAPILLARY + list(extra)),
+    )

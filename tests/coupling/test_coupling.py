@@ -12,31 +12,20 @@ from dempore_warp.config import load_config
 from dempore_warp.driver import run_case
 from dempore_warp.scene import make_packing, network_params, run_depth
 
-TINY = [
-    "specimen.n_spheres=80",
-    "specimen.width=4e-3",
-    "specimen.height=4e-3",
-    "capillary.sorptivity_test=false",
-    "capillary.duration=1",
-    "capillary.samples=4",
-    "capillary.map_times=[1]",
-    "output.vtk=false",
-    "output.figures=false",
-]
 
-
-def _cfg(extra=()):
-    """The capillary case on a tiny specimen, with the midplane network: these tests check the
-    coupling's mechanics, whose bounds were set on that reading."""
-    return load_config("configs/capillary_mortar.yaml", TINY + ["network.hydraulic_geometry=midplane"] + list(extra))
+@pytest.fixture(scope="module")
+def cfg_of(tiny_capillary):
+    """cfg_of(extra=()): the tiny capillary case (conftest.tiny_capillary) with the midplane
+    network: these tests check the coupling's mechanics, whose bounds were set on that reading."""
+    return lambda extra=(): tiny_capillary.config(["network.hydraulic_geometry=midplane"] + list(extra))
 
 
 @pytest.fixture(scope="module")
-def skeleton_net():
+def skeleton_net(cfg_of):
     from dempore_warp.coupling.geometry import skeleton_network
     from dempore_warp.coupling.skeleton import Skeleton
 
-    cfg = _cfg(["mechanics.mode=quasi_static"])
+    cfg = cfg_of(["mechanics.mode=quasi_static"])
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
     x, y = sk.centres()
@@ -87,13 +76,13 @@ def test_uniform_pressure_gives_no_net_force(skeleton_net):
     assert np.abs(f).max() < 1e-9 * 3.0e6 * sk.m.depth * pk.r.max()
 
 
-def _coupled(extra=()):
+def _coupled(cfg_of, extra=()):
     from dempore_warp.coupling.coupled import CoupledFlow
     from dempore_warp.coupling.skeleton import Skeleton
     from dempore_warp.experiments.flowcase import SchemeRunner
     from dempore_warp.scene import flow_params, itz_discs, sealed_groups
 
-    cfg = _cfg(["mechanics.mode=quasi_static"] + list(extra))
+    cfg = cfg_of(["mechanics.mode=quasi_static"] + list(extra))
     pk = make_packing(cfg.specimen)
     params = flow_params(cfg, {"bottom": (1.4e5, 1.0)}, 1e5, 0.97)
     cf = CoupledFlow(
@@ -111,8 +100,8 @@ def _coupled(extra=()):
     return cf
 
 
-def test_forced_remesh_conserves_mass_and_balance():
-    cf = _coupled()
+def test_forced_remesh_conserves_mass_and_balance(cfg_of):
+    cf = _coupled(cfg_of)
     cf.advance_to(0.02)
     sk = cf.skel
     x = positions(sk.d)
@@ -134,10 +123,10 @@ def test_forced_remesh_conserves_mass_and_balance():
     assert cf.counters["remeshes"] == 1
 
 
-def test_quasi_static_stays_close_to_rigid_for_a_stiff_skeleton(tmp_path):
+def test_quasi_static_stays_close_to_rigid_for_a_stiff_skeleton(tmp_path, cfg_of):
     out = {}
     for mode in ("none", "quasi_static"):
-        cfg = _cfg([f"mechanics.mode={mode}", f"output.dir={tmp_path / mode}"])
+        cfg = cfg_of([f"mechanics.mode={mode}", f"output.dir={tmp_path / mode}"])
         out[mode] = run_case(cfg, log=lambda *a, **k: None)
     a, b = out["none"]["absorbed_final_mm"], out["quasi_static"]["absorbed_final_mm"]
     assert a > 0 and abs(b - a) < 0.02 * a  # bonded concrete moves by ~1e-9 m: a weak two-way coupling
@@ -145,8 +134,8 @@ def test_quasi_static_stays_close_to_rigid_for_a_stiff_skeleton(tmp_path):
     assert out["quasi_static"]["mass_balance_rel_error"] < 1e-12
 
 
-def test_capillary_uptake_is_bounded_by_the_trapped_gas(tmp_path):
-    cfg = _cfg([f"output.dir={tmp_path}", "capillary.duration=20", "capillary.samples=8"])
+def test_capillary_uptake_is_bounded_by_the_trapped_gas(tmp_path, cfg_of):
+    cfg = cfg_of([f"output.dir={tmp_path}", "capillary.duration=20", "capillary.samples=8"])
     s = run_case(cfg, log=lambda *a, **k: None)
     assert s["mass_balance_rel_error"] < 1e-12
     # the sealed specimen can take in at most its gas volume, compressed to the largest pressure, plus
@@ -164,8 +153,8 @@ def test_capillary_uptake_is_bounded_by_the_trapped_gas(tmp_path):
     assert s["time_to_full_saturation_s"] is not None and s["time_to_full_saturation_s"] < 20
 
 
-def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
-    full = run_case(_cfg([f"output.dir={tmp_path / 'full'}"]), log=lambda *a, **k: None)
+def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path, cfg_of):
+    full = run_case(cfg_of([f"output.dir={tmp_path / 'full'}"]), log=lambda *a, **k: None)
     calls = []
 
     def stop_after_first_checkpoint(msg, *a, **k):
@@ -174,12 +163,12 @@ def test_checkpoint_resume_gives_the_uninterrupted_result(tmp_path):
             raise KeyboardInterrupt
 
     out = tmp_path / "cut"
-    cfg = _cfg([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
+    cfg = cfg_of([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
     cut = run_case(cfg, log=stop_after_first_checkpoint)
-    assert cut["sorptivity_mm_per_sqrt_min"] is None  # TINY skips the sorptivity stage
+    assert cut["sorptivity_mm_per_sqrt_min"] is None  # the tiny case skips the sorptivity stage
     assert cut["status"] == "interrupted" and calls and (out / "checkpoint.h5").exists()
     assert json.loads((out / "summary.json").read_text())["status"] == "interrupted"
-    cfg = _cfg([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
+    cfg = cfg_of([f"output.dir={out}", "capillary.checkpoint_minutes=1e-9"])
     resumed = run_case(cfg, log=lambda *a, **k: None, resume=True)
     assert resumed["status"] == "completed" and not (out / "checkpoint.h5").exists()
     for k in ("absorbed_final_mm", "mean_saturation_final", "steps"):
@@ -206,12 +195,12 @@ def test_resume_with_another_packing_is_refused(tmp_path):
     assert Checkpointer(tmp_path / "checkpoint.h5", "a", resume=True, packing="0123").resumed
 
 
-def test_divergence_names_step_vp_and_quantity():
+def test_divergence_names_step_vp_and_quantity(cfg_of):
     from dempore_warp.experiments.flowcase import check_state
     from dempore_warp.flow import build_flow
     from dempore_warp.scene import flow_params, make_network
 
-    cfg = _cfg()
+    cfg = cfg_of()
     net = make_network(cfg, make_packing(cfg.specimen))
     m, d = build_flow(net, flow_params(cfg, {}, 1e5, 0.97))
     q = d.vp_pressure.numpy()
@@ -225,10 +214,10 @@ def test_divergence_names_step_vp_and_quantity():
         check_state(m, d, "step 12")
 
 
-def test_dynamic_mode_follows_the_rigid_run_on_a_short_window(tmp_path):
+def test_dynamic_mode_follows_the_rigid_run_on_a_short_window(tmp_path, cfg_of):
     out = {}
     for mode in ("none", "dynamic"):
-        cfg = _cfg(
+        cfg = cfg_of(
             [
                 f"mechanics.mode={mode}",
                 f"output.dir={tmp_path / mode}",
@@ -274,10 +263,10 @@ def test_gas_replaced_time_of_an_exponential_filling():
     assert np.all(gas_replaced(np.ones(5)) == 0.0)  # a specimen that starts full has no gas to replace
 
 
-def test_horizontal_load_turns_the_specimen_and_its_water_face():
+def test_horizontal_load_turns_the_specimen_and_its_water_face(cfg_of):
     from dempore_warp.experiments.capillary import load_frame
 
-    cfg = _cfg()
+    cfg = cfg_of()
     pk = make_packing(cfg.specimen)
     turned, inlet = load_frame(pk, "horizontal", "bottom")
     assert inlet == "left"
@@ -289,13 +278,13 @@ def test_horizontal_load_turns_the_specimen_and_its_water_face():
     assert load_frame(pk, "vertical", "bottom") == (pk, "bottom")
 
 
-def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
+def test_held_load_closes_the_loaded_contacts_by_the_aperture_law(cfg_of):
     from dempore_warp.coupling.geometry import skeleton_network
     from dempore_warp.coupling.skeleton import Skeleton
     from dempore_warp.dem.snapshot import contact_pairs
     from dempore_warp.network import virtual_aperture
 
-    cfg = _cfg(["load.stress=10e6"])
+    cfg = cfg_of(["load.stress=10e6"])
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
     held = sk.preload(10e6, log=lambda *a, **k: None)
@@ -315,7 +304,7 @@ def test_held_load_closes_the_loaded_contacts_by_the_aperture_law():
     assert np.mean(net.throat_aperture[sel] < 0.5 * params.h0) > 0.2  # the load closes many channels
 
 
-def test_resume_keeps_the_sorptivity_stage(tmp_path):
+def test_resume_keeps_the_sorptivity_stage(tmp_path, cfg_of):
     extra = [
         "capillary.sorptivity_test=true",
         "sorptivity.duration=0.5",
@@ -330,9 +319,9 @@ def test_resume_keeps_the_sorptivity_stage(tmp_path):
         if str(msg).startswith("checkpoint:"):
             raise KeyboardInterrupt
 
-    first = run_case(_cfg(extra), log=stop)
+    first = run_case(cfg_of(extra), log=stop)
     assert first["status"] == "interrupted" and first["sorptivity_mm_per_sqrt_min"] > 0
-    resumed = run_case(_cfg(extra), log=lambda *a, **k: None, resume=True)
+    resumed = run_case(cfg_of(extra), log=lambda *a, **k: None, resume=True)
     assert resumed["sorptivity_mm_per_sqrt_min"] == first["sorptivity_mm_per_sqrt_min"]
 
 
@@ -342,12 +331,12 @@ def test_resume_of_a_test_without_checkpoints_is_refused():
         run_case(cfg, log=lambda *a, **k: None, resume=True)
 
 
-def test_capillary_run_writes_a_paraview_series(tmp_path):
+def test_capillary_run_writes_a_paraview_series(tmp_path, cfg_of):
     import xml.etree.ElementTree as ET
 
     import pyvista as pv
 
-    cfg = _cfg([f"output.dir={tmp_path}", "output.vtk=true", "capillary.map_times=[0.5,1]"])
+    cfg = cfg_of([f"output.dir={tmp_path}", "output.vtk=true", "capillary.map_times=[0.5,1]"])
     run_case(cfg, log=lambda *a, **k: None)
     root = ET.parse(tmp_path / "vtk" / "capillary_mortar.pvd").getroot()
     sets = root.findall(".//DataSet")
@@ -361,8 +350,8 @@ def test_capillary_run_writes_a_paraview_series(tmp_path):
     np.testing.assert_array_equal(pores.cell_data["saturation"], sat)  # the same field as the HDF5 map
 
 
-def test_reynolds_stop_names_the_channel(tmp_path):
-    cfg = _cfg([f"output.dir={tmp_path}", "flow.reynolds_stop=true", "flow.reynolds_limit=1e-12"])
+def test_reynolds_stop_names_the_channel(tmp_path, cfg_of):
+    cfg = cfg_of([f"output.dir={tmp_path}", "flow.reynolds_stop=true", "flow.reynolds_limit=1e-12"])
     with pytest.raises(RuntimeError, match=r"step \d+, t = .*Reynolds number of channel \d+ \(VPs \d+-\d+\)"):
         run_case(cfg, log=lambda *a, **k: None)
     assert not (tmp_path / "summary.json").exists()  # no half-written results

@@ -17,21 +17,10 @@ from dempore_warp.specimen import check_geometry, generate_specimen, load_csv, s
 
 QUIET = dict(log=lambda *a, **k: None)
 ROOT = Path(__file__).resolve().parents[2]
-TINY = [
-    "specimen.n_spheres=80",
-    "specimen.width=4e-3",
-    "specimen.height=4e-3",
-    "capillary.sorptivity_test=false",
-    "capillary.duration=1",
-    "capillary.samples=4",
-    "capillary.map_times=[1]",
-    "output.vtk=false",
-    "output.figures=false",
-]
 
 
 # ----------------------------------------------------------------------------- plate load
-def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak():
+def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak(tiny_capillary):
     """The preload of a coupled run closes the plates on every sphere (the spheres held during
     the flow are let go): a load above the strength stops naming the peak, which is the
     uniaxial test's peak of the same packing at the same strain rate (both plates moving)."""
@@ -39,7 +28,7 @@ def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak():
     from dempore_warp.experiments.uniaxial import run_uniaxial
 
     rate = 10.0
-    cfg = load_config("configs/capillary_mortar.yaml", TINY + ["mechanics.mode=quasi_static"])
+    cfg = tiny_capillary.config(["mechanics.mode=quasi_static"])
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
     assert sk.n_held > 0  # the tiny specimen has held spheres
@@ -70,12 +59,12 @@ def test_preload_loads_every_sphere_and_fails_at_the_uniaxial_peak():
     assert peak == pytest.approx(u["peak_stress_Pa"], rel=0.03)
 
 
-def test_held_load_leaves_the_held_spheres_where_the_load_put_them():
+def test_held_load_leaves_the_held_spheres_where_the_load_put_them(tiny_capillary):
     """After a load the specimen carries, the spheres held during the flow are picked from the
     loaded state: the ones held before the load moved with the plates."""
     from dempore_warp.coupling.skeleton import Skeleton
 
-    cfg = load_config("configs/capillary_mortar.yaml", TINY + ["mechanics.mode=quasi_static"])
+    cfg = tiny_capillary.config(["mechanics.mode=quasi_static"])
     pk = make_packing(cfg.specimen)
     sk = Skeleton(cfg, pk)
     held0 = sk._free_inv[0].copy()
