@@ -4,8 +4,8 @@
 layout, sizes); ``DemState`` holds what evolves (kinematics, forces, the contact table with its
 history, plates). Arrays are 1D; the contact table has ``n * max_contacts`` slots and lists the
 partners ``j > i`` of sphere ``i``, packed from ``k = 0``, partner ``k`` in slot ``k * n + i``
-(slot-major: the threads of consecutive spheres read consecutive slots, which made the force
-kernel 1.6x faster on a GPU than rows of ``max_contacts`` slots; docs/performance.md).
+(slot-major: the threads of consecutive spheres read consecutive slots, for 2.2x the DEM's
+throughput on a GPU against rows of ``max_contacts`` slots; docs/performance.md).
 
 Contact slot states (``contact_state``):
   CONTACT_FRICTIONAL  a frictional contact made after t = 0 (rest overlap 0), or an empty slot
