@@ -103,15 +103,22 @@ def first_growth(porosity, phi_sum):
     return math.sqrt((1.0 - porosity) / phi_sum) * (1.085 if porosity < 0.15 else 1.0)
 
 
-def packing_info(kind, seed, cells, growth, relaxations, iterations, x, y, r, clump, n_m, n_i):
-    """What both generators record of a packing (Packing.info): its origin, the relaxation's
-    counts, the phases' sizes and the contact statistics of the whole packing and of its mortar
-    (the first n_m discs), with the CPU's BLAS kernels, which the relaxation follows (blas.py)."""
+def packing_info(
+    kind, seed, cells, growth, relaxations, iterations, x, y, r, clump, counts, d_range, porosity, e_m, **origin
+):
+    """What both generators record of a packing (Packing.info): its origin (``origin``: the
+    generator's name where it is not the exact one), the relaxation's counts, the phases' sizes
+    (``counts``: mortar, ITZ, aggregate discs, in that order in x, y, r), the contact statistics
+    of the whole packing and of its mortar, the diameters asked (``d_range``) and got, the
+    porosity asked and reached (``e_m`` its error), with the CPU's BLAS kernels, which the
+    relaxation follows (blas.py)."""
+    n_m, n_i, n_a = counts
     z, ov, zn = contact_stats(x, y, r, clump)
     zm, ovm, _ = contact_stats(x[:n_m], y[:n_m], r[:n_m], clump[:n_m])
     return dict(
         kind=kind,
         seed=seed,
+        **origin,
         generator_cells=cells,
         growth_factor=float(growth),
         growth_factor_itz=1.0,
@@ -119,13 +126,18 @@ def packing_info(kind, seed, cells, growth, relaxations, iterations, x, y, r, cl
         relax_iterations=iterations,
         n_mortar=n_m,
         n_itz=n_i,
+        n_aggregate=n_a,
         coordination=z,
         coordination_near=zn,
         mean_overlap_over_R=ov,
         coordination_mortar=zm,
         mean_overlap_over_R_mortar=ovm,
+        d_min=d_range[0],
+        d_max=d_range[1],
         d_mortar_min=float(2 * r[:n_m].min()),
         d_mortar_max=float(2 * r[:n_m].max()),
+        porosity_target=porosity,
+        porosity_estimate=float(porosity + e_m),
         blas="; ".join(kernels()),
     )
 
@@ -150,9 +162,23 @@ def assemble(kind, seed, out, fixed, L, width, height, porosity, d_min, d_max, e
     r = np.concatenate([out["r"], fr]) * L
     phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, len(fr)])
     clump = np.concatenate([np.full(n_m + n_i, -1, np.int32), clump_of])
-    info = packing_info(kind, seed, list(out["cells"]), out["g"], out["evals"], out["iters"], x, y, r, clump, n_m, n_i)
-    info.update(generator="scalable", n_aggregate=len(fr), d_min=d_min, d_max=d_max)
-    info.update(porosity_target=porosity, porosity_estimate=float(porosity + e_m))
+    info = packing_info(
+        kind,
+        seed,
+        list(out["cells"]),
+        out["g"],
+        out["evals"],
+        out["iters"],
+        x,
+        y,
+        r,
+        clump,
+        (n_m, n_i, len(fr)),
+        (d_min, d_max),
+        porosity,
+        e_m,
+        generator="scalable",
+    )
     if fixed is not None:
         info.update(
             aggregate_x=(fc[:, 0] * L).tolist(), aggregate_y=(fc[:, 1] * L).tolist(), aggregate_r=(fr * L).tolist()

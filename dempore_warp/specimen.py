@@ -497,9 +497,22 @@ def generate_specimen(
     r = np.concatenate([g * r0, np.full(n_i, ri), agg_r]) * L
     phase = np.repeat(np.int32([PHASE_MORTAR, PHASE_ITZ, PHASE_AGGREGATE]), [n_m, n_i, n_a])
     clump = np.repeat(np.int32([-1, 0]), [n_m + n_i, n_a])
-    info = packing_info(kind, seed, cells, g, state["evals"], state["iters"], x, y, r, clump, n_m, n_i)
-    info.update(n_aggregate=n_a, d_min=d_min, d_max=d_max)
-    info.update(porosity_target=porosity, porosity_estimate=float(porosity + e_m))
+    info = packing_info(
+        kind,
+        seed,
+        cells,
+        g,
+        state["evals"],
+        state["iters"],
+        x,
+        y,
+        r,
+        clump,
+        (n_m, n_i, n_a),
+        (d_min, d_max),
+        porosity,
+        e_m,
+    )
     if agg is not None:
         info.update(
             aggregate_x=(agg_c[:, 0] * L).tolist(),

@@ -31,6 +31,7 @@ The Newton iterate is float64 whatever the state's precision, as on the host.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -321,9 +322,6 @@ class DeviceSystem:
             self._cpr = CPRPreconditioner(self, labels=other.labels if other is not None else None)
         return self._cpr
 
-    def _precondition(self, x, z):
-        precondition(self, x, z)
-
     def load(self, d, dt):
         """Copy the step's start (masses, q, s, V) into float64 and set the row scales."""
         n = self.n
@@ -539,7 +537,7 @@ def make_solver(ws, h):
     """BiCGSTAB on ``h``'s A, b, dx and preconditioner with ``ws``'s (a DeviceSystem's) tolerances."""
     return BiCGSTAB(
         h.A,
-        h._precondition,
+        functools.partial(precondition, h),
         h.b,
         h.dx,
         tol=ws.linear_tol,
@@ -643,9 +641,6 @@ class LiquidSolve:
             )
         self.device_loop = ws.device_loop
         self.solver = self._make_solver()
-
-    def _precondition(self, x, z):
-        precondition(self, x, z)
 
     def _make_solver(self):
         return make_solver(self.ws, self)
