@@ -15,7 +15,7 @@ liquid for a drive D = q_wet - q_gas + P_c > 0, gas for an excess q_gas - q_wet 
 nothing in between (pinned); both vanish at their threshold.
 Newton: the Jacobian is analytic (host, float64, scipy.sparse; the laws and their partials are
 laws.py's, evaluated by CPU kernels: ``ImplicitSystem.laws``), rows scaled by rho V,
-solved by ``splu`` in COLAMD's column order, computed once per network (``lu_solve``); an
+solved by the block LU of its pattern (block_lu.py), SuperLU where that refuses (``lu_solve``); an
 update keeps s in [0, 1] and moves q by at most half the pressure scale; a backtracking line
 search on the rms residual, scaled by the compressibilities of its base point (a trial's own
 scaling would reward a VP pushed to s = 1). Converged: every VP's residual, as a pressure error
@@ -49,6 +49,7 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
 
+from .block_lu import BlockLU
 from .explicit import FlowDiverged, mass_balance
 from .fluxes import host_conductances, raw_fluxes
 from .launches import Launches
@@ -235,7 +236,9 @@ class ImplicitSystem:
         self.face_fraction = m.face_liquid_fraction.numpy().astype(np.float64)[is_open]  # reservoir's liquid
         self.face_wet = self.face_fraction >= m.s_wet
         self.pattern = pattern  # JacobianPattern (jacobian): the topology's, kept across geometry changes
-        self.orders = {} if orders is None else orders  # lu_solve's ColumnOrder, by matrix size (the same network)
+        # lu_solve's factorizations of the same network: ColumnOrder by matrix size, the BlockLU at "block"
+        self.orders = {} if orders is None else orders
+        self.general_solves = 0  # J solved by SuperLU where the block LU refused it
         self._laws = None  # HostLaws, built at the first evaluation
         self.launches = Launches(m.device)  # the mass update's launches on the state's device
         self.linear_iterations = 0  # (no iterative linear solver)
@@ -273,6 +276,23 @@ class ImplicitSystem:
         )
 
     def lu_solve(self, A, rhs):
+        """A x = rhs. J (2n x 2n) by the block LU of its pattern (block_lu.py), built at the
+        first call and kept; where that refuses (a tiny pivot, a residual it cannot refine)
+        and for other sizes (the liquid rows alone), by ``superlu_solve``. RuntimeError where
+        A is singular."""
+        n2 = 2 * self.m.n_pores
+        if A.shape[0] == n2 and n2:
+            blu = self.orders.get("block")
+            if blu is None or not blu.matches(A):
+                blu = self.orders["block"] = BlockLU(self.m.n_pores, self.throat_i, self.throat_j, A.indptr, A.indices)
+            if blu.factor(A):
+                x = blu.solve(rhs)
+                if x is not None:
+                    return x
+            self.general_solves += 1
+        return self.superlu_solve(A, rhs)
+
+    def superlu_solve(self, A, rhs):
         """A x = rhs by SuperLU with COLAMD's column order, computed at the first call for A's
         size and kept: A's structure is the network's (jacobian keeps explicit zeros) and COLAMD
         reads the structure alone, so A[:, order] in its natural order is factorized as

@@ -33,13 +33,13 @@ def test_gather_is_scipys_column_indexing_to_the_bit():
     assert np.array_equal(P.indices, ref.indices) and np.array_equal(P.data, ref.data)
 
 
-def test_lu_solve_against_a_dense_solve():
+def test_superlu_solve_against_a_dense_solve():
     rng = np.random.default_rng(5)
     n = 80
     ws = SimpleNamespace(orders={})
     for k in range(3):  # the first call orders by COLAMD, the next ones reuse the order
         A = _random_csc(rng, n, 0.06, structure_seed=21)
         b = rng.normal(size=n)
-        x = ImplicitSystem.lu_solve(ws, A, b)
+        x = ImplicitSystem.superlu_solve(ws, A, b)
         assert np.allclose(x, np.linalg.solve(A.toarray(), b), rtol=1e-10, atol=1e-12)
     assert isinstance(ws.orders[n], ColumnOrder)
