@@ -62,7 +62,9 @@ def rebuild_contact_table(
     new_moment: wp.array(dtype=Any),
     errors: wp.array(dtype=wp.int32),
 ):
-    i = wp.tid()
+    # spheres in the grid's cell order: neighbouring threads read neighbouring spheres (each
+    # sphere's slots are its own thread's, so the table does not depend on the order)
+    i = wp.hash_grid_point_id(grid, wp.tid())
     n = radius.shape[0]  # slot of partner k: k * n + i (types.py)
     ri = radius[i]
     zero = ri * type(ri)(0.0)
@@ -75,12 +77,17 @@ def rebuild_contact_table(
                 dx = dx + (x_lo[j] - x_lo[i])
             d = wp.length(dx)
             reach = ri + radius[j]
-            # history of this pair in the old table
+            # history of this pair in the old table (its partners fill slots 0, 1, ... then -1);
+            # a pair beyond the query radius is not looked up: it is no contact, and a bond that
+            # far has left the neighbour range (ERR_LOST_BOND below)
             old_slot = int(-1)
-            if initial == 0:
+            if initial == 0 and d < query_radius:
                 for k in range(max_contacts):
-                    if old_j[k * n + i] == j:
+                    jk = old_j[k * n + i]
+                    if jk == j:
                         old_slot = k * n + i
+                    if jk == j or jk < 0:
+                        break
             bonded_before = False
             if old_slot >= 0:
                 bonded_before = old_state[old_slot] == CONTACT_BONDED
