@@ -171,6 +171,7 @@ class BlockLU:
         blk = block(bi, bj)
         self.entry_slot = 4 * blk + 2 * (rows // n) + (cols // n)
         self.indptr, self.indices = np.asarray(indptr).copy(), rows.copy()
+        self._given = (indptr, indices)  # the caller's arrays: J's pattern hands the same ones every time
         cpu = wp.get_device("cpu")
         i32 = lambda a: wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=cpu)  # noqa: E731
         self._diag = i32(np.arange(n))
@@ -203,6 +204,8 @@ class BlockLU:
 
     def matches(self, A):
         """Whether A (CSC) has the structure this LU was built for."""
+        if A.indptr is self._given[0] and A.indices is self._given[1]:
+            return True
         return np.array_equal(A.indptr, self.indptr) and np.array_equal(A.indices, self.indices)
 
     def factor(self, A):
