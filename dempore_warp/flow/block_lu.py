@@ -146,10 +146,16 @@ class BlockLU:
         sorted_keys = lower_keys[by_key]
 
         def block(i, j):
-            """Block indices of the pairs (i, j) (positions in the order; each in the fill)."""
+            """Block indices of the pairs (i, j) (positions in the order); ValueError for a pair
+            off the fill (an entry of J between VPs that no throat joins)."""
             i, j = np.asarray(i, dtype=np.int64), np.asarray(j, dtype=np.int64)
             hi, lo = np.maximum(i, j), np.minimum(i, j)
-            e = by_key[np.minimum(np.searchsorted(sorted_keys, hi * n + lo), max(nl - 1, 0))] if nl else 0 * hi
+            off = i != j
+            e = np.zeros(len(i), dtype=np.int64)
+            if nl:
+                e = by_key[np.minimum(np.searchsorted(sorted_keys, hi * n + lo), nl - 1)]
+            if np.any(off) and (not nl or np.any(lower_keys[e[off]] != (hi * n + lo)[off])):
+                raise ValueError("BlockLU: J has an entry between two VPs that no throat joins")
             return np.where(i == j, i, np.where(i > j, n + e, n + nl + e))
 
         # updates of pivot k: F[i, j] -= L[i, k] U[k, j] for i, j among its later neighbours

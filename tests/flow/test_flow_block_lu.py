@@ -108,3 +108,12 @@ def test_singular_pivot_block_is_refused_and_lu_solve_takes_superlu():
     x = ImplicitSystem.lu_solve(ws, A, b)
     assert ws.general_solves == 1
     np.testing.assert_allclose(x, np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-12)
+
+
+def test_an_entry_off_the_vp_graph_is_refused():
+    rng = np.random.default_rng(2)
+    n = 20
+    ti, tj = _vp_graph(rng, n)
+    A = _jacobian(rng, n, ti, tj)
+    with pytest.raises(ValueError, match="no throat joins"):
+        BlockLU(n, ti[1:], tj[1:], A.indptr, A.indices)  # J has the first throat's blocks, the graph not
