@@ -29,8 +29,14 @@ import warp as wp
 
 wp.set_module_options({"enable_backward": False})
 
+MAX_UPDATES = 50_000_000  # block updates of one factorization at most: the list keeps 12 bytes each
+CHUNK = 2_000_000  # updates listed at a time while the schedule is built
 PIVOT_TINY = 1e-13  # |det D| below this x (its largest entry)^2: a pivot too small to trust
 RESIDUAL_TOL = 1e-12  # |J x - b| / |b| above this after one refinement: refused
+
+
+class ScheduleTooLarge(RuntimeError):
+    """The network's fill would make the update list larger than MAX_UPDATES."""
 
 
 @wp.kernel
@@ -127,9 +133,10 @@ def minimum_degree(n, ti, tj):
 class BlockLU:
     """The block LU of J's pattern (CSC ``indptr``, ``indices`` of the 2n x 2n J; the VP graph
     of the throats (ti, tj)) on the CPU device: ``factor(data)`` with J's CSC values, then
-    ``solve(rhs)`` as often as needed. ``order``: the VPs in elimination order."""
+    ``solve(rhs)`` as often as needed. ``order``: the VPs in elimination order. The update list
+    grows with the fill (O(n^1.5) on a planar graph): ScheduleTooLarge beyond ``max_updates``."""
 
-    def __init__(self, n, ti, tj, indptr, indices):
+    def __init__(self, n, ti, tj, indptr, indices, max_updates=MAX_UPDATES):
         self.n = n
         order, later = minimum_degree(n, ti, tj)
         self.order = order
@@ -158,17 +165,28 @@ class BlockLU:
                 raise ValueError("BlockLU: J has an entry between two VPs that no throat joins")
             return np.where(i == j, i, np.where(i > j, n + e, n + nl + e))
 
-        # updates of pivot k: F[i, j] -= L[i, k] U[k, j] for i, j among its later neighbours
+        # updates of pivot k: F[i, j] -= L[i, k] U[k, j] for i, j among its later neighbours,
+        # listed a chunk of pivots at a time (the list is int32; its int64 workings stay small)
         counts2 = counts * counts
         ustart = np.concatenate([[0], np.cumsum(counts2)])
-        k_of = np.repeat(np.arange(n), counts2)  # the pivot of each update
-        local = np.arange(int(ustart[-1])) - ustart[k_of]
-        a_e = start[k_of] + local // np.maximum(counts[k_of], 1)  # e of (i, k)
-        b_e = start[k_of] + local % np.maximum(counts[k_of], 1)  # e of (k, j)
-        target = block(partner[a_e], partner[b_e])
-        left, right = n + a_e, n + nl + b_e
+        self.updates = total = int(ustart[-1])
+        if total > max_updates:
+            raise ScheduleTooLarge(
+                f"BlockLU: {total:,} block updates a factorization for {n:,} VPs (at most {max_updates:,})"
+            )
+        target, left, right = (np.empty(total, dtype=np.int32) for _ in range(3))
+        k0 = 0
+        while k0 < n:
+            k1 = min(max(int(np.searchsorted(ustart, ustart[k0] + CHUNK, side="right")) - 1, k0 + 1), n)
+            u0, u1 = int(ustart[k0]), int(ustart[k1])
+            k_of = np.repeat(np.arange(k0, k1), counts2[k0:k1])  # the pivot of each update
+            local = np.arange(u0, u1) - ustart[k_of]
+            a_e = start[k_of] + local // np.maximum(counts[k_of], 1)  # e of (i, k)
+            b_e = start[k_of] + local % np.maximum(counts[k_of], 1)  # e of (k, j)
+            target[u0:u1] = block(partner[a_e], partner[b_e])
+            left[u0:u1], right[u0:u1] = n + a_e, n + nl + b_e
+            k0 = k1
         self.nblocks = n + 2 * nl
-        self.updates = int(ustart[-1])
         # J's CSC entries -> (block, component): row R is phase R // n of VP R % n, column C variable
         # C // n of VP C % n; component 2 x phase + variable of a mat22d
         cols = np.repeat(np.arange(2 * n), np.diff(indptr))

@@ -49,7 +49,7 @@ import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
 
-from .block_lu import BlockLU
+from .block_lu import BlockLU, ScheduleTooLarge
 from .explicit import FlowDiverged, mass_balance
 from .fluxes import host_conductances, raw_fluxes
 from .launches import Launches
@@ -277,15 +277,19 @@ class ImplicitSystem:
 
     def lu_solve(self, A, rhs):
         """A x = rhs. J (2n x 2n) by the block LU of its pattern (block_lu.py), built at the
-        first call and kept; where that refuses (a tiny pivot, a residual it cannot refine)
-        and for other sizes (the liquid rows alone), by ``superlu_solve``. RuntimeError where
-        A is singular."""
+        first call and kept; where that refuses (a tiny pivot, a residual it cannot refine), for a
+        network whose fill exceeds its update list's limit, and for other sizes (the liquid rows
+        alone), by ``superlu_solve``. RuntimeError where A is singular."""
         n2 = 2 * self.m.n_pores
-        if A.shape[0] == n2 and n2:
-            blu = self.orders.get("block")
+        blu = self.orders.get("block")
+        if A.shape[0] == n2 and n2 and blu is not False:
             if blu is None or not blu.matches(A):
-                blu = self.orders["block"] = BlockLU(self.m.n_pores, self.throat_i, self.throat_j, A.indptr, A.indices)
-            if blu.factor(A):
+                try:
+                    blu = BlockLU(self.m.n_pores, self.throat_i, self.throat_j, A.indptr, A.indices)
+                except ScheduleTooLarge:
+                    blu = False  # this network's fill is too large for the list: SuperLU from now on
+                self.orders["block"] = blu
+            if blu and blu.factor(A):
                 x = blu.solve(rhs)
                 if x is not None:
                     return x

@@ -117,3 +117,38 @@ def test_an_entry_off_the_vp_graph_is_refused():
     A = _jacobian(rng, n, ti, tj)
     with pytest.raises(ValueError, match="no throat joins"):
         BlockLU(n, ti[1:], tj[1:], A.indptr, A.indices)  # J has the first throat's blocks, the graph not
+
+
+def test_schedule_built_in_chunks_is_the_same(monkeypatch):
+    from dempore_warp.flow import block_lu
+
+    rng = np.random.default_rng(4)
+    n = 120
+    ti, tj = _vp_graph(rng, n)
+    A = _jacobian(rng, n, ti, tj)
+    whole = BlockLU(n, ti, tj, A.indptr, A.indices)
+    monkeypatch.setattr(block_lu, "CHUNK", 7)  # many chunks, some pivots alone over the chunk size
+    chunked = BlockLU(n, ti, tj, A.indptr, A.indices)
+    for name in ("_target", "_left", "_right", "_ustart"):
+        assert np.array_equal(getattr(whole, name).numpy(), getattr(chunked, name).numpy())
+
+
+def test_a_fill_over_the_update_limit_goes_to_superlu(monkeypatch):
+    import functools
+
+    from dempore_warp.flow import block_lu, implicit
+
+    rng = np.random.default_rng(6)
+    n = 60
+    ti, tj = _vp_graph(rng, n)
+    A = _jacobian(rng, n, ti, tj)
+    with pytest.raises(block_lu.ScheduleTooLarge, match="block updates"):
+        BlockLU(n, ti, tj, A.indptr, A.indices, max_updates=10)
+    monkeypatch.setattr(implicit, "BlockLU", functools.partial(BlockLU, max_updates=10))
+    ws = SimpleNamespace(m=SimpleNamespace(n_pores=n), throat_i=ti, throat_j=tj, orders={}, general_solves=0)
+    ws.superlu_solve = lambda A_, b_: ImplicitSystem.superlu_solve(ws, A_, b_)
+    b = rng.normal(size=2 * n)
+    for _ in range(2):  # refused once, then SuperLU without another try
+        x = ImplicitSystem.lu_solve(ws, A, b)
+        np.testing.assert_allclose(x, np.linalg.solve(A.toarray(), b), rtol=1e-9, atol=1e-12)
+    assert ws.orders["block"] is False and ws.general_solves == 1
