@@ -132,7 +132,7 @@ def minimum_degree(n, ti, tj):
 
 class BlockLU:
     """The block LU of J's pattern (CSC ``indptr``, ``indices`` of the 2n x 2n J; the VP graph
-    of the throats (ti, tj)) on the CPU device: ``factor(data)`` with J's CSC values, then
+    of the throats (ti, tj)) on the CPU device: ``factor(A)`` with J of that structure, then
     ``solve(rhs)`` as often as needed. ``order``: the VPs in elimination order. The update list
     grows with the fill (O(n^1.5) on a planar graph): ScheduleTooLarge beyond ``max_updates``."""
 
