@@ -41,12 +41,10 @@ class ScheduleTooLarge(RuntimeError):
 
 @wp.kernel
 def block_factor(
-    # Schedule in (pivot k: blocks (i, k) at lower[e], (k, i) at upper[e], e in start[k]..start[k+1];
-    # updates u in ustart[k]..ustart[k+1]: F[target] -= F[left] F[right]):
+    # Schedule in (blocks: diagonal k at k; pivot k's (i, k) at n + e and (k, i) at n + nl + e,
+    # e in start[k]..start[k+1]; updates u in ustart[k]..ustart[k+1]: F[target] -= F[left] F[right]):
     n: int,
-    diag: wp.array(dtype=wp.int32),
     start: wp.array(dtype=wp.int32),
-    lower: wp.array(dtype=wp.int32),
     ustart: wp.array(dtype=wp.int32),
     target: wp.array(dtype=wp.int32),
     left: wp.array(dtype=wp.int32),
@@ -58,7 +56,7 @@ def block_factor(
     bad: wp.array(dtype=wp.int32),
 ):
     for k in range(n):
-        d = F[diag[k]]
+        d = F[k]
         scale = wp.max(wp.max(wp.abs(d[0, 0]), wp.abs(d[0, 1])), wp.max(wp.abs(d[1, 0]), wp.abs(d[1, 1])))
         det = wp.determinant(d)
         if not (wp.abs(det) > wp.float64(PIVOT_TINY) * scale * scale):
@@ -67,19 +65,19 @@ def block_factor(
         inv = wp.inverse(d)
         dinv[k] = inv
         for e in range(start[k], start[k + 1]):
-            F[lower[e]] = F[lower[e]] @ inv
+            F[n + e] = F[n + e] @ inv
         for u in range(ustart[k], ustart[k + 1]):
             F[target[u]] = F[target[u]] - F[left[u]] @ F[right[u]]
 
 
 @wp.kernel
 def block_solve(
-    # Schedule in (as block_factor; partner[e] the other VP of block e):
+    # Schedule in (as block_factor, nl the blocks below the diagonal; partner[e] the other VP of
+    # block e):
     n: int,
+    nl: int,
     start: wp.array(dtype=wp.int32),
     partner: wp.array(dtype=wp.int32),
-    lower: wp.array(dtype=wp.int32),
-    upper: wp.array(dtype=wp.int32),
     F: wp.array(dtype=wp.mat22d),
     dinv: wp.array(dtype=wp.mat22d),
     # in/out: b (elimination order) becomes x
@@ -89,12 +87,12 @@ def block_solve(
         yk = x[k]
         for e in range(start[k], start[k + 1]):
             i = partner[e]
-            x[i] = x[i] - F[lower[e]] @ yk
+            x[i] = x[i] - F[n + e] @ yk
     for r in range(n):  # U x = y, row by row from the last
         k = n - 1 - r
         acc = x[k]
         for e in range(start[k], start[k + 1]):
-            acc = acc - F[upper[e]] @ x[partner[e]]
+            acc = acc - F[n + nl + e] @ x[partner[e]]
         x[k] = dinv[k] @ acc
 
 
@@ -198,10 +196,7 @@ class BlockLU:
         self._given = (indptr, indices)  # the caller's arrays: J's pattern hands the same ones every time
         cpu = wp.get_device("cpu")
         i32 = lambda a: wp.array(np.asarray(a, dtype=np.int32), dtype=wp.int32, device=cpu)  # noqa: E731
-        self._diag = i32(np.arange(n))
-        self._start, self._partner = i32(start), i32(partner)
-        self._lower, self._upper = i32(n + np.arange(nl)), i32(n + nl + np.arange(nl))
-        self._ustart = i32(ustart)
+        self._start, self._partner, self._ustart = i32(start), i32(partner), i32(ustart)
         self._target, self._left, self._right = i32(target), i32(left), i32(right)
         self.F = wp.zeros(self.nblocks, dtype=wp.mat22d, device=cpu)
         self.dinv = wp.zeros(n, dtype=wp.mat22d, device=cpu)
@@ -211,7 +206,7 @@ class BlockLU:
         self._factor_cmd = wp.launch(
             block_factor,
             1,
-            inputs=[n, self._diag, self._start, self._lower, self._ustart, self._target, self._left, self._right],
+            inputs=[n, self._start, self._ustart, self._target, self._left, self._right],
             outputs=[self.F, self.dinv, self.bad],
             device=cpu,
             record_cmd=True,
@@ -219,7 +214,7 @@ class BlockLU:
         self._solve_cmd = wp.launch(
             block_solve,
             1,
-            inputs=[n, self._start, self._partner, self._lower, self._upper, self.F, self.dinv],
+            inputs=[n, nl, self._start, self._partner, self.F, self.dinv],
             outputs=[self.x],
             device=cpu,
             record_cmd=True,
